@@ -1,0 +1,1 @@
+"""When each robot runs: exact and learned schedules over collision matrices (boolean arrays only)."""

@@ -1,0 +1,1 @@
+"""What collides: collision matrices and tensors from geometry, recordings, and the `sim` CLI."""

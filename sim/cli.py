@@ -1,0 +1,80 @@
+"""The `sim` command line: one subcommand per module in `sim.commands`, imported only when run.
+
+`sim --help` must answer instantly, so this module imports nothing heavy. Each command module
+exposes ``HELP`` (one line), ``add_arguments(parser)`` (argparse only, no heavy imports) and
+``run(args) -> int`` (the exit status). Errors derived from ``FibreSimError`` are printed as one
+clear message with the error's exit code, never as a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+# name -> module; the order is the order in `sim --help`.
+COMMANDS: dict[str, str] = {
+    "generate": "sim.commands.generate",
+    "schedule": "sim.commands.schedule",
+    "audit": "sim.commands.audit",
+    "record": "sim.commands.record",
+    "review": "sim.commands.review",
+    "train": "sim.commands.train",
+    "evaluate": "sim.commands.evaluate",
+    "export": "sim.commands.export",
+}
+
+
+def _available_commands() -> dict[str, object]:
+    """Import the (light) command modules that exist; a missing one is simply not offered."""
+    modules = {}
+    for name, module_name in COMMANDS.items():
+        try:
+            modules[name] = importlib.import_module(module_name)
+        except ModuleNotFoundError as exc:
+            if exc.name != module_name:
+                raise
+    return modules
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full argument parser (light: command modules only add arguments)."""
+    parser = argparse.ArgumentParser(
+        prog="sim",
+        description="Multi-robot fibre-placement cell: collision matrices from geometry, "
+        "collision-free schedules, recordings and RL datasets.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, module in _available_commands().items():
+        p = sub.add_parser(name, help=module.HELP, description=module.HELP)
+        module.add_arguments(p)
+        p.set_defaults(_run=module.run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of `sim`; returns the exit status (also used by tests through `main(argv)`)."""
+    from robots.errors import FibreSimError
+
+    parser = build_parser()
+    args = parser.parse_args(list(argv) if argv is not None else None)
+    if getattr(args, "_run", None) is None:
+        parser.print_help()
+        return 0
+    try:
+        return int(args._run(args) or 0)
+    except FibreSimError as exc:
+        print(f"sim {args.command}: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print(
+            f"sim {args.command}: interrupted; finished work is kept, run the same command "
+            "again to resume",
+            file=sys.stderr,
+        )
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
