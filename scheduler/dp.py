@@ -1,0 +1,368 @@
+"""Exact dynamic programming over the monotone coordination DAG (numba).
+
+Cells are visited in lexicographic order, so every predecessor of a cell is final when the cell
+is reached: one pass gives the exact minimum makespan (every move lasts one 4 ms step). Memory
+stays small: two rolling cost rows (slabs in n-D) and bit-packed back-pointers (2 bits per cell
+in 2-D, k bits per cell for k robots), so a 15 000 x 15 000 matrix needs its 225 MB input plus
+56 MB of back-pointers. Ties prefer the move in which most robots run.
+
+Move codes: bit r set = robot r advances one step. In 2-D: 1 = robot 0 runs (robot 1 waits),
+2 = robot 1 runs (robot 0 waits), 3 = both run (the diagonal).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numba
+import numpy as np
+
+from ._checks import as_collision_matrix, wait_masks
+from .errors import ScheduleInputError, SpaceTooLargeError
+
+_INF = np.int32(1 << 30)
+
+
+# --------------------------------------------------------------------------------------------
+# 2-D
+# --------------------------------------------------------------------------------------------
+@numba.njit(cache=True, nogil=True)
+def _cost_to_go_2d_kernel(collision, wait0, wait1):  # pragma: no cover - compiled
+    n1, n2 = collision.shape
+    out = np.full((n1, n2), -1, dtype=np.int32)
+    if collision[n1 - 1, n2 - 1]:
+        return out
+    out[n1 - 1, n2 - 1] = 0
+    for i in range(n1 - 1, -1, -1):
+        for j in range(n2 - 1, -1, -1):
+            if collision[i, j] or (i == n1 - 1 and j == n2 - 1):
+                continue
+            best = _INF
+            if i + 1 < n1 and j + 1 < n2:
+                d = out[i + 1, j + 1]
+                if d >= 0 and d < best:
+                    best = d
+            if i + 1 < n1 and wait1[j]:
+                d = out[i + 1, j]
+                if d >= 0 and d < best:
+                    best = d
+            if j + 1 < n2 and wait0[i]:
+                d = out[i, j + 1]
+                if d >= 0 and d < best:
+                    best = d
+            if best < _INF:
+                out[i, j] = best + 1
+    return out
+
+
+def cost_to_go_2d(collision: np.ndarray, can_wait: Sequence[object] | None = None) -> np.ndarray:
+    """Exact remaining makespan ``int32 (n1, n2)`` from every cell to the goal (steps of 4 ms).
+
+    ``collision``: ``bool (n1, n2)``, True = robot 0 at step i and robot 1 at step j collide.
+    Moves from (i, j): (i+1, j) robot 0 runs (robot 1 waits at j), (i, j+1) robot 1 runs,
+    (i+1, j+1) both run. ``can_wait``: optional ``(mask0 (n1,), mask1 (n2,))``. The result is
+    -1 where the cell collides or the goal cannot be reached from it. The optimal actions of a
+    free cell are the moves to a neighbour whose value is one less: the labels for RL.
+    """
+    c = as_collision_matrix(collision)
+    w0, w1 = wait_masks(can_wait, c.shape)
+    return _cost_to_go_2d_kernel(c, w0, w1)
+
+
+@numba.njit(cache=True, nogil=True)
+def _dp_2d_kernel(collision, wait0, wait1, back):  # pragma: no cover - compiled
+    """Forward pass; fills ``back`` (uint8 (n1, ceil(n2/4)), 2 bits/cell); returns goal cost."""
+    n1, n2 = collision.shape
+    prev = np.full(n2, _INF, dtype=np.int32)
+    cur = np.full(n2, _INF, dtype=np.int32)
+    for i in range(n1):
+        w0 = wait0[i]
+        row = collision[i]
+        packed = 0
+        left = _INF
+        for j in range(n2):
+            code = 0
+            val = _INF
+            if not row[j]:
+                if i == 0 and j == 0:
+                    val = 0
+                else:
+                    best = _INF
+                    if i > 0:
+                        if j > 0:
+                            d = prev[j - 1]
+                            if d < best:
+                                best = d
+                                code = 3
+                        if wait1[j]:
+                            d = prev[j]
+                            if d < best:
+                                best = d
+                                code = 1
+                    if j > 0 and w0:
+                        if left < best:
+                            best = left
+                            code = 2
+                    if best < _INF:
+                        val = best + 1
+            cur[j] = val
+            left = val
+            packed |= code << (2 * (j & 3))
+            if (j & 3) == 3:
+                back[i, j >> 2] = packed
+                packed = 0
+        if (n2 & 3) != 0:
+            back[i, (n2 - 1) >> 2] = packed
+        prev, cur = cur, prev
+    return prev[n2 - 1]
+
+
+@numba.njit(cache=True, nogil=True)
+def _trace_2d(back, n1, n2, length):  # pragma: no cover - compiled
+    path = np.empty((length, 2), dtype=np.int64)
+    i = n1 - 1
+    j = n2 - 1
+    for s in range(length - 1, -1, -1):
+        path[s, 0] = i
+        path[s, 1] = j
+        if s == 0:
+            break
+        code = (back[i, j >> 2] >> (2 * (j & 3))) & 3
+        if code & 1:
+            i -= 1
+        if code & 2:
+            j -= 1
+    return path
+
+
+@numba.njit(cache=True, nogil=True)
+def _farthest_2d(collision, back):  # pragma: no cover - compiled
+    """Reachable cell with the largest i + j (a cell is reachable iff it has a back-pointer)."""
+    n1, n2 = collision.shape
+    bi = -1
+    bj = -1
+    best = -1
+    for i in range(n1):
+        for j in range(n2):
+            reach = (i == 0 and j == 0 and not collision[0, 0]) or (
+                ((back[i, j >> 2] >> (2 * (j & 3))) & 3) != 0
+            )
+            if reach and i + j > best:
+                best = i + j
+                bi = i
+                bj = j
+    return bi, bj
+
+
+def dp_2d(collision: np.ndarray, wait0: np.ndarray, wait1: np.ndarray):
+    """Optimal 2-D schedule: ``(path int64 (S, 2) or None, makespan or -1, farthest (i, j))``.
+
+    Inputs must already be checked (``as_collision_matrix``, ``wait_masks``).
+    """
+    n1, n2 = collision.shape
+    back = np.zeros((n1, (n2 + 3) // 4), dtype=np.uint8)
+    cost = int(_dp_2d_kernel(collision, wait0, wait1, back))
+    if cost >= int(_INF):
+        fi, fj = _farthest_2d(collision, back)
+        far = None if fi < 0 else (int(fi), int(fj))
+        return None, -1, far
+    path = _trace_2d(back, n1, n2, cost + 1)
+    return path, cost, (n1 - 1, n2 - 1)
+
+
+# --------------------------------------------------------------------------------------------
+# n-D (dense over the implicit tensor; collisions looked up in the pairwise matrices)
+# --------------------------------------------------------------------------------------------
+def pack_pairs(step_counts: Sequence[int], pair_matrices: dict) -> tuple[np.ndarray, ...]:
+    """Flatten the pairwise matrices for the kernels: ``(pa, pb, offsets, flat uint8)``."""
+    keys = sorted(pair_matrices)
+    pa = np.array([a for a, _ in keys], dtype=np.int64)
+    pb = np.array([b for _, b in keys], dtype=np.int64)
+    offsets = np.zeros(len(keys) + 1, dtype=np.int64)
+    for p, key in enumerate(keys):
+        offsets[p + 1] = offsets[p] + pair_matrices[key].size
+    flat = np.empty(int(offsets[-1]), dtype=np.uint8)
+    for p, key in enumerate(keys):
+        m = pair_matrices[key]
+        if m.shape != (step_counts[key[0]], step_counts[key[1]]):
+            raise ScheduleInputError(f"pair {key}: shape {m.shape} does not match step counts")
+        flat[offsets[p]:offsets[p + 1]] = m.reshape(-1).view(np.uint8)
+    return pa, pb, offsets, flat
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def collides(state, counts, pa, pb, offsets, flat):  # pragma: no cover - compiled
+    """True when any robot pair collides in ``state`` (int64 (k,))."""
+    for p in range(pa.shape[0]):
+        a = pa[p]
+        b = pb[p]
+        if flat[offsets[p] + state[a] * counts[b] + state[b]]:
+            return True
+    return False
+
+
+@numba.njit(cache=True, nogil=True)
+def _dp_nd_kernel(counts, pa, pb, offsets, flat, waits, wait_off, back):  # pragma: no cover
+    k = counts.shape[0]
+    nmoves = (1 << k) - 1
+    slab = 1
+    for r in range(1, k):
+        slab *= counts[r]
+    strides = np.zeros(k, dtype=np.int64)
+    s = 1
+    for r in range(k - 1, 0, -1):
+        strides[r] = s
+        s *= counts[r]
+    prev = np.full(slab, _INF, dtype=np.int32)
+    cur = np.full(slab, _INF, dtype=np.int32)
+    state = np.zeros(k, dtype=np.int64)
+    flat_index = 0
+    for i0 in range(counts[0]):
+        state[0] = i0
+        for r in range(1, k):
+            state[r] = 0
+        for q in range(slab):
+            val = _INF
+            code = 0
+            if not collides(state, counts, pa, pb, offsets, flat):
+                if q == 0 and i0 == 0:
+                    val = 0
+                else:
+                    best = _INF
+                    # most robots running first, so ties prefer fuller moves
+                    for m in range(nmoves, 0, -1):
+                        ok = True
+                        off = q
+                        for r in range(k):
+                            if (m >> r) & 1:
+                                if state[r] == 0:
+                                    ok = False
+                                    break
+                                if r > 0:
+                                    off -= strides[r]
+                            elif not waits[wait_off[r] + state[r]]:
+                                ok = False
+                                break
+                        if not ok:
+                            continue
+                        d = prev[off] if (m & 1) else cur[off]
+                        if d < best:
+                            best = d
+                            code = m
+                    if best < _INF:
+                        val = best + 1
+            cur[q] = val
+            bit = flat_index * k
+            back[bit >> 6] |= np.uint64(code) << np.uint64(bit & 63)
+            if bit & 63 > 64 - k:  # code straddles two words
+                back[(bit >> 6) + 1] |= np.uint64(code) >> np.uint64(64 - (bit & 63))
+            flat_index += 1
+            # next state in C order over axes 1..k-1
+            r = k - 1
+            while r >= 1:
+                state[r] += 1
+                if state[r] < counts[r]:
+                    break
+                state[r] = 0
+                r -= 1
+        prev, cur = cur, prev
+    return prev[slab - 1]
+
+
+@numba.njit(cache=True, nogil=True)
+def _read_code(back, flat_index, k):  # pragma: no cover - compiled
+    bit = flat_index * k
+    v = back[bit >> 6] >> np.uint64(bit & 63)
+    if bit & 63 > 64 - k:
+        v |= back[(bit >> 6) + 1] << np.uint64(64 - (bit & 63))
+    return np.int64(v & np.uint64((1 << k) - 1))
+
+
+@numba.njit(cache=True, nogil=True)
+def _trace_nd(back, counts, length):  # pragma: no cover - compiled
+    k = counts.shape[0]
+    strides = np.zeros(k, dtype=np.int64)
+    s = 1
+    for r in range(k - 1, -1, -1):
+        strides[r] = s
+        s *= counts[r]
+    path = np.empty((length, k), dtype=np.int64)
+    state = counts - 1
+    for t in range(length - 1, -1, -1):
+        path[t] = state
+        if t == 0:
+            break
+        f = 0
+        for r in range(k):
+            f += state[r] * strides[r]
+        code = _read_code(back, f, k)
+        for r in range(k):
+            if (code >> r) & 1:
+                state[r] -= 1
+    return path
+
+
+@numba.njit(cache=True, nogil=True)
+def _farthest_nd(back, counts, origin_free):  # pragma: no cover - compiled
+    k = counts.shape[0]
+    total = 1
+    for r in range(k):
+        total *= counts[r]
+    state = np.zeros(k, dtype=np.int64)
+    best_sum = -1
+    best = np.full(k, -1, dtype=np.int64)
+    for f in range(total):
+        reach = (f == 0 and origin_free) or _read_code(back, f, k) != 0
+        if reach:
+            s = 0
+            for r in range(k):
+                s += state[r]
+            if s > best_sum:
+                best_sum = s
+                best[:] = state
+        r = k - 1
+        while r >= 0:
+            state[r] += 1
+            if state[r] < counts[r]:
+                break
+            state[r] = 0
+            r -= 1
+    return best
+
+
+def dp_nd_table_bytes(step_counts: Sequence[int]) -> int:
+    """Bytes of the dense n-D dp's back-pointers (k bits per cell) plus its two cost slabs."""
+    k = len(step_counts)
+    total = int(np.prod(np.array(step_counts, dtype=np.float64)))
+    slab = total // max(int(step_counts[0]), 1)
+    return total * k // 8 + 8 * slab + 16
+
+
+def dp_nd(step_counts: Sequence[int], pair_matrices: dict, waits: Sequence[np.ndarray],
+          max_bytes: int = 2 << 30):
+    """Optimal n-D schedule over the full (implicit) tensor: ``(path or None, makespan, far)``.
+
+    Time is O(prod(n) * 2^k); memory is k bits per cell. Refuses (``SpaceTooLargeError``) when
+    the back-pointers would exceed ``max_bytes``; use ``astar`` for large spaces.
+    """
+    counts = np.array(step_counts, dtype=np.int64)
+    k = len(counts)
+    need = dp_nd_table_bytes(step_counts)
+    if need > max_bytes:
+        raise SpaceTooLargeError(
+            f"dp over {'x'.join(map(str, step_counts))} needs {need / 2**30:.2f} GiB of tables "
+            f"(limit {max_bytes / 2**30:.2f} GiB); use --algo astar for large n-robot spaces"
+        )
+    pa, pb, offsets, flat = pack_pairs(step_counts, pair_matrices)
+    wait_off = np.zeros(k + 1, dtype=np.int64)
+    for r in range(k):
+        wait_off[r + 1] = wait_off[r] + counts[r]
+    wflat = np.concatenate([np.asarray(w, dtype=np.bool_) for w in waits])
+    total = int(np.prod(counts))
+    back = np.zeros(total * k // 64 + 2, dtype=np.uint64)
+    cost = int(_dp_nd_kernel(counts, pa, pb, offsets, flat, wflat, wait_off, back))
+    if cost >= int(_INF):
+        origin_free = not bool(collides(np.zeros(k, np.int64), counts, pa, pb, offsets, flat))
+        far = _farthest_nd(back, counts, origin_free)
+        return None, -1, (None if far[0] < 0 else tuple(int(x) for x in far))
+    return _trace_nd(back, counts, cost + 1), cost, tuple(int(n) - 1 for n in counts)
