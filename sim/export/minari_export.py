@@ -1,0 +1,252 @@
+"""Offline-RL datasets in Minari format: expert episodes played through the gymnasium envs.
+
+Two datasets, stored under ``<export>/minari`` (set ``MINARI_DATASETS_PATH`` to that folder and
+``minari.load_dataset(id)`` loads them):
+
+* ``fibresim/collision-control/expert-v0`` (kind ``source40``): the source's 40 x 40 x 2
+  environment (``fibresim/CollisionControl-v0``) on windows of each geometry matrix that fit
+  it: the whole matrix downscaled by block-OR (a cell collides when any cell of its block does,
+  so a free downscaled path is conservative), and crops of 30-40 steps per axis anchored on the
+  scenario's optimal path.
+* ``fibresim/egocentric-collision/expert-v0`` (kind ``egocentric``): the egocentric environment
+  (``fibresim/EgocentricCollision-v0``) on the full matrix.
+
+Every episode is collected by stepping the environment with the actions of the exact optimum
+(``scheduler.solve(..., algo="dp")``) of the matrix the environment plays; the environments
+know no wait masks, so their optimum ignores them. Each episode's ``options`` name the scenario
+(``scenario_id``, ``index``) and the window (``window = [i0, j0, rows, cols]`` in full-matrix
+steps, ``scale`` the downscaling factor). Only two-robot scenarios have episodes.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import warnings
+import math
+import os
+import shutil
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from .errors import DatasetFileError
+from .record import ScenarioRecord
+
+MINARI_KINDS = ("source40", "egocentric")
+DATASET_IDS = {
+    "source40": "fibresim/collision-control/expert-v0",
+    "egocentric": "fibresim/egocentric-collision/expert-v0",
+}
+SOURCE_N_MAX = 40
+CROP_RANGE = (30, 40)
+CROPS_PER_SCENARIO = 2
+
+
+@contextlib.contextmanager
+def minari_datasets_path(path: str | os.PathLike) -> Iterator[Path]:
+    """Point ``MINARI_DATASETS_PATH`` at ``path`` for the duration (restored afterwards)."""
+    path = Path(path).resolve()
+    old = os.environ.get("MINARI_DATASETS_PATH")
+    os.environ["MINARI_DATASETS_PATH"] = str(path)
+    try:
+        yield path
+    finally:
+        if old is None:
+            os.environ.pop("MINARI_DATASETS_PATH", None)
+        else:
+            os.environ["MINARI_DATASETS_PATH"] = old
+
+
+def downscale_or(matrix: np.ndarray, factor: int) -> np.ndarray:
+    """``bool (ceil(n1/f), ceil(n2/f))``: a cell is True when any cell of its f x f block is."""
+    n1, n2 = matrix.shape
+    m1, m2 = math.ceil(n1 / factor), math.ceil(n2 / factor)
+    padded = np.zeros((m1 * factor, m2 * factor), dtype=np.bool_)
+    padded[:n1, :n2] = matrix
+    return padded.reshape(m1, factor, m2, factor).any(axis=(1, 3))
+
+
+def _optimal_actions(matrix: np.ndarray) -> np.ndarray | None:
+    """Env actions (0 right = robot 0 runs, 1 down = robot 1 runs, 2 diagonal) of the optimum."""
+    from scheduler import NoScheduleError
+    from scheduler.solve import solve
+
+    if matrix[0, 0] or matrix[-1, -1]:
+        return None
+    try:
+        path = solve(matrix, algo="dp").path
+    except NoScheduleError:
+        return None
+    return _actions_of_path(path)
+
+
+def _actions_of_path(path: np.ndarray) -> np.ndarray:
+    from scheduler.rl.rewards import MOVES
+
+    delta = np.diff(np.asarray(path, dtype=np.int64), axis=0)
+    code = {tuple(int(x) for x in m): a for a, m in enumerate(MOVES)}
+    return np.array([code[(int(di), int(dj))] for di, dj in delta], dtype=np.int64)
+
+
+def source_windows(record: ScenarioRecord, rng: np.random.Generator,
+                   crops: int = CROPS_PER_SCENARIO) -> list[tuple[np.ndarray, dict]]:
+    """Matrices of at most 40 x 40 cut from a two-robot scenario, each with its options.
+
+    The whole matrix downscaled by block-OR (used when its optimum exists) and ``crops`` boxes
+    of at most 30-40 steps per axis spanned by two states of the scenario's optimal path.
+    """
+    matrix = record.matrices[0]
+    n1, n2 = matrix.shape
+    out = []
+    factor = max(1, math.ceil(max(n1, n2) / SOURCE_N_MAX))
+    small = downscale_or(matrix, factor) if factor > 1 else matrix
+    if small.shape[0] >= 2 and small.shape[1] >= 2:
+        out.append((small, {"window": [0, 0, n1, n2], "scale": factor}))
+    path = record.expert_path.astype(np.int64)
+    for _ in range(crops):
+        lo, hi = CROP_RANGE
+        h_max, w_max = (int(x) for x in rng.integers(lo, hi + 1, size=2))
+        start = int(rng.integers(len(path)))
+        p = path[start]
+        # the box from p to a later state q of the optimal path holds that path's segment, so
+        # the crop always has a collision-free schedule; take the farthest q that fits
+        span = path[start:] - p
+        fits = np.flatnonzero((span[:, 0] < h_max) & (span[:, 1] < w_max))
+        q = path[start + int(fits[-1])]
+        h, w = int(q[0] - p[0] + 1), int(q[1] - p[1] + 1)
+        if h < 2 or w < 2:
+            continue
+        crop = matrix[p[0]:p[0] + h, p[1]:p[1] + w]
+        out.append((crop, {"window": [int(p[0]), int(p[1]), h, w], "scale": 1}))
+    return out
+
+
+def _play(env, matrix: np.ndarray, actions: np.ndarray, options: dict, episode_id: int):
+    """Step ``env`` through ``actions`` on ``matrix``; an ``EpisodeBuffer`` (or None)."""
+    from minari.data_collector.episode_buffer import EpisodeBuffer
+
+    obs, info = env.reset(seed=episode_id, options={"matrix": matrix})
+    observations = [obs]
+    rewards, terms, truncs, positions = [], [], [], [info["position"]]
+    for a in actions:
+        obs, reward, terminated, truncated, info = env.step(int(a))
+        observations.append(obs)
+        rewards.append(reward)
+        terms.append(terminated)
+        truncs.append(truncated)
+        positions.append(info["position"])
+        if terminated or truncated:
+            break
+    if info["outcome"] != "goal" or len(rewards) != len(actions):
+        raise DatasetFileError(  # the expert must reach the goal: anything else is a bug
+            f"expert episode {episode_id} ({options}): ended with {info['outcome']!r} after "
+            f"{len(rewards)} of {len(actions)} steps"
+        )
+    if isinstance(obs, dict):
+        stacked = {k: np.stack([o[k] for o in observations]) for k in obs}
+    else:
+        stacked = np.stack(observations)
+    return EpisodeBuffer(
+        id=episode_id,
+        seed=episode_id,
+        options={k: v for k, v in options.items()},
+        observations=stacked,
+        actions=np.asarray(actions, dtype=np.int64),
+        rewards=list(map(float, rewards)),
+        terminations=terms,
+        truncations=truncs,
+        infos={"position": np.asarray(positions, dtype=np.int64)},
+    )
+
+
+def _episodes(kind: str, records: Sequence[ScenarioRecord], seed: int):
+    from scheduler.rl import CollisionControlEnv, EgocentricCollisionEnv
+
+    env = CollisionControlEnv(n_max=SOURCE_N_MAX) if kind == "source40" \
+        else EgocentricCollisionEnv()
+    buffers = []
+    for record in records:
+        if record.n_robots != 2:
+            continue
+        base = {"scenario_id": record.scenario_id, "index": record.index}
+        if kind == "source40":
+            rng = np.random.default_rng(np.random.SeedSequence([int(seed), record.index, 40]))
+            windows = source_windows(record, rng)
+        else:
+            n1, n2 = record.matrices[0].shape
+            windows = [(record.matrices[0], {"window": [0, 0, n1, n2], "scale": 1})]
+        for matrix, extra in windows:
+            actions = _optimal_actions(matrix)
+            if actions is None:
+                continue
+            buffers.append(_play(env, matrix, actions, {**base, **extra}, len(buffers)))
+    return env, buffers
+
+
+def write_minari(records: Sequence[ScenarioRecord], root: str | os.PathLike,
+                 kinds: Sequence[str] = MINARI_KINDS, seed: int = 0) -> dict:
+    """Write the Minari datasets of ``kinds`` under ``root`` (replacing older ones).
+
+    Returns the manifest entry: ``{"path": "minari", "datasets": {id: {kind, episodes, steps}}}``.
+    """
+    import minari
+
+    root = Path(root)
+    info: dict = {"path": root.name, "datasets_path_env": "MINARI_DATASETS_PATH",
+                  "datasets": {}}
+    if not kinds:
+        return info
+    root.mkdir(parents=True, exist_ok=True)
+    with minari_datasets_path(root):
+        for kind in kinds:
+            dataset_id = DATASET_IDS[kind]
+            target = root / dataset_id
+            if target.exists():
+                shutil.rmtree(target)
+            env, buffers = _episodes(kind, records, seed)
+            if not buffers:
+                info["datasets"][dataset_id] = {"kind": kind, "episodes": 0, "steps": 0}
+                continue
+            from scheduler.rl import ENV_ID, LOCAL_ENV_ID
+
+            env_id = ENV_ID if kind == "source40" else LOCAL_ENV_ID
+            with warnings.catch_warnings():
+                # minari warns about unset optional metadata (permalink, author email, ...)
+                warnings.simplefilter("ignore")
+                dataset = _create(minari, dataset_id, buffers, env, env_id, kind)
+            info["datasets"][dataset_id] = {
+                "kind": kind,
+                "env_id": env_id,
+                "episodes": int(dataset.total_episodes),
+                "steps": int(dataset.total_steps),
+            }
+    return info
+
+
+def _create(minari, dataset_id: str, buffers: list, env, env_id: str, kind: str):
+    import gymnasium as gym
+
+    return minari.create_dataset_from_buffers(
+        dataset_id=dataset_id,
+        buffer=buffers,
+        env=gym.spec(env_id),
+        observation_space=env.observation_space,
+        action_space=env.action_space,
+        algorithm_name="exact optimum: scheduler.solve(algo='dp')",
+        author="fibresim sim export",
+        description=__doc__.split("\n\n")[0] + f" Kind {kind!r}.",
+        jpeg_encoding=False,
+    )
+
+
+def load_minari(root: str | os.PathLike, kind: str = "source40"):
+    """``minari.load_dataset`` of one kind from an export's ``minari`` folder."""
+    import minari
+
+    with minari_datasets_path(root):
+        try:
+            return minari.load_dataset(DATASET_IDS[kind])
+        except (FileNotFoundError, ValueError) as exc:
+            raise DatasetFileError(f"{root}: no Minari dataset {DATASET_IDS[kind]} ({exc})") \
+                from None
