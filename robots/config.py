@@ -1,0 +1,286 @@
+"""Cell configuration: rails, layup units, the AFP head and the mould, as frozen dataclasses.
+
+The cell coordinate frame (every other package reads this)
+-----------------------------------------------------------
+- World ``z`` is up, the floor is ``z = 0``; metres and radians throughout.
+- Every rail runs along world ``x``. A rail is a straight floor track at ``y = rail.y_m`` from
+  ``x_min_m`` to ``x_max_m``; its top is ``rail.height_m`` above the floor.
+- The rail joint value ``q[0]`` of a unit IS the world ``x`` of its carriage centre (so two
+  units on one rail never pass each other when ``q_a[0] < q_b[0]`` holds; the carriages are
+  real collision boxes, and if a program made them pass they would collide).
+- The mould is a box (a suspended, double-sided moulding tool as in the DLR GroFi cell the
+  source describes: "workpieces can be suspended between two rails"). By default it stands
+  upright, centred on ``x = 0, y = 0``, its large faces normal to world ``y``; the rails run
+  beside it at ``y < 0`` (rail_0) and, for 3-4 robots, ``y > 0`` (rail_1). The mould pose and
+  size are parameters (:class:`MouldConfig`), so a flat table mould works too.
+- The part lies on a mould face. :func:`T_world_mould_face` gives the face frame for side
+  ``-1`` (the face towards ``-y``, worked by rail_0) or ``+1``: origin at the face centre,
+  ``x`` along the span (to the right as seen by a robot facing the face), ``y`` up the face
+  (the chord direction), ``z`` the outward normal (towards the robots). Build the part surface
+  in this frame as if it lay flat with its normal ``+z`` and transform it into the world.
+- The default 2-unit cell reaches a part of up to about 6 m span x 2 m chord on the ``-y`` face
+  (checked in ``tests/test_robots_ik.py``).
+
+Joint order of every unit: ``[rail, shoulder_pan, shoulder_lift, elbow, wrist_1, wrist_2,
+wrist_3]`` (rail in metres, the rest in radians).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from .errors import ConfigError
+
+DEFAULT_ARM_URDF = "ur_description/urdf/ur10_robot.urdf"
+
+
+@dataclass(frozen=True)
+class HeadConfig:
+    """Dimensions of the automated-fibre-placement head on the flange [m].
+
+    Sized for a UR10 (10 kg payload): a compact 4-tow head of about 6 kg. The head frame is
+    the arm's flange frame (``tool0``: ``z`` out of the flange). The body is a box on the
+    flange axis, a narrower nose carries the compaction roller, the creel / feed housing (tow
+    spools and the feed path) hangs on the ``-x`` side (upstream of the layup direction), the
+    roller axis is along ``y``. The TCP is on the roller's contact line: ``length_m`` along
+    flange ``z``, with ``z`` the compaction direction and ``x`` the layup direction.
+    """
+
+    body_size_m: tuple[float, float, float] = (0.14, 0.12, 0.20)
+    nose_size_m: tuple[float, float, float] = (0.08, 0.09, 0.06)
+    creel_size_m: tuple[float, float, float] = (0.12, 0.14, 0.16)
+    roller_radius_m: float = 0.035
+    roller_width_m: float = 0.08
+    mass_kg: float = 6.0
+
+    @property
+    def length_m(self) -> float:
+        """Flange to TCP (roller contact line) along the flange ``z`` axis [m]."""
+        return self.body_size_m[2] + self.nose_size_m[2] + self.roller_radius_m
+
+
+@dataclass(frozen=True)
+class RailConfig:
+    """A straight floor rail along world ``x`` at ``y = y_m``."""
+
+    name: str
+    y_m: float
+    x_min_m: float
+    x_max_m: float
+    height_m: float = 0.12
+    width_m: float = 0.6
+
+
+@dataclass(frozen=True)
+class UnitConfig:
+    """One layup unit: a carriage on a rail, a riser column, a 6-joint arm and the AFP head.
+
+    ``facing_rad`` is the yaw of the arm base about world ``z`` (``+pi/2``: the arm's base
+    ``x`` axis points along world ``+y``, towards the mould from rail_0). ``rail_travel_m`` is
+    the carriage-centre travel along world ``x``; units sharing a rail may have overlapping
+    travel, their carriages then collide, which is part of the geometry. ``home_arm_q_rad``
+    holds the 6 arm joints at home. ``arm_urdf`` is a path relative to example-robot-data's
+    ``robots/`` folder (any 6-joint arm there, e.g. ``ur_description/urdf/ur5_robot.urdf``) or
+    an absolute path.
+    """
+
+    name: str
+    rail: str
+    home_rail_m: float
+    rail_travel_m: tuple[float, float]
+    facing_rad: float
+    home_arm_q_rad: tuple[float, float, float, float, float, float]
+    arm_urdf: str = DEFAULT_ARM_URDF
+    arm_base_link: str = "base_link"
+    arm_flange_link: str = "tool0"
+    carriage_size_m: tuple[float, float, float] = (0.9, 0.8, 0.30)
+    riser_size_m: tuple[float, float, float] = (0.40, 0.40, 0.95)
+    carriage_gap_m: float = 0.01
+    rail_vel_m_s: float = 1.0
+    rail_acc_m_s2: float = 1.0
+    arm_acc_rad_s2: float = 4.0
+    head: HeadConfig = field(default_factory=HeadConfig)
+
+    def arm_base_height_m(self, rail: RailConfig) -> float:
+        """World ``z`` of the arm base (top of the riser) [m]."""
+        return rail.height_m + self.carriage_gap_m + self.carriage_size_m[2] + self.riser_size_m[2]
+
+
+@dataclass(frozen=True)
+class MouldConfig:
+    """The mould (moulding tool) as a box of ``size_m`` (x, y, z) at ``centre_m``, rotated by
+    ``rpy_rad`` (roll, pitch, yaw about fixed world axes), standing on a stand box below it."""
+
+    centre_m: tuple[float, float, float] = (0.0, 0.0, 1.60)
+    size_m: tuple[float, float, float] = (7.0, 0.25, 2.6)
+    rpy_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    stand_height_m: float = 0.30
+    stand_width_m: float = 0.6
+
+
+@dataclass(frozen=True)
+class CellConfig:
+    """A whole cell: rails, units (in robot order), the mould."""
+
+    name: str
+    rails: tuple[RailConfig, ...]
+    units: tuple[UnitConfig, ...]
+    mould: MouldConfig = field(default_factory=MouldConfig)
+
+    def __post_init__(self) -> None:
+        validate_cell(self)
+
+    def rail(self, name: str) -> RailConfig:
+        """The rail called ``name``."""
+        for rail in self.rails:
+            if rail.name == name:
+                return rail
+        raise ConfigError(f"cell {self.name!r}: no rail named {name!r}; rails: "
+                          f"{[r.name for r in self.rails]}")
+
+    def unit_side(self, unit_index: int) -> int:
+        """Which mould face unit ``unit_index`` works on: -1 (towards -y) or +1."""
+        unit = self.units[unit_index]
+        mould_y = self.mould.centre_m[1]
+        return -1 if self.rail(unit.rail).y_m < mould_y else 1
+
+
+def _check_positive(where: str, values) -> None:
+    for v in np.atleast_1d(np.asarray(values, dtype=float)):
+        if not (math.isfinite(v) and v > 0):
+            raise ConfigError(f"{where}: must be positive and finite, got {values!r}")
+
+
+def validate_cell(cell: CellConfig) -> None:
+    """Raise :class:`ConfigError` naming the field if the cell is inconsistent."""
+    where = f"cell {cell.name!r}"
+    if not cell.units:
+        raise ConfigError(f"{where}: needs at least one unit")
+    names = [r.name for r in cell.rails]
+    if len(set(names)) != len(names):
+        raise ConfigError(f"{where}: duplicate rail names {names}")
+    unit_names = [u.name for u in cell.units]
+    if len(set(unit_names)) != len(unit_names):
+        raise ConfigError(f"{where}: duplicate unit names {unit_names}")
+    for rail in cell.rails:
+        if not rail.x_max_m > rail.x_min_m:
+            raise ConfigError(f"{where}, rail {rail.name!r}: x_max_m must exceed x_min_m")
+        _check_positive(f"{where}, rail {rail.name!r} height_m/width_m",
+                        (rail.height_m, rail.width_m))
+    for unit in cell.units:
+        uw = f"{where}, unit {unit.name!r}"
+        rail = next((r for r in cell.rails if r.name == unit.rail), None)
+        if rail is None:
+            raise ConfigError(f"{uw}: rail {unit.rail!r} is not one of {names}")
+        lo, hi = unit.rail_travel_m
+        half = unit.carriage_size_m[0] / 2
+        if not lo <= hi:
+            raise ConfigError(f"{uw}: rail_travel_m {unit.rail_travel_m} must be (low, high)")
+        if lo - half < rail.x_min_m - 1e-9 or hi + half > rail.x_max_m + 1e-9:
+            raise ConfigError(f"{uw}: rail_travel_m {unit.rail_travel_m} with a carriage of "
+                              f"length {unit.carriage_size_m[0]} leaves rail {rail.name!r} "
+                              f"[{rail.x_min_m}, {rail.x_max_m}]")
+        if not lo <= unit.home_rail_m <= hi:
+            raise ConfigError(f"{uw}: home_rail_m {unit.home_rail_m} outside rail_travel_m "
+                              f"{unit.rail_travel_m}")
+        if len(unit.home_arm_q_rad) != 6:
+            raise ConfigError(f"{uw}: home_arm_q_rad needs 6 values, got "
+                              f"{len(unit.home_arm_q_rad)}")
+        _check_positive(f"{uw}: carriage_size_m", unit.carriage_size_m)
+        _check_positive(f"{uw}: riser_size_m", unit.riser_size_m)
+        _check_positive(f"{uw}: rail_vel_m_s/rail_acc_m_s2/arm_acc_rad_s2",
+                        (unit.rail_vel_m_s, unit.rail_acc_m_s2, unit.arm_acc_rad_s2))
+        head = unit.head
+        _check_positive(f"{uw}: head dimensions", (*head.body_size_m, *head.nose_size_m,
+                        *head.creel_size_m, head.roller_radius_m, head.roller_width_m,
+                        head.mass_kg))
+    # Units on one rail: home positions must leave their carriages apart.
+    for rail in cell.rails:
+        on_rail = sorted((u for u in cell.units if u.rail == rail.name),
+                         key=lambda u: u.home_rail_m)
+        for a, b in zip(on_rail, on_rail[1:]):
+            gap = (b.home_rail_m - b.carriage_size_m[0] / 2) - (a.home_rail_m
+                                                               + a.carriage_size_m[0] / 2)
+            if gap <= 0:
+                raise ConfigError(f"{where}: units {a.name!r} and {b.name!r} on rail "
+                                  f"{rail.name!r} overlap at home (gap {gap:.3f} m)")
+    _check_positive(f"{where}: mould size_m", cell.mould.size_m)
+
+
+def rpy_matrix(rpy_rad) -> np.ndarray:
+    """Rotation (3, 3) from roll-pitch-yaw about fixed x, y, z (URDF convention)."""
+    r, p, y = (float(v) for v in rpy_rad)
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), \
+        math.sin(y)
+    return np.array([
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ])
+
+
+def T_world_mould(mould: MouldConfig) -> np.ndarray:
+    """Pose (4, 4) of the mould box centre."""
+    T = np.eye(4)
+    T[:3, :3] = rpy_matrix(mould.rpy_rad)
+    T[:3, 3] = mould.centre_m
+    return T
+
+
+def T_world_mould_face(mould: MouldConfig, side: int) -> np.ndarray:
+    """Pose (4, 4) of the mould face frame on ``side`` (-1: the face towards mould -y, +1).
+
+    Origin at the face centre; ``x`` along the span, ``y`` along mould ``+z`` (up the face),
+    ``z`` the outward face normal. See the module docstring.
+    """
+    if side not in (-1, 1):
+        raise ConfigError(f"mould face side must be -1 or +1, got {side!r}")
+    T_face = np.eye(4)
+    if side == -1:
+        T_face[:3, :3] = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+    else:
+        T_face[:3, :3] = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
+    T_face[1, 3] = side * mould.size_m[1] / 2
+    return T_world_mould(mould) @ T_face
+
+
+# Home arm pose of a UR10 facing the mould (elbow up): TCP 0.35 m off the mould face at the
+# face's mid-height (z = 1.6 m), head horizontal, x along the rail. The branch reaches the
+# whole 2 m chord (z 0.6-2.6 m) at every ply angle by continuation.
+_HOME_ARM_Q = (-0.6061, -1.1101, 2.7430, 1.5087, -0.9647, 0.0)
+
+
+def preset_cell(n_robots: int) -> CellConfig:
+    """The preset cell for 2, 3 or 4 robots (see the module docstring for the frame).
+
+    2: one rail (rail_0, at ``y = -1.15``) with two units along a 7 m x 2.6 m upright mould.
+    3-4: a second rail (rail_1, ``y = +1.15``) on the other side of the mould; 3 puts two units
+    on rail_0 and one on rail_1, 4 puts two on each. Rails are 10 m long, so each unit can
+    follow its half of a 6 m span while the two carriages stay apart.
+    """
+    if n_robots not in (2, 3, 4):
+        raise ConfigError(f"preset_cell: n_robots must be 2, 3 or 4, got {n_robots!r}")
+    rail_y = 1.15
+    rails = [RailConfig("rail_0", -rail_y, -5.0, 5.0)]
+    if n_robots > 2:
+        rails.append(RailConfig("rail_1", rail_y, -5.0, 5.0))
+    travel = (-4.5, 4.5)
+    left = dict(home_rail_m=-2.0, rail_travel_m=travel)
+    right = dict(home_rail_m=2.0, rail_travel_m=travel)
+    face_pos_y = dict(rail="rail_0", facing_rad=math.pi / 2, home_arm_q_rad=_HOME_ARM_Q)
+    face_neg_y = dict(rail="rail_1", facing_rad=-math.pi / 2, home_arm_q_rad=_HOME_ARM_Q)
+    units = [UnitConfig(name="robot0", **left, **face_pos_y),
+             UnitConfig(name="robot1", **right, **face_pos_y)]
+    if n_robots >= 3:
+        units.append(UnitConfig(name="robot2", **right, **face_neg_y))
+    if n_robots == 4:
+        units.append(UnitConfig(name="robot3", **left, **face_neg_y))
+    return CellConfig(name=f"preset_{n_robots}", rails=tuple(rails), units=tuple(units))
+
+
+def with_units(cell: CellConfig, **changes) -> CellConfig:
+    """The same cell with every unit's fields replaced by ``changes`` (e.g. ``arm_urdf``)."""
+    return replace(cell, units=tuple(replace(u, **changes) for u in cell.units))

@@ -1,0 +1,109 @@
+"""Forward kinematics on plain arrays: batched numpy for trajectories, numba for one pose.
+
+``fk_links(unit, q (T, 7)) -> T_world_link (T, L, 4, 4)`` gives the world pose of every
+collision mesh frame (order of ``unit.collision_links``), ``fk_tcp`` the TCP pose. Both read
+only ``unit.chain`` (arrays taken from the composed URDF); they agree with PyBullet and
+yourdfpy to 1e-9 m (``tests/test_robots_kinematics.py``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import ConfigError
+from .model import KinematicChain, UnitModel
+
+
+def _as_q(unit: UnitModel, q) -> tuple[np.ndarray, bool]:
+    q = np.asarray(q, dtype=np.float64)
+    single = q.ndim == 1
+    q2 = q[None, :] if single else q
+    if q2.ndim != 2 or q2.shape[1] != unit.dof:
+        raise ConfigError(f"unit {unit.name!r}: q must be ({unit.dof},) or (T, {unit.dof}), "
+                          f"got shape {q.shape}")
+    return q2, single
+
+
+def _rotations(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Rodrigues: rotations (T, 3, 3) by ``angle (T,)`` about the unit ``axis (3,)``."""
+    c, s = np.cos(angle), np.sin(angle)
+    x, y, z = axis
+    C = 1.0 - c
+    R = np.empty((len(angle), 3, 3))
+    R[:, 0, 0] = c + x * x * C
+    R[:, 0, 1] = x * y * C - z * s
+    R[:, 0, 2] = x * z * C + y * s
+    R[:, 1, 0] = y * x * C + z * s
+    R[:, 1, 1] = c + y * y * C
+    R[:, 1, 2] = y * z * C - x * s
+    R[:, 2, 0] = z * x * C - y * s
+    R[:, 2, 1] = z * y * C + x * s
+    R[:, 2, 2] = c + z * z * C
+    return R
+
+
+def fk_frames(chain: KinematicChain, q: np.ndarray) -> np.ndarray:
+    """World pose of each actuated joint's child frame: ``q (T, 7) -> (T, 7, 4, 4)``."""
+    n_steps, n_joints = q.shape
+    frames = np.empty((n_steps, n_joints, 4, 4))
+    P = np.broadcast_to(chain.T_prev_joint[0], (n_steps, 4, 4))
+    for k in range(n_joints):
+        if k > 0:
+            P = frames[:, k - 1] @ chain.T_prev_joint[k]
+        F = frames[:, k]
+        F[:] = P
+        if chain.is_prismatic[k]:
+            F[:, :3, 3] += (P[:, :3, :3] @ chain.axis[k]) * q[:, k, None]
+        else:
+            F[:, :3, :3] = P[:, :3, :3] @ _rotations(chain.axis[k], q[:, k])
+    return frames
+
+
+def _frame_or_world(frames: np.ndarray, f: int) -> np.ndarray:
+    if f < 0:
+        return np.broadcast_to(np.eye(4), (frames.shape[0], 4, 4))
+    return frames[:, f]
+
+
+def fk_links(unit: UnitModel, q) -> np.ndarray:
+    """World pose of every collision mesh: ``q (T, 7) -> T_world_link (T, L, 4, 4)``.
+
+    ``q (7,)`` gives ``(L, 4, 4)``. Order and mesh frames are those of
+    ``unit.collision_links`` (vertices of mesh ``m`` map to the world by ``T[:, m]``).
+    """
+    q2, single = _as_q(unit, q)
+    chain = unit.chain
+    frames = fk_frames(chain, q2)
+    out = np.empty((q2.shape[0], len(chain.mesh_frame), 4, 4))
+    for m, f in enumerate(chain.mesh_frame):
+        out[:, m] = _frame_or_world(frames, int(f)) @ chain.T_frame_mesh[m]
+    return out[0] if single else out
+
+
+def fk_tcp(unit: UnitModel, q) -> np.ndarray:
+    """World pose of the TCP: ``q (T, 7) -> T_world_tcp (T, 4, 4)`` (``(7,)`` -> ``(4, 4)``)."""
+    q2, single = _as_q(unit, q)
+    chain = unit.chain
+    frames = fk_frames(chain, q2)
+    out = _frame_or_world(frames, chain.tcp_frame) @ chain.T_frame_tcp
+    return out[0] if single else out
+
+
+def jacobian_tcp(unit: UnitModel, q) -> np.ndarray:
+    """Geometric Jacobian of the TCP in the world frame: ``q (7,) -> (6, 7)``.
+
+    Rows 0-2: linear velocity of the TCP origin [m per unit q]; rows 3-5: angular velocity.
+    """
+    q2, _ = _as_q(unit, np.asarray(q, dtype=float).reshape(-1))
+    chain = unit.chain
+    frames = fk_frames(chain, q2)[0]
+    p_tcp = (_frame_or_world(frames[None], chain.tcp_frame)[0] @ chain.T_frame_tcp)[:3, 3]
+    J = np.zeros((6, unit.dof))
+    for k in range(min(unit.dof, chain.tcp_frame + 1)):
+        z = frames[k, :3, :3] @ chain.axis[k]
+        if chain.is_prismatic[k]:
+            J[:3, k] = z
+        else:
+            J[:3, k] = np.cross(z, p_tcp - frames[k, :3, 3])
+            J[3:, k] = z
+    return J
