@@ -11,3 +11,12 @@ from .errors import SpaceTooLargeError as SpaceTooLargeError
 from .errors import UnsupportedOptionError as UnsupportedOptionError
 from .generate import reallike_matrix as reallike_matrix
 from .generate import source_random_matrix as source_random_matrix
+from .graph import REPRESENTATIONS as REPRESENTATIONS
+from .schedule import DT_S as DT_S
+from .schedule import Schedule as Schedule
+from .schedule import check_path as check_path
+from .schedule import path_problem as path_problem
+from .schedule import weighted_cost as weighted_cost
+from .solve import ALGOS as ALGOS
+from .solve import solve as solve
+from .space import CoordinationSpace as CoordinationSpace

@@ -1,0 +1,191 @@
+"""``solve``: one entry point for every solver, returning a ``Schedule``."""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from .errors import NoScheduleError, ScheduleInputError, UnsupportedOptionError
+from .schedule import Schedule, make_schedule
+from .space import CoordinationSpace
+
+GRAPH_ALGOS = ("dijkstra", "astar", "bidijkstra", "biastar")
+EXACT_ALGOS = ("dp", *GRAPH_ALGOS, "dijkstra-matrix")
+LEARNED_ALGOS = ("dqn", "dqn-local")
+ALGOS = (*EXACT_ALGOS, *LEARNED_ALGOS)
+MATRIX_MAX_VERTICES = 6000  # dense (V, V) float64 adjacency: 288 MB at this size
+
+
+def as_space(space_or_matrix: Any, can_wait=None) -> CoordinationSpace:
+    """A ``CoordinationSpace`` from a space or a 2-D collision matrix (with optional masks)."""
+    if isinstance(space_or_matrix, CoordinationSpace):
+        if can_wait is not None:
+            return CoordinationSpace(space_or_matrix.step_counts,
+                                     space_or_matrix.pair_matrices, can_wait)
+        return space_or_matrix
+    return CoordinationSpace.from_matrix(space_or_matrix, can_wait)
+
+
+def _infeasible(space: CoordinationSpace, algo: str, far, detail: str = "") -> NoScheduleError:
+    counts = "x".join(map(str, space.step_counts))
+    if far is None:
+        where = f"the start {list(space.origin)} is in collision"
+    elif tuple(far) == space.goal:
+        where = ("the restricted band holds no schedule although the full matrix does; "
+                 "increase --band C or drop --band")
+    else:
+        where = (f"the farthest collision-free state reachable from the start is {list(far)} "
+                 f"(goal {list(space.goal)})")
+    if space.collides(space.goal):
+        where = f"the goal {list(space.goal)} is in collision"
+    return NoScheduleError(
+        f"no collision-free schedule exists in the {counts} coordination space ({algo}): "
+        f"{where}{detail}; change the programs, the clearance or the wait masks",
+        farthest_state=None if far is None else tuple(far), step_counts=space.step_counts,
+    )
+
+
+def solve(
+    space_or_matrix: Any,
+    algo: str = "dp",
+    *,
+    can_wait=None,
+    band: int | None = None,
+    drop_collision_vertices: bool = False,
+    allow_infeasible: bool = False,
+    shield: bool = False,
+    policy_path: str | None = None,
+    max_bytes: int = 3 << 30,
+) -> Schedule:
+    """Fastest collision-free schedule of a coordination space or a 2-D ``bool`` matrix.
+
+    ``algo``: ``dp`` (numba dynamic programming, 2-D and n-D), ``astar`` (2-D: on the chosen
+    graph representation; n-D: implicit space with the pairwise-dp heuristic), ``dijkstra``
+    (2-D graph; n-D implicit), ``bidijkstra``, ``biastar`` (2-D), ``dijkstra-matrix`` (2-D,
+    dense adjacency matrix, small only), or the learned ``dqn`` / ``dqn-local`` (from
+    ``scheduler.rl``; not exact). ``band`` (the source's c) and ``drop_collision_vertices``
+    choose the graph representation of the 2-D graph solvers. ``can_wait``: per-robot wait
+    masks (honoured by every exact solver). When no schedule exists, raises
+    ``NoScheduleError`` (exit status 3) naming the farthest reachable state, or returns a
+    ``Schedule`` with ``feasible=False`` when ``allow_infeasible``.
+    """
+    if algo not in ALGOS:
+        raise ScheduleInputError(f"algo {algo!r}: expected one of {', '.join(ALGOS)}")
+    space = as_space(space_or_matrix, can_wait)
+    k = space.n_robots
+    if algo in LEARNED_ALGOS:
+        return _solve_learned(space, algo, shield=shield, policy_path=policy_path)
+    if (band is not None or drop_collision_vertices) and (k != 2 or algo == "dp"):
+        raise UnsupportedOptionError(
+            f"--band / --drop-collision-vertices choose a 2-D graph representation; they do "
+            f"not apply to {algo} on {k} robots"
+        )
+    if band is not None and int(band) < 0:
+        raise ScheduleInputError(f"band c must be >= 0, got {band}")
+    representation = ""
+    t0 = time.perf_counter()
+    if algo == "dp":
+        from .dp import dp_2d, dp_nd
+
+        if k == 2:
+            path, _, far = dp_2d(space.matrix, *space.can_wait)
+        else:
+            path, _, far = dp_nd(space.step_counts, space.pair_matrices, space.can_wait,
+                                 max_bytes=max_bytes)
+        visited = space.n_cells
+    elif k != 2:
+        if algo not in ("astar", "dijkstra"):
+            raise UnsupportedOptionError(
+                f"{algo} is a 2-D graph solver; for {k} robots use dp, astar or dijkstra"
+            )
+        from .astar_nd import astar_nd
+
+        path, visited, far = astar_nd(space.step_counts, space.pair_matrices, space.can_wait,
+                                      use_heuristic=algo == "astar")
+    else:
+        from .graph import representation_name
+
+        representation = representation_name(band, drop_collision_vertices)
+        path, visited, far = _solve_graph(space, algo, representation, band, max_bytes)
+    elapsed = time.perf_counter() - t0
+    if path is None:
+        if not allow_infeasible:
+            raise _infeasible(space, algo, far)
+        return make_schedule(space, None, algo=algo, solve_seconds=elapsed, visited=visited,
+                             representation=representation, farthest_state=far)
+    return make_schedule(space, path, algo=algo, solve_seconds=elapsed, visited=visited,
+                         representation=representation)
+
+
+def _solve_graph(space: CoordinationSpace, algo: str, representation: str, band, max_bytes):
+    """2-D graph solvers: ``(path or None, settled vertices, farthest state or None)``."""
+    from .graph import build_graph
+    from .search import astar_kernel, bidi_kernel, chain, matrix_dijkstra_kernel
+
+    collision = space.matrix
+    n1, n2 = collision.shape
+    if collision[0, 0] or collision[-1, -1]:
+        return None, 0, _farthest(space)
+    graph = build_graph(collision, *space.can_wait, representation, band,
+                        reverse=algo.startswith("bi"), max_bytes=max_bytes)
+    src, dst = graph.source, graph.target
+    args = (graph.blocked, graph.cells, n2, n1 - 1, n2 - 1, src, dst)
+    if algo in ("dijkstra", "astar"):
+        cost, parent, settled = astar_kernel(graph.succ, *args, algo == "astar")
+        vertices = chain(parent, dst, src)[::-1] if np.isfinite(cost) else None
+    elif algo in ("bidijkstra", "biastar"):
+        meet, par_f, par_b, settled = bidi_kernel(graph.succ, graph.pred, *args,
+                                                  algo == "biastar")
+        if meet < 0:
+            vertices = None
+        else:
+            vertices = chain(par_f, int(meet), src)[::-1] + chain(par_b, int(meet), dst)[1:]
+    else:  # dijkstra-matrix
+        V = graph.n_vertices
+        if V > MATRIX_MAX_VERTICES:
+            from .errors import SpaceTooLargeError
+
+            raise SpaceTooLargeError(
+                f"dijkstra-matrix: {V} vertices need a {V} x {V} adjacency matrix "
+                f"({V * V * 8 / 2**30:.1f} GiB); it is the source's slow baseline, for up to "
+                f"{MATRIX_MAX_VERTICES} vertices; use dijkstra or dp"
+            )
+        from .search import _W
+
+        adjacency = np.full((V, V), np.inf)
+        for slot in range(3):
+            u = np.flatnonzero(graph.succ[:, slot] >= 0)
+            v = graph.succ[u, slot]
+            adjacency[u, v] = np.where(graph.blocked[v], np.inf, _W[slot])
+        cost, parent, settled = matrix_dijkstra_kernel(adjacency, src, dst)
+        vertices = chain(parent, dst, src)[::-1] if np.isfinite(cost) else None
+    if vertices is None:
+        return None, int(settled), _farthest(space)
+    cells = graph.cells[np.array(vertices, dtype=np.int64)]
+    path = np.stack([cells // n2, cells % n2], axis=1).astype(np.int64)
+    return path, int(settled), (n1 - 1, n2 - 1)
+
+
+def _farthest(space: CoordinationSpace):
+    """Farthest reachable state (via the dp), or None when the start collides."""
+    from .dp import dp_2d
+
+    _, _, far = dp_2d(space.matrix, *space.can_wait)
+    return far
+
+
+def _solve_learned(space: CoordinationSpace, algo: str, *, shield: bool,
+                   policy_path: str | None) -> Schedule:
+    """Dispatch to ``scheduler.rl.policy_solve`` (imports torch only now)."""
+    if space.n_robots != 2:
+        raise UnsupportedOptionError(f"{algo} schedules 2 robots, this space has {space.n_robots}")
+    try:
+        from .rl import policy_solve
+    except ImportError as exc:
+        raise UnsupportedOptionError(
+            f"{algo}: the learned scheduler (scheduler.rl.policy_solve) is not available "
+            f"({exc}); use an exact solver such as --algo dp"
+        ) from None
+    return policy_solve(space.matrix, algo=algo, shield=shield, policy_path=policy_path)
