@@ -1,0 +1,166 @@
+"""Minimum distance between two robots along the executed states, with FCL, at the real geometry.
+
+An FCL distance query between two UR10-class robots costs a few milliseconds, so querying
+every frame of a 3000-frame schedule for every pair would take tens of seconds. Instead:
+
+1. A per-frame *motion bound*: between frames f and f+1 no point of robot k moves farther
+   than ``max_s |dt_s| + ||dR_s|| r_s`` (translation of shape s plus its rotation times its
+   radius; ``||R1 - R0||_2 = sqrt(3 - tr(R1 R0^T))``). The distance between two rigid sets
+   changes by at most the sum of both robots' bounds, so ``d`` is 1-Lipschitz in the
+   cumulative motion ``C(f)``.
+2. A walk that queries FCL where the robots have moved by a fraction of their distance since
+   the last query (dense near contact, sparse when far apart): the plotted time series.
+3. Branch and bound: between two queried frames a and b every frame satisfies
+   ``d >= max(0, (d_a + d_b - (C_b - C_a)) / 2)``. Gaps whose bound could beat the smallest
+   distance found, or that could hide a crossing of the clearance, are bisected until none
+   can. The clearance verdict is exact to the frame and the minimum exact to a small
+   tolerance (1 mm or 2 %), not sampled.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .urdf_model import CollisionShape
+
+
+class PairClearance(NamedTuple):
+    """FCL distances of one robot pair at the queried frames (sorted).
+
+    ``frames int64 (E,)``, ``distance_m float64 (E,)`` (0 when touching or penetrating);
+    ``min_distance_m`` and ``min_frame`` the exact minimum over all frames (to ``tol_m``);
+    ``lower_bound_m float64 (F,)`` a certified lower bound of the distance at every frame.
+    """
+
+    frames: np.ndarray
+    distance_m: np.ndarray
+    min_distance_m: float
+    min_frame: int
+    lower_bound_m: np.ndarray
+
+
+def motion_bound(T_world_shape: np.ndarray, radius_m: np.ndarray) -> np.ndarray:
+    """``float64 (F - 1,)``: how far any point of the shapes can move from frame f to f+1 [m].
+
+    ``T_world_shape (F, S, 4, 4)``, ``radius_m (S,)``.
+    """
+    if T_world_shape.shape[0] < 2 or T_world_shape.shape[1] == 0:
+        return np.zeros(max(T_world_shape.shape[0] - 1, 0))
+    R0, R1 = T_world_shape[:-1, :, :3, :3], T_world_shape[1:, :, :3, :3]
+    trace = np.einsum("fsij,fsij->fs", R1, R0)
+    rotation = np.sqrt(np.clip(3.0 - trace, 0.0, None))
+    translation = np.linalg.norm(T_world_shape[1:, :, :3, 3] - T_world_shape[:-1, :, :3, 3],
+                                 axis=-1)
+    return (translation + rotation * np.asarray(radius_m)[None, :]).max(axis=1)
+
+
+def _fcl_geometry(shape: CollisionShape):
+    import fcl
+
+    if shape.kind == "mesh":
+        model = fcl.BVHModel()
+        model.beginModel(len(shape.vertices), len(shape.faces))
+        model.addSubModel(shape.vertices, shape.faces)
+        model.endModel()
+        return model
+    if shape.kind == "box":
+        return fcl.Box(*shape.size_m)
+    if shape.kind == "cylinder":
+        return fcl.Cylinder(*shape.size_m)
+    return fcl.Sphere(shape.size_m[0])
+
+
+class _RobotBodies:
+    """FCL objects of one robot in a broadphase manager, posed frame by frame (thin wrapper)."""
+
+    def __init__(self, shapes: tuple[CollisionShape, ...], T_world_shape: np.ndarray) -> None:
+        import fcl
+
+        self._fcl = fcl
+        self._poses = T_world_shape
+        self._objects = [fcl.CollisionObject(_fcl_geometry(s), fcl.Transform())
+                         for s in shapes]
+        self.manager = fcl.DynamicAABBTreeCollisionManager()
+        self.manager.registerObjects(self._objects)
+        self.manager.setup()
+
+    def pose(self, frame: int) -> None:
+        for obj, T in zip(self._objects, self._poses[frame], strict=True):
+            obj.setTransform(self._fcl.Transform(T[:3, :3], T[:3, 3]))
+        self.manager.update()
+
+
+def pair_clearance(shapes_a: tuple[CollisionShape, ...], T_world_shape_a: np.ndarray,
+                   shapes_b: tuple[CollisionShape, ...], T_world_shape_b: np.ndarray,
+                   clearance_m: float, rel_step: float = 0.25, min_step_m: float = 0.005,
+                   tol_m: float = 1e-3, rel_tol: float = 0.02) -> PairClearance:
+    """Minimum distance between robots a and b over the executed frames.
+
+    ``T_world_shape_a (F, Sa, 4, 4)`` and ``T_world_shape_b (F, Sb, 4, 4)`` are the shapes'
+    poses at the same frames (already time-warped). ``rel_step``: the walk queries FCL again
+    once the robots have moved by this fraction of their last distance (at least
+    ``min_step_m``). The minimum is exact to ``max(tol_m, rel_tol * minimum)``; whether the
+    distance drops below ``clearance_m`` is decided exactly (to the frame).
+    """
+    import fcl
+
+    n_frames = T_world_shape_a.shape[0]
+    if T_world_shape_b.shape[0] != n_frames:
+        raise ValueError("both robots need poses at the same frames")
+    if not shapes_a or not shapes_b:
+        inf = np.full(n_frames, np.inf)
+        return PairClearance(np.zeros(0, np.int64), np.zeros(0), float("inf"), 0, inf)
+    step = motion_bound(T_world_shape_a, np.array([s.radius_m for s in shapes_a])) + \
+        motion_bound(T_world_shape_b, np.array([s.radius_m for s in shapes_b]))
+    cumulative = np.concatenate([[0.0], np.cumsum(step)])
+    bodies_a, bodies_b = _RobotBodies(shapes_a, T_world_shape_a), \
+        _RobotBodies(shapes_b, T_world_shape_b)
+    distances: dict[int, float] = {}
+
+    def query(frame: int) -> float:
+        if frame not in distances:
+            bodies_a.pose(frame)
+            bodies_b.pose(frame)
+            data = fcl.DistanceData(request=fcl.DistanceRequest())
+            bodies_a.manager.distance(bodies_b.manager, data, fcl.defaultDistanceCallback)
+            distances[frame] = max(float(data.result.min_distance), 0.0)
+        return distances[frame]
+
+    # The walk: dense where the robots are close, sparse where they are far apart.
+    frame = 0
+    while frame < n_frames - 1:
+        d = query(frame)
+        reach = cumulative[frame] + max(rel_step * d, min_step_m)
+        frame = int(min(max(np.searchsorted(cumulative, reach, side="right") - 1, frame + 1),
+                        n_frames - 1))
+    query(n_frames - 1)
+
+    # Branch and bound on the gaps between queried frames.
+    while True:
+        frames = np.array(sorted(distances), dtype=np.int64)
+        values = np.array([distances[f] for f in frames])
+        best = float(values.min())
+        a, b = frames[:-1], frames[1:]
+        da, db = values[:-1], values[1:]
+        bound = np.maximum((da + db - (cumulative[b] - cumulative[a])) / 2.0, 0.0)
+        open_gap = b - a > 1
+        beats_best = bound < best - max(tol_m, rel_tol * best)
+        hides_crossing = (bound < clearance_m) & ((da >= clearance_m) | (db >= clearance_m))
+        refine = np.flatnonzero(open_gap & (beats_best | hides_crossing))
+        if refine.size == 0:
+            break
+        for i in refine:
+            query(int((a[i] + b[i]) // 2))
+
+    # Certified lower bound at every frame from the nearest queried frames on either side.
+    all_frames = np.arange(n_frames)
+    right = np.clip(np.searchsorted(frames, all_frames, side="left"), 0, frames.size - 1)
+    left = np.clip(right - 1, 0, frames.size - 1)
+    right_is_exact = frames[right] == all_frames
+    lower = np.maximum(values[left] - np.abs(cumulative - cumulative[frames[left]]),
+                       values[right] - np.abs(cumulative[frames[right]] - cumulative))
+    lower = np.where(right_is_exact, values[right], np.maximum(lower, 0.0))
+    i_min = int(np.argmin(values))
+    return PairClearance(frames, values, float(values[i_min]), int(frames[i_min]), lower)

@@ -1,0 +1,196 @@
+"""A small, real run directory for the recording's tests and benchmark.
+
+Two UR10 arms of example-robot-data, each on its own linear rail (prismatic joint ``rail``
++ the six arm joints, the contract's 7-joint layout), facing each other across a shared
+workspace. Their programs reach into the middle (approach, layup, retract, transit), so the
+unscheduled motion collides. The collision matrix is computed with FCL distance queries at
+the URDF's real collision meshes (exact: cells are skipped only where a motion bound proves
+the distance stays above the clearance), and the schedule with the scheduler's exact 2-D dp.
+
+This is what `sim generate` produces in miniature, with the same file layout; it exists so
+that recording can be tested before (and independently of) the full pipeline.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from robots.files import atomic_save_npy, atomic_save_npz, atomic_write_json, atomic_write_text
+
+from .clearance import _RobotBodies, motion_bound
+from .rundir import PHASES
+from .urdf_model import UrdfModel, load_urdf_model
+
+ARM_JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint",
+              "wrist_2_joint", "wrist_3_joint")
+JOINT_NAMES = ("rail", *ARM_JOINTS)
+
+
+def example_robot_data_dir() -> Path:
+    """Folder of example-robot-data's robots (installed with the package)."""
+    import sys
+
+    for base in map(Path, sys.path):
+        candidate = base / "cmeel.prefix/share/example-robot-data/robots"
+        if candidate.is_dir():
+            return candidate
+    raise FileNotFoundError("example-robot-data robots folder not found on sys.path")
+
+
+def rail_ur10_urdf(xyz: tuple[float, float, float], yaw: float) -> str:
+    """A UR10 on a linear rail placed at ``xyz`` with heading ``yaw`` [rad], absolute meshes."""
+    robots = example_robot_data_dir()
+    text = (robots / "ur_description/urdf/ur10_robot.urdf").read_text(encoding="utf-8")
+    text = text.replace("package://example-robot-data/robots/", f"{robots}/")
+    rail = f"""  <link name="world"/>
+  <joint name="rail" type="prismatic">
+    <parent link="world"/>
+    <child link="carriage"/>
+    <origin xyz="{xyz[0]} {xyz[1]} {xyz[2]}" rpy="0 0 {yaw}"/>
+    <axis xyz="0 1 0"/>
+    <limit lower="-1.0" upper="1.0" effort="1000" velocity="1.0"/>
+  </joint>
+  <link name="carriage">
+    <visual><origin xyz="0 0 -0.05"/><geometry><box size="0.4 0.4 0.1"/></geometry></visual>
+    <collision><origin xyz="0 0 -0.05"/><geometry><box size="0.4 0.4 0.1"/></geometry>
+    </collision>
+  </link>
+  <joint name="world_joint" type="fixed">
+    <parent link="carriage"/>
+    <child link="base_link"/>
+    <origin rpy="0 0 0" xyz="0 0 0"/>
+  </joint>
+</robot>"""
+    head, _, _ = text.rpartition('  <link name="world"/>')
+    return head + rail + "\n"
+
+
+def _smooth(s: np.ndarray) -> np.ndarray:
+    """0 -> 1 with zero velocity at both ends (cosine ramp)."""
+    return 0.5 - 0.5 * np.cos(np.pi * np.clip(s, 0.0, 1.0))
+
+
+def demo_program(n_steps: int, reach: float, rail_m: float, seed: int) -> dict[str, np.ndarray]:
+    """Joint program of one robot: approach, layup (rail sweep), retract, transit."""
+    rng = np.random.default_rng(seed)
+    home = np.array([0.0, 0.0, -1.9, 1.9, -1.57, -1.57, 0.0])
+    out = np.array([0.0, 0.0, -0.5 - 0.3 * reach, 0.9 - 0.4 * reach, -1.9, -1.57, 0.0])
+    out[1] += rng.uniform(-0.1, 0.1)
+    bounds = np.round(np.array([0.0, 0.25, 0.6, 0.8, 1.0]) * (n_steps - 1)).astype(int)
+    phase = np.zeros(n_steps, dtype=np.int8)
+    q = np.zeros((n_steps, 7))
+    steps = np.arange(n_steps)
+    for p, (a, b) in enumerate(zip(bounds[:-1], bounds[1:], strict=True)):
+        s = _smooth((steps[a:b + 1] - a) / max(b - a, 1))[:, None]
+        if p == 0:
+            q[a:b + 1] = home + (out - home) * s
+            phase[a:b + 1] = PHASES.index("approach")
+        elif p == 1:
+            q[a:b + 1] = out
+            q[a:b + 1, 0] = rail_m * s[:, 0]
+            phase[a:b + 1] = PHASES.index("layup")
+        elif p == 2:
+            end = out.copy()
+            end[0] = rail_m
+            back = home.copy()
+            back[0] = rail_m
+            q[a:b + 1] = end + (back - end) * s
+            phase[a + 1:b + 1] = PHASES.index("retract")
+        else:
+            start = home.copy()
+            start[0] = rail_m
+            q[a:b + 1] = start + (home - start) * s
+            phase[a + 1:b + 1] = PHASES.index("transit")
+    return {"q": q, "phase": phase, "can_wait": phase != PHASES.index("layup")}
+
+
+def fcl_collision_matrix(model_a: UrdfModel, q_a: np.ndarray, model_b: UrdfModel,
+                         q_b: np.ndarray, clearance_m: float) -> np.ndarray:
+    """``bool (n_a, n_b)``: True where the robots come closer than ``clearance_m``.
+
+    Exact at the URDFs' collision meshes: along each row, cells are certified free without a
+    query while robot b's cumulative motion stays below (distance - clearance).
+    """
+    import fcl
+
+    poses_a = model_a.shape_poses(q_a, JOINT_NAMES)
+    poses_b = model_b.shape_poses(q_b, JOINT_NAMES)
+    cumulative = np.concatenate([[0.0], np.cumsum(
+        motion_bound(poses_b, np.array([s.radius_m for s in model_b.shapes])))])
+    bodies_a, bodies_b = _RobotBodies(model_a.shapes, poses_a), \
+        _RobotBodies(model_b.shapes, poses_b)
+    n_a, n_b = poses_a.shape[0], poses_b.shape[0]
+    matrix = np.zeros((n_a, n_b), dtype=bool)
+    for i in range(n_a):
+        bodies_a.pose(i)
+        j = 0
+        while j < n_b:
+            bodies_b.pose(j)
+            data = fcl.DistanceData(request=fcl.DistanceRequest())
+            bodies_a.manager.distance(bodies_b.manager, data, fcl.defaultDistanceCallback)
+            d = max(float(data.result.min_distance), 0.0)
+            if d < clearance_m:
+                matrix[i, j] = True
+                j += 1
+            else:
+                reach = cumulative[j] + (d - clearance_m)
+                j = max(j + 1, int(np.searchsorted(cumulative, reach, side="left")))
+    return matrix
+
+
+def write_demo_run(run_dir: str | Path, n_steps: tuple[int, int] = (40, 36),
+                   dt_s: float = 0.004, clearance_m: float = 0.05, seed: int = 0,
+                   gap_m: float = 2.0) -> Path:
+    """Write a two-robot run directory (manifest, URDFs, programs, matrix, schedule, static
+    geometry, courses) and return its path."""
+    import trimesh
+
+    from scheduler.dp import dp_2d
+
+    run_dir = Path(run_dir)
+    placements = [((0.0, 0.0, 0.0), 0.0), ((gap_m, 0.0, 0.0), np.pi)]
+    models, programs = [], []
+    for k, (xyz, yaw) in enumerate(placements):
+        path = run_dir / "robots" / f"robot{k}.urdf"
+        atomic_write_text(path, rail_ur10_urdf(xyz, yaw))
+        model = load_urdf_model(path)
+        program = demo_program(n_steps[k], reach=1.0, rail_m=0.4 if k == 0 else -0.4,
+                               seed=seed + k)
+        poses = model.link_poses(program["q"], JOINT_NAMES)
+        program["T_world_tcp"] = poses["tool0"]
+        program["t"] = np.arange(n_steps[k]) * dt_s
+        program["job_id"] = np.zeros(n_steps[k], dtype=np.int32)
+        program["joint_names"] = np.array(JOINT_NAMES)
+        atomic_save_npz(run_dir / "programs" / f"robot{k}.npz", program)
+        models.append(model)
+        programs.append(program)
+
+    matrix = fcl_collision_matrix(models[0], programs[0]["q"], models[1], programs[1]["q"],
+                                  clearance_m)
+    atomic_save_npy(run_dir / "collision" / "pair_0_1.npy", matrix)
+    wait0 = programs[0]["can_wait"].copy()
+    wait1 = programs[1]["can_wait"].copy()
+    wait0[-1] = wait1[-1] = True
+    path, makespan, _ = dp_2d(np.ascontiguousarray(matrix), wait0, wait1)
+    if path is None:
+        raise RuntimeError("demo run has no collision-free schedule; change its parameters")
+    atomic_write_json(run_dir / "schedule.json", {
+        "algo": "dp", "path": np.asarray(path).tolist(), "makespan_steps": int(makespan),
+        "sequential_steps": int(sum(n - 1 for n in n_steps)), "step_counts": list(n_steps)})
+    atomic_write_json(run_dir / "manifest.json", {
+        "name": run_dir.name, "seed": seed, "dt_s": dt_s, "clearance_m": clearance_m,
+        "n_robots": 2, "step_counts": list(n_steps)})
+    # static geometry: a mould table between the robots, and the courses on it
+    mould = trimesh.creation.box(extents=(0.8, 1.6, 0.05))
+    mould.apply_translation((gap_m / 2, 0.0, -0.35))
+    (run_dir / "static").mkdir(parents=True, exist_ok=True)
+    mould.export(run_dir / "static" / "mould.stl")
+    courses = {f"course_{i}": np.stack([np.full(20, gap_m / 2 - 0.3 + 0.3 * i),
+                                        np.linspace(-0.7, 0.7, 20), np.full(20, -0.32)],
+                                       axis=1) for i in range(3)}
+    atomic_save_npz(run_dir / "courses.npz", courses)
+    atomic_write_text(run_dir / "cell.toml", "# demo cell: two UR10 on rails, facing\n"
+                      f"n_robots = 2\ngap_m = {gap_m}\n")
+    return run_dir
