@@ -1,0 +1,142 @@
+"""Composed unit URDFs: every engine loads the same file; broken inputs give clear errors."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from robots import RobotModelError, build_cell, preset_cell
+from robots.build import read_unit_model
+from robots.config import with_units
+from robots.engines import load_pybullet, load_rerun_tree, load_yourdfpy
+from robots.sources import example_robot_data_dir
+from robots.urdf_io import read_urdf_robot
+
+
+@pytest.fixture(scope="module")
+def cell_model(tmp_path_factory):
+    return build_cell(preset_cell(3), tmp_path_factory.mktemp("cell3"))
+
+
+def test_units_and_static_bodies(cell_model):
+    """Units have the contract's joints, limits and meshes; static bodies are rails + mould."""
+    for unit in cell_model.units:
+        assert unit.joint_names[0] == "rail" and len(unit.joint_names) == 7
+        for arr in (unit.lower, unit.upper, unit.vel_limit, unit.acc_limit, unit.home_q):
+            assert arr.shape == (7,)
+        assert np.all(unit.lower < unit.upper) and np.all(unit.vel_limit > 0)
+        assert np.all((unit.lower <= unit.home_q) & (unit.home_q <= unit.upper))
+        names = [m.name for m in unit.collision_links]
+        assert names[:2] == ["carriage", "riser"]
+        assert names[-3:] == ["afp_head", "afp_creel", "afp_roller"]
+        assert len(names) == 12 and len(set(names)) == 12
+        for mesh in unit.collision_links:
+            assert mesh.vertices.shape[1] == 3 and len(mesh.faces) >= 12
+    assert [b.name for b in cell_model.static_bodies] == ["rail_0", "rail_1", "mould",
+                                                          "mould_stand"]
+
+
+def test_urdf_is_self_contained(cell_model):
+    """Every mesh path is absolute and exists; arm meshes are read in place from the package."""
+    data_dir = example_robot_data_dir()
+    for unit in cell_model.units:
+        robot = read_urdf_robot(unit.urdf_path)
+        for link in robot.links:
+            for elem in (*link.visuals, *link.collisions):
+                if elem.geometry.mesh is not None:
+                    path = Path(elem.geometry.mesh.filename)
+                    assert path.is_absolute() and path.is_file()
+                    assert data_dir in path.parents or cell_model.workdir in path.parents
+
+
+def test_loads_in_pybullet(cell_model):
+    """PyBullet (DIRECT, visual shapes ignored) loads the URDF with all 7 joints."""
+    import pybullet as pb
+
+    unit = cell_model.units[0]
+    pbu = load_pybullet(unit)
+    try:
+        for j, name in zip(pbu.joint_index, unit.joint_names):
+            info = pb.getJointInfo(pbu.body, j, physicsClientId=pbu.client)
+            assert info[1].decode() == name
+            assert np.isclose(info[8], unit.lower[unit.joint_names.index(name)])
+        assert pb.getJointInfo(pbu.body, pbu.joint_index[0],
+                               physicsClientId=pbu.client)[2] == pb.JOINT_PRISMATIC
+    finally:
+        pb.disconnect(pbu.client)
+
+
+def test_loads_in_yourdfpy(cell_model):
+    """yourdfpy reads the same joints in the same order."""
+    unit = cell_model.units[1]
+    urdf = load_yourdfpy(unit)
+    assert tuple(urdf.actuated_joint_names) == unit.joint_names
+
+
+def test_loads_in_rerun(cell_model):
+    """Rerun's URDF importer reads the file and finds the head's collision mesh."""
+    unit = cell_model.units[2]
+    tree = load_rerun_tree(unit)
+    assert tree.root_link().name == "world"
+    assert tree.get_joint_by_name("rail") is not None
+    assert tree.get_collision_geometry_paths("afp_roller")
+
+
+def test_other_arm_from_example_robot_data(tmp_path):
+    """The arm is a parameter: a UR5 unit builds from the same package."""
+    cell = with_units(preset_cell(2), arm_urdf="ur_description/urdf/ur5_robot.urdf")
+    model = build_cell(cell, tmp_path)
+    upper = [m for m in model.units[0].collision_links if m.name == "upper_arm_link"][0]
+    ur10 = build_cell(preset_cell(2), tmp_path / "ur10").units[0]
+    upper10 = [m for m in ur10.collision_links if m.name == "upper_arm_link"][0]
+    assert np.ptp(upper.vertices[:, 2]) < np.ptp(upper10.vertices[:, 2])
+
+
+def test_missing_arm_urdf(tmp_path):
+    """A wrong arm path names the path and where it looked."""
+    cell = with_units(preset_cell(2), arm_urdf="ur_description/urdf/ur99.urdf")
+    with pytest.raises(RobotModelError, match="ur99.urdf.*not found"):
+        build_cell(cell, tmp_path)
+
+
+def test_broken_urdf_xml(tmp_path):
+    """Malformed XML and entity tricks are refused with the file named."""
+    bad = tmp_path / "bad.urdf"
+    bad.write_text("<robot name='x'><link name='a'></robot>")
+    with pytest.raises(RobotModelError, match="bad.urdf.*not well-formed"):
+        read_urdf_robot(bad)
+    bad.write_text("<?xml version='1.0'?><!DOCTYPE r [<!ENTITY e SYSTEM 'file:///etc/passwd'>]>"
+                   "<robot name='&e;'><link name='a'/></robot>")
+    with pytest.raises(RobotModelError, match="bad.urdf.*entity"):
+        read_urdf_robot(bad)
+
+
+def test_missing_mesh(tmp_path, cell_model):
+    """A URDF whose mesh file is gone fails with the mesh and the link named."""
+    unit = cell_model.units[0]
+    text = unit.urdf_path.read_text()
+    broken = tmp_path / "broken.urdf"
+    broken.write_text(text.replace("afp_roller.stl", "afp_roller_missing.stl"))
+    with pytest.raises(RobotModelError, match="afp_roller_missing.stl.*not found"):
+        read_unit_model(broken, unit.config, unit.rail_name)
+
+
+def test_arm_with_wrong_joint_count(tmp_path):
+    """An arm chain that is not 6 joints is refused with the count."""
+    cell = preset_cell(2)
+    cell = with_units(cell, arm_flange_link="wrist_2_link")
+    with pytest.raises(RobotModelError, match="expected 6 actuated joints.*found 5"):
+        build_cell(cell, tmp_path)
+
+
+def test_build_is_deterministic(tmp_path):
+    """Building the same cell twice writes identical URDFs (up to the workdir) and meshes."""
+    a = build_cell(preset_cell(2), tmp_path / "a")
+    b = build_cell(preset_cell(2), tmp_path / "b")
+    for ua, ub in zip(a.units, b.units):
+        text_a = ua.urdf_path.read_text().replace(str(a.workdir), "WORKDIR")
+        assert text_a == ub.urdf_path.read_text().replace(str(b.workdir), "WORKDIR")
+    for f in sorted((tmp_path / "a" / "meshes").iterdir()):
+        assert f.read_bytes() == (tmp_path / "b" / "meshes" / f.name).read_bytes()
