@@ -14,7 +14,7 @@ from .formats import iter_dataset as iter_dataset
 from .formats import load_manifest as load_manifest
 from .formats import read_shard as read_shard
 from .formats import verify_dataset as verify_dataset
-from .minari_export import DATASET_IDS as MINARI_DATASET_IDS
+from .minari_export import MINARI_DATASET_IDS as MINARI_DATASET_IDS
 from .minari_export import load_minari as load_minari
 from .record import ScenarioRecord as ScenarioRecord
 from .record import load_record as load_record

@@ -20,6 +20,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from robots.errors import InputFileError
 from robots.files import atomic_write_bytes, atomic_write_json, safe_join, sha256_file
 
 from .errors import CorruptShardError, DatasetFileError, ExportConfigError
@@ -265,6 +266,14 @@ def read_hdf5_shard(path: str | Path) -> list[ScenarioRecord]:
 # ---------------------------------------------------------------------------------------------
 # shards, manifest, verification
 # ---------------------------------------------------------------------------------------------
+def _inside(out_dir: str | Path, relative: str) -> Path:
+    try:
+        return safe_join(out_dir, relative)
+    except InputFileError:
+        raise DatasetFileError(f"{Path(out_dir) / MANIFEST}: shard path {relative!r} escapes "
+                               "the dataset folder; the manifest is not trustworthy") from None
+
+
 def write_shard(records: Sequence[ScenarioRecord], out_dir: str | Path, shard_index: int,
                 fmt: str) -> ShardInfo:
     """Write one shard of ``records`` atomically under ``out_dir``; returns its manifest entry."""
@@ -272,7 +281,7 @@ def write_shard(records: Sequence[ScenarioRecord], out_dir: str | Path, shard_in
         raise ExportConfigError(f"--format {fmt!r}: choose one of {', '.join(FORMATS)}")
     rel = shard_name(shard_index, fmt)
     data = parquet_bytes(records) if fmt == "parquet" else hdf5_bytes(records)
-    path = atomic_write_bytes(safe_join(out_dir, rel), data)
+    path = atomic_write_bytes(_inside(out_dir, rel), data)
     return ShardInfo(rel, fmt, len(records), len(data), sha256_file(path),
                      tuple(r.scenario_id for r in records))
 
@@ -321,7 +330,7 @@ def verify_dataset(out_dir: str | Path) -> dict:
     """
     manifest = load_manifest(out_dir)
     for entry in manifest.get("shards", []):
-        path = safe_join(out_dir, entry["path"])
+        path = _inside(out_dir, entry["path"])
         if not path.is_file():
             raise CorruptShardError(f"{path}: shard listed in the manifest is missing; re-run "
                                     "`sim export` with the same arguments to rebuild it")
@@ -345,4 +354,4 @@ def iter_dataset(out_dir: str | Path, fmt: str | None = None,
         raise DatasetFileError(f"{out_dir}: no {fmt} shards (has {manifest['formats']})")
     for entry in manifest["shards"]:
         if entry["format"] == fmt:
-            yield from read_shard(safe_join(out_dir, entry["path"]))
+            yield from read_shard(_inside(out_dir, entry["path"]))

@@ -21,10 +21,10 @@ steps, ``scale`` the downscaling factor). Only two-robot scenarios have episodes
 from __future__ import annotations
 
 import contextlib
-import warnings
 import math
 import os
 import shutil
+import warnings
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
@@ -34,7 +34,7 @@ from .errors import DatasetFileError
 from .record import ScenarioRecord
 
 MINARI_KINDS = ("source40", "egocentric")
-DATASET_IDS = {
+MINARI_DATASET_IDS = {
     "source40": "fibresim/collision-control/expert-v0",
     "egocentric": "fibresim/egocentric-collision/expert-v0",
 }
@@ -200,7 +200,7 @@ def write_minari(records: Sequence[ScenarioRecord], root: str | os.PathLike,
     root.mkdir(parents=True, exist_ok=True)
     with minari_datasets_path(root):
         for kind in kinds:
-            dataset_id = DATASET_IDS[kind]
+            dataset_id = MINARI_DATASET_IDS[kind]
             target = root / dataset_id
             if target.exists():
                 shutil.rmtree(target)
@@ -246,7 +246,8 @@ def load_minari(root: str | os.PathLike, kind: str = "source40"):
 
     with minari_datasets_path(root):
         try:
-            return minari.load_dataset(DATASET_IDS[kind])
+            return minari.load_dataset(MINARI_DATASET_IDS[kind])
         except (FileNotFoundError, ValueError) as exc:
-            raise DatasetFileError(f"{root}: no Minari dataset {DATASET_IDS[kind]} ({exc})") \
-                from None
+            raise DatasetFileError(
+                f"{root}: no Minari dataset {MINARI_DATASET_IDS[kind]} ({exc})"
+            ) from None

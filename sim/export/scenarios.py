@@ -54,6 +54,10 @@ class ScenarioDistribution:
         if not 2 <= self.robots <= 4:
             raise ExportConfigError(f"{where}: robots = {self.robots}; presets exist for 2-4")
         _check_choices(where, "parts", self.parts, None)
+        bad_parts = [p for p in self.parts if p not in PARTS and not Path(p).is_file()]
+        if bad_parts:
+            raise ExportConfigError(f"{where}: parts {bad_parts} are neither one of "
+                                    f"{list(PARTS)} nor a mesh file")
         _check_choices(where, "arm_models", self.arm_models, ARM_MODELS)
         _check_choices(where, "course_assignments", self.course_assignments,
                        COURSE_ASSIGNMENTS)
@@ -86,8 +90,9 @@ def _check_choices(where: str, name: str, values: tuple, allowed: tuple | None) 
             raise ExportConfigError(f"{where}: {name} {bad} not in {list(allowed)}")
 
 
-def load_distribution(path: str | Path, **overrides) -> ScenarioDistribution:
-    """A distribution from a TOML file (keys = field names), then ``overrides`` applied."""
+def load_distribution(path: str | Path, overrides: dict | None = None) -> ScenarioDistribution:
+    """A distribution from a TOML file (keys = field names, optionally under a
+    ``[distribution]`` table), then ``overrides`` applied."""
     path = Path(path)
     try:
         data = tomllib.loads(path.read_text())
@@ -99,7 +104,7 @@ def load_distribution(path: str | Path, **overrides) -> ScenarioDistribution:
     if unknown:
         raise ExportConfigError(f"{path}: unknown key(s) {unknown}; known: {sorted(fields)}")
     kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
-    kwargs.update({k: v for k, v in overrides.items() if v is not None})
+    kwargs.update(overrides or {})
     try:
         return ScenarioDistribution(**kwargs)
     except TypeError as exc:
