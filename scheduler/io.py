@@ -1,0 +1,142 @@
+"""Load and save coordination spaces: ``.npy`` (one 2-D matrix), ``.npz``, run directories.
+
+``.npz`` layout (written by ``save_space``): ``step_counts`` ``int64 (k,)``, one
+``pair_{a}_{b}`` ``bool (n_a, n_b)`` per colliding pair (a < b), optional ``can_wait_{r}``
+``bool (n_r,)``. A ``.npz`` holding one 2-D array (any name) is read as a 2-robot matrix.
+
+Run directory (written by ``sim generate``): ``collision/pair_{a}_{b}.npy``, wait masks from
+``programs/robot{k}.npz`` (array ``can_wait``), step counts from ``manifest.json``
+(``step_counts``) when present, else from the matrices' shapes. Every file is untrusted: no
+pickle, no path outside the run directory.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+from pathlib import Path
+
+import numpy as np
+
+from robots.errors import InputFileError
+from robots.files import atomic_save_npz, load_npy, load_npz, safe_join
+
+from .errors import ScheduleInputError
+from .space import CoordinationSpace
+
+_PAIR = re.compile(r"^pair_(\d+)_(\d+)$")
+_WAIT = re.compile(r"^can_wait_(\d+)$")
+
+
+def save_space(space: CoordinationSpace, path: str | os.PathLike) -> Path:
+    """Write ``space`` as a bit-reproducible ``.npz`` (atomic)."""
+    arrays: dict[str, np.ndarray] = {"step_counts": np.array(space.step_counts, dtype=np.int64)}
+    for (a, b), m in space.pair_matrices.items():
+        arrays[f"pair_{a}_{b}"] = m
+    for r, mask in enumerate(space.can_wait):
+        arrays[f"can_wait_{r}"] = mask
+    return atomic_save_npz(path, arrays)
+
+
+def load_space(path: str | os.PathLike) -> CoordinationSpace:
+    """A coordination space from a ``.npy``, a ``.npz`` or a run directory (clear errors)."""
+    p = Path(path)
+    if p.is_dir():
+        return _load_run_dir(p)
+    if not p.exists():
+        raise InputFileError(f"{p}: no such file or run directory")
+    suffix = p.suffix.lower()
+    try:
+        if suffix == ".npy":
+            return CoordinationSpace.from_matrix(_matrix(load_npy(p), p))
+        if suffix == ".npz":
+            return _from_npz(load_npz(p), p)
+    except ScheduleInputError as exc:
+        raise ScheduleInputError(f"{p}: {exc}") from None
+    raise InputFileError(f"{p}: expected a .npy matrix, a .npz space or a run directory")
+
+
+def _matrix(arr: np.ndarray, where: Path) -> np.ndarray:
+    if arr.dtype == object:  # pragma: no cover - allow_pickle=False already refuses these
+        raise InputFileError(f"{where}: object arrays are not accepted")
+    return arr
+
+
+def _from_npz(arrays: dict[str, np.ndarray], where: Path) -> CoordinationSpace:
+    pairs = {}
+    waits = {}
+    for name, arr in arrays.items():
+        if m := _PAIR.match(name):
+            pairs[(int(m.group(1)), int(m.group(2)))] = arr
+        elif m := _WAIT.match(name):
+            waits[int(m.group(1))] = arr
+    if "step_counts" not in arrays:
+        two_d = [a for a in arrays.values() if a.ndim == 2]
+        if len(arrays) == 1 and len(two_d) == 1:
+            return CoordinationSpace.from_matrix(two_d[0])
+        raise ScheduleInputError(
+            f"expected 'step_counts' and 'pair_a_b' arrays (or one 2-D matrix); found "
+            f"{sorted(arrays)}"
+        )
+    counts_arr = np.asarray(arrays["step_counts"])
+    if counts_arr.ndim != 1 or not np.issubdtype(counts_arr.dtype, np.integer):
+        raise ScheduleInputError(f"step_counts: expected int (k,), got {counts_arr.dtype} "
+                                 f"{counts_arr.shape}")
+    counts = tuple(int(n) for n in counts_arr)
+    bad = [r for r in waits if not 0 <= r < len(counts)]
+    if bad:
+        raise ScheduleInputError(f"can_wait_{bad[0]}: no robot {bad[0]} in {len(counts)} robots")
+    can_wait = [waits.get(r) for r in range(len(counts))]
+    return CoordinationSpace(counts, pairs, can_wait)
+
+
+def _load_run_dir(run_dir: Path) -> CoordinationSpace:
+    collision_dir = safe_join(run_dir, "collision")
+    if not collision_dir.is_dir():
+        raise InputFileError(f"{run_dir}: not a run directory (no collision/ folder); run "
+                             "`sim generate` first or pass a .npy/.npz file")
+    pairs = {}
+    for f in sorted(collision_dir.glob("pair_*_*.npy")):
+        m = _PAIR.match(f.stem)
+        if m is None:
+            continue
+        safe_join(run_dir, f.relative_to(run_dir))
+        pairs[(int(m.group(1)), int(m.group(2)))] = load_npy(f)
+    if not pairs:
+        raise InputFileError(f"{collision_dir}: no pair_a_b.npy collision matrices")
+    counts: tuple[int, ...] | None = None
+    manifest = run_dir / "manifest.json"
+    if manifest.is_file():
+        try:
+            meta = json.loads(manifest.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise InputFileError(f"{manifest}: unreadable JSON ({exc})") from None
+        raw = meta.get("step_counts") if isinstance(meta, dict) else None
+        if raw is not None:
+            if not isinstance(raw, list) or not all(isinstance(n, int) for n in raw):
+                raise InputFileError(f"{manifest}: step_counts must be a list of integers")
+            counts = tuple(raw)
+    if counts is None:
+        k = 1 + max(max(a, b) for a, b in pairs)
+        found: dict[int, int] = {}
+        for (a, b), m in pairs.items():
+            if m.ndim == 2:
+                found.setdefault(a, m.shape[0])
+                found.setdefault(b, m.shape[1])
+        missing = [r for r in range(k) if r not in found]
+        if missing:
+            raise InputFileError(f"{run_dir}: step count of robot {missing[0]} unknown (no "
+                                 "manifest step_counts and no collision matrix of it)")
+        counts = tuple(found[r] for r in range(k))
+    can_wait = []
+    for r in range(len(counts)):
+        prog = safe_join(run_dir, f"programs/robot{r}.npz")
+        if prog.is_file():
+            can_wait.append(load_npz(prog, required=("can_wait",))["can_wait"])
+        else:
+            can_wait.append(None)
+    try:
+        return CoordinationSpace(counts, pairs, can_wait)
+    except ScheduleInputError as exc:
+        raise ScheduleInputError(f"{run_dir}: {exc}") from None
