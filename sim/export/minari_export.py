@@ -69,8 +69,7 @@ def downscale_or(matrix: np.ndarray, factor: int) -> np.ndarray:
 
 def _optimal_actions(matrix: np.ndarray) -> np.ndarray | None:
     """Env actions (0 right = robot 0 runs, 1 down = robot 1 runs, 2 diagonal) of the optimum."""
-    from scheduler import NoScheduleError
-    from scheduler.solve import solve
+    from scheduler import NoScheduleError, solve
 
     if matrix[0, 0] or matrix[-1, -1]:
         return None

@@ -102,8 +102,7 @@ def make_record(
 
     Raises ``scheduler.NoScheduleError`` when no collision-free schedule exists.
     """
-    from scheduler.solve import solve
-    from scheduler.space import CoordinationSpace
+    from scheduler import CoordinationSpace, solve
 
     counts = tuple(int(n) for n in step_counts)
     pairs = tuple(sorted(pair_matrices))

@@ -1,0 +1,117 @@
+"""Dataset export throughput: scenarios per minute, and the projected time for 10 000 scenarios.
+
+Measures, in one process on this machine:
+
+1. the per-scenario cost in a single process, split into geometry (cell, programs, collision
+   matrices) and the exact solve + record, over ``--count`` scenarios;
+2. the whole `sim export` on the local process pool with ``--workers`` workers (fresh folder),
+   i.e. the throughput including process start-up, shards, Minari and manifest;
+3. the driver-side cost of writing the dataset (shards + Minari + manifest) per scenario.
+
+From these it projects the wall time of 10 000 scenarios on k workers: per-scenario compute /
+(k x the parallel efficiency measured in step 2) plus the serial driver-side writing.
+
+    python benchmarks/bench_export.py --count 8 --parts wingcover,coupon --workers 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--count", type=int, default=8)
+    parser.add_argument("--parts", default="wingcover,coupon")
+    parser.add_argument("--robots", type=int, default=2)
+    parser.add_argument("--courses-per-robot", type=int, default=2)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--target", type=int, default=10_000)
+    args = parser.parse_args()
+
+    from sim.export import ExportConfig, ScenarioDistribution, export_dataset
+    from sim.export.geometry import scenario_arrays
+    from sim.export.record import make_record
+    from sim.export.runner import write_dataset
+    from sim.export.scenarios import unique_scenarios
+
+    distribution = ScenarioDistribution(robots=args.robots,
+                                        parts=tuple(args.parts.split(",")),
+                                        courses_per_robot=args.courses_per_robot or None)
+    scenarios = unique_scenarios(distribution, args.seed, args.count)
+
+    # 1. per-scenario cost in one process
+    geometry_s, solve_s, records, cells = [], [], [], []
+    for index, scenario in scenarios:
+        t0 = time.perf_counter()
+        try:
+            counts, pairs, waits = scenario_arrays(scenario)
+        except Exception as exc:  # a rejected draw still costs its time; report and go on
+            print(f"  scenario {index}: rejected ({type(exc).__name__}: {exc})")
+            geometry_s.append(time.perf_counter() - t0)
+            continue
+        t1 = time.perf_counter()
+        record = make_record(scenario.scenario_id, index, scenario.to_json(), counts, pairs,
+                             waits)
+        t2 = time.perf_counter()
+        geometry_s.append(t1 - t0)
+        solve_s.append(t2 - t1)
+        records.append(record)
+        cells.append(sum(m.size for m in record.matrices))
+    per_scenario = (sum(geometry_s) + sum(solve_s)) / max(len(records), 1)
+
+    tmp = Path(tempfile.mkdtemp(prefix="bench_export_"))
+    try:
+        # 3. driver-side writing (shards in both formats + Minari + manifest)
+        config = ExportConfig(count=max(len(records), 1), seed=args.seed,
+                              distribution=distribution, formats=("parquet", "hdf5"))
+        t0 = time.perf_counter()
+        write_dataset(tmp / "write", records, config, 0, 0)
+        write_s = (time.perf_counter() - t0) / max(len(records), 1)
+
+        # 2. the whole export on the local pool
+        pool_config = ExportConfig(count=args.count, seed=args.seed, distribution=distribution,
+                                   formats=("parquet",), executor="local",
+                                   workers=args.workers)
+        result = export_dataset(pool_config, tmp / "pool", progress=False)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+    serial_rate = 60.0 / (per_scenario + write_s)
+    pool_rate = 60.0 * result.computed / result.seconds
+    efficiency = pool_rate / (serial_rate * args.workers)
+    print(f"\nsim export benchmark: {len(records)} of {args.count} scenarios feasible, parts "
+          f"{args.parts}, {args.robots} robots, {args.courses_per_robot} course(s) per robot")
+    print(f"  matrix cells per scenario: median {statistics.median(cells):.0f}, "
+          f"max {max(cells)}" if cells else "  no feasible scenario")
+    print(f"{'stage':<40}{'s / scenario':>14}{'scenarios/min':>16}{'ratio':>8}")
+    rows = [
+        ("geometry (cell, programs, matrices)", statistics.mean(geometry_s)),
+        ("exact solve + record", statistics.mean(solve_s) if solve_s else 0.0),
+        ("writing (shards x2, Minari, manifest)", write_s),
+        ("one process, all stages", per_scenario + write_s),
+    ]
+    base = per_scenario + write_s
+    for name, s in rows:
+        rate = 60.0 / s if s > 0 else float("inf")
+        print(f"{name:<40}{s:>14.3f}{rate:>16.1f}{s / base:>8.2f}")
+    print(f"{f'local pool, {args.workers} workers (whole export)':<40}"
+          f"{60.0 / pool_rate:>14.3f}{pool_rate:>16.1f}{(60.0 / pool_rate) / base:>8.2f}")
+    print(f"  parallel efficiency on {args.workers} workers: {efficiency:.2f}")
+    print(f"\nprojected wall time for {args.target} scenarios "
+          f"(compute / (k x {efficiency:.2f}) + serial writing):")
+    print(f"{'workers k':>10}{'hours':>10}")
+    for k in (1, 2, 8, 32, 128, 512):
+        eff = 1.0 if k == 1 else min(efficiency, 1.0)
+        seconds = args.target * (per_scenario / (k * eff) + write_s)
+        print(f"{k:>10}{seconds / 3600:>10.2f}")
+
+
+if __name__ == "__main__":
+    main()
