@@ -1,0 +1,174 @@
+"""Trained policies on disk, and ``policy_solve``: a schedule from a policy, optionally shielded.
+
+A policy file is ``torch.save({"format", "version", "config" (json), "state_dict", "metrics"
+(json)})`` and is read with ``torch.load(weights_only=True)`` (no pickle of code). The shipped
+policies live in ``scheduler/policies/`` (``manifest.json`` says how each was trained).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from robots.files import atomic_write_bytes
+
+from .config import DDQNConfig
+from .errors import PolicyFileError, RLConfigError
+from .local_view import ViewSpec
+from .networks import QMapNet, build_network, obs_to_torch
+
+POLICY_FORMAT = "fibresim-rl-policy"
+POLICY_VERSION = 1
+POLICY_DIR = Path(__file__).resolve().parent.parent / "policies"
+DEFAULT_POLICIES = {"dqn": "dqn-40.pt", "dqn-local": "dqn-local.pt"}
+
+
+class Policy:
+    """A Q-network in eval mode with its config; ``q_batch`` gives greedy Q-values."""
+
+    def __init__(self, config: DDQNConfig, network: torch.nn.Module,
+                 metrics: dict[str, Any] | None = None, path: str | None = None) -> None:
+        self.config = config
+        self.net = network.eval()
+        self.metrics = metrics or {}
+        self.path = path
+
+    @property
+    def is_local(self) -> bool:
+        return self.config.network == "local"
+
+    @property
+    def view_spec(self) -> ViewSpec:
+        return ViewSpec(self.config.window, tuple(self.config.scales))
+
+    @torch.no_grad()
+    def q_batch(self, obs: object) -> np.ndarray:
+        return self.net(obs_to_torch(obs)).numpy()
+
+    @torch.no_grad()
+    def q_maps(self, grids: np.ndarray) -> np.ndarray | None:
+        """``float32 (B, 3, P, P)`` for a Q-map network, else None."""
+        if not isinstance(self.net, QMapNet):
+            return None
+        return self.net.q_map(torch.from_numpy(np.ascontiguousarray(grids))).numpy()
+
+
+def save_policy(path: str | Path, config: DDQNConfig, network: torch.nn.Module,
+                metrics: dict[str, Any] | None = None) -> Path:
+    """Write a policy file atomically."""
+    import io
+
+    buf = io.BytesIO()
+    torch.save({
+        "format": POLICY_FORMAT,
+        "version": POLICY_VERSION,
+        "config": json.dumps(config.to_dict(), sort_keys=True),
+        "state_dict": {k: v.detach().clone() for k, v in network.state_dict().items()},
+        "metrics": json.dumps(metrics or {}, sort_keys=True),
+    }, buf)
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def torch_load_untrusted(path: str | Path, what: str) -> dict[str, Any]:
+    """``torch.load(weights_only=True)`` with a clear :class:`PolicyFileError` on any failure."""
+    path = Path(path)
+    if not path.is_file():
+        raise PolicyFileError(f"{path}: {what} file not found")
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # corrupt zip, truncated file, foreign pickle: all the same to us
+        raise PolicyFileError(
+            f"{path}: not a readable {what} file ({type(exc).__name__}: {str(exc)[:200]}); "
+            "it is corrupt or was not written by `sim train`"
+        ) from None
+    if not isinstance(data, dict):
+        raise PolicyFileError(f"{path}: not a {what} file (top level is {type(data).__name__})")
+    return data
+
+
+def load_policy(path: str | Path) -> Policy:
+    """Load a policy file (or the best policy inside a training run directory)."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "policy_best.pt"
+    data = torch_load_untrusted(path, "policy")
+    if data.get("format") != POLICY_FORMAT:
+        raise PolicyFileError(
+            f"{path}: format {data.get('format')!r} is not {POLICY_FORMAT!r} (a checkpoint? "
+            "pass the run directory or its policy_best.pt)"
+        )
+    if data.get("version") != POLICY_VERSION:
+        raise PolicyFileError(f"{path}: policy version {data.get('version')} unsupported")
+    try:
+        config = DDQNConfig.from_dict(json.loads(data["config"]), where=str(path))
+        net = build_network(config)
+        net.load_state_dict(data["state_dict"])
+        metrics = json.loads(data.get("metrics", "{}"))
+    except (KeyError, ValueError, RuntimeError, RLConfigError) as exc:
+        raise PolicyFileError(f"{path}: policy file inconsistent ({exc})") from None
+    return Policy(config, net, metrics, str(path))
+
+
+def default_policy_path(algo: str = "dqn") -> Path:
+    """The shipped policy for ``algo`` (``dqn``: 40 x 40 source CNN task; ``dqn-local``)."""
+    if algo not in DEFAULT_POLICIES:
+        raise RLConfigError(f"algo {algo!r}: expected one of {sorted(DEFAULT_POLICIES)}")
+    return POLICY_DIR / DEFAULT_POLICIES[algo]
+
+
+_CACHE: dict[str, Policy] = {}
+
+
+def _cached_policy(path: Path) -> Policy:
+    key = str(path.resolve())
+    if key not in _CACHE:
+        _CACHE[key] = load_policy(path)
+    return _CACHE[key]
+
+
+def policy_solve(matrix: np.ndarray, algo: str = "dqn", shield: bool = False,
+                 policy_path: str | Path | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+    """A schedule ``int64 (S, 2)`` from (0, 0) played greedily by a trained policy.
+
+    ``algo="dqn"`` uses the 40 x 40 policy (matrices up to its ``n_max`` per axis),
+    ``"dqn-local"`` the egocentric one (any size). ``shield=True`` masks actions into a
+    collision or a dead end (exactly, from ``scheduler.cost_to_go_2d``). ``info``: ``success``
+    (goal reached without collision), ``outcome``, ``steps``, ``episode_return``,
+    ``shield_interventions``, ``inference_seconds`` and ``policy``. A failed episode returns the
+    path up to the failure with ``success=False``; the caller decides.
+    """
+    from scheduler._checks import as_collision_matrix
+
+    from .rollout import run_grid_episodes, run_local_episodes
+
+    m = as_collision_matrix(matrix)
+    path = Path(policy_path) if policy_path is not None else default_policy_path(algo)
+    policy = _cached_policy(path)
+    if algo == "dqn-local" and not policy.is_local:
+        raise RLConfigError(f"{path}: algo 'dqn-local' needs an egocentric policy")
+    t0 = time.perf_counter()
+    if policy.is_local:
+        (ep,) = run_local_episodes(policy, [m], shield=shield)
+    else:
+        p = policy.config.n_max
+        if m.shape[0] > p or m.shape[1] > p:
+            raise RLConfigError(
+                f"matrix {m.shape}: the dqn policy reads at most {p} x {p}; use "
+                "algo='dqn-local' (any size) or an exact solver"
+            )
+        (ep,) = run_grid_episodes(policy, [m], shield=shield)
+    seconds = time.perf_counter() - t0
+    return ep.path, {
+        "success": ep.success,
+        "outcome": ep.outcome,
+        "steps": ep.steps,
+        "episode_return": ep.episode_return,
+        "shield_interventions": ep.interventions,
+        "inference_seconds": seconds,
+        "policy": str(path),
+    }

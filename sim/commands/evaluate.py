@@ -1,0 +1,49 @@
+"""`sim evaluate`: score a trained policy against the exact dp optimum on held-out matrices."""
+
+from __future__ import annotations
+
+import argparse
+
+HELP = "Score a trained policy against the exact optimum (success, step gap, time, Table 5.1)."
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("policy", metavar="POLICY",
+                        help="policy file, training run directory, or 'dqn' / 'dqn-local' for "
+                        "the shipped policies")
+    parser.add_argument("--episodes", type=int, default=None,
+                        help="held-out matrices (default 1000 for dqn, 30 for dqn-local)")
+    parser.add_argument("--seed", type=int, default=12345, help="held-out seed (default 12345)")
+    parser.add_argument("--shield", action="store_true",
+                        help="mask actions into collisions or dead ends; count interventions")
+    parser.add_argument("--sizes", type=int, nargs=2, default=(1000, 3000), metavar=("MIN", "MAX"),
+                        help="steps per axis of the real-like matrices for dqn-local "
+                        "(default 1000 3000)")
+    parser.add_argument("--latency-episodes", type=int, default=50,
+                        help="episodes timed one by one for the inference time (default 50)")
+    parser.add_argument("--no-table", action="store_true", help="skip the Table 5.1 row")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    from scheduler.rl.errors import RLConfigError
+    from scheduler.rl.evaluation import evaluate_policy, format_report
+    from scheduler.rl.policy import default_policy_path, load_policy
+
+    path = default_policy_path(args.policy) if args.policy in ("dqn", "dqn-local") \
+        else Path(args.policy)
+    policy = load_policy(path)
+    episodes = args.episodes or (30 if policy.is_local else 1000)
+    if episodes < 1:
+        raise RLConfigError(f"--episodes must be >= 1, got {episodes}")
+    result = evaluate_policy(policy, episodes=episodes, seed=args.seed, shield=args.shield,
+                             latency_episodes=args.latency_episodes,
+                             table_5_1=not args.no_table, sizes=tuple(args.sizes))
+    if args.json:
+        print(json.dumps(result, indent=2, sort_keys=True, default=float))
+    else:
+        print(format_report(result))
+    return 0

@@ -1,0 +1,72 @@
+"""`sim train`: train a Double DQN scheduling policy (resumable run directory)."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+
+HELP = "Train a Double DQN scheduling policy (the source's setup, or with expert pre-training)."
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--algo", choices=("dqn", "dqn-local"), default="dqn",
+                        help="dqn: the source's 40 x 40 environment; dqn-local: the egocentric "
+                        "agent for any matrix size (default: dqn)")
+    parser.add_argument("--network", choices=("source", "lean", "qmap", "local"), default=None,
+                        help="Q-network (default: source for dqn, local for dqn-local)")
+    parser.add_argument("--iterations", type=int, default=None,
+                        help="Double DQN iterations (default: the source's 1 000 000)")
+    parser.add_argument("--pretrain-steps", type=int, default=0,
+                        help="supervised steps on the dp solver's optimal actions first")
+    parser.add_argument("--margin-weight", type=float, default=0.0,
+                        help="weight of DQfD's margin loss on expert labels during Double DQN")
+    parser.add_argument("--seed", type=int, default=0, help="the run's one seed (default 0)")
+    parser.add_argument("--out", default=None,
+                        help="run directory (default runs/train-ALGO-NETWORK-sSEED); an "
+                        "existing run there is resumed")
+    parser.add_argument("--eval-interval", type=int, default=1000)
+    parser.add_argument("--eval-episodes", type=int, default=100)
+    parser.add_argument("--initial-collect-steps", type=int, default=5000)
+    parser.add_argument("--replay-capacity", type=int, default=100_000)
+    parser.add_argument("--batch-size", type=int, default=128)
+    parser.add_argument("--epsilon-start", type=float, default=1.0)
+    parser.add_argument("--epsilon-decay-steps", type=int, default=250_000)
+    parser.add_argument("--pretrain-batch", type=int, default=32,
+                        help="matrices per pre-training step (default 32)")
+    parser.add_argument("--checkpoint-interval", type=int, default=5000)
+    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+
+    from scheduler.rl.config import DDQNConfig
+    from scheduler.rl.errors import RLConfigError
+    from scheduler.rl.training import train
+
+    local = args.algo == "dqn-local"
+    network = args.network or ("local" if local else "source")
+    if local != (network == "local"):
+        raise RLConfigError(f"--network {network} does not fit --algo {args.algo} "
+                            "(dqn-local uses the local network only)")
+    fields = dict(
+        env="local" if local else "source", network=network, seed=args.seed,
+        pretrain_steps=args.pretrain_steps, margin_weight=args.margin_weight,
+        eval_interval=args.eval_interval, eval_episodes=args.eval_episodes,
+        initial_collect_steps=args.initial_collect_steps, replay_capacity=args.replay_capacity,
+        batch_size=args.batch_size, epsilon_decay_steps=args.epsilon_decay_steps,
+        epsilon_start=args.epsilon_start,
+        pretrain_batch=args.pretrain_batch, checkpoint_interval=args.checkpoint_interval,
+        torch_threads=args.threads,
+    )
+    if args.iterations is not None:
+        fields["iterations"] = args.iterations
+    config = DDQNConfig(**fields)
+    out = args.out or f"runs/train-{args.algo}-{network}-s{args.seed}"
+    command = "sim train " + " ".join(shlex.quote(a) for a in sys.argv[1:]) \
+        if sys.argv and sys.argv[0].endswith("sim") else None
+    summary = train(config, out, progress=not args.no_progress, command=command)
+    print(json.dumps({"out": out, **summary}, indent=2, sort_keys=True))
+    return 0
