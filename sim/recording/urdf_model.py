@@ -55,7 +55,7 @@ class _Joint:
 
 @dataclass(frozen=True)
 class UrdfModel:
-    """A parsed URDF: ``joint_names`` (the actuated joints in file order), the joints in
+    """A parsed URDF: ``joint_names`` (the actuated joints, root to tip), the joints in
     topological order, and the collision shapes of the links that move."""
 
     name: str
@@ -202,7 +202,6 @@ def load_urdf_model(path: str | Path) -> UrdfModel:
 
     links = {link.get("name"): link for link in root.findall("link")}
     joints_by_child: dict[str, _Joint] = {}
-    file_order: list[str] = []
     for element in root.findall("joint"):
         name, kind = element.get("name"), element.get("type")
         where = f"{path}: joint {name!r}"
@@ -226,8 +225,6 @@ def load_urdf_model(path: str | Path) -> UrdfModel:
         if joint.child in joints_by_child:
             raise RobotModelError(f"{where}: link {joint.child!r} has two parent joints")
         joints_by_child[joint.child] = joint
-        if kind in _MOVING_TYPES and mimic is None:
-            file_order.append(name)
 
     roots = [name for name in links if name not in joints_by_child]
     if len(roots) != 1:
@@ -284,5 +281,6 @@ def load_urdf_model(path: str | Path) -> UrdfModel:
                                              _origin(collision, where), float(size[0])))
             else:
                 raise RobotModelError(f"{where}: geometry <{shape.tag}> is not supported")
-    return UrdfModel(root.get("name", path.stem), path, root_link, tuple(file_order),
+    actuated = tuple(j.name for j in ordered if j.kind in _MOVING_TYPES and j.mimic is None)
+    return UrdfModel(root.get("name", path.stem), path, root_link, actuated,
                      tuple(ordered), tuple(shapes))
