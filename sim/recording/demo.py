@@ -107,44 +107,55 @@ def demo_program(n_steps: int, reach: float, rail_m: float, seed: int) -> dict[s
 
 
 def fcl_collision_matrix(model_a: UrdfModel, q_a: np.ndarray, model_b: UrdfModel,
-                         q_b: np.ndarray, clearance_m: float) -> np.ndarray:
-    """``bool (n_a, n_b)``: True where the robots come closer than ``clearance_m``.
+                         q_b: np.ndarray, clearance_m: float, block: int = 1) -> np.ndarray:
+    """``bool (n_a, n_b)``: True where the robots (may) come closer than ``clearance_m``.
 
-    Exact at the URDFs' collision meshes: along each row, cells are certified free without a
-    query while robot b's cumulative motion stays below (distance - clearance).
+    ``block=1``: exact at the URDFs' collision meshes; along each row, cells are certified
+    free without a query while robot b's cumulative motion stays below (distance -
+    clearance). ``block > 1``: one FCL query per ``block x block`` tile (at its first cell);
+    a tile is marked when that distance minus both robots' motion bound over the tile is
+    below the clearance, a conservative superset of the exact matrix (every schedule on it is
+    collision-free), for runs too long to check cell by cell.
     """
     import fcl
 
     poses_a = model_a.shape_poses(q_a, JOINT_NAMES)
     poses_b = model_b.shape_poses(q_b, JOINT_NAMES)
-    cumulative = np.concatenate([[0.0], np.cumsum(
-        motion_bound(poses_b, np.array([s.radius_m for s in model_b.shapes])))])
+    step_a = motion_bound(poses_a, np.array([s.radius_m for s in model_a.shapes]))
+    step_b = motion_bound(poses_b, np.array([s.radius_m for s in model_b.shapes]))
+    cum_a = np.concatenate([[0.0], np.cumsum(step_a)])
+    cum_b = np.concatenate([[0.0], np.cumsum(step_b)])
     bodies_a, bodies_b = _RobotBodies(model_a.shapes, poses_a), \
         _RobotBodies(model_b.shapes, poses_b)
     n_a, n_b = poses_a.shape[0], poses_b.shape[0]
-    matrix = np.zeros((n_a, n_b), dtype=bool)
-    for i in range(n_a):
-        bodies_a.pose(i)
-        j = 0
-        while j < n_b:
-            bodies_b.pose(j)
+    rows, cols = np.arange(0, n_a, block), np.arange(0, n_b, block)
+    # motion within each tile, from its first cell to any other cell of the tile
+    span_a = cum_a[np.minimum(rows + block - 1, n_a - 1)] - cum_a[rows]
+    span_b = cum_b[np.minimum(cols + block - 1, n_b - 1)] - cum_b[cols]
+    tiles = np.zeros((rows.size, cols.size), dtype=bool)
+    for r, i in enumerate(rows):
+        bodies_a.pose(int(i))
+        c = 0
+        while c < cols.size:
+            bodies_b.pose(int(cols[c]))
             data = fcl.DistanceData(request=fcl.DistanceRequest())
             bodies_a.manager.distance(bodies_b.manager, data, fcl.defaultDistanceCallback)
-            d = max(float(data.result.min_distance), 0.0)
-            if d < clearance_m:
-                matrix[i, j] = True
-                j += 1
-            else:
-                reach = cumulative[j] + (d - clearance_m)
-                j = max(j + 1, int(np.searchsorted(cumulative, reach, side="left")))
-    return matrix
+            margin = max(float(data.result.min_distance), 0.0) - clearance_m - span_a[r]
+            if margin - span_b[c] < 0.0:
+                tiles[r, c] = True
+                c += 1
+            else:  # tiles whose whole extent stays within the margin are certified free
+                reach = cum_b[cols[c]] + margin
+                ends = cum_b[np.minimum(cols + block - 1, n_b - 1)]
+                c = max(c + 1, int(np.searchsorted(ends, reach, side="left")))
+    return np.repeat(np.repeat(tiles, block, axis=0), block, axis=1)[:n_a, :n_b]
 
 
 def write_demo_run(run_dir: str | Path, n_steps: tuple[int, int] = (40, 36),
                    dt_s: float = 0.004, clearance_m: float = 0.05, seed: int = 0,
-                   gap_m: float = 2.0) -> Path:
+                   gap_m: float = 2.0, block: int = 1) -> Path:
     """Write a two-robot run directory (manifest, URDFs, programs, matrix, schedule, static
-    geometry, courses) and return its path."""
+    geometry, courses) and return its path. ``block``: see :func:`fcl_collision_matrix`."""
     import trimesh
 
     from scheduler.dp import dp_2d
@@ -168,7 +179,7 @@ def write_demo_run(run_dir: str | Path, n_steps: tuple[int, int] = (40, 36),
         programs.append(program)
 
     matrix = fcl_collision_matrix(models[0], programs[0]["q"], models[1], programs[1]["q"],
-                                  clearance_m)
+                                  clearance_m, block=block)
     atomic_save_npy(run_dir / "collision" / "pair_0_1.npy", matrix)
     wait0 = programs[0]["can_wait"].copy()
     wait1 = programs[1]["can_wait"].copy()
