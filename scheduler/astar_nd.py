@@ -1,7 +1,8 @@
 """A* for k robots over the implicit coordination space (the tensor is never materialised).
 
 States are flat indices into the (never allocated) tensor, kept in an open-addressing hash
-table, so memory grows with the states touched, not with prod(n). Collisions are looked up in
+table of one 64-bit word per state (key, g, closed flag), so memory grows with the states
+touched (about 12-16 bytes each), not with prod(n). Collisions are looked up in
 the pairwise matrices.
 
 Heuristic: for every robot pair (a, b) the exact 2-D cost-to-go ``D_ab`` (one ``cost_to_go_2d``
@@ -21,79 +22,33 @@ import numpy as np
 
 from .dp import _cost_to_go_2d_kernel, collides, pack_pairs
 
-_EMPTY = np.int64(-1)
+_G_BITS = 20  # g < 2^20 steps
+_KEY_LIMIT = 1 << (63 - _G_BITS - 1)  # flat state index + 1 must fit in the remaining bits
 
 
+# One uint64 per hash slot: (key + 1) << 21 | g << 1 | closed; 0 = empty. Parents are not
+# stored: the path is recovered backwards through closed states whose g is one less.
 @numba.njit(cache=True, nogil=True, inline="always")
-def _slot(keys, key, mask):  # pragma: no cover - compiled
-    h = (np.uint64(key) * np.uint64(0x9E3779B97F4A7C15)) >> np.uint64(20)
+def _slot(table, key, mask):  # pragma: no cover - compiled
+    h = (np.uint64(key) * np.uint64(0x9E3779B97F4A7C15)) >> np.uint64(24)
     s = np.int64(h & np.uint64(mask))
-    while keys[s] != _EMPTY and keys[s] != key:
-        s = (s + 1) & mask
-    return s
-
-
-@numba.njit(cache=True, nogil=True)
-def _grow(keys, g, par, closed):  # pragma: no cover - compiled
-    cap = keys.shape[0] * 2
-    mask = cap - 1
-    nkeys = np.full(cap, _EMPTY, dtype=np.int64)
-    ng = np.empty(cap, dtype=np.int32)
-    npar = np.empty(cap, dtype=np.int64)
-    nclosed = np.zeros(cap, dtype=np.bool_)
-    for s in range(keys.shape[0]):
-        if keys[s] != _EMPTY:
-            t = _slot(nkeys, keys[s], mask)
-            nkeys[t] = keys[s]
-            ng[t] = g[s]
-            npar[t] = par[s]
-            nclosed[t] = closed[s]
-    return nkeys, ng, npar, nclosed
-
-
-@numba.njit(cache=True, nogil=True)
-def _heap_push(keys, vals, size, key, val):  # pragma: no cover - compiled
-    if size == keys.shape[0]:
-        nk = np.empty(2 * size, dtype=np.int64)
-        nv = np.empty(2 * size, dtype=np.int64)
-        nk[:size] = keys
-        nv[:size] = vals
-        keys, vals = nk, nv
-    pos = size
-    while pos > 0:
-        parent = (pos - 1) >> 1
-        if keys[parent] <= key:
-            break
-        keys[pos] = keys[parent]
-        vals[pos] = vals[parent]
-        pos = parent
-    keys[pos] = key
-    vals[pos] = val
-    return keys, vals, size + 1
-
-
-@numba.njit(cache=True, nogil=True)
-def _heap_pop(keys, vals, size):  # pragma: no cover - compiled
-    top_val = vals[0]
-    size -= 1
-    key = keys[size]
-    val = vals[size]
-    pos = 0
+    tag = np.int64(key + 1)
     while True:
-        child = 2 * pos + 1
-        if child >= size:
-            break
-        if child + 1 < size and keys[child + 1] < keys[child]:
-            child += 1
-        if keys[child] >= key:
-            break
-        keys[pos] = keys[child]
-        vals[pos] = vals[child]
-        pos = child
-    if size > 0:
-        keys[pos] = key
-        vals[pos] = val
-    return top_val, size
+        e = table[s]
+        if e == 0 or (e >> 21) == tag:
+            return s
+        s = (s + 1) & mask
+
+
+@numba.njit(cache=True, nogil=True)
+def _grow(table):  # pragma: no cover - compiled
+    cap = table.shape[0] * 2
+    new = np.zeros(cap, dtype=np.int64)
+    for s in range(table.shape[0]):
+        e = table[s]
+        if e != 0:
+            new[_slot(new, (e >> 21) - 1, cap - 1)] = e
+    return new
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -113,7 +68,7 @@ def _heuristic(state, counts, pa, pb, offsets, ctg):  # pragma: no cover - compi
 
 @numba.njit(cache=True, nogil=True)
 def astar_nd_kernel(counts, pa, pb, offsets, flat, ctg, waits, wait_off, use_h):  # pragma: no cover
-    """Returns ``(path int64 (S, k) or empty, expanded, farthest state (k,))``.
+    """Returns ``(path int64 (S, k) or empty, expanded, generated, farthest state (k,))``.
 
     The open list is a bucket queue on f (all moves cost 1 and h is consistent, so the smallest
     open f never decreases), last-in first-out within a bucket: among equal f the most recently
@@ -129,14 +84,11 @@ def astar_nd_kernel(counts, pa, pb, offsets, flat, ctg, waits, wait_off, use_h):
         f_max += counts[r]
     goal_key = s - 1
     cap = 1 << 16
-    keys = np.full(cap, _EMPTY, dtype=np.int64)
-    gtab = np.empty(cap, dtype=np.int32)
-    par = np.empty(cap, dtype=np.int64)
-    closed = np.zeros(cap, dtype=np.bool_)
+    table = np.zeros(cap, dtype=np.int64)
     used = 0
-    head = np.full(f_max + 1, -1, dtype=np.int64)
+    head = np.full(f_max + 1, -1, dtype=np.int32)
     node_key = np.empty(1024, dtype=np.int64)
-    node_next = np.empty(1024, dtype=np.int64)
+    node_next = np.empty(1024, dtype=np.int32)
     n_nodes = 0
     free = -1
     state = np.zeros(k, dtype=np.int64)
@@ -145,15 +97,12 @@ def astar_nd_kernel(counts, pa, pb, offsets, flat, ctg, waits, wait_off, use_h):
     far_sum = -1
     empty = np.zeros((0, k), dtype=np.int64)
     if collides(state, counts, pa, pb, offsets, flat):
-        return empty, 0, far
+        return empty, 0, 0, far
     h0 = _heuristic(state, counts, pa, pb, offsets, ctg) if use_h else 0
     if h0 < 0:
         far[:] = 0
-        return empty, 0, far
-    t = _slot(keys, 0, cap - 1)
-    keys[t] = 0
-    gtab[t] = 0
-    par[t] = -1
+        return empty, 0, 0, far
+    table[_slot(table, 0, cap - 1)] = np.int64(1) << 21
     used = 1
     node_key[0] = 0
     node_next[0] = -1
@@ -163,6 +112,7 @@ def astar_nd_kernel(counts, pa, pb, offsets, flat, ctg, waits, wait_off, use_h):
     expanded = 0
     found = False
     nmoves = (1 << k) - 1
+    g_goal = -1
     while True:
         while f_cur <= f_max and head[f_cur] < 0:
             f_cur += 1
@@ -173,11 +123,13 @@ def astar_nd_kernel(counts, pa, pb, offsets, flat, ctg, waits, wait_off, use_h):
         key = node_key[node]
         node_next[node] = free
         free = node
-        t = _slot(keys, key, cap - 1)
-        if closed[t]:
+        t = _slot(table, key, cap - 1)
+        e = table[t]
+        if e & 1:
             continue
-        closed[t] = True
+        table[t] = e | 1
         expanded += 1
+        g = (e >> 1) & ((1 << _G_BITS) - 1)
         rem = key
         tot = 0
         for r in range(k):
@@ -189,8 +141,9 @@ def astar_nd_kernel(counts, pa, pb, offsets, flat, ctg, waits, wait_off, use_h):
             far[:] = state
         if key == goal_key:
             found = True
+            g_goal = g
             break
-        g = gtab[t] + 1
+        g += 1
         for m in range(1, nmoves + 1):
             ok = True
             nkey = key
@@ -217,24 +170,20 @@ def astar_nd_kernel(counts, pa, pb, offsets, flat, ctg, waits, wait_off, use_h):
                 if collides(nxt, counts, pa, pb, offsets, flat):
                     continue
                 h = 0
-            u = _slot(keys, nkey, cap - 1)
-            if keys[u] == _EMPTY:
-                keys[u] = nkey
-                gtab[u] = g
-                par[u] = key
+            u = _slot(table, nkey, cap - 1)
+            e = table[u]
+            if e == 0:
                 used += 1
-            elif closed[u] or gtab[u] <= g:
+            elif (e & 1) or ((e >> 1) & ((1 << _G_BITS) - 1)) <= g:
                 continue
-            else:
-                gtab[u] = g
-                par[u] = key
+            table[u] = (nkey + 1) << 21 | g << 1
             if free >= 0:
                 node = free
                 free = node_next[node]
             else:
                 if n_nodes == node_key.shape[0]:
                     nk = np.empty(2 * n_nodes, dtype=np.int64)
-                    nn = np.empty(2 * n_nodes, dtype=np.int64)
+                    nn = np.empty(2 * n_nodes, dtype=np.int32)
                     nk[:n_nodes] = node_key
                     nn[:n_nodes] = node_next
                     node_key, node_next = nk, nn
@@ -244,23 +193,45 @@ def astar_nd_kernel(counts, pa, pb, offsets, flat, ctg, waits, wait_off, use_h):
             node_key[node] = nkey
             node_next[node] = head[fv]
             head[fv] = node
-            if 2 * used > cap:
-                keys, gtab, par, closed = _grow(keys, gtab, par, closed)
+            if 10 * used > 7 * cap:
+                table = _grow(table)
                 cap *= 2
     if not found:
-        return empty, expanded, far
-    t = _slot(keys, goal_key, cap - 1)
-    length = gtab[t] + 1
-    path = np.empty((length, k), dtype=np.int64)
+        return empty, expanded, used, far
+    # backwards through closed states whose g is one less (closed g values are optimal)
+    path = np.empty((g_goal + 1, k), dtype=np.int64)
+    path[g_goal] = counts - 1
+    cur = counts - 1
     key = goal_key
-    for i in range(length - 1, -1, -1):
-        rem = key
-        for r in range(k):
-            path[i, r] = rem // strides[r]
-            rem -= path[i, r] * strides[r]
-        t = _slot(keys, key, cap - 1)
-        key = par[t]
-    return path, expanded, far
+    for i in range(g_goal - 1, -1, -1):
+        done = False
+        for m in range(nmoves, 0, -1):
+            ok = True
+            pkey = key
+            for r in range(k):
+                if (m >> r) & 1:
+                    if cur[r] == 0:
+                        ok = False
+                        break
+                    nxt[r] = cur[r] - 1
+                    pkey -= strides[r]
+                else:
+                    if not waits[wait_off[r] + cur[r]]:
+                        ok = False
+                        break
+                    nxt[r] = cur[r]
+            if not ok:
+                continue
+            e = table[_slot(table, pkey, cap - 1)]
+            if e != 0 and (e & 1) and ((e >> 1) & ((1 << _G_BITS) - 1)) == i:
+                path[i] = nxt
+                cur = path[i].copy()
+                key = pkey
+                done = True
+                break
+        if not done:  # cannot happen with a consistent heuristic
+            return empty, -1, used, far
+    return path, expanded, used, far
 
 
 def pairwise_cost_to_go(step_counts, pair_matrices, waits) -> tuple[np.ndarray, ...]:
@@ -277,16 +248,21 @@ def pairwise_cost_to_go(step_counts, pair_matrices, waits) -> tuple[np.ndarray, 
 def astar_nd(step_counts, pair_matrices, waits, use_heuristic: bool = True):
     """Optimal k-robot schedule: ``(path or None, expanded states, farthest state or None)``."""
     counts = np.array(step_counts, dtype=np.int64)
-    if float(np.prod(counts.astype(np.float64))) >= 2.0 ** 62:
+    if float(np.prod(counts.astype(np.float64))) >= _KEY_LIMIT or int(counts.sum()) >= 1 << 20:
         from .errors import SpaceTooLargeError
 
-        raise SpaceTooLargeError(f"space {step_counts} has too many states for 64-bit keys")
+        raise SpaceTooLargeError(
+            f"space {'x'.join(map(str, step_counts))} is too large for the A* state keys "
+            f"(at most {_KEY_LIMIT:.2e} states and 2^20 steps in all)"
+        )
     pa, pb, offsets, flat, ctg = pairwise_cost_to_go(step_counts, pair_matrices, waits)
     wait_off = np.zeros(len(counts) + 1, dtype=np.int64)
     wait_off[1:] = np.cumsum(counts)
     wflat = np.concatenate([np.asarray(w, dtype=np.bool_) for w in waits])
-    path, expanded, far = astar_nd_kernel(counts, pa, pb, offsets, flat, ctg, wflat, wait_off,
-                                          use_heuristic)
+    path, expanded, _, far = astar_nd_kernel(counts, pa, pb, offsets, flat, ctg, wflat, wait_off,
+                                             use_heuristic)
+    if expanded < 0:  # pragma: no cover - would be a solver bug
+        raise RuntimeError("A* path reconstruction failed")
     if path.shape[0] == 0:
         return None, int(expanded), (None if far[0] < 0 else tuple(int(x) for x in far))
     return path, int(expanded), tuple(int(n) - 1 for n in counts)
