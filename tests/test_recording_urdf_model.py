@@ -76,3 +76,29 @@ def test_unsafe_or_unusable_urdfs_are_refused(tmp_path):
     broken.write_text("<robot><link name=")
     with pytest.raises(RobotModelError, match="broken.urdf"):
         load_urdf_model(broken)
+
+
+def test_same_geometry_as_the_cell_model(tmp_path):
+    """On a composed unit URDF of robots.build_cell, every collision shape lands where
+    robots.fk_links puts the unit's collision mesh (same order, same world vertices)."""
+    from robots import build_cell, fk_links, preset_cell
+
+    unit = build_cell(preset_cell(2), tmp_path).units[1]
+    model = load_urdf_model(unit.urdf_path)
+    assert model.joint_names == tuple(unit.joint_names)
+    q = unit.home_q + np.random.default_rng(0).normal(0, 0.2, (4, 7))
+    ours, theirs = model.shape_poses(q, unit.joint_names), fk_links(unit, q)
+    assert len(model.shapes) == len(unit.collision_links)
+    for s, (shape, body) in enumerate(zip(model.shapes, unit.collision_links, strict=True)):
+        if shape.kind == "mesh":
+            local = shape.vertices
+        else:
+            assert shape.kind == "box"
+            h = shape.size_m / 2
+            local = np.array([[x, y, z] for x in (-h[0], h[0]) for y in (-h[1], h[1])
+                              for z in (-h[2], h[2])])
+        for t in range(q.shape[0]):
+            a = local @ ours[t, s, :3, :3].T + ours[t, s, :3, 3]
+            b = body.vertices @ theirs[t, s, :3, :3].T + theirs[t, s, :3, 3]
+            np.testing.assert_allclose(a.min(axis=0), b.min(axis=0), atol=1e-9)
+            np.testing.assert_allclose(a.max(axis=0), b.max(axis=0), atol=1e-9)
