@@ -71,12 +71,12 @@ class DoubleDQN:
             y = reward + cfg.gamma * (1.0 - done) * q_next
         td = F.huber_loss(q_sa, y, delta=cfg.huber_delta)
         total = td
-        info = {"td_loss": float(td)}
+        info = {"td_loss": float(td.detach())}
         if cfg.margin_weight > 0:
             m = margin_loss(q, torch.from_numpy(batch["optimal"]), cfg.margin).mean()
             total = total + cfg.margin_weight * m
-            info["margin_loss"] = float(m)
-        info["loss"] = float(total)
+            info["margin_loss"] = float(m.detach())
+        info["loss"] = float(total.detach())
         return total, info
 
     def update(self, batch: dict[str, object]) -> dict[str, float]:

@@ -83,3 +83,51 @@ def greedy_expert_path(ctg: np.ndarray, optimal: np.ndarray) -> np.ndarray:
             raise RuntimeError("expert path: no optimal action at a live cell")
         out.append((i, j))
     return np.array(out, dtype=np.int64)
+
+
+class LocalExpertPool:
+    """A rolling pool of labelled matrices for egocentric pre-training.
+
+    Labelling a fresh real-like matrix (generator, exact cost-to-go, one optimal schedule)
+    costs milliseconds, so the pool keeps ``size`` of them and replaces ``refresh`` per batch;
+    each batch takes states from ``per_batch`` pool matrices: half on or beside the expert's
+    schedule, half anywhere a schedule still exists.
+    """
+
+    def __init__(self, source, rng: np.random.Generator, spec: ViewSpec, size: int = 96,
+                 refresh: int = 2, per_batch: int = 8) -> None:
+        self.source, self.rng, self.spec = source, rng, spec
+        self.size, self.refresh, self.per_batch = size, refresh, per_batch
+        self.items: list[tuple] = [self._label(np.asarray(source.draw(rng))) for _ in range(size)]
+        self.cursor = 0
+
+    def _label(self, matrix: np.ndarray) -> tuple:
+        from scheduler import cost_to_go_2d
+
+        ctg = cost_to_go_2d(matrix)
+        optimal = optimal_action_mask(ctg)
+        path = greedy_expert_path(ctg, optimal)[:-1]
+        return MatrixView(matrix, self.spec), optimal, np.argwhere(ctg > 0), path, ctg
+
+    def batch(self, count: int):
+        """``(window, goal, optimal bool (count, 3))`` drawn from the pool."""
+        for _ in range(self.refresh):
+            self.items[self.cursor] = self._label(np.asarray(self.source.draw(self.rng)))
+            self.cursor = (self.cursor + 1) % self.size
+        picks = self.rng.integers(self.size, size=self.per_batch)
+        per = max(1, count // self.per_batch)
+        windows, goals, labels = [], [], []
+        for k in picks:
+            view, optimal, live, path, ctg = self.items[k]
+            n_path = per // 2
+            on = path[self.rng.integers(len(path), size=n_path)]
+            near = np.clip(on + self.rng.integers(-3, 4, size=on.shape), 0,
+                           np.array(view.shape) - 1)
+            near = np.where((ctg[near[:, 0], near[:, 1]] > 0)[:, None], near, on)
+            pos = np.concatenate([near, live[self.rng.integers(len(live), size=per - n_path)]])
+            w, g = view.observe(pos)
+            windows.append(w)
+            goals.append(g)
+            labels.append(optimal[:, pos[:, 0], pos[:, 1]].T)
+        return (np.concatenate(windows), np.clip(np.concatenate(goals), -1.0, 1.0),
+                np.concatenate(labels))

@@ -34,7 +34,7 @@ from .config import DDQNConfig
 from .ddqn import DoubleDQN, margin_loss
 from .env import CollisionControlEnv
 from .errors import PolicyFileError, RLConfigError
-from .expert import grid_batch, local_states, states_from_grids
+from .expert import LocalExpertPool, grid_batch, states_from_grids
 from .local_env import EgocentricCollisionEnv
 from .local_view import ViewSpec
 from .matrices import RealLikeMatrices, SourceRandomMatrices
@@ -104,6 +104,7 @@ class _Run:
         self.obs, self.info = self.env.reset(seed=config.seed)
         self.replay = ReplayBuffer(config.replay_capacity, self.obs,
                                    packed=config.env == "source")
+        self.pool: LocalExpertPool | None = None  # rebuilt on resume (its rng state is saved)
         self.pretrain_done = 0
         self.collect_done = 0
         self.iteration = 0
@@ -217,15 +218,12 @@ class _Run:
         cfg = self.config
         net = self.agent.online
         if cfg.env == "local":
-            spec = ViewSpec(cfg.window, tuple(cfg.scales))
-            src = _matrix_source(cfg)
-            per = max(1, cfg.batch_size // cfg.pretrain_batch)
-            parts = [local_states(np.asarray(src.draw(self.rng)), self.rng, spec, per)
-                     for _ in range(cfg.pretrain_batch)]
-            obs = {"window": np.concatenate([p[0] for p in parts]),
-                   "goal": np.clip(np.concatenate([p[1] for p in parts]), -1, 1)}
-            optimal = np.concatenate([p[2] for p in parts])
-            q = net(obs_to_torch(obs))
+            if self.pool is None:
+                self.pool = LocalExpertPool(_matrix_source(cfg), self.rng,
+                                            ViewSpec(cfg.window, tuple(cfg.scales)),
+                                            per_batch=cfg.pretrain_batch)
+            window, goal, optimal = self.pool.batch(cfg.batch_size)
+            q = net(obs_to_torch({"window": window, "goal": goal}))
             loss = margin_loss(q, torch.from_numpy(optimal), cfg.margin).mean()
         else:
             src = _matrix_source(cfg)
@@ -244,7 +242,7 @@ class _Run:
         self.pre_opt.zero_grad(set_to_none=True)
         loss.backward()
         self.pre_opt.step()
-        return float(loss)
+        return float(loss.detach())
 
     def env_step(self, action: int) -> None:
         obs2, reward, terminated, truncated, info2 = self.env.step(int(action))

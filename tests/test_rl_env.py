@@ -1,0 +1,143 @@
+"""The source's collision-control environment and the egocentric one: rewards, layout, data."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from hypothesis import given
+from hypothesis import strategies as st
+
+from robots.files import atomic_save_npy, atomic_save_npz
+from scheduler import rl
+from scheduler.rl import CollisionControlEnv, EgocentricCollisionEnv, MatrixDatasetError
+from scheduler.rl.local_view import MatrixView, ViewSpec
+
+RIGHT, DOWN, DIAG = 0, 1, 2
+
+# 4 x 4, one collision at (1, 2); padded to 5 x 5 the matrix starts at (1, 1)
+HAND = np.array(
+    [[0, 0, 0, 0],
+     [0, 0, 1, 0],
+     [0, 0, 0, 0],
+     [0, 0, 0, 0]], dtype=bool)
+
+
+def _env(**kw) -> CollisionControlEnv:
+    return CollisionControlEnv(n_max=5, n_min=3, **kw)
+
+
+def test_reward_table_hand_made_collision_and_proximity():
+    """Diagonal next to a collision costs -0.01 - 0.1; moving into it costs -1 and ends."""
+    env = _env()
+    env.reset(seed=0, options={"matrix": HAND})
+    _, r, term, trunc, info = env.step(DIAG)  # (0,0) -> (1,1): (1,2) is a neighbour
+    assert r == pytest.approx(-0.11) and not term and not trunc
+    assert info["position"] == (1, 1)
+    _, r, term, _, info = env.step(DOWN)  # (1,1) -> (1,2): collision
+    assert r == -1.0 and term and info["outcome"] == "collision"
+
+
+def test_reward_table_hand_made_straight_goal_and_clipping():
+    """Straight -0.02 far from collisions, +1 at the goal, clipped moves cost a step."""
+    env = _env(max_steps=6)
+    env.reset(seed=0, options={"matrix": HAND})
+    _, r, *_ = env.step(RIGHT)  # (0,0) -> (1,0): neighbours (0..2, 0..1) are free
+    assert r == pytest.approx(-0.02)
+    _, r, *_ = env.step(RIGHT)  # (2,0)
+    _, r, *_ = env.step(RIGHT)  # (3,0): last row of robot 1
+    assert r == pytest.approx(-0.02)
+    _, r, term, _, info = env.step(RIGHT)  # robot 1 has finished: clipped, stays at (3,0)
+    assert info["position"] == (3, 0) and r == pytest.approx(-0.02) and not term
+    _, r, term, trunc, info = env.step(DIAG)  # diagonal clipped to (3,1)
+    assert info["position"] == (3, 1) and not term and not trunc
+    _, r, term, trunc, _ = env.step(DOWN)  # 6th step: (3,2), time limit
+    assert trunc and not term
+    env.reset(options={"matrix": HAND})
+    for a in (DIAG, RIGHT, RIGHT):
+        _, r, term, *_ = env.step(a)
+    assert not term  # at (3, 1)
+    env.step(DOWN)
+    _, r, term, _, info = env.step(DOWN)  # (3, 3) = goal
+    assert r == 1.0 and term and info["outcome"] == "goal"
+
+
+def test_observation_layout_zero_padded_top_left():
+    """Channel 0 holds the matrix bottom-right, channel 1 a one-hot at the first cell."""
+    env = CollisionControlEnv()
+    obs, info = env.reset(seed=3)
+    n1, n2 = info["n1"], info["n2"]
+    assert obs.shape == (40, 40, 2) and obs.dtype == np.uint8
+    assert not obs[: 40 - n1, :, 0].any() and not obs[:, : 40 - n2, 0].any()
+    np.testing.assert_array_equal(obs[40 - n1 :, 40 - n2 :, 0], env.matrix)
+    assert obs[..., 1].sum() == 1 and obs[40 - n1, 40 - n2, 1] == 1
+    assert 30 <= n1 <= 40 and 30 <= n2 <= 40
+
+
+def test_check_env_and_registration():
+    """Both environments pass gymnasium's checker and are made by id."""
+    check_env(gym.make(rl.ENV_ID).unwrapped, skip_render_check=True)
+    check_env(gym.make(rl.LOCAL_ENV_ID, matrices=[np.zeros((50, 45), bool)]).unwrapped,
+              skip_render_check=True)
+
+
+@given(st.integers(0, 10_000))
+def test_following_expert_labels_is_optimal(seed):
+    """Playing any labelled optimal action reaches the goal in exactly the dp makespan."""
+    env = CollisionControlEnv(expert_labels=True)
+    _, info = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    for _ in range(80):
+        a = int(rng.choice(np.flatnonzero(info["optimal_actions"])))
+        _, _, term, _, info = env.step(a)
+        if term:
+            break
+    assert info["outcome"] == "goal" and info["steps"] == info["optimal_steps"]
+
+
+def test_dataset_sources(tmp_path):
+    """Matrices come from a list, an .npz, a folder of .npy; bad ones give clear errors."""
+    mats = [np.zeros((33, 35), bool), np.eye(31, dtype=bool)]
+    mats[1][0, 0] = mats[1][-1, -1] = False
+    atomic_save_npz(tmp_path / "d.npz", {"a": mats[0], "b": mats[1]})
+    (tmp_path / "dir").mkdir()
+    for k, m in enumerate(mats):
+        atomic_save_npy(tmp_path / "dir" / f"{k}.npy", m)
+    for src in (mats, tmp_path / "d.npz", tmp_path / "dir"):
+        env = CollisionControlEnv(matrices=src)
+        seen = {env.reset(seed=s)[1]["n1"] for s in range(20)}
+        assert seen == {33, 31}
+    with pytest.raises(MatrixDatasetError, match="does not fit"):
+        CollisionControlEnv(matrices=[np.zeros((41, 30), bool)])
+    (tmp_path / "bad.npz").write_bytes(b"not a zip")
+    with pytest.raises(MatrixDatasetError.__mro__[1], match="not a readable"):
+        CollisionControlEnv(matrices=tmp_path / "bad.npz")
+    with pytest.raises(MatrixDatasetError, match="start or goal"):
+        CollisionControlEnv(matrices=[np.ones((35, 35), bool)])
+
+
+def test_egocentric_view_known_answer():
+    """Scale 1 is the exact forward window; beyond the border reads as collision (255)."""
+    m = np.zeros((6, 5), bool)
+    m[2, 3] = True
+    view = MatrixView(m, ViewSpec(window=4, scales=(1, 2)))
+    window, goal = view.observe(np.array([[1, 2]]))
+    fine = window[0, 0]
+    assert fine[1, 1] == 255 and fine[0, 0] == 0  # (2, 3) relative (1, 1)
+    assert (fine[:, 3] == 255).all()  # column 5 is outside the 5 columns
+    assert fine[0, 2] == 0
+    coarse = window[0, 1]  # 2 x 2 blocks: block (0,0) = rows 1-2, cols 2-3 holds 1 of 4
+    assert coarse[0, 0] == round(255 / 4)
+    assert coarse[3, 3] == 255
+    np.testing.assert_allclose(goal[0, 4], (4 - 2) / 4)
+
+
+def test_egocentric_env_border_is_a_wall():
+    """Leaving the matrix is a collision in the egocentric environment."""
+    env = EgocentricCollisionEnv(matrices=[np.zeros((3, 8), bool)])
+    env.reset(seed=0)
+    env.step(RIGHT)
+    env.step(RIGHT)  # (2, 0): last row of robot 1
+    _, r, term, _, info = env.step(RIGHT)
+    assert term and r == -1.0 and info["outcome"] == "collision"
