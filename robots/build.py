@@ -83,8 +83,11 @@ def compose_unit_urdf(cell: CellConfig, index: int, workdir: str | os.PathLike) 
     cx, cy, cz = unit.carriage_size_m
     rx, ry, rz = unit.riser_size_m
     gap = unit.carriage_gap_m
+    # The riser sits ``riser_setback_m`` behind the arm axis (away from where the arm faces),
+    # so an arm reaching down in front of its pedestal clears it; the base plate overhangs.
+    back = -unit.riser_setback_m * np.array([np.cos(unit.facing_rad), np.sin(unit.facing_rad)])
     boxes = [("carriage", (cx, cy, cz), (0.0, 0.0, gap + cz / 2)),
-             ("riser", (rx, ry, rz), (0.0, 0.0, gap + cz + rz / 2))]
+             ("riser", (rx, ry, rz), (back[0], back[1], gap + cz + rz / 2))]
     carriage_mat = material("carriage_grey", (0.35, 0.38, 0.42, 1.0))
     links.append(yd.Link(
         name="carriage",

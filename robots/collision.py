@@ -110,11 +110,14 @@ def _check_q(unit: UnitModel, q) -> np.ndarray:
 
 
 def unit_collisions(unit: UnitModel, q, static_bodies: tuple[MeshBody, ...] = (),
-                    clearance_m: float = 0.0) -> tuple[tuple[str, str], ...]:
-    """Mesh pairs closer than ``clearance_m`` at ``q (7,)``: self pairs, then unit vs static.
+                    clearance_m: float = 0.0,
+                    self_clearance_m: float = 0.0) -> tuple[tuple[str, str], ...]:
+    """Mesh pairs too close at ``q (7,)``: self pairs closer than ``self_clearance_m``, then
+    unit-vs-static pairs closer than ``clearance_m``.
 
     Returns ``((mesh_a, mesh_b), ...)`` (names; empty when free). Static bodies are in the
-    world frame; the carriage may touch the unit's own rail.
+    world frame; the carriage may touch the unit's own rail. The self clearance defaults to
+    contact: a UR's links two joints apart pass within a few centimetres by design.
     """
     q = _check_q(unit, q)
     links = unit.collision_links
@@ -125,9 +128,9 @@ def unit_collisions(unit: UnitModel, q, static_bodies: tuple[MeshBody, ...] = ()
     n = len(links)
     for i in range(n):
         for j in range(i + 1, n):
-            if (i, j) in allowed or _box_gap(boxes[i], boxes[j]) > clearance_m:
+            if (i, j) in allowed or _box_gap(boxes[i], boxes[j]) > self_clearance_m:
                 continue
-            if _closer_than(links[i], T_links[i], links[j], T_links[j], clearance_m):
+            if _closer_than(links[i], T_links[i], links[j], T_links[j], self_clearance_m):
                 hits.append((links[i].name, links[j].name))
     eye = np.eye(4)
     static_boxes = _world_boxes(static_bodies, np.broadcast_to(eye, (len(static_bodies), 4, 4)))
@@ -143,13 +146,13 @@ def unit_collisions(unit: UnitModel, q, static_bodies: tuple[MeshBody, ...] = ()
 
 
 def unit_collision_mask(unit: UnitModel, q, static_bodies: tuple[MeshBody, ...] = (),
-                        clearance_m: float = 0.0) -> np.ndarray:
+                        clearance_m: float = 0.0, self_clearance_m: float = 0.0) -> np.ndarray:
     """``q (T, 7) -> bool (T,)``: True where :func:`unit_collisions` finds any pair."""
     q = np.asarray(q, dtype=float)
     if q.ndim != 2 or q.shape[1] != unit.dof:
         raise ConfigError(f"unit {unit.name!r}: q must be (T, {unit.dof}), got {q.shape}")
-    return np.array([bool(unit_collisions(unit, qt, static_bodies, clearance_m)) for qt in q],
-                    dtype=bool)
+    return np.array([bool(unit_collisions(unit, qt, static_bodies, clearance_m, self_clearance_m))
+                     for qt in q], dtype=bool)
 
 
 def unit_pair_distance(unit_a: UnitModel, q_a, unit_b: UnitModel, q_b) -> PairDistance:
@@ -164,7 +167,7 @@ def unit_distance(unit: UnitModel, q, static_bodies: tuple[MeshBody, ...]) -> Pa
     carriage against its own rail excluded)."""
     q = _check_q(unit, q)
     T = fk_links(unit, q)
-    keep = [i for i in range(len(unit.collision_links))]
+    keep = range(len(unit.collision_links))
     best = PairDistance(float("inf"), "", "")
     eye = np.eye(4)
     for body in static_bodies:

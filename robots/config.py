@@ -97,7 +97,8 @@ class UnitConfig:
     arm_base_link: str = "base_link"
     arm_flange_link: str = "tool0"
     carriage_size_m: tuple[float, float, float] = (0.9, 0.8, 0.30)
-    riser_size_m: tuple[float, float, float] = (0.40, 0.40, 0.95)
+    riser_size_m: tuple[float, float, float] = (0.25, 0.25, 0.95)
+    riser_setback_m: float = 0.12
     carriage_gap_m: float = 0.01
     rail_vel_m_s: float = 1.0
     rail_acc_m_s2: float = 1.0
@@ -247,7 +248,7 @@ def T_world_mould_face(mould: MouldConfig, side: int) -> np.ndarray:
     return T_world_mould(mould) @ T_face
 
 
-# Home arm pose of a UR10 facing the mould (elbow up): TCP 0.35 m off the mould face at the
+# Home arm pose of a UR10 facing the mould (elbow up): TCP 0.25 m off the mould face at the
 # face's mid-height (z = 1.6 m), head horizontal, x along the rail. The branch reaches the
 # whole 2 m chord (z 0.6-2.6 m) at every ply angle by continuation.
 _HOME_ARM_Q = (-0.6061, -1.1101, 2.7430, 1.5087, -0.9647, 0.0)
@@ -256,14 +257,14 @@ _HOME_ARM_Q = (-0.6061, -1.1101, 2.7430, 1.5087, -0.9647, 0.0)
 def preset_cell(n_robots: int) -> CellConfig:
     """The preset cell for 2, 3 or 4 robots (see the module docstring for the frame).
 
-    2: one rail (rail_0, at ``y = -1.15``) with two units along a 7 m x 2.6 m upright mould.
-    3-4: a second rail (rail_1, ``y = +1.15``) on the other side of the mould; 3 puts two units
+    2: one rail (rail_0, at ``y = -1.05``) with two units along a 7 m x 2.6 m upright mould.
+    3-4: a second rail (rail_1, ``y = +1.05``) on the other side of the mould; 3 puts two units
     on rail_0 and one on rail_1, 4 puts two on each. Rails are 10 m long, so each unit can
     follow its half of a 6 m span while the two carriages stay apart.
     """
     if n_robots not in (2, 3, 4):
         raise ConfigError(f"preset_cell: n_robots must be 2, 3 or 4, got {n_robots!r}")
-    rail_y = 1.15
+    rail_y = 1.05
     rails = [RailConfig("rail_0", -rail_y, -5.0, 5.0)]
     if n_robots > 2:
         rails.append(RailConfig("rail_1", rail_y, -5.0, 5.0))

@@ -18,6 +18,7 @@ throughout (every iterate is clipped into them). A pose that no start reaches ra
 from __future__ import annotations
 
 import math
+import warnings
 from typing import NamedTuple
 
 import numba
@@ -273,7 +274,9 @@ def _quat_xyzw(R: np.ndarray) -> list[float]:
 def _describe_pose(T: np.ndarray) -> str:
     from scipy.spatial.transform import Rotation
 
-    rpy = Rotation.from_matrix(T[:3, :3]).as_euler("xyz", degrees=True)
+    with warnings.catch_warnings():  # gimbal lock only makes the angles non-unique
+        warnings.simplefilter("ignore")
+        rpy = Rotation.from_matrix(T[:3, :3]).as_euler("xyz", degrees=True)
     return (f"position {np.round(T[:3, 3], 4).tolist()} m, rpy "
             f"{np.round(rpy, 2).tolist()} deg")
 
