@@ -87,7 +87,7 @@ def test_rail_moves_carriage_along_world_x(cell_model):
     q[1, 1:] += 0.7
     carriage = fk_links(unit, q)[:, 0]
     assert np.allclose(carriage[:, 0, 3], q[:, 0])
-    assert np.allclose(carriage[:, 1, 3], -1.15)
+    assert np.allclose(carriage[:, 1, 3], cell_model.config.rail("rail_0").y_m)
 
 
 def test_jacobian_matches_finite_differences(cell_model):
