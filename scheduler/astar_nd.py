@@ -264,5 +264,11 @@ def astar_nd(step_counts, pair_matrices, waits, use_heuristic: bool = True):
     if expanded < 0:  # pragma: no cover - would be a solver bug
         raise RuntimeError("A* path reconstruction failed")
     if path.shape[0] == 0:
+        if use_heuristic and far[0] >= 0 and float(np.prod(counts.astype(np.float64))) <= 2e8:
+            # the heuristic prunes dead ends early; search without it for the farthest
+            # reachable state the error message names
+            _, more, _, far = astar_nd_kernel(counts, pa, pb, offsets, flat, ctg, wflat,
+                                              wait_off, False)
+            expanded += more
         return None, int(expanded), (None if far[0] < 0 else tuple(int(x) for x in far))
     return path, int(expanded), tuple(int(n) - 1 for n in counts)
