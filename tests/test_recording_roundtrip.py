@@ -58,7 +58,7 @@ def test_joint_values_equal_the_time_warped_program(run_dir, recordings):
     q1 = np.load(run_dir / "programs" / "robot1.npz")["q"][path[:, 1]]
     seen = 0
     for chunk in store.stream():
-        if chunk.entity_path != "/world/robot1/joints/shoulder_pan_joint":
+        if chunk.entity_path != "/robot1/joints/shoulder_pan_joint":
             continue
         batch = chunk.to_record_batch()
         frames = np.asarray(batch.column("frame").to_pylist())

@@ -13,9 +13,11 @@ Entity layout (what :mod:`sim.recording.review` reads back is marked *):
   ``clearance_m``, step counts, frames, makespan, sequential, waits per robot, pairs.
 - ``/meta/readme``: static markdown for people.
 - ``/world/static/{name}``: rails, mould, part (Mesh3D); ``/world/courses``: ply courses.
-- ``/world/robot{k}/...``: the URDF (``rr.urdf.UrdfTree``, prefix ``robot{k}/``);
-  ``/world/robot{k}/joints/{joint}``: its joint transforms per frame; ``/world/robot{k}/tcp``:
-  the head, coloured by status; ``/world/fibre/robot{k}/course_{c}``: fibre laid so far.
+- ``/robot{k}/...``: the URDF (``rr.urdf.UrdfTree``, entity prefix ``robot{k}``, frame
+  prefix ``robot{k}/``, static transforms in ``/robot{k}/tf_static``, its root frame hung on
+  the scene root by ``/robot{k}/tf_root``); ``/robot{k}/joints/{joint}``: its joint
+  transforms per frame; ``/robot{k}/tcp``: the head, coloured by status;
+  ``/world/fibre/robot{k}/course_{c}``: the fibre laid so far.
 - ``/joints/robot{k}/{joint}`` * Scalars: the joint value per frame [rad | m].
 - ``/progress/robot{k}`` Scalars: program step per frame; ``/progress/makespan``: fraction.
 - ``/status/robot{k}`` TextLog: phase (idle, approach, layup, retract, transit), waiting,
@@ -135,12 +137,12 @@ def _log_robots(rec, rr, run: RunInputs, states: np.ndarray, status: np.ndarray,
     frames = np.arange(n_frames)
     for k, (urdf_path, program) in enumerate(zip(run.urdf_paths, run.programs, strict=True)):
         tree = rr.urdf.UrdfTree.from_file_path(
-            urdf_path, entity_path_prefix=f"world/robot{k}", frame_prefix=f"robot{k}/",
-            static_transform_entity_path=f"world/robot{k}/tf_static")
+            urdf_path, entity_path_prefix=f"robot{k}", frame_prefix=f"robot{k}/",
+            static_transform_entity_path=f"robot{k}/tf_static")
         tree.log_urdf_to_recording(rec)
         root = tree.root_link().name
         # The URDF is placed in the world: hang its root frame on the scene's root.
-        rec.log(f"world/robot{k}/tf_root", rr.Transform3D(
+        rec.log(f"robot{k}/tf_root", rr.Transform3D(
             parent_frame="tf#/", child_frame=f"robot{k}/{root}"), static=True)
         q = program.q[states[:, k]]  # (F, J), the time-warped program
         for j, joint_name in enumerate(program.joint_names):
@@ -149,12 +151,12 @@ def _log_robots(rec, rr, run: RunInputs, states: np.ndarray, status: np.ndarray,
                 raise InputFileError(
                     f"{urdf_path}: has no joint {joint_name!r} named by "
                     f"programs/robot{k}.npz (its joints: {[jt.name for jt in tree.joints()]})")
-            rec.send_columns(f"world/robot{k}/joints/{joint_name}", indexes=indexes,
+            rec.send_columns(f"robot{k}/joints/{joint_name}", indexes=indexes,
                              columns=joint.compute_transform_columns(q[:, j], clamp=False))
             rec.send_columns(f"joints/robot{k}/{joint_name}", indexes=indexes,
                              columns=rr.Scalars.columns(scalars=q[:, j]))
         tcp = program.T_world_tcp[states[:, k], :3, 3].astype(np.float32)
-        rec.send_columns(f"world/robot{k}/tcp", indexes=indexes, columns=rr.Points3D.columns(
+        rec.send_columns(f"robot{k}/tcp", indexes=indexes, columns=rr.Points3D.columns(
             positions=tcp, colors=STATUS_COLORS[status[:, k]], radii=np.full(n_frames, 0.02)))
         rec.send_columns(f"progress/robot{k}", indexes=indexes,
                          columns=rr.Scalars.columns(scalars=states[:, k].astype(np.float64)))
@@ -259,7 +261,8 @@ def _blueprint(rrb, run: RunInputs):
     pair_views = [rrb.Spatial2DView(origin=f"/collision/pair_{a}_{b}", name=f"pair {a}-{b}")
                   for a, b in run.pair_matrices]
     return rrb.Blueprint(rrb.Horizontal(
-        rrb.Spatial3DView(origin="/world", name="cell"),
+        rrb.Spatial3DView(origin="/", name="cell", contents=[
+            "/world/**", *(f"/robot{k}/**" for k in range(len(run.programs)))]),
         rrb.Vertical(
             rrb.Tabs(*pair_views, name="collision matrices"),
             rrb.TimeSeriesView(origin="/clearance", name="minimum distance [m]"),

@@ -207,7 +207,7 @@ def format_review(summary: dict) -> str:
 
 
 def render_screenshot(path: str | Path, out_png: str | Path, frame: int,
-                      timeout_s: float = 60.0) -> Path:
+                      timeout_s: float = 60.0, settle_s: float = 2.0) -> Path:
     """Render ``frame`` of a recording to a PNG with rerun's headless viewer.
 
     Needs a Vulkan driver (a GPU's, or Mesa's software lavapipe: Debian package
@@ -243,12 +243,13 @@ def render_screenshot(path: str | Path, out_png: str | Path, frame: int,
     try:
         viewer.open(path.as_uri())
         deadline = time.monotonic() + timeout_s
-        while viewer.get_state().loading if hasattr(viewer.get_state(), "loading") else False:
+        while viewer.get_state().loading:  # poll until every chunk has arrived
             if time.monotonic() > deadline:
                 raise ScreenshotUnavailableError(f"{path}: the viewer did not load it in "
                                                  f"{timeout_s:g} s")
             time.sleep(0.2)
-        viewer.set_time("frame", sequence=int(frame))
+        viewer.set_time("frame", sequence=int(frame), play_state="paused")
+        time.sleep(settle_s)  # let the software rasteriser paint the new time
         out_png.parent.mkdir(parents=True, exist_ok=True)
         viewer.save_screenshot(str(out_png))
     except ScreenshotUnavailableError:
