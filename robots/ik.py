@@ -24,6 +24,7 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
+from ._kernels import _fk
 from .errors import ConfigError, UnreachableError
 from .model import UnitModel
 
@@ -39,54 +40,6 @@ class IKResult(NamedTuple):
     q: np.ndarray
     pos_err_m: np.ndarray
     rot_err_rad: np.ndarray
-
-
-@numba.njit(cache=True)
-def _mul44(A, B, out):
-    for i in range(4):
-        for j in range(4):
-            out[i, j] = (A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
-                         + A[i, 3] * B[3, j])
-
-
-@numba.njit(cache=True)
-def _motion(axis, is_prismatic, value, out):
-    for i in range(4):
-        for j in range(4):
-            out[i, j] = 1.0 if i == j else 0.0
-    if is_prismatic:
-        out[0, 3] = axis[0] * value
-        out[1, 3] = axis[1] * value
-        out[2, 3] = axis[2] * value
-        return
-    c, s = math.cos(value), math.sin(value)
-    C = 1.0 - c
-    x, y, z = axis[0], axis[1], axis[2]
-    out[0, 0] = c + x * x * C
-    out[0, 1] = x * y * C - z * s
-    out[0, 2] = x * z * C + y * s
-    out[1, 0] = y * x * C + z * s
-    out[1, 1] = c + y * y * C
-    out[1, 2] = y * z * C - x * s
-    out[2, 0] = z * x * C - y * s
-    out[2, 1] = z * y * C + x * s
-    out[2, 2] = c + z * z * C
-
-
-@numba.njit(cache=True)
-def _fk(T_prev, axis, is_prismatic, T_frame_tcp, q, frames, tcp):
-    """Frames (7, 4, 4) of the actuated joints' children and the TCP (4, 4), for one q."""
-    n = q.shape[0]
-    P = np.empty((4, 4))
-    M = np.empty((4, 4))
-    for k in range(n):
-        if k == 0:
-            P[:, :] = T_prev[0]
-        else:
-            _mul44(frames[k - 1], T_prev[k], P)
-        _motion(axis[k], is_prismatic[k], q[k], M)
-        _mul44(P, M, frames[k])
-    _mul44(frames[n - 1], T_frame_tcp, tcp)
 
 
 @numba.njit(cache=True)
@@ -292,9 +245,10 @@ def _solve_one(unit, arrays, target, q_start, rail, max_iter):
     starts = (lambda: q_start, lambda: pybullet_ik(unit, target, q_start, rail_m=rail),
               lambda: unit.home_q)
     for start in starts:
-        q = np.array(start(), dtype=float)
-        q[0] = rail
+        q_start_k = np.array(start(), dtype=float)
+        q_start_k[0] = rail
         for free in (free_arm, free_all):
+            q = q_start_k.copy()  # each attempt from the start, not from a diverged iterate
             pe, re, _ = _dls(*arrays, target, q, unit.lower, unit.upper, free, max_iter,
                              _POS_GOAL_M, _ROT_GOAL_RAD)
             if pe <= POS_TOL_M and re <= ROT_TOL_RAD:

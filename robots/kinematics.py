@@ -1,9 +1,10 @@
-"""Forward kinematics on plain arrays: batched numpy for trajectories, numba for one pose.
+"""Forward kinematics on plain arrays.
 
 ``fk_links(unit, q (T, 7)) -> T_world_link (T, L, 4, 4)`` gives the world pose of every
-collision mesh frame (order of ``unit.collision_links``), ``fk_tcp`` the TCP pose. Both read
-only ``unit.chain`` (arrays taken from the composed URDF); they agree with PyBullet and
-yourdfpy to 1e-9 m (``tests/test_robots_kinematics.py``).
+collision mesh frame (order of ``unit.collision_links``), ``fk_tcp`` the TCP pose. Both run a
+compiled (numba) loop over steps and read only ``unit.chain`` (arrays taken from the composed
+URDF); ``fk_links_numpy`` is the vectorised numpy reference. They agree with PyBullet to
+1e-6 m and with yourdfpy to 1e-9 m (``tests/test_robots_kinematics.py``).
 """
 
 from __future__ import annotations
@@ -65,18 +66,28 @@ def _frame_or_world(frames: np.ndarray, f: int) -> np.ndarray:
     return frames[:, f]
 
 
+def _chain_poses(chain: KinematicChain, mesh_frame: np.ndarray, T_frame_mesh: np.ndarray,
+                 q2: np.ndarray) -> np.ndarray:
+    """World poses ``(T, M, 4, 4)`` of frames offset ``T_frame_mesh`` from ``mesh_frame``."""
+    from ._kernels import fk_meshes_batch
+
+    out = np.empty((q2.shape[0], len(mesh_frame), 4, 4))
+    fk_meshes_batch(np.ascontiguousarray(chain.T_prev_joint), np.ascontiguousarray(chain.axis),
+                    np.ascontiguousarray(chain.is_prismatic),
+                    np.ascontiguousarray(mesh_frame, dtype=np.int64),
+                    np.ascontiguousarray(T_frame_mesh), np.ascontiguousarray(q2), out)
+    return out
+
+
 def fk_links(unit: UnitModel, q) -> np.ndarray:
     """World pose of every collision mesh: ``q (T, 7) -> T_world_link (T, L, 4, 4)``.
 
     ``q (7,)`` gives ``(L, 4, 4)``. Order and mesh frames are those of
     ``unit.collision_links`` (vertices of mesh ``m`` map to the world by ``T[:, m]``).
+    Compiled (numba) loop over steps; :func:`fk_links_numpy` is the vectorised reference.
     """
     q2, single = _as_q(unit, q)
-    chain = unit.chain
-    frames = fk_frames(chain, q2)
-    out = np.empty((q2.shape[0], len(chain.mesh_frame), 4, 4))
-    for m, f in enumerate(chain.mesh_frame):
-        out[:, m] = _frame_or_world(frames, int(f)) @ chain.T_frame_mesh[m]
+    out = _chain_poses(unit.chain, unit.chain.mesh_frame, unit.chain.T_frame_mesh, q2)
     return out[0] if single else out
 
 
@@ -84,8 +95,18 @@ def fk_tcp(unit: UnitModel, q) -> np.ndarray:
     """World pose of the TCP: ``q (T, 7) -> T_world_tcp (T, 4, 4)`` (``(7,)`` -> ``(4, 4)``)."""
     q2, single = _as_q(unit, q)
     chain = unit.chain
+    out = _chain_poses(chain, np.array([chain.tcp_frame]), chain.T_frame_tcp[None], q2)[:, 0]
+    return out[0] if single else out
+
+
+def fk_links_numpy(unit: UnitModel, q) -> np.ndarray:
+    """Same as :func:`fk_links`, vectorised numpy over steps (reference implementation)."""
+    q2, single = _as_q(unit, q)
+    chain = unit.chain
     frames = fk_frames(chain, q2)
-    out = _frame_or_world(frames, chain.tcp_frame) @ chain.T_frame_tcp
+    out = np.empty((q2.shape[0], len(chain.mesh_frame), 4, 4))
+    for m, f in enumerate(chain.mesh_frame):
+        out[:, m] = _frame_or_world(frames, int(f)) @ chain.T_frame_mesh[m]
     return out[0] if single else out
 
 

@@ -7,6 +7,7 @@ import pytest
 
 from robots import build_cell, fk_links, fk_tcp, jacobian_tcp, preset_cell
 from robots.engines import load_pybullet, load_yourdfpy
+from robots.kinematics import fk_links_numpy
 from robots.urdf_io import read_urdf_robot
 
 
@@ -77,6 +78,13 @@ def test_fk_shapes_and_single_q(cell_model):
     assert np.array_equal(fk_links(unit, q[2]), T[2])
     assert fk_tcp(unit, q).shape == (5, 4, 4)
     assert np.allclose(T[:, :, 3], [0, 0, 0, 1])
+
+
+def test_compiled_fk_matches_numpy_reference(cell_model):
+    """The numba FK loop and the vectorised numpy FK agree to rounding."""
+    unit = cell_model.units[2]
+    q = _random_q(unit, np.random.default_rng(4), 200)
+    assert np.abs(fk_links(unit, q) - fk_links_numpy(unit, q)).max() < 1e-12
 
 
 def test_rail_moves_carriage_along_world_x(cell_model):
