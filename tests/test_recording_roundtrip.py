@@ -41,7 +41,7 @@ def test_frame_count_is_makespan_plus_one(run_dir, recordings):
     assert summary["makespan_steps"] == schedule["makespan_steps"]
     assert summary["sequential_steps"] == schedule["sequential_steps"]
     unscheduled = review_recording(recordings["unscheduled"])
-    assert unscheduled["frames"] == max(schedule["step_counts"])
+    assert unscheduled["frames"] == max(unscheduled["step_counts"]) == 40
 
 
 def test_joint_values_equal_the_time_warped_program(run_dir, recordings):
@@ -163,3 +163,18 @@ def test_record_refuses_a_broken_run_directory(run_dir, tmp_path):
     assert record_run(broken, mode="unscheduled").is_file()
     with pytest.raises(InputFileError, match="schedule.json"):
         record_run(broken, mode="scheduled")
+
+
+def test_three_robots_every_pair_and_wait_is_shown(tmp_path):
+    """Three robots: one clearance series per pair, waits equal the schedule's stand-stills."""
+    run3 = write_demo_run(tmp_path / "three", n_steps=(16, 14, 12))
+    schedule = _schedule(run3)
+    summary = review_recording(record_run(run3))
+    assert summary["robots"] == ["robot0", "robot1", "robot2"]
+    assert sorted(summary["min_clearance_m"]) == ["0_1", "0_2", "1_2"]
+    assert summary["frames"] == schedule["makespan_steps"] + 1
+    assert summary["violations"] == []
+    path = np.array(schedule["path"])
+    counts = np.array([16, 14, 12])
+    stood = (np.diff(path, axis=0) == 0) & (path[:-1] < counts - 1)
+    assert list(summary["waits_steps"].values()) == stood.sum(axis=0).tolist()

@@ -1,11 +1,12 @@
 """A small, real run directory for the recording's tests and benchmark.
 
-Two UR10 arms of example-robot-data, each on its own linear rail (prismatic joint ``rail``
-+ the six arm joints, the contract's 7-joint layout), facing each other across a shared
-workspace. Their programs reach into the middle (approach, layup, retract, transit), so the
+Two (or three) UR10 arms of example-robot-data, each on its own linear rail (prismatic joint
+``rail`` + the six arm joints, the contract's 7-joint layout), facing each other across a
+shared workspace. Their programs reach into the middle (approach, layup, retract, transit), so the
 unscheduled motion collides. The collision matrix is computed with FCL distance queries at
 the URDF's real collision meshes (exact: cells are skipped only where a motion bound proves
-the distance stays above the clearance), and the schedule with the scheduler's exact 2-D dp.
+the distance stays above the clearance), and the schedule with the scheduler's exact dp
+(``scheduler.solve``).
 
 This is what `sim generate` produces in miniature, with the same file layout; it exists so
 that recording can be tested before (and independently of) the full pipeline.
@@ -151,48 +152,53 @@ def fcl_collision_matrix(model_a: UrdfModel, q_a: np.ndarray, model_b: UrdfModel
     return np.repeat(np.repeat(tiles, block, axis=0), block, axis=1)[:n_a, :n_b]
 
 
-def write_demo_run(run_dir: str | Path, n_steps: tuple[int, int] = (40, 36),
+PLACEMENTS = (((0.0, 0.0, 0.0), 0.0), ((1.0, 0.0, 0.0), np.pi), ((0.5, 1.8, 0.0), -np.pi / 2))
+
+
+def write_demo_run(run_dir: str | Path, n_steps: tuple[int, ...] = (40, 36),
                    dt_s: float = 0.004, clearance_m: float = 0.05, seed: int = 0,
                    gap_m: float = 2.0, block: int = 1) -> Path:
-    """Write a two-robot run directory (manifest, URDFs, programs, matrix, schedule, static
-    geometry, courses) and return its path. ``block``: see :func:`fcl_collision_matrix`."""
+    """Write a run directory of 2 or 3 robots (manifest, URDFs, programs, pairwise matrices,
+    schedule, static geometry, courses) and return its path. Robot 1 faces robot 0 across
+    ``gap_m``; a third robot faces the middle from the side. ``block``: see
+    :func:`fcl_collision_matrix`."""
     import trimesh
 
-    from scheduler.dp import dp_2d
+    from scheduler import CoordinationSpace, solve
 
+    if not 2 <= len(n_steps) <= len(PLACEMENTS):
+        raise ValueError(f"the demo has 2 or 3 robots, got {len(n_steps)} step counts")
     run_dir = Path(run_dir)
-    placements = [((0.0, 0.0, 0.0), 0.0), ((gap_m, 0.0, 0.0), np.pi)]
     models, programs = [], []
-    for k, (xyz, yaw) in enumerate(placements):
+    for k, n in enumerate(n_steps):
+        (x, y, z), yaw = PLACEMENTS[k]
         path = run_dir / "robots" / f"robot{k}.urdf"
-        atomic_write_text(path, rail_ur10_urdf(xyz, yaw))
+        atomic_write_text(path, rail_ur10_urdf((x * gap_m, y, z), yaw))
         model = load_urdf_model(path)
-        program = demo_program(n_steps[k], reach=1.0, rail_m=0.4 if k == 0 else -0.4,
-                               seed=seed + k)
+        program = demo_program(n, reach=1.0, rail_m=(0.4, -0.4, 0.3)[k], seed=seed + k)
         poses = model.link_poses(program["q"], JOINT_NAMES)
         program["T_world_tcp"] = poses["tool0"]
-        program["t"] = np.arange(n_steps[k]) * dt_s
-        program["job_id"] = np.zeros(n_steps[k], dtype=np.int32)
+        program["t"] = np.arange(n) * dt_s
+        program["job_id"] = np.zeros(n, dtype=np.int32)
         program["joint_names"] = np.array(JOINT_NAMES)
         atomic_save_npz(run_dir / "programs" / f"robot{k}.npz", program)
         models.append(model)
         programs.append(program)
 
-    matrix = fcl_collision_matrix(models[0], programs[0]["q"], models[1], programs[1]["q"],
-                                  clearance_m, block=block)
-    atomic_save_npy(run_dir / "collision" / "pair_0_1.npy", matrix)
-    wait0 = programs[0]["can_wait"].copy()
-    wait1 = programs[1]["can_wait"].copy()
-    wait0[-1] = wait1[-1] = True
-    path, makespan, _ = dp_2d(np.ascontiguousarray(matrix), wait0, wait1)
-    if path is None:
-        raise RuntimeError("demo run has no collision-free schedule; change its parameters")
-    atomic_write_json(run_dir / "schedule.json", {
-        "algo": "dp", "path": np.asarray(path).tolist(), "makespan_steps": int(makespan),
-        "sequential_steps": int(sum(n - 1 for n in n_steps)), "step_counts": list(n_steps)})
+    pairs = {}
+    for a in range(len(n_steps)):
+        for b in range(a + 1, len(n_steps)):
+            pairs[(a, b)] = fcl_collision_matrix(models[a], programs[a]["q"], models[b],
+                                                 programs[b]["q"], clearance_m, block=block)
+            atomic_save_npy(run_dir / "collision" / f"pair_{a}_{b}.npy", pairs[(a, b)])
+    space = CoordinationSpace(tuple(n_steps), pairs,
+                              tuple(p["can_wait"] for p in programs))
+    schedule = solve(space, "dp").to_json()
+    schedule["solve_seconds"] = 0.0  # wall time would make the file differ run to run
+    atomic_write_json(run_dir / "schedule.json", schedule)
     atomic_write_json(run_dir / "manifest.json", {
         "name": run_dir.name, "seed": seed, "dt_s": dt_s, "clearance_m": clearance_m,
-        "n_robots": 2, "step_counts": list(n_steps)})
+        "n_robots": len(n_steps), "step_counts": list(n_steps)})
     # static geometry: a mould table between the robots, and the courses on it
     mould = trimesh.creation.box(extents=(0.8, 1.6, 0.05))
     mould.apply_translation((gap_m / 2, 0.0, -0.35))
