@@ -17,6 +17,7 @@ import numpy as np
 from robots import build_cell, fk_links, fk_tcp, preset_cell, solve_ik
 from robots.engines import load_pybullet, load_yourdfpy
 from robots.ik import pybullet_ik
+from robots.kinematics import fk_links_numpy
 
 
 def _timed(fn, repeat: int = 3) -> float:
@@ -43,6 +44,7 @@ def bench_fk(unit, n_steps: int) -> None:
     n_links = len(unit.collision_links)
     t_links = _timed(lambda: fk_links(unit, q))
     t_tcp = _timed(lambda: fk_tcp(unit, q))
+    t_numpy = _timed(lambda: fk_links_numpy(unit, q))
 
     pbu = load_pybullet(unit)
     index = pbu.link_indices()
@@ -74,8 +76,9 @@ def bench_fk(unit, n_steps: int) -> None:
     print(f"{'method':44s} {'total s':>10s} {'us/step':>10s} {'vs PyBullet':>12s}")
     rows = [("PyBullet loop (reset 7 joints + getLinkStates)", t_pb),
             ("yourdfpy loop (update_cfg + get_transform)", t_yd),
-            ("robots.fk_links (numpy, all meshes)", t_links),
-            ("robots.fk_tcp (numpy, TCP only)", t_tcp)]
+            ("robots.fk_links_numpy (vectorised numpy)", t_numpy),
+            ("robots.fk_links (numba, all meshes)", t_links),
+            ("robots.fk_tcp (numba, TCP only)", t_tcp)]
     for name, t in rows:
         print(f"{name:44s} {t:10.3f} {t / n_steps * 1e6:10.2f} {t_pb / t:11.1f}x")
 

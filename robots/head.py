@@ -5,7 +5,7 @@ the flange). With the default :class:`~robots.config.HeadConfig` (sized for a UR
 
 - ``afp_head``: head body 0.14 x 0.12 x 0.20 m on the flange axis plus a 0.08 x 0.09 x 0.06 m
   nose that carries the roller (z from 0 to 0.26 m);
-- ``afp_creel``: creel / feed housing, a drum of 0.16 m diameter and 0.14 m width (axis along
+- ``afp_creel``: creel / feed housing, a drum of 0.12 m diameter and 0.14 m width (axis along
   ``y``) on the ``-x`` side, upstream of the layup direction;
 - ``afp_roller``: compaction roller, 0.035 m radius, 0.08 m wide, axis along ``y``, centred at
   the nose tip;

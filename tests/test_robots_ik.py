@@ -132,3 +132,23 @@ def test_preset_reaches_whole_chord_without_collision(cell_model, angle_deg):
             result = solve_ik(unit, targets, q_mid)
             for q in result.q:
                 assert unit_collisions(unit, q, cell_model.static_bodies) == ()
+
+
+def test_far_side_units_reach_their_face(tmp_path):
+    """In the 4-unit preset the rail_1 units reach the +y face (poses built from the face
+    frame: TCP z = minus the face normal, TCP x = face x) from chord bottom to top."""
+    from robots import T_world_mould_face
+
+    model = build_cell(preset_cell(4), tmp_path)
+    T_face = T_world_mould_face(model.config.mould, +1)
+    flip = np.diag([1.0, -1.0, -1.0, 1.0])  # x kept, z into the face
+    for unit in model.units[2:]:
+        assert model.config.unit_side(model.units.index(unit)) == 1
+        q = unit.home_q
+        for v in (0.0, 0.5, 1.0, -0.5, -1.0):  # metres up the face from its centre
+            T_local = np.eye(4)
+            T_local[:3, 3] = [unit.home_q[0] * -1.0, v, 0.02]  # face x runs along world -x
+            T = T_face @ T_local @ flip
+            q = solve_ik(unit, T, q)
+            assert abs(q[0] - T[0, 3]) < 1e-9
+            assert unit_collisions(unit, q, model.static_bodies) == ()
