@@ -84,6 +84,21 @@ def test_loads_in_rerun(cell_model):
     assert tree.get_collision_geometry_paths("afp_roller")
 
 
+def test_rerun_logs_the_meshes(cell_model):
+    """Rerun logs the whole model (STL head parts, UR meshes) and reads the rail limits."""
+    import rerun as rr
+
+    unit = cell_model.units[0]
+    tree = load_rerun_tree(unit)
+    rail = tree.get_joint_by_name("rail")
+    assert (rail.limit_lower, rail.limit_upper) == pytest.approx(tuple(unit.config.rail_travel_m))
+    rec = rr.RecordingStream("robots_test")
+    memory = rec.memory_recording()
+    tree.log_urdf_to_recording(rec)
+    rec.flush()
+    assert len(memory.drain_as_bytes()) > 1_000_000  # the UR10 and head meshes, not just frames
+
+
 def test_other_arm_from_example_robot_data(tmp_path):
     """The arm is a parameter: a UR5 unit builds from the same package."""
     cell = with_units(preset_cell(2), arm_urdf="ur_description/urdf/ur5_robot.urdf")
@@ -120,6 +135,18 @@ def test_missing_mesh(tmp_path, cell_model):
     broken = tmp_path / "broken.urdf"
     broken.write_text(text.replace("afp_roller.stl", "afp_roller_missing.stl"))
     with pytest.raises(RobotModelError, match="afp_roller_missing.stl.*not found"):
+        read_unit_model(broken, unit.config, unit.rail_name)
+
+
+def test_corrupt_mesh(tmp_path, cell_model):
+    """A mesh file that is not a mesh fails with the file named."""
+    unit = cell_model.units[0]
+    bad_stl = tmp_path / "garbage.stl"
+    bad_stl.write_bytes(b"\x00not an stl at all")
+    broken = tmp_path / "broken.urdf"
+    roller = next(m for m in unit.urdf_path.read_text().split('"') if m.endswith("afp_roller.stl"))
+    broken.write_text(unit.urdf_path.read_text().replace(roller, str(bad_stl)))
+    with pytest.raises(RobotModelError, match="garbage.stl"):
         read_unit_model(broken, unit.config, unit.rail_name)
 
 

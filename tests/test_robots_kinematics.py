@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from robots import build_cell, fk_links, fk_tcp, jacobian_tcp, preset_cell
 from robots.engines import load_pybullet, load_yourdfpy
@@ -85,6 +87,19 @@ def test_compiled_fk_matches_numpy_reference(cell_model):
     unit = cell_model.units[2]
     q = _random_q(unit, np.random.default_rng(4), 200)
     assert np.abs(fk_links(unit, q) - fk_links_numpy(unit, q)).max() < 1e-12
+
+
+@given(d=st.floats(-2.0, 2.0), seed=st.integers(0, 2**16))
+def test_rail_shift_translates_everything(cell_model, d, seed):
+    """Moving the rail by d translates every mesh and the TCP by d along world x, nothing else."""
+    unit = cell_model.units[0]
+    q = _random_q(unit, np.random.default_rng(seed), 1)[0]
+    q[0] = np.clip(q[0], -2.4, 2.4)
+    shifted = q.copy()
+    shifted[0] += d
+    a, b = fk_links(unit, q), fk_links(unit, shifted)
+    assert np.allclose(b[:, :3, :3], a[:, :3, :3], atol=1e-12)
+    assert np.allclose(b[:, :3, 3] - a[:, :3, 3], [d, 0.0, 0.0], atol=1e-12)
 
 
 def test_rail_moves_carriage_along_world_x(cell_model):
