@@ -10,6 +10,7 @@ from .errors import SchedulerError as SchedulerError
 from .errors import SpaceTooLargeError as SpaceTooLargeError
 from .errors import UnsupportedOptionError as UnsupportedOptionError
 from .generate import reallike_matrix as reallike_matrix
+from .generate import reallike_pairs as reallike_pairs
 from .generate import source_random_matrix as source_random_matrix
 from .graph import REPRESENTATIONS as REPRESENTATIONS
 from .schedule import DT_S as DT_S

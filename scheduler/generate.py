@@ -78,49 +78,31 @@ def source_random_matrix(
     )
 
 
-def _monotone_polyline(gen: np.random.Generator, n1: int, n2: int, n_waypoints: int) -> np.ndarray:
-    """Cells (int64 (P, 2)) of a random monotone polyline from (0, 0) to (n1-1, n2-1)."""
-    wi = np.sort(gen.integers(0, n1, size=n_waypoints))
-    wj = np.sort(gen.integers(0, n2, size=n_waypoints))
-    pts = np.concatenate([[[0, 0]], np.stack([wi, wj], axis=1), [[n1 - 1, n2 - 1]]])
+def _monotone_polyline(gen: np.random.Generator, counts: tuple[int, ...], n_waypoints: int,
+                       detour: float) -> np.ndarray:
+    """Cells (int64 (P, k)) of a random monotone polyline from the origin to the goal whose
+    waypoints stay within ``detour`` x min(counts) cells of the straight start-goal line.
+    Consecutive cells differ by 0 or 1 per axis: a valid schedule once its cells are free."""
+    counts_arr = np.array(counts, dtype=np.float64)
+    k = len(counts)
+    t = np.sort(gen.uniform(0.0, 1.0, size=n_waypoints))
+    off = gen.uniform(-detour, detour, size=(n_waypoints, k)) * counts_arr.min()
+    off -= off.mean(axis=1, keepdims=True)  # push some robots ahead, hold others back
+    way = np.clip(np.rint(t[:, None] * (counts_arr - 1) + off), 0, counts_arr - 1)
+    way = np.maximum.accumulate(way, axis=0)
+    pts = np.concatenate([np.zeros((1, k)), way, (counts_arr - 1)[None, :]])
     cells = []
-    for (i0, j0), (i1, j1) in zip(pts[:-1], pts[1:], strict=True):
-        m = int(max(i1 - i0, j1 - j0)) + 1
-        t = np.linspace(0.0, 1.0, m)
-        cells.append(np.stack([np.rint(i0 + t * (i1 - i0)), np.rint(j0 + t * (j1 - j0))], 1))
+    for p0, p1 in zip(pts[:-1], pts[1:], strict=True):
+        m = int((p1 - p0).max()) + 1
+        u = np.linspace(0.0, 1.0, m)[:, None]
+        cells.append(np.rint(p0 + u * (p1 - p0)))
     return np.concatenate(cells).astype(np.int64)
 
 
-def reallike_matrix(
-    rng: np.random.Generator | int,
-    n1: int,
-    n2: int,
-    collision_fraction: float = 0.4,
-    *,
-    blob_scale: float = 0.12,
-    corridor_halfwidth: int | None = None,
-    n_waypoints: int = 4,
-) -> np.ndarray:
-    """A large "real-like" collision matrix ``bool (n1, n2)``: blobs and a guaranteed schedule.
-
-    Like the source's 1761 x 1649 VNCK matrix: collisions come in large elliptical blobs
-    (random centre, radii up to ``blob_scale`` times the matrix side, random orientation) added
-    until ``collision_fraction`` of the cells collide (0.3-0.5 is typical of real cells), then
-    a corridor of half-width ``corridor_halfwidth`` cells (default: 0.2 % of the side, at least
-    1) is cleared along a random monotone polyline from start to goal, so a free schedule
-    exists but usually needs waiting. Memory: only the output plus one blob's bounding box.
-    """
-    gen = _as_rng(rng)
-    n1, n2 = int(n1), int(n2)
-    if n1 < 2 or n2 < 2:
-        raise ScheduleInputError(f"reallike_matrix: n1, n2 must be >= 2, got {n1}, {n2}")
-    if not 0.0 <= collision_fraction < 0.95:
-        raise ScheduleInputError(
-            f"reallike_matrix: collision_fraction must be in [0, 0.95), got {collision_fraction}"
-        )
+def _blobs(gen: np.random.Generator, n1: int, n2: int, collision_fraction: float,
+           blob_scale: float) -> np.ndarray:
+    """Elliptical blobs added until ``collision_fraction`` of the cells collide."""
     side = min(n1, n2)
-    if corridor_halfwidth is None:
-        corridor_halfwidth = max(1, round(0.002 * side))
     collision = np.zeros((n1, n2), dtype=np.bool_)
     target = int(collision_fraction * n1 * n2)
     covered = 0
@@ -144,11 +126,85 @@ def reallike_matrix(
         before = int(np.count_nonzero(box))
         box |= inside
         covered += int(np.count_nonzero(box)) - before
-    cells = _monotone_polyline(gen, n1, n2, n_waypoints)
-    w = int(corridor_halfwidth)
-    for di in range(-w, w + 1):
-        for dj in range(-w, w + 1):
-            ii = np.clip(cells[:, 0] + di, 0, n1 - 1)
-            jj = np.clip(cells[:, 1] + dj, 0, n2 - 1)
-            collision[ii, jj] = False
     return collision
+
+
+def _clear(collision: np.ndarray, ii: np.ndarray, jj: np.ndarray, halfwidth: int) -> None:
+    n1, n2 = collision.shape
+    for di in range(-halfwidth, halfwidth + 1):
+        for dj in range(-halfwidth, halfwidth + 1):
+            collision[np.clip(ii + di, 0, n1 - 1), np.clip(jj + dj, 0, n2 - 1)] = False
+
+
+def _check_fraction(fraction: float) -> None:
+    if not 0.0 <= fraction < 0.95:
+        raise ScheduleInputError(
+            f"reallike: collision_fraction must be in [0, 0.95), got {fraction}"
+        )
+
+
+def reallike_matrix(
+    rng: np.random.Generator | int,
+    n1: int,
+    n2: int,
+    collision_fraction: float = 0.4,
+    *,
+    blob_scale: float = 0.12,
+    corridor_halfwidth: int | None = None,
+    n_waypoints: int = 6,
+    detour: float = 0.04,
+) -> np.ndarray:
+    """A large "real-like" collision matrix ``bool (n1, n2)``: blobs and a guaranteed schedule.
+
+    Like the source's 1761 x 1649 VNCK matrix: collisions come in large elliptical blobs
+    (random centre, radii up to ``blob_scale`` times the matrix side, random orientation) added
+    until ``collision_fraction`` of the cells collide (0.3-0.5 is typical of real cells), then
+    a corridor of half-width ``corridor_halfwidth`` cells (default: 0.2 % of the side, at least
+    1) is cleared along a random monotone polyline from start to goal whose waypoints stay
+    within ``detour`` x the side of the diagonal, so a free schedule exists near the diagonal
+    (as in real cells, where waiting resolves the conflicts) but usually needs waiting.
+    Memory: only the output plus one blob's bounding box.
+    """
+    gen = _as_rng(rng)
+    n1, n2 = int(n1), int(n2)
+    if n1 < 2 or n2 < 2:
+        raise ScheduleInputError(f"reallike_matrix: n1, n2 must be >= 2, got {n1}, {n2}")
+    _check_fraction(collision_fraction)
+    if corridor_halfwidth is None:
+        corridor_halfwidth = max(1, round(0.002 * min(n1, n2)))
+    collision = _blobs(gen, n1, n2, collision_fraction, blob_scale)
+    cells = _monotone_polyline(gen, (n1, n2), n_waypoints, detour)
+    _clear(collision, cells[:, 0], cells[:, 1], int(corridor_halfwidth))
+    return collision
+
+
+def reallike_pairs(
+    rng: np.random.Generator | int,
+    step_counts: tuple[int, ...],
+    collision_fractions: dict[tuple[int, int], float],
+    *,
+    blob_scale: float = 0.12,
+    corridor_halfwidth: int | None = None,
+    n_waypoints: int = 6,
+    detour: float = 0.04,
+) -> dict[tuple[int, int], np.ndarray]:
+    """Real-like pairwise matrices of k robots with a guaranteed joint schedule.
+
+    Each pair (a, b) in ``collision_fractions`` gets blobs as in ``reallike_matrix``; then one
+    random monotone k-D polyline (the joint schedule) is cleared in every pair's projection,
+    so the coordination space as a whole (not only each pair) admits a schedule.
+    """
+    gen = _as_rng(rng)
+    counts = tuple(int(n) for n in step_counts)
+    if len(counts) < 2 or min(counts) < 2:
+        raise ScheduleInputError(f"reallike_pairs: need >= 2 robots of >= 2 steps, got {counts}")
+    if corridor_halfwidth is None:
+        corridor_halfwidth = max(1, round(0.002 * min(counts)))
+    pairs = {}
+    for (a, b), fraction in sorted(collision_fractions.items()):
+        _check_fraction(fraction)
+        pairs[(a, b)] = _blobs(gen, counts[a], counts[b], fraction, blob_scale)
+    cells = _monotone_polyline(gen, counts, n_waypoints, detour)
+    for (a, b), m in pairs.items():
+        _clear(m, cells[:, a], cells[:, b], int(corridor_halfwidth))
+    return pairs

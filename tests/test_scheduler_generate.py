@@ -7,7 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from scheduler import ScheduleInputError, cost_to_go_2d, reallike_matrix, source_random_matrix
+from scheduler import (
+    ScheduleInputError,
+    cost_to_go_2d,
+    reallike_matrix,
+    reallike_pairs,
+    source_random_matrix,
+)
 from scheduler.generate import CLUSTER_OFFSETS
 
 
@@ -65,3 +71,16 @@ def test_generator_input_errors():
         source_random_matrix(0, 2, 30)
     with pytest.raises(ScheduleInputError):
         reallike_matrix(0, 100, 100, 0.99)
+
+
+def test_reallike_pairs_admit_a_joint_schedule():
+    """Every pair has its blobs, and the k-robot space as a whole is feasible."""
+    from scheduler import CoordinationSpace, solve
+
+    fractions = {(0, 1): 0.4, (1, 2): 0.4, (0, 2): 0.3}
+    for seed in range(3):
+        pairs = reallike_pairs(seed, (60, 70, 50), fractions)
+        for key, m in pairs.items():
+            assert m.mean() >= fractions[key] - 0.08
+        space = CoordinationSpace((60, 70, 50), pairs)
+        assert solve(space, "astar").makespan_steps == solve(space, "dp").makespan_steps

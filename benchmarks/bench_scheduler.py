@@ -1,0 +1,269 @@
+"""Scheduling benchmark: the source's three comparisons, an external peer, n robots, floors.
+
+    python benchmarks/bench_scheduler.py            # full run (about 3-5 minutes on 2 cores)
+    python benchmarks/bench_scheduler.py --quick    # 10 matrices per table, no networkx
+
+(1) 100 source matrices 37 x 40: Dijkstra on an adjacency matrix vs adjacency lists vs dp
+    (source Table 5.1); (2) 100 source matrices 500 x 480: four algorithms x four graph
+    representations, c = 10 (Table 5.2); (3) one real-like 1761 x 1649 matrix with ~50 %
+    collisions, c = 100, plus dp and networkx's A* as the external peer (Table 5.3);
+    (4) n robots: implicit A* on 3 x 1000 and 4 x 300; (5) floors: dp <= 5 ms on 1761 x 1649,
+    15 000 x 15 000 under 2 s and 1.5 GB peak RSS (measured in a fresh child process).
+Times include building the graph, as in the source. The source's figures come from its
+Python implementation on its own machine; ratios are printed as source / ours.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+import scheduler
+from scheduler import (
+    CoordinationSpace,
+    reallike_matrix,
+    reallike_pairs,
+    solve,
+    source_random_matrix,
+)
+
+ALGOS = ("dijkstra", "astar", "bidijkstra", "biastar")
+REPS = (("full", None, False), ("free", None, True), ("band", "c", False),
+        ("band-free", "c", True))
+
+SOURCE_T51 = {"rl": (0.98, 0.1984, 41.15, 48.45), "dijkstra-matrix": (1.0, 1.5423, 39.44, 43.32),
+              "dijkstra": (1.0, 0.01652, 39.44, 43.32)}
+SOURCE_T52 = {  # (time s, vertices) per representation and algorithm
+    "full": ((3.1386, 239938), (1.1856, 1762), (2.6395, 68615), (2.1213, 3359)),
+    "free": ((3.1096, 238666), (1.1770, 1743), (2.5885, 68145), (2.1075, 3321)),
+    "band": ((0.3661, 28315), (0.1968, 1762), (0.3657, 26996), (0.3228, 3359)),
+    "band-free": None,
+}
+SOURCE_T53 = {
+    "full": ((23.5191, 1056917), (13.1491, 10891), (27.1244, 288855), (24.2478, 11269)),
+    "free": ((17.0112, 1039276), (7.2813, 10049), (15.3152, 278114), (12.0255, 9645)),
+    "band": ((5.4040, 244744), (3.6583, 10891), (7.1745, 148329), (6.2175, 11269)),
+    "band-free": ((4.1924, 239186), (2.5746, 10049), (4.5573, 141556), (3.7477, 9645)),
+}
+
+
+def timed(fn, repeat=1):
+    best = math.inf
+    out = None
+    for _ in range(repeat):
+        t = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t)
+    return out, best
+
+
+def warm_up():
+    c = source_random_matrix(0, 30, 31)
+    for algo in (*ALGOS, "dp", "dijkstra-matrix"):
+        solve(c, algo)
+        solve(c, algo, band=2, drop_collision_vertices=True) if algo != "dp" else None
+    sp = CoordinationSpace((5, 6, 4), {(0, 1): np.zeros((5, 6), bool)})
+    solve(sp, "astar")
+    solve(sp, "dp")
+
+
+def table_5_1(n_matrices, rng):
+    rows = {"dijkstra-matrix": [], "dijkstra": [], "dp": []}
+    for _ in range(n_matrices):
+        c = source_random_matrix(rng, 37, 40)
+        ref = solve(c, "dp")
+        for algo, vals in rows.items():
+            s, t = timed(lambda a=algo: solve(c, a))
+            vals.append((s.makespan_steps == ref.makespan_steps, t, s.makespan_steps,
+                               s.weighted_cost))
+    print(f"\n(1) {n_matrices} source matrices 37 x 40 (source Table 5.1)")
+    print(f"{'method':<28}{'accuracy':>9}{'avg time':>12}{'steps':>8}{'weight':>8}"
+          f"{'source time':>13}{'src/ours':>10}{'src steps':>10}{'src weight':>11}")
+    names = {"dijkstra-matrix": "Dijkstra, adjacency matrix",
+             "dijkstra": "Dijkstra, adjacency list", "dp": "dp (ours)"}
+    for algo, vals in rows.items():
+        arr = np.array(vals, dtype=float)
+        acc, t, steps, weight = arr[:, 0].mean(), arr[:, 1].mean(), arr[:, 2].mean(), \
+            arr[:, 3].mean()
+        src = SOURCE_T51.get(algo)
+        src_cols = (f"{src[1]:>12.4f}s{src[1] / t:>10.0f}{src[2]:>10.2f}{src[3]:>11.2f}"
+                    if src else f"{'-':>13}{'-':>10}{'-':>10}{'-':>11}")
+        print(f"{names[algo]:<28}{acc:>9.0%}{t * 1e3:>10.3f}ms{steps:>8.2f}{weight:>8.2f}"
+              + src_cols)
+    r = SOURCE_T51["rl"]
+    print(f"{'source DDQN (for reference)':<28}{r[0]:>9.0%}{r[1] * 1e3:>10.1f}ms{r[2]:>8.2f}"
+          f"{r[3]:>8.2f}   (see the RL benchmark for ours)")
+    return rows
+
+
+def grid_table(title, mats, c, source, extra_dp=True, repeat=1):
+    print(f"\n{title}")
+    print(f"{'graph':<12}{'algorithm':<12}{'time':>11}{'visited':>11}"
+          f"{'% of grid':>10}{'source time':>13}{'src/ours':>10}{'src visited':>13}")
+    results = {}
+    n_cells = mats[0].size
+    ref = [solve(m, "dp").makespan_steps for m in mats]
+    for rep, band, drop in REPS:
+        for a, algo in enumerate(ALGOS):
+            ts, vs = [], []
+            for m, r in zip(mats, ref, strict=True):
+                s, t = timed(lambda m=m, algo=algo, band=band, drop=drop: solve(
+                    m, algo, band=c if band else None, drop_collision_vertices=drop),
+                    repeat=repeat)
+                assert s.makespan_steps == r, (rep, algo)
+                ts.append(t)
+                vs.append(s.visited)
+            t, v = float(np.mean(ts)), float(np.mean(vs))
+            results[(rep, algo)] = (t, v)
+            src = source[rep][a] if source.get(rep) else None
+            src_cols = (f"{src[0]:>12.4f}s{src[0] / t:>10.0f}{src[1]:>13}" if src
+                        else f"{'-':>13}{'-':>10}{'-':>13}")
+            print(f"{rep:<12}{algo:<12}{t * 1e3:>9.2f}ms{v:>11.0f}{v / n_cells:>10.2%}"
+                  + src_cols)
+    if extra_dp:
+        ts = [timed(lambda m=m: solve(m, "dp"), repeat=max(repeat, 5))[1] for m in mats]
+        t = float(np.mean(ts))
+        results[("matrix", "dp")] = (t, n_cells)
+        print(f"{'matrix':<12}{'dp':<12}{t * 1e3:>9.2f}ms{n_cells:>11}{1:>10.0%}"
+              f"{'-':>13}{'-':>10}{'-':>13}")
+    return results
+
+
+def networkx_peer(m, ours_astar_s, ours_dp_s):
+    import networkx as nx
+
+    n1, n2 = m.shape
+
+    def build():
+        g = nx.DiGraph()
+        free = ~m
+        for di, dj, w in ((1, 0, 2), (0, 1, 2), (1, 1, 1)):
+            src = free[: n1 - di, : n2 - dj] & free[di:, dj:]
+            ii, jj = np.nonzero(src)
+            g.add_weighted_edges_from(
+                zip(zip(ii.tolist(), jj.tolist()),
+                    zip((ii + di).tolist(), (jj + dj).tolist()), [w] * len(ii)))
+        return g
+
+    g, t_build = timed(build)
+
+    def h(u, v):
+        a, b = v[0] - u[0], v[1] - u[1]
+        return 2 * max(a, b) - min(a, b)
+
+    path, t_search = timed(lambda: nx.astar_path(g, (0, 0), (n1 - 1, n2 - 1), heuristic=h,
+                                                 weight="weight"))
+    print(f"\nexternal peer: networkx {nx.__version__} A* on the graph without collision "
+          f"vertices ({g.number_of_nodes()} vertices, {g.number_of_edges()} edges)")
+    print(f"  build {t_build:.2f} s + search {t_search:.3f} s = {t_build + t_search:.2f} s; "
+          f"makespan {len(path) - 1}")
+    print(f"  ours (free graph, build + A*): {ours_astar_s * 1e3:.2f} ms -> networkx / ours = "
+          f"{(t_build + t_search) / ours_astar_s:.0f}x; networkx search alone / ours = "
+          f"{t_search / ours_astar_s:.0f}x; networkx / dp = "
+          f"{(t_build + t_search) / ours_dp_s:.0f}x")
+    return len(path) - 1
+
+
+def n_robot_rows():
+    print("\n(4) n robots: implicit A* with the pairwise-dp heuristic (tensor never built)")
+    print(f"{'space':<16}{'pairs':<26}{'A* time':>9}{'expanded':>11}{'of space':>10}"
+          f"{'makespan':>9}{'h(start)':>9}{'sequential':>11}")
+    cases = [
+        ("3 x 1000", 3, 1000, {(0, 1): 0.35, (1, 2): 0.3, (0, 2): 0.15}, 11),
+        ("3 x 1000", 3, 1000, {(0, 1): 0.35, (1, 2): 0.35, (0, 2): 0.35}, 12),
+        ("4 x 300", 4, 300, {(0, 1): 0.3, (1, 2): 0.3, (2, 3): 0.3, (0, 2): 0.1,
+                             (1, 3): 0.1}, 13),
+    ]
+    out = []
+    for name, k, n, fractions, seed in cases:
+        pairs = reallike_pairs(seed, (n,) * k, fractions)
+        sp = CoordinationSpace((n,) * k, pairs)
+        h0 = max(int(scheduler.cost_to_go_2d(m)[0, 0]) for m in pairs.values())
+        s, t = timed(lambda sp=sp: solve(sp, "astar"))
+        desc = ",".join(f"{int(f * 100)}%" for f in fractions.values())
+        print(f"{name:<16}{desc:<26}{t:>8.2f}s{s.visited:>11}{s.visited / sp.n_cells:>10.3%}"
+              f"{s.makespan_steps:>9}{h0:>9}{s.sequential_steps:>11}")
+        out.append((name, desc, t, s.visited, s.makespan_steps))
+    return out
+
+
+CHILD = r"""
+import json, resource, sys, time
+import numpy as np
+from scheduler import reallike_matrix, solve
+from scheduler.dp import dp_2d
+from scheduler._checks import wait_masks
+c = np.zeros((8, 8), bool); solve(c)  # load the compiled kernels
+n = int(sys.argv[1])
+t = time.perf_counter(); m = reallike_matrix(np.random.default_rng(2), n, n, 0.4)
+t_gen = time.perf_counter() - t
+rss_gen = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+t = time.perf_counter(); s = solve(m, "dp"); t_solve = time.perf_counter() - t
+rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+print(json.dumps({"n": n, "gen_s": t_gen, "solve_s": t_solve, "makespan": s.makespan_steps,
+                  "peak_rss_mb": rss / 1024, "rss_after_gen_mb": rss_gen / 1024}))
+"""
+
+
+def floors(real_matrix):
+    print("\n(5) floors")
+    ts = []
+    for _ in range(30):
+        _, t = timed(lambda: solve(real_matrix, "dp"))
+        ts.append(t)
+    med, best = float(np.median(ts)), float(min(ts))
+    print(f"  dp on 1761 x 1649 (solve(), incl. checks and baselines): median "
+          f"{med * 1e3:.2f} ms, best {best * 1e3:.2f} ms (floor 5 ms: "
+          f"{'met' if med <= 0.005 else 'best met' if best <= 0.005 else 'MISSED'})")
+    from scheduler._checks import wait_masks
+    from scheduler.dp import dp_2d
+
+    w = wait_masks(None, real_matrix.shape)
+    ks = [timed(lambda: dp_2d(real_matrix, *w))[1] for _ in range(30)]
+    print(f"  dp kernel alone: median {np.median(ks) * 1e3:.2f} ms, best {min(ks) * 1e3:.2f} ms")
+    res = subprocess.run([sys.executable, "-c", CHILD, "15000"], capture_output=True, text=True,
+                         check=True)
+    r = json.loads(res.stdout.strip().splitlines()[-1])
+    print(f"  15000 x 15000 (fresh process): dp {r['solve_s']:.2f} s (floor 2 s: "
+          f"{'met' if r['solve_s'] < 2 else 'MISSED'}), peak RSS {r['peak_rss_mb']:.0f} MB incl. "
+          f"the 225 MB matrix and its generation (floor 1.5 GB: "
+          f"{'met' if r['peak_rss_mb'] < 1536 else 'MISSED'}); generation {r['gen_s']:.1f} s, "
+          f"makespan {r['makespan']}")
+    return med, r
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="10 matrices per table, no networkx")
+    p.add_argument("--matrices", type=int, default=None, help="matrices per table (default 100)")
+    p.add_argument("--no-networkx", action="store_true")
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args(argv)
+    n_mats = args.matrices or (10 if args.quick else 100)
+    t_all = time.perf_counter()
+    warm_up()
+    rng = np.random.default_rng(args.seed)
+    table_5_1(n_mats, rng)
+    mats = [source_random_matrix(rng, 500, 480, n_max=500) for _ in range(n_mats)]
+    grid_table(f"(2) {n_mats} source matrices 500 x 480, band c = 10 (source Table 5.2)",
+               mats, 10, SOURCE_T52)
+    real = reallike_matrix(np.random.default_rng(1761), 1761, 1649, 0.5)
+    print(f"\nreal-like matrix 1761 x 1649: {real.mean():.1%} collision cells, optimum "
+          f"{solve(real).makespan_steps} steps (diagonal {max(real.shape) - 1})")
+    res = grid_table("(3) real-like 1761 x 1649, band c = 100 (source Table 5.3), best of 3",
+                     [real], 100, SOURCE_T53, repeat=3)
+    if not (args.quick or args.no_networkx):
+        networkx_peer(real, res[("free", "astar")][0], res[("matrix", "dp")][0])
+    n_robot_rows()
+    floors(real)
+    print(f"\nbenchmark wall time {time.perf_counter() - t_all:.0f} s")
+
+
+if __name__ == "__main__":
+    main()
