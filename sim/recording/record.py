@@ -226,7 +226,8 @@ def _log_collision(rec, rr, run: RunInputs, states: np.ndarray, mode: str,
             rec.log(f"{base}/{label}", rr.LineStrips2D([pixels(s)], colors=[color],
                                                        labels=[label]), static=True)
         rec.send_columns(f"{base}/cursor", indexes=indexes, columns=rr.Points2D.columns(
-            positions=pixels(states), radii=np.full(states.shape[0], -3.0)))
+            positions=pixels(states), radii=np.full(states.shape[0], -6.0),
+            colors=np.tile(np.array([255, 255, 255], dtype=np.uint8), (states.shape[0], 1))))
         hits = matrix[states[:, a], states[:, b]]
         in_collision[f"{a}_{b}"] = int(hits.sum())
         rec.send_columns(f"{base}/in_collision", indexes=indexes,
@@ -258,7 +259,8 @@ def _log_clearance(rec, rr, run: RunInputs, states: np.ndarray) -> dict[str, dic
 
 
 def _blueprint(rrb, run: RunInputs):
-    pair_views = [rrb.Spatial2DView(origin=f"/collision/pair_{a}_{b}", name=f"pair {a}-{b}")
+    pair_views = [rrb.Spatial2DView(origin=f"/collision/pair_{a}_{b}",
+                                    name=f"pair {a}-{b} (rows robot{a}, columns robot{b})")
                   for a, b in run.pair_matrices]
     return rrb.Blueprint(rrb.Horizontal(
         rrb.Spatial3DView(origin="/", name="cell", contents=[
