@@ -84,7 +84,8 @@ class UnitConfig:
     travel, their carriages then collide, which is part of the geometry. ``home_arm_q_rad``
     holds the 6 arm joints at home. ``arm_urdf`` is a path relative to example-robot-data's
     ``robots/`` folder (any 6-joint arm there, e.g. ``ur_description/urdf/ur5_robot.urdf``) or
-    an absolute path.
+    an absolute path. ``rail_lead_m`` is how far the carriage runs ahead of the TCP along the
+    rail in IK's redundancy resolution (0: the arm base square to the TCP).
     """
 
     name: str
@@ -99,6 +100,7 @@ class UnitConfig:
     carriage_size_m: tuple[float, float, float] = (0.9, 0.8, 0.30)
     riser_size_m: tuple[float, float, float] = (0.25, 0.25, 0.95)
     riser_setback_m: float = 0.12
+    rail_lead_m: float = 0.0
     carriage_gap_m: float = 0.01
     rail_vel_m_s: float = 1.0
     rail_acc_m_s2: float = 1.0

@@ -171,7 +171,7 @@ def rail_preference(unit: UnitModel, T_world_tcp: np.ndarray) -> np.ndarray:
     origin = chain.T_prev_joint[0][:3, 3]
     direction = chain.T_prev_joint[0][:3, :3] @ chain.axis[0]
     s = (T_world_tcp[:, :3, 3] - origin) @ direction
-    return np.clip(s + getattr(unit.config, "rail_lead_m", 0.0), unit.lower[0], unit.upper[0])
+    return np.clip(s + unit.config.rail_lead_m, unit.lower[0], unit.upper[0])
 
 
 def _chain_arrays(unit: UnitModel):
