@@ -145,6 +145,17 @@ def test_truncated_or_foreign_file_is_a_clear_error(run_dir, recordings, tmp_pat
         assert name in capsys.readouterr().err
     with pytest.raises(InputFileError, match="not found"):
         review_recording(tmp_path / "missing.rrd")
+    # a valid Rerun file that `sim record` did not write
+    import rerun as rr
+
+    foreign = tmp_path / "foreign.rrd"
+    rec = rr.RecordingStream("someone_else", recording_id="foreign")
+    rec.save(foreign)
+    rec.log("points", rr.Points3D([[0.0, 0.0, 0.0]]), static=True)
+    rec.flush()
+    rec.disconnect()
+    with pytest.raises(InputFileError, match="not one written by `sim record`"):
+        review_recording(foreign)
 
 
 def test_record_refuses_a_broken_run_directory(run_dir, tmp_path):
