@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-from robots import build_cell, fk_links, fk_tcp, preset_cell, solve_ik
+from robots import build_cell, fk_links, fk_tcp, preset_cell, solve_ik, solve_ik_trajectory
 from robots.engines import load_pybullet, load_yourdfpy
 from robots.ik import pybullet_ik
 from robots.kinematics import fk_links_numpy
@@ -90,7 +90,7 @@ def bench_ik(unit) -> None:
     q0 = solve_ik(unit, targets[0], unit.home_q)
     solve_ik(unit, targets[:10], q0)  # compile / load the numba cache outside the timing
     t_traj = _timed(lambda: solve_ik(unit, targets, q0))
-    result = solve_ik(unit, targets, q0)
+    result = solve_ik_trajectory(unit, targets, q0)
 
     rng = np.random.default_rng(1)
     poses = []

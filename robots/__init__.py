@@ -26,7 +26,8 @@ from .model import CellModel as CellModel
 from .model import MeshBody as MeshBody
 from .model import UnitModel as UnitModel
 
-_LAZY = {"solve_ik": "ik", "IKResult": "ik", "unit_collisions": "collision",
+_LAZY = {"solve_ik": "ik", "solve_ik_trajectory": "ik", "IKResult": "ik",
+         "unit_collisions": "collision", "unit_collision_mask": "collision",
          "unit_distance": "collision", "unit_pair_distance": "collision"}
 
 

@@ -35,11 +35,16 @@ _ROT_GOAL_RAD = 1e-6
 
 
 class IKResult(NamedTuple):
-    """Trajectory IK: ``q (T, 7)``, errors ``pos_err_m (T,)`` and ``rot_err_rad (T,)``."""
+    """Trajectory IK: ``q (T, 7)``, errors ``pos_err_m (T,)`` and ``rot_err_rad (T,)``.
+
+    ``restarted_steps (R,) int``: steps the seeded solve could not follow and that were solved
+    from a fresh start (PyBullet, home, or with the rail freed); the joint path may jump there.
+    """
 
     q: np.ndarray
     pos_err_m: np.ndarray
     rot_err_rad: np.ndarray
+    restarted_steps: np.ndarray
 
 
 @numba.njit(cache=True)
@@ -259,15 +264,24 @@ def _solve_one(unit, arrays, target, q_start, rail, max_iter):
 
 
 def solve_ik(unit: UnitModel, T_world_tcp, q_seed=None, *, rail_m=None,
-             max_iter: int = 50) -> np.ndarray | IKResult:
+             max_iter: int = 50) -> np.ndarray:
     """Joint positions that put the TCP at ``T_world_tcp``.
 
-    ``T_world_tcp (4, 4)`` -> ``q (7,)``; ``(T, 4, 4)`` -> :class:`IKResult` with ``q (T, 7)``,
-    each step seeded from the previous one (the first from ``q_seed``, default ``unit.home_q``).
-    ``rail_m`` (scalar or ``(T,)``) overrides the rail position that
-    :func:`rail_preference` would choose. Every returned step meets 0.5 mm / 0.5 deg and the
-    joint limits; otherwise :class:`UnreachableError` names the step and the pose.
+    ``T_world_tcp (4, 4)`` -> ``q (7,)``; ``(T, 4, 4)`` -> ``q (T, 7)``, each step seeded from
+    the previous one (the first from ``q_seed``, default ``unit.home_q``). ``rail_m`` (scalar
+    or ``(T,)``) overrides the rail position that :func:`rail_preference` would choose. Every
+    returned step meets 0.5 mm / 0.5 deg and the joint limits; otherwise
+    :class:`UnreachableError` names the step and the pose. :func:`solve_ik_trajectory` also
+    returns the residual errors.
     """
+    result = solve_ik_trajectory(unit, T_world_tcp, q_seed, rail_m=rail_m, max_iter=max_iter)
+    return result.q
+
+
+def solve_ik_trajectory(unit: UnitModel, T_world_tcp, q_seed=None, *, rail_m=None,
+                        max_iter: int = 50) -> IKResult:
+    """:func:`solve_ik` returning :class:`IKResult` (``q``, ``pos_err_m``, ``rot_err_rad``),
+    shaped ``(7,)`` / scalars for one pose and ``(T, 7)`` / ``(T,)`` for a trajectory."""
     T = np.asarray(T_world_tcp, dtype=np.float64)
     single = T.ndim == 2
     targets = np.ascontiguousarray(T[None] if single else T)
@@ -291,6 +305,7 @@ def solve_ik(unit: UnitModel, T_world_tcp, q_seed=None, *, rail_m=None,
     pos_out = np.empty(n)
     rot_out = np.empty(n)
     start, q_prev = 0, q_seed
+    restarted = []
     while start < n:
         stop = _dls_trajectory(*arrays, targets, rail, q_prev, unit.lower, unit.upper, 12,
                                _POS_GOAL_M, _ROT_GOAL_RAD, POS_TOL_M, ROT_TOL_RAD, start, q_out,
@@ -308,7 +323,9 @@ def solve_ik(unit: UnitModel, T_world_tcp, q_seed=None, *, rail_m=None,
                 f"deg and the joint limits (best: {pe * 1e3:.2f} mm, {math.degrees(re):.2f} "
                 f"deg); move the part closer to the rail or change the orientation")
         q_out[stop], pos_out[stop], rot_out[stop] = q, pe, re
+        restarted.append(stop)
         q_prev, start = q, stop + 1
+    restarted_steps = np.array(restarted, dtype=np.int64)
     if single:
-        return q_out[0]
-    return IKResult(q_out, pos_out, rot_out)
+        return IKResult(q_out[0], float(pos_out[0]), float(rot_out[0]), restarted_steps)
+    return IKResult(q_out, pos_out, rot_out, restarted_steps)

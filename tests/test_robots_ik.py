@@ -7,7 +7,14 @@ import math
 import numpy as np
 import pytest
 
-from robots import UnreachableError, build_cell, fk_tcp, preset_cell, solve_ik
+from robots import (
+    UnreachableError,
+    build_cell,
+    fk_tcp,
+    preset_cell,
+    solve_ik,
+    solve_ik_trajectory,
+)
 from robots.collision import unit_collisions
 from robots.ik import POS_TOL_M, ROT_TOL_RAD, pybullet_ik, rail_preference
 
@@ -74,11 +81,13 @@ def test_trajectory_is_continuous(cell_model):
     xs = np.arange(-3.0, -0.5, 0.5 * 0.004)
     targets = np.stack([face_pose(x, 1.2 + 0.3 * math.sin(x)) for x in xs])
     q0 = solve_ik(unit, targets[0], unit.home_q)
-    result = solve_ik(unit, targets, q0)
+    result = solve_ik_trajectory(unit, targets, q0)
+    assert np.array_equal(solve_ik(unit, targets, q0), result.q)
     assert result.q.shape == (len(xs), 7)
     pos, rot = _errors(fk_tcp(unit, result.q), targets)
     assert pos.max() <= POS_TOL_M and rot.max() <= ROT_TOL_RAD
     assert np.allclose(pos, result.pos_err_m, atol=1e-9)
+    assert result.restarted_steps.size == 0
     # 1 mm of TCP travel per step: no joint jumps between branches.
     assert np.abs(np.diff(result.q, axis=0)).max() < 0.01
 
@@ -129,8 +138,7 @@ def test_preset_reaches_whole_chord_without_collision(cell_model, angle_deg):
         q_mid = solve_ik(unit, face_pose(x, 1.6, math.radians(angle_deg)), unit.home_q)
         for zs in (np.arange(1.6, 2.601, 0.05), np.arange(1.6, 0.599, -0.05)):
             targets = np.stack([face_pose(x, z, math.radians(angle_deg)) for z in zs])
-            result = solve_ik(unit, targets, q_mid)
-            for q in result.q:
+            for q in solve_ik(unit, targets, q_mid):
                 assert unit_collisions(unit, q, cell_model.static_bodies) == ()
 
 
