@@ -1,0 +1,428 @@
+"""The fast exact method: certified culling over blocks of steps, then an exact thresholded
+triangle test, then FCL for the rare cells the first two cannot decide.
+
+Why it is exact (bit-identical to :mod:`sim.collision.brute`):
+
+1. Block culling. Every link is wrapped in a capsule (:func:`geometry.fit_capsule`). Over a
+   block of steps each capsule endpoint stays within ``dev`` of its pose at the block's
+   reference step, so every swept point does too (points of a segment are convex combinations
+   of its endpoints) and the swept link lies inside the reference capsule grown by ``dev``.
+   If the grown capsules of every link pair are more than ``clearance + CULL_EPS_M`` apart,
+   every cell of the block pair is free. Blocks of 128 steps, then 16, then single steps.
+2. Triangle test. For the surviving link pairs of a cell (closest capsule bound first), a
+   dual sphere-tree traversal compares triangle pairs. A triangle pair decides HIT only when
+   its distance is below ``clearance - BAND_M`` (or, at clearance 0, when an edge pierces the
+   other triangle by more than ``PIERCE_M``), MISS only when it is above ``clearance + BAND_M``;
+   anything inside the band is UNSURE. The band (1 micrometre; 0.1 mm at clearance 0, where
+   FCL's own intersection tolerances apply) is far wider than floating-point error.
+3. FCL. An UNSURE cell is evaluated by the brute-force oracle itself.
+
+A cell is HIT as soon as one link pair hits (the matrix entry is an OR over link pairs).
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+FREE, HIT, UNSURE = 0, 1, 2
+CULL_EPS_M = 1e-7
+BAND_M = 1e-6
+BAND_CONTACT_M = 1e-4
+PIERCE_M = 1e-4
+PIERCE_TOL_M = 1e-9
+BLOCK_COARSE = 128
+BLOCK_FINE = 16
+_STACK = 1024
+
+_jit = nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")
+
+
+def block_deviation(P0: np.ndarray, P1: np.ndarray, block: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per block of ``block`` steps and link: the reference step (block middle) and the largest
+    distance of either capsule endpoint from its reference position. ``P0, P1 (T, L, 3)`` ->
+    ``ref (B,) int``, ``dev (B, L)`` m."""
+    T = P0.shape[0]
+    n_blocks = -(-T // block)
+    ref = np.minimum(np.arange(n_blocks) * block + block // 2, T - 1)
+    dev = np.zeros((n_blocks, P0.shape[1]))
+    for b in range(n_blocks):
+        s = slice(b * block, min((b + 1) * block, T))
+        d0 = np.linalg.norm(P0[s] - P0[ref[b]], axis=-1).max(axis=0)
+        d1 = np.linalg.norm(P1[s] - P1[ref[b]], axis=-1).max(axis=0)
+        dev[b] = np.maximum(d0, d1)
+    return ref, dev
+
+
+@_jit
+def _seg_seg_dist(p1x, p1y, p1z, q1x, q1y, q1z, p2x, p2y, p2z, q2x, q2y, q2z):
+    """Distance between segments p1q1 and p2q2 (Ericson, Real-Time Collision Detection 5.1.9)."""
+    d1x, d1y, d1z = q1x - p1x, q1y - p1y, q1z - p1z
+    d2x, d2y, d2z = q2x - p2x, q2y - p2y, q2z - p2z
+    rx, ry, rz = p1x - p2x, p1y - p2y, p1z - p2z
+    a = d1x * d1x + d1y * d1y + d1z * d1z
+    e = d2x * d2x + d2y * d2y + d2z * d2z
+    f = d2x * rx + d2y * ry + d2z * rz
+    tiny = 1e-300
+    if a <= tiny and e <= tiny:
+        s = 0.0
+        t = 0.0
+    elif a <= tiny:
+        s = 0.0
+        t = min(max(f / e, 0.0), 1.0)
+    else:
+        c = d1x * rx + d1y * ry + d1z * rz
+        if e <= tiny:
+            t = 0.0
+            s = min(max(-c / a, 0.0), 1.0)
+        else:
+            b = d1x * d2x + d1y * d2y + d1z * d2z
+            denom = a * e - b * b
+            s = min(max((b * f - c * e) / denom, 0.0), 1.0) if denom > 0.0 else 0.0
+            t = (b * s + f) / e
+            if t < 0.0:
+                t = 0.0
+                s = min(max(-c / a, 0.0), 1.0)
+            elif t > 1.0:
+                t = 1.0
+                s = min(max((b - c) / a, 0.0), 1.0)
+    cx = p1x + d1x * s - (p2x + d2x * t)
+    cy = p1y + d1y * s - (p2y + d2y * t)
+    cz = p1z + d1z * s - (p2z + d2z * t)
+    return np.sqrt(cx * cx + cy * cy + cz * cz)
+
+
+@_jit
+def _seg_dist_v(P, i, Q, k):
+    """Distance between segments ``P[i, 0] P[i, 1]`` and ``Q[k, 0] Q[k, 1]`` (arrays (.., 2, 3))."""
+    return _seg_seg_dist(P[i, 0, 0], P[i, 0, 1], P[i, 0, 2], P[i, 1, 0], P[i, 1, 1], P[i, 1, 2],
+                         Q[k, 0, 0], Q[k, 0, 1], Q[k, 0, 2], Q[k, 1, 0], Q[k, 1, 1], Q[k, 1, 2])
+
+
+@_jit
+def _point_tri_dist(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
+    """Distance from point p to triangle abc (Ericson, Real-Time Collision Detection 5.1.5)."""
+    abx, aby, abz = bx - ax, by - ay, bz - az
+    acx, acy, acz = cx - ax, cy - ay, cz - az
+    apx, apy, apz = px - ax, py - ay, pz - az
+    d1 = abx * apx + aby * apy + abz * apz
+    d2 = acx * apx + acy * apy + acz * apz
+    if d1 <= 0.0 and d2 <= 0.0:
+        qx, qy, qz = ax, ay, az
+    else:
+        bpx, bpy, bpz = px - bx, py - by, pz - bz
+        d3 = abx * bpx + aby * bpy + abz * bpz
+        d4 = acx * bpx + acy * bpy + acz * bpz
+        cpx, cpy, cpz = px - cx, py - cy, pz - cz
+        d5 = abx * cpx + aby * cpy + abz * cpz
+        d6 = acx * cpx + acy * cpy + acz * cpz
+        vc = d1 * d4 - d3 * d2
+        vb = d5 * d2 - d1 * d6
+        va = d3 * d6 - d5 * d4
+        if d3 >= 0.0 and d4 <= d3:
+            qx, qy, qz = bx, by, bz
+        elif vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+            v = d1 / (d1 - d3)
+            qx, qy, qz = ax + v * abx, ay + v * aby, az + v * abz
+        elif d6 >= 0.0 and d5 <= d6:
+            qx, qy, qz = cx, cy, cz
+        elif vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+            w = d2 / (d2 - d6)
+            qx, qy, qz = ax + w * acx, ay + w * acy, az + w * acz
+        elif va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+            w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+            qx, qy, qz = bx + w * (cx - bx), by + w * (cy - by), bz + w * (cz - bz)
+        else:
+            denom = va + vb + vc
+            if not denom > 0.0:  # degenerate triangle: the closest of its edges
+                return min(_seg_seg_dist(px, py, pz, px, py, pz, ax, ay, az, bx, by, bz),
+                           _seg_seg_dist(px, py, pz, px, py, pz, bx, by, bz, cx, cy, cz),
+                           _seg_seg_dist(px, py, pz, px, py, pz, cx, cy, cz, ax, ay, az))
+            v = vb / denom
+            w = vc / denom
+            qx = ax + abx * v + acx * w
+            qy = ay + aby * v + acy * w
+            qz = az + abz * v + acz * w
+    dx, dy, dz = px - qx, py - qy, pz - qz
+    return np.sqrt(dx * dx + dy * dy + dz * dz)
+
+
+@_jit
+def _edge_side(e0x, e0y, e0z, e1x, e1y, e1z, x, y, z, nx, ny, nz):
+    """Signed in-plane distance of point (x, y, z) from the edge line e0e1 (positive on the
+    side the unit normal n turns towards); nan for a zero-length edge."""
+    edx, edy, edz = e1x - e0x, e1y - e0y, e1z - e0z
+    le = np.sqrt(edx * edx + edy * edy + edz * edz)
+    if le <= 1e-300:
+        return np.nan
+    rx, ry, rz = x - e0x, y - e0y, z - e0z
+    cx = edy * rz - edz * ry
+    cy = edz * rx - edx * rz
+    cz = edx * ry - edy * rx
+    return (cx * nx + cy * ny + cz * nz) / le
+
+
+@_jit
+def _pierce(U, iu, iv, T, margin):
+    """Does segment ``U[iu] U[iv]`` cross triangle ``T (3, 3)``? 0: no (or not transversally),
+    1: yes with ``margin`` m to spare (endpoints off the plane, crossing point inside every
+    edge), 2: crossing within ``PIERCE_TOL_M`` of the triangle but not robustly."""
+    ax, ay, az = T[0, 0], T[0, 1], T[0, 2]
+    bx, by, bz = T[1, 0], T[1, 1], T[1, 2]
+    cx, cy, cz = T[2, 0], T[2, 1], T[2, 2]
+    ux, uy, uz = U[iu, 0], U[iu, 1], U[iu, 2]
+    vx, vy, vz = U[iv, 0], U[iv, 1], U[iv, 2]
+    e1x, e1y, e1z = bx - ax, by - ay, bz - az
+    e2x, e2y, e2z = cx - ax, cy - ay, cz - az
+    nx = e1y * e2z - e1z * e2y
+    ny = e1z * e2x - e1x * e2z
+    nz = e1x * e2y - e1y * e2x
+    nn = np.sqrt(nx * nx + ny * ny + nz * nz)
+    if nn <= 1e-300:
+        return 0
+    nx, ny, nz = nx / nn, ny / nn, nz / nn
+    su = nx * (ux - ax) + ny * (uy - ay) + nz * (uz - az)
+    sv = nx * (vx - ax) + ny * (vy - ay) + nz * (vz - az)
+    if su * sv > 0.0 or su == sv:
+        return 0
+    f = su / (su - sv)
+    x, y, z = ux + f * (vx - ux), uy + f * (vy - uy), uz + f * (vz - uz)
+    robust = abs(su) > margin and abs(sv) > margin
+    for k in range(3):
+        s = _edge_side(T[k, 0], T[k, 1], T[k, 2], T[(k + 1) % 3, 0], T[(k + 1) % 3, 1],
+                       T[(k + 1) % 3, 2], x, y, z, nx, ny, nz)
+        if not s >= -PIERCE_TOL_M:  # outside (or a zero-length edge: leave it to distances)
+            return 0
+        if s <= margin:
+            robust = False
+    return 1 if robust else 2
+
+
+@_jit
+def _tri_tri_dist(P, Q):
+    """Distance between triangles ``P, Q (3, 3)`` assuming no edge pierces the other triangle:
+    the smallest of the 9 edge-edge and 6 vertex-face distances."""
+    d = 1e300
+    for k in range(3):
+        d = min(d, _point_tri_dist(P[k, 0], P[k, 1], P[k, 2], Q[0, 0], Q[0, 1], Q[0, 2],
+                                   Q[1, 0], Q[1, 1], Q[1, 2], Q[2, 0], Q[2, 1], Q[2, 2]))
+        d = min(d, _point_tri_dist(Q[k, 0], Q[k, 1], Q[k, 2], P[0, 0], P[0, 1], P[0, 2],
+                                   P[1, 0], P[1, 1], P[1, 2], P[2, 0], P[2, 1], P[2, 2]))
+        k1 = (k + 1) % 3
+        for m in range(3):
+            m1 = (m + 1) % 3
+            d = min(d, _seg_seg_dist(P[k, 0], P[k, 1], P[k, 2], P[k1, 0], P[k1, 1], P[k1, 2],
+                                     Q[m, 0], Q[m, 1], Q[m, 2], Q[m1, 0], Q[m1, 1], Q[m1, 2]))
+    return d
+
+
+@_jit
+def _tri_tri(P, Q, clearance):
+    """Classify triangles ``P, Q (3, 3)`` (same frame) against the clearance: FREE (farther
+    than the band), HIT (certainly closer / intersecting) or UNSURE."""
+    marginal = False
+    for k in range(3):
+        r = _pierce(P, k, (k + 1) % 3, Q, PIERCE_M)
+        if r == 1 or (r == 2 and clearance > 0.0):
+            return HIT
+        if r == 2:
+            marginal = True
+        r = _pierce(Q, k, (k + 1) % 3, P, PIERCE_M)
+        if r == 1 or (r == 2 and clearance > 0.0):
+            return HIT
+        if r == 2:
+            marginal = True
+    d = _tri_tri_dist(P, Q)
+    if clearance > 0.0:
+        if d < clearance - BAND_M:
+            return HIT
+        if d <= clearance + BAND_M:
+            return UNSURE
+        return FREE
+    if marginal or d <= BAND_CONTACT_M:
+        return UNSURE
+    return FREE
+
+
+@_jit
+def _capsule_gap(M, p0, p1, ra, q0, q1, rb):
+    """Gap (m) between capsule (``p0, p1 (3,)`` in a's frame, radius ``ra``) mapped by
+    ``M (3, 4)`` into b's frame and capsule (``q0, q1``, ``rb``); negative if they overlap."""
+    x0 = M[0, 0] * p0[0] + M[0, 1] * p0[1] + M[0, 2] * p0[2] + M[0, 3]
+    y0 = M[1, 0] * p0[0] + M[1, 1] * p0[1] + M[1, 2] * p0[2] + M[1, 3]
+    z0 = M[2, 0] * p0[0] + M[2, 1] * p0[1] + M[2, 2] * p0[2] + M[2, 3]
+    x1 = M[0, 0] * p1[0] + M[0, 1] * p1[1] + M[0, 2] * p1[2] + M[0, 3]
+    y1 = M[1, 0] * p1[0] + M[1, 1] * p1[1] + M[1, 2] * p1[2] + M[1, 3]
+    z1 = M[2, 0] * p1[0] + M[2, 1] * p1[1] + M[2, 2] * p1[2] + M[2, 3]
+    return _seg_seg_dist(x0, y0, z0, x1, y1, z1, q0[0], q0[1], q0[2],
+                         q1[0], q1[1], q1[2]) - ra - rb
+
+
+@_jit
+def _link_pair(la, Ta, va, fa, n0a, n1a, nra, nla, nrra, nfa, nna, toa, roota, t0a, t1a, tra,
+               lb, Tb, vb, fb, n0b, n1b, nrb, nlb, nrrb, nfb, nnb, tob, rootb, t0b, t1b, trb,
+               clearance, stack, triP, triQ, M):
+    """Exact thresholded test of link ``la`` of a (world pose ``Ta (4, 4)``) against link ``lb``
+    of b: dual traversal of their capsule trees in b's link frame, nearer node pairs first.
+    FREE, HIT or UNSURE."""
+    # x_b = M[:, :3] x_a + M[:, 3] with M = Tb^-1 Ta
+    for r in range(3):
+        for c in range(3):
+            M[r, c] = Tb[0, r] * Ta[0, c] + Tb[1, r] * Ta[1, c] + Tb[2, r] * Ta[2, c]
+        M[r, 3] = (Tb[0, r] * (Ta[0, 3] - Tb[0, 3]) + Tb[1, r] * (Ta[1, 3] - Tb[1, 3])
+                   + Tb[2, r] * (Ta[2, 3] - Tb[2, 3]))
+    reach = clearance + (BAND_M if clearance > 0.0 else BAND_CONTACT_M) + CULL_EPS_M
+    unsure = False
+    na0 = roota[la]
+    nb0 = rootb[lb]
+    if _capsule_gap(M, n0a[na0], n1a[na0], nra[na0], n0b[nb0], n1b[nb0], nrb[nb0]) > reach:
+        return FREE
+    stack[0, 0] = na0
+    stack[0, 1] = nb0
+    top = 1
+    while top > 0:
+        top -= 1
+        na = stack[top, 0]
+        nbb = stack[top, 1]
+        leaf_a = nla[na] < 0
+        leaf_b = nlb[nbb] < 0
+        if leaf_a and leaf_b:
+            for ia in range(nfa[na], nfa[na] + nna[na]):
+                fi = toa[ia]
+                placed = False
+                for ib in range(nfb[nbb], nfb[nbb] + nnb[nbb]):
+                    fj = tob[ib]
+                    gap = _capsule_gap(M, t0a[fi], t1a[fi], tra[fi], t0b[fj], t1b[fj], trb[fj])
+                    if gap > reach:
+                        continue
+                    if not placed:
+                        for k in range(3):
+                            p = va[fa[fi, k]]
+                            for r in range(3):
+                                triP[k, r] = (M[r, 0] * p[0] + M[r, 1] * p[1] + M[r, 2] * p[2]
+                                              + M[r, 3])
+                        placed = True
+                    for k in range(3):
+                        q = vb[fb[fj, k]]
+                        triQ[k, 0] = q[0]
+                        triQ[k, 1] = q[1]
+                        triQ[k, 2] = q[2]
+                    res = _tri_tri(triP, triQ, clearance)
+                    if res == HIT:
+                        return HIT
+                    if res == UNSURE:
+                        unsure = True
+            continue
+        if top + 2 > stack.shape[0]:
+            return UNSURE  # cannot happen for trees of sane depth; stay exact anyway
+        if leaf_a or (not leaf_b and nrb[nbb] > nra[na]):
+            a1 = na
+            b1 = nlb[nbb]
+            a2 = na
+            b2 = nrrb[nbb]
+        else:
+            a1 = nla[na]
+            b1 = nbb
+            a2 = nrra[na]
+            b2 = nbb
+        g1 = _capsule_gap(M, n0a[a1], n1a[a1], nra[a1], n0b[b1], n1b[b1], nrb[b1])
+        g2 = _capsule_gap(M, n0a[a2], n1a[a2], nra[a2], n0b[b2], n1b[b2], nrb[b2])
+        if g1 > g2:  # pop the nearer pair first
+            a1, b1, g1, a2, b2, g2 = a2, b2, g2, a1, b1, g1
+        if g2 <= reach:
+            stack[top, 0] = a2
+            stack[top, 1] = b2
+            top += 1
+        if g1 <= reach:
+            stack[top, 0] = a1
+            stack[top, 1] = b1
+            top += 1
+    return UNSURE if unsure else FREE
+
+
+@_jit
+def _blocks_free(capA, devA, capB, devB, radA, radB, limit, mask):
+    """Block-pair test: capsules at the reference steps ``capA (L, 2, 3)`` grown by ``devA (L,)``.
+    Writes the link pairs that may be within ``limit`` into ``mask (La, Lb)``; True if none."""
+    free = True
+    for la in range(capA.shape[0]):
+        for lb in range(capB.shape[0]):
+            d = _seg_dist_v(capA, la, capB, lb) - radA[la] - radB[lb] - devA[la] - devB[lb]
+            near = d <= limit
+            mask[la, lb] = near
+            if near:
+                free = False
+    return free
+
+
+@_jit
+def classify_tile(i0, i1, j0, j1, capA, capB, radA, radB,
+                  refA_c, devA_c, refB_c, devB_c, refA_f, devA_f, refB_f, devB_f,
+                  TA, TB,
+                  va, fa, n0a, n1a, nra, nla, nrra, nfa, nna, toa, roota, t0a, t1a, tra,
+                  vb, fb, n0b, n1b, nrb, nlb, nrrb, nfb, nnb, tob, rootb, t0b, t1b, trb,
+                  clearance):
+    """Classify the cells ``[i0, i1) x [j0, j1)``: ``(i1 - i0, j1 - j0) int8`` of FREE / HIT /
+    UNSURE. ``capA (Ta, La, 2, 3)`` world capsule endpoints per step, ``TA (Ta, La, 4, 4)``."""
+    La = capA.shape[1]
+    Lb = capB.shape[1]
+    out = np.zeros((i1 - i0, j1 - j0), dtype=np.int8)
+    limit = clearance + CULL_EPS_M
+    mask_c = np.zeros((La, Lb), dtype=np.bool_)
+    mask_f = np.zeros((La, Lb), dtype=np.bool_)
+    pair_a = np.empty(La * Lb, dtype=np.int64)
+    pair_b = np.empty(La * Lb, dtype=np.int64)
+    pair_d = np.empty(La * Lb)
+    stack = np.empty((_STACK, 2), dtype=np.int64)
+    triP = np.empty((3, 3))
+    triQ = np.empty((3, 3))
+    M = np.empty((3, 4))
+    bc = BLOCK_COARSE
+    bf = BLOCK_FINE
+    for ci in range(i0 // bc, (i1 - 1) // bc + 1):
+        for cj in range(j0 // bc, (j1 - 1) // bc + 1):
+            if _blocks_free(capA[refA_c[ci]], devA_c[ci], capB[refB_c[cj]], devB_c[cj],
+                            radA, radB, limit, mask_c):
+                continue
+            for fi in range(max(ci * bc, i0) // bf, (min((ci + 1) * bc, i1) - 1) // bf + 1):
+                for fj in range(max(cj * bc, j0) // bf, (min((cj + 1) * bc, j1) - 1) // bf + 1):
+                    if _blocks_free(capA[refA_f[fi]], devA_f[fi], capB[refB_f[fj]],
+                                    devB_f[fj], radA, radB, limit, mask_f):
+                        continue
+                    for i in range(max(fi * bf, i0), min((fi + 1) * bf, i1)):
+                        for j in range(max(fj * bf, j0), min((fj + 1) * bf, j1)):
+                            n = 0
+                            for la in range(La):
+                                for lb in range(Lb):
+                                    if not mask_f[la, lb]:
+                                        continue
+                                    d = (_seg_dist_v(capA[i], la, capB[j], lb)
+                                         - radA[la] - radB[lb])
+                                    if d > limit:
+                                        continue
+                                    # insertion sort: closest bound first
+                                    k = n
+                                    while k > 0 and pair_d[k - 1] > d:
+                                        pair_d[k] = pair_d[k - 1]
+                                        pair_a[k] = pair_a[k - 1]
+                                        pair_b[k] = pair_b[k - 1]
+                                        k -= 1
+                                    pair_d[k] = d
+                                    pair_a[k] = la
+                                    pair_b[k] = lb
+                                    n += 1
+                            state = FREE
+                            for k in range(n):
+                                r = _link_pair(pair_a[k], TA[i, pair_a[k]], va, fa, n0a, n1a,
+                                               nra, nla, nrra, nfa, nna, toa, roota, t0a, t1a,
+                                               tra, pair_b[k], TB[j, pair_b[k]], vb, fb, n0b,
+                                               n1b, nrb, nlb, nrrb, nfb, nnb, tob, rootb, t0b,
+                                               t1b, trb,
+                                               clearance, stack, triP, triQ, M)
+                                if r == HIT:
+                                    state = HIT
+                                    break
+                                if r == UNSURE:
+                                    state = UNSURE
+                            out[i - i0, j - j0] = state
+    return out
