@@ -152,15 +152,17 @@ def networkx_peer(m, ours_astar_s, ours_dp_s):
         return g
 
     g, t_build = timed(build)
+    n_nodes, n_edges = g.number_of_nodes(), g.number_of_edges()
 
     def h(u, v):
         a, b = v[0] - u[0], v[1] - u[1]
         return 2 * max(a, b) - min(a, b)
 
-    path, t_search = timed(lambda: nx.astar_path(g, (0, 0), (n1 - 1, n2 - 1), heuristic=h,
+    path, t_search = timed(lambda g=g: nx.astar_path(g, (0, 0), (n1 - 1, n2 - 1), heuristic=h,
                                                  weight="weight"))
+    del g
     print(f"\nexternal peer: networkx {nx.__version__} A* on the graph without collision "
-          f"vertices ({g.number_of_nodes()} vertices, {g.number_of_edges()} edges)")
+          f"vertices ({n_nodes} vertices, {n_edges} edges)")
     print(f"  build {t_build:.2f} s + search {t_search:.3f} s = {t_build + t_search:.2f} s; "
           f"makespan {len(path) - 1}")
     print(f"  ours (free graph, build + A*): {ours_astar_s * 1e3:.2f} ms -> networkx / ours = "
@@ -194,20 +196,28 @@ def n_robot_rows():
 
 
 CHILD = r"""
-import json, resource, sys, time
+import json, sys, time
 import numpy as np
 from scheduler import reallike_matrix, solve
-from scheduler.dp import dp_2d
-from scheduler._checks import wait_masks
+
+
+def peak_mb():
+    # VmHWM: this process's own peak RSS (ru_maxrss would include the forking parent's)
+    for line in open("/proc/self/status"):
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024
+    import resource
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
 c = np.zeros((8, 8), bool); solve(c)  # load the compiled kernels
 n = int(sys.argv[1])
 t = time.perf_counter(); m = reallike_matrix(np.random.default_rng(2), n, n, 0.4)
 t_gen = time.perf_counter() - t
-rss_gen = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+rss_gen = peak_mb()
 t = time.perf_counter(); s = solve(m, "dp"); t_solve = time.perf_counter() - t
-rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 print(json.dumps({"n": n, "gen_s": t_gen, "solve_s": t_solve, "makespan": s.makespan_steps,
-                  "peak_rss_mb": rss / 1024, "rss_after_gen_mb": rss_gen / 1024}))
+                  "peak_rss_mb": peak_mb(), "rss_after_gen_mb": rss_gen}))
 """
 
 
@@ -231,8 +241,9 @@ def floors(real_matrix):
                          check=True)
     r = json.loads(res.stdout.strip().splitlines()[-1])
     print(f"  15000 x 15000 (fresh process): dp {r['solve_s']:.2f} s (floor 2 s: "
-          f"{'met' if r['solve_s'] < 2 else 'MISSED'}), peak RSS {r['peak_rss_mb']:.0f} MB incl. "
-          f"the 225 MB matrix and its generation (floor 1.5 GB: "
+          f"{'met' if r['solve_s'] < 2 else 'MISSED'}), peak RSS {r['peak_rss_mb']:.0f} MB of "
+          f"which {r['rss_after_gen_mb']:.0f} MB before solving (Python, numba, the 225 MB "
+          f"matrix and its generation) (floor 1.5 GB: "
           f"{'met' if r['peak_rss_mb'] < 1536 else 'MISSED'}); generation {r['gen_s']:.1f} s, "
           f"makespan {r['makespan']}")
     return med, r

@@ -71,16 +71,30 @@ def cost_to_go_2d(collision: np.ndarray, can_wait: Sequence[object] | None = Non
 
 @numba.njit(cache=True, nogil=True)
 def _dp_2d_kernel(collision, wait0, wait1, back):  # pragma: no cover - compiled
-    """Forward pass; fills ``back`` (uint8 (n1, ceil(n2/4)), 2 bits/cell); returns goal cost."""
+    """Forward pass; fills ``back`` (uint8 (n1, ceil(n2/4)), 2 bits/cell, zeroed by the
+    caller); returns the goal's cost (>= _INF when unreachable).
+
+    Only the reachable window of each row is swept: row i cannot reach left of the first
+    reachable column of row i-1, and right of its last one only through a chain of
+    right-moves (robot 1 running alone), which is followed separately.
+    """
     n1, n2 = collision.shape
     prev = np.full(n2, _INF, dtype=np.int32)
     cur = np.full(n2, _INF, dtype=np.int32)
+    plo = 0
+    phi = n2 - 1
     for i in range(n1):
         w0 = wait0[i]
         row = collision[i]
+        start = plo & ~3
+        stop = n2
+        if i > 0:
+            stop = min(n2, ((phi + 1) | 3) + 1)
+        if start > 0:
+            cur[start - 1] = _INF
         packed = 0
         left = _INF
-        for j in range(n2):
+        for j in range(start, stop):
             code = 0
             val = _INF
             if not row[j]:
@@ -111,9 +125,31 @@ def _dp_2d_kernel(collision, wait0, wait1, back):  # pragma: no cover - compiled
             if (j & 3) == 3:
                 back[i, j >> 2] = packed
                 packed = 0
-        if (n2 & 3) != 0:
-            back[i, (n2 - 1) >> 2] = packed
+        if (stop & 3) != 0:
+            back[i, (stop - 1) >> 2] = packed
+        end = stop
+        if left < _INF and w0:  # the chain of robot-1-only moves past the window
+            while end < n2 and not row[end]:
+                left += 1
+                cur[end] = left
+                back[i, end >> 2] |= 2 << (2 * (end & 3))
+                end += 1
+        cur[end:] = _INF
+        hi = -1
+        for q in range(end - 1, start - 1, -1):
+            if cur[q] < _INF:
+                hi = q
+                break
+        if hi < 0:
+            return _INF
+        lo = hi
+        for q in range(start, hi + 1):
+            if cur[q] < _INF:
+                lo = q
+                break
         prev, cur = cur, prev
+        plo = lo
+        phi = hi
     return prev[n2 - 1]
 
 

@@ -71,15 +71,12 @@ def weighted_cost(path: np.ndarray) -> int:
 
 def sequential_path(step_counts: tuple[int, ...]) -> np.ndarray:
     """Robot 0 runs all its steps, then robot 1, ... (the others wait): ``int64 (S, k)``."""
-    k = len(step_counts)
-    rows = [np.zeros(k, dtype=np.int64)]
-    state = np.zeros(k, dtype=np.int64)
-    for r, n in enumerate(step_counts):
-        for _ in range(n - 1):
-            state = state.copy()
-            state[r] += 1
-            rows.append(state)
-    return np.array(rows, dtype=np.int64)
+    counts = np.array(step_counts, dtype=np.int64)
+    k = counts.size
+    total = int((counts - 1).sum())
+    t = np.arange(total + 1, dtype=np.int64)[:, None]
+    before = np.concatenate([[0], np.cumsum(counts - 1)[:-1]])[None, :]  # moves of earlier robots
+    return np.clip(t - before, 0, (counts - 1)[None, :]).reshape(total + 1, k)
 
 
 def diagonal_path(step_counts: tuple[int, ...]) -> np.ndarray:

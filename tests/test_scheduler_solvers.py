@@ -202,3 +202,21 @@ def test_baselines():
     c[0, 0] = False
     c[4, 0] = True
     assert not solve(c).sequential_free
+
+
+@settings(max_examples=60)
+@given(st.integers(2, 90), st.integers(2, 90), st.sampled_from([0.1, 0.3, 0.45, 0.6]),
+       st.booleans(), st.integers(0, 2**31 - 1))
+def test_dp_windowed_sweep_matches_backward_cost_to_go(n1, n2, density, masked, seed):
+    """The forward dp (reachable-window sweep) agrees with the backward full-table pass."""
+    rng = np.random.default_rng(seed)
+    collision = rng.random((n1, n2)) < density
+    collision[0, 0] = collision[-1, -1] = False
+    masks = (rng.random(n1) < 0.8, rng.random(n2) < 0.8) if masked else None
+    s = solve(collision, "dp", can_wait=masks, allow_infeasible=True)
+    assert s.makespan_steps == cost_to_go_2d(collision, masks)[0, 0]
+    if s.feasible:
+        check_path(CoordinationSpace.from_matrix(collision, masks), s.path)
+    else:
+        far = s.farthest_state
+        assert far is not None and far != (n1 - 1, n2 - 1)
