@@ -35,9 +35,10 @@ class DDQNConfig:
     n_max: int = 40
     max_steps: int = 80
     window: int = 16
-    scales: tuple[int, ...] = (1, 4, 16, 64, 256)
-    local_n_min: int = 48
-    local_n_max: int = 384
+    scales: tuple[int, ...] = (1, 4)
+    relative_scales: tuple[float, ...] = (1 / 128, 1 / 32, 1 / 8)
+    local_n_min: int = 64
+    local_n_max: int = 768
     # network
     network: str = "source"
     # the source's Double DQN (thesis Table 3.1 and section 3.7.2)
@@ -92,6 +93,7 @@ class DDQNConfig:
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["scales"] = list(self.scales)
+        d["relative_scales"] = list(self.relative_scales)
         return d
 
     @classmethod
@@ -103,6 +105,8 @@ class DDQNConfig:
         kw = dict(d)
         if "scales" in kw:
             kw["scales"] = tuple(int(s) for s in kw["scales"])
+        if "relative_scales" in kw:
+            kw["relative_scales"] = tuple(float(s) for s in kw["relative_scales"])
         try:
             return cls(**kw)
         except TypeError as exc:

@@ -1,7 +1,8 @@
 """The egocentric collision-control environment: the source's task on matrices of any size.
 
 Same actions and reward table as the source's environment, but the observation is the
-multi-scale forward view of :mod:`scheduler.rl.local_view` (``window uint8 (S, k, k)`` and
+multi-scale forward view of :mod:`scheduler.rl.local_view` (``window uint8 (2S, k, k)``:
+collision fractions and reach marks, and
 ``goal float32 (5,)``), so one network reads a 40 x 40 or a 3000 x 3000 matrix. A move past
 the matrix border is a collision (the border is a wall in the view); the -0.1 proximity term
 counts real collision cells only. Matrices default to ``scheduler.reallike_matrix`` blobs of
@@ -52,7 +53,8 @@ class EgocentricCollisionEnv(gym.Env):
     def __init__(
         self,
         window: int = 16,
-        scales: tuple[int, ...] = (1, 4, 16, 64, 256),
+        scales: tuple[int, ...] = (1, 4),
+        relative_scales: tuple[float, ...] = (1 / 128, 1 / 32, 1 / 8),
         matrices: object = None,
         max_steps: int | None = None,
         reward: RewardTable = RewardTable(),
@@ -62,15 +64,16 @@ class EgocentricCollisionEnv(gym.Env):
             raise RLConfigError(
                 f"EgocentricCollisionEnv: need window >= 2 and scales >= 1, got {window}, {scales}"
             )
-        self.spec_view = ViewSpec(int(window), tuple(int(s) for s in scales))
+        self.spec_view = ViewSpec(int(window), tuple(int(s) for s in scales),
+                                  tuple(float(f) for f in relative_scales))
         self.matrices = as_matrix_source(matrices, RealLikeMatrices())
         self.max_steps = max_steps
         self.reward_table = reward
         self.expert_labels = bool(expert_labels)
-        k, s = self.spec_view.window, len(self.spec_view.scales)
+        k, s = self.spec_view.window, self.spec_view.n_scales
         self.observation_space = gym.spaces.Dict(
             {
-                "window": gym.spaces.Box(0, 255, (s, k, k), np.uint8),
+                "window": gym.spaces.Box(0, 255, (2 * s, k, k), np.uint8),
                 "goal": gym.spaces.Box(-1.0, 1.0, (self.spec_view.n_goal_features,), np.float32),
             }
         )

@@ -2,11 +2,20 @@
 
 From state ``(i, j)`` only cells ahead can matter (moves are monotone), so the view looks
 forward: at scale ``s`` a ``k x k`` grid of ``s x s`` blocks covering rows ``[i, i + k s)`` and
-columns ``[j, j + k s)``. Each block holds its collision fraction (``uint8``, 255 = all
+columns ``[j, j + k s)``. The scales are absolute (``scales``: 1 and 4 cells, the local
+geometry) and relative to the matrix (``relative``: fractions of its longer side N, so the
+coarse layout of a 3000 x 3000 matrix reads like that of a 300 x 300 one; the default top scale
+N/8 covers the whole matrix). Each block holds its collision fraction (``uint8``, 255 = all
 collide); cells beyond the matrix count as collisions, so the matrix border reads as a wall.
 Scale 1 is the exact local window; the coarse scales show blobs far ahead. Five goal features
-(``float32``) say where the goal is: ``log2(1 + r)/16`` and ``min(r, k)/k`` for the remaining
-steps ``r`` of each robot, and the signed imbalance ``(r1 - r2) / max(r1, r2, 1)``.
+(``float32``) say where the goal is: ``r / N`` and ``min(r, k)/k`` for the remaining steps
+``r`` of each robot, and the signed imbalance ``(r1 - r2) / max(r1, r2, 1)``.
+
+A second set of channels, ``reach`` (``uint8`` 0/1), is computed from the view alone (no
+global information): a block is marked when it is free (at most half of its cells inside the
+matrix collide) and a monotone chain of free blocks leads from it to the window's far edge
+(beyond which nothing is known, so that is optimistic) or to the goal. At scale 1 this is
+exact inside the window: a move into an unmarked cell enters a dead end the agent can see.
 
 Block sums come from one integral image, so a view costs O(scales x k^2) whatever the size.
 """
@@ -15,6 +24,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 
@@ -23,11 +33,76 @@ class ViewSpec:
     """Shape of the egocentric view: window ``k`` and the block sizes of the scales."""
 
     window: int = 16
-    scales: tuple[int, ...] = (1, 4, 16, 64, 256)
+    scales: tuple[int, ...] = (1, 4)
+    relative: tuple[float, ...] = (1 / 128, 1 / 32, 1 / 8)
 
     @property
     def n_goal_features(self) -> int:
         return 5
+
+    @property
+    def n_scales(self) -> int:
+        return len(self.scales) + len(self.relative)
+
+    def block_sizes(self, shape: tuple[int, int]) -> np.ndarray:
+        """``int64 (n_scales,)``: the block side of each scale for a matrix of ``shape``."""
+        n = max(shape)
+        rel = [max(1, round(f * n)) for f in self.relative]
+        return np.array(list(self.scales) + rel, dtype=np.int64)
+
+
+@numba.njit(cache=True, nogil=True)
+def _fraction_kernel(integral, pos, scales, n1, n2, out, in_frac):  # pragma: no cover
+    """Block collision fractions (0-255): ``out`` counts cells outside the matrix as
+    collisions, ``in_frac`` judges the cells inside only (255 for blocks wholly outside)."""
+    nb = pos.shape[0]
+    k = out.shape[2]
+    for b in range(nb):
+        i = pos[b, 0]
+        j = pos[b, 1]
+        for si in range(scales.shape[0]):
+            s = scales[si]
+            full = s * s
+            for a in range(k):
+                r0 = min(i + a * s, n1)
+                r1 = min(i + a * s + s, n1)
+                for c in range(k):
+                    c0 = min(j + c * s, n2)
+                    c1 = min(j + c * s + s, n2)
+                    inside = (integral[r1, c1] - integral[r0, c1] - integral[r1, c0]
+                              + integral[r0, c0])
+                    area = (r1 - r0) * (c1 - c0)
+                    blocked = inside + (full - area)
+                    out[b, si, a, c] = (blocked * 255 + full // 2) // full
+                    in_frac[b, si, a, c] = (inside * 255) // area if area > 0 else 255
+
+
+@numba.njit(cache=True, nogil=True)
+def _reach_kernel(window, goal_block, out):  # pragma: no cover - compiled
+    """``out[b, s]``: free blocks with a monotone free chain to the far edge or the goal.
+
+    ``goal_block[b, s]``: the goal's block (may lie beyond the window); blocks past it on
+    either axis are outside the matrix.
+    """
+    nb, ns, k, _ = window.shape
+    for b in range(nb):
+        for s in range(ns):
+            gi = goal_block[b, s, 0]
+            gj = goal_block[b, s, 1]
+            for a in range(k - 1, -1, -1):
+                for c in range(k - 1, -1, -1):
+                    ok = False
+                    if window[b, s, a, c] <= 127:
+                        if a == gi and c == gj:
+                            ok = True
+                        for da, dc in ((1, 0), (0, 1), (1, 1)):
+                            a2 = a + da
+                            c2 = c + dc
+                            if ok or a2 > gi or c2 > gj:
+                                continue
+                            if a2 >= k or c2 >= k or out[b, s, a2, c2]:
+                                ok = True
+                    out[b, s, a, c] = 1 if ok else 0
 
 
 class MatrixView:
@@ -41,30 +116,30 @@ class MatrixView:
         integral = np.zeros((c.shape[0] + 1, c.shape[1] + 1), dtype=np.int64)
         np.cumsum(np.cumsum(c, axis=0, dtype=np.int64), axis=1, out=integral[1:, 1:])
         self.integral = integral
-        k = spec.window
-        self._offsets = [np.arange(k + 1, dtype=np.int64) * s for s in spec.scales]
+        self._scales = spec.block_sizes(c.shape)
 
     def observe(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(window uint8 (B, S, k, k), goal float32 (B, 5))`` for ``pos int (B, 2)``."""
+        """``(view uint8 (B, 2S, k, k), goal float32 (B, 5))`` for ``pos int (B, 2)``.
+
+        Channels ``[0, S)`` are the collision fractions (0-255), ``[S, 2S)`` the reach marks (0/1).
+        """
         pos = np.asarray(pos, dtype=np.int64).reshape(-1, 2)
         n1, n2 = self.shape
         k = self.spec.window
-        integral = self.integral
-        out = np.empty((len(pos), len(self.spec.scales), k, k), dtype=np.uint8)
-        for si, (s, off) in enumerate(zip(self.spec.scales, self._offsets, strict=True)):
-            r = np.minimum(pos[:, 0:1] + off, n1)  # (B, k+1) clipped block edges
-            c = np.minimum(pos[:, 1:2] + off, n2)
-            ii = integral[r[:, :, None], c[:, None, :]]  # (B, k+1, k+1)
-            inside = ii[:, 1:, 1:] - ii[:, :-1, 1:] - ii[:, 1:, :-1] + ii[:, :-1, :-1]
-            area = (r[:, 1:] - r[:, :-1])[:, :, None] * (c[:, 1:] - c[:, :-1])[:, None, :]
-            blocked = inside + (s * s - area)
-            out[:, si] = (blocked * 255 + (s * s) // 2) // (s * s)
+        n_s = self.spec.n_scales
+        out = np.empty((len(pos), 2 * n_s, k, k), dtype=np.uint8)
+        in_frac = np.empty((len(pos), n_s, k, k), dtype=np.uint8)
+        _fraction_kernel(self.integral, pos, self._scales, n1, n2, out, in_frac)
+        scales = self._scales
+        goal_block = np.stack([(n1 - 1 - pos[:, 0:1]) // scales, (n2 - 1 - pos[:, 1:2]) // scales],
+                              axis=2)
+        _reach_kernel(in_frac, goal_block, out[:, n_s:])
         r1 = (n1 - 1 - pos[:, 0]).astype(np.float64)
         r2 = (n2 - 1 - pos[:, 1]).astype(np.float64)
         goal = np.stack(
             [
-                np.log2(1.0 + r1) / 16.0,
-                np.log2(1.0 + r2) / 16.0,
+                r1 / max(n1, n2),
+                r2 / max(n1, n2),
                 np.minimum(r1, k) / k,
                 np.minimum(r2, k) / k,
                 (r1 - r2) / np.maximum(np.maximum(r1, r2), 1.0),

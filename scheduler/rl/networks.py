@@ -95,7 +95,7 @@ class LocalQNet(nn.Module):
     def __init__(self, n_scales: int = 5, window: int = 16, n_goal: int = 5) -> None:
         super().__init__()
         self.features = nn.Sequential(
-            nn.Conv2d(n_scales, 32, 3, padding=1), nn.ReLU(),
+            nn.Conv2d(2 * n_scales, 32, 3, padding=1), nn.ReLU(),
             nn.Conv2d(32, 64, 3, stride=2, padding=1), nn.ReLU(),
             nn.Conv2d(64, 64, 3, stride=2, padding=1), nn.ReLU(),
             nn.Flatten(),
@@ -106,7 +106,9 @@ class LocalQNet(nn.Module):
                                   nn.Linear(256, 3))
 
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
-        x = obs["window"].to(torch.float32) * (1.0 / 255.0)
+        x = obs["window"].to(torch.float32)
+        n = x.shape[1] // 2
+        x = torch.cat([x[:, :n] * (1.0 / 255.0), x[:, n:]], dim=1)  # fractions, reach marks
         return self.head(torch.cat([self.features(x), obs["goal"].to(torch.float32)], dim=1))
 
 
@@ -118,7 +120,7 @@ def build_network(config: DDQNConfig) -> nn.Module:
         return LeanQNet(config.n_max)
     if config.network == "qmap":
         return QMapNet(config.n_max)
-    return LocalQNet(len(config.scales), config.window)
+    return LocalQNet(len(config.scales) + len(config.relative_scales), config.window)
 
 
 def obs_to_torch(obs: object) -> object:

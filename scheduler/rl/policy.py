@@ -44,7 +44,8 @@ class Policy:
 
     @property
     def view_spec(self) -> ViewSpec:
-        return ViewSpec(self.config.window, tuple(self.config.scales))
+        return ViewSpec(self.config.window, tuple(self.config.scales),
+                        tuple(self.config.relative_scales))
 
     @torch.no_grad()
     def q_batch(self, obs: object) -> np.ndarray:
@@ -172,3 +173,38 @@ def policy_solve(matrix: np.ndarray, algo: str = "dqn", shield: bool = False,
         "inference_seconds": seconds,
         "policy": str(path),
     }
+
+
+def ship_policy(run_dir: str | Path, algo: str, evaluation: dict[str, Any],
+                notes: str = "") -> Path:
+    """Copy a run's best policy into ``scheduler/policies/`` and record it in ``manifest.json``.
+
+    The manifest entry holds the file's sha256, the run's config, seed and command (from
+    ``config.json``), its training wall time and best metrics (``summary.json``), and the
+    held-out ``evaluation`` (from :func:`scheduler.rl.evaluation.evaluate_policy`).
+    """
+    from robots.files import atomic_write_json, sha256_file
+
+    run = Path(run_dir)
+    src = run / "policy_best.pt"
+    load_policy(src)  # refuse to ship an unreadable file
+    dst = default_policy_path(algo)
+    atomic_write_bytes(dst, src.read_bytes())
+    manifest_path = POLICY_DIR / "manifest.json"
+    manifest = json.loads(manifest_path.read_text()) if manifest_path.exists() else {}
+    run_cfg = json.loads((run / "config.json").read_text())
+    summary = json.loads((run / "summary.json").read_text())
+    manifest[algo] = {
+        "file": dst.name,
+        "sha256": sha256_file(dst),
+        "bytes": dst.stat().st_size,
+        "seed": run_cfg["seed"],
+        "command": run_cfg.get("command"),
+        "config": run_cfg["config"],
+        "train_wall_s": summary["wall_s"],
+        "best_during_training": summary["best"],
+        "heldout_evaluation": evaluation,
+        "notes": notes,
+    }
+    atomic_write_json(manifest_path, manifest)
+    return dst

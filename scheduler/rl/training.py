@@ -96,7 +96,7 @@ class _Run:
         self.rng = np.random.default_rng([config.seed, 0])
         labels = config.margin_weight > 0
         if config.env == "local":
-            self.env = EgocentricCollisionEnv(config.window, config.scales,
+            self.env = EgocentricCollisionEnv(config.window, config.scales, config.relative_scales,
                                               matrices=_matrix_source(config), expert_labels=labels)
         else:
             self.env = CollisionControlEnv(config.n_max, config.n_min, max_steps=config.max_steps,
@@ -220,8 +220,9 @@ class _Run:
         if cfg.env == "local":
             if self.pool is None:
                 self.pool = LocalExpertPool(_matrix_source(cfg), self.rng,
-                                            ViewSpec(cfg.window, tuple(cfg.scales)),
-                                            per_batch=cfg.pretrain_batch)
+                                            ViewSpec(cfg.window, tuple(cfg.scales),
+                                                     tuple(cfg.relative_scales)),
+                                            per_batch=cfg.pretrain_batch, size=64)
             window, goal, optimal = self.pool.batch(cfg.batch_size)
             q = net(obs_to_torch({"window": window, "goal": goal}))
             loss = margin_loss(q, torch.from_numpy(optimal), cfg.margin).mean()

@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
     config = DDQNConfig(**fields)
     out = args.out or f"runs/train-{args.algo}-{network}-s{args.seed}"
     command = "sim train " + " ".join(shlex.quote(a) for a in sys.argv[1:]) \
-        if sys.argv and sys.argv[0].endswith("sim") else None
+        if sys.argv and sys.argv[0].endswith(("sim", "__main__.py")) else None
     summary = train(config, out, progress=not args.no_progress, command=command)
     print(json.dumps({"out": out, **summary}, indent=2, sort_keys=True))
     return 0

@@ -1,0 +1,127 @@
+"""RL timings: inference per episode and Double DQN train step, source network vs ours.
+
+Run: ``python benchmarks/bench_rl.py [--threads 1] [--repeats 20]``. Every figure is measured in
+this process; ratios are against the source's CNN (SPEC.md: ~100 ms per train step, ~1.2 ms per
+action on this machine). Weights are random (timing does not depend on them) unless the shipped
+policies exist, which are timed as well.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch
+
+from scheduler import reallike_matrix, source_random_matrix
+from scheduler.rl.config import DDQNConfig
+from scheduler.rl.ddqn import DoubleDQN
+from scheduler.rl.env import CollisionControlEnv
+from scheduler.rl.networks import build_network, count_parameters
+from scheduler.rl.policy import Policy, default_policy_path, load_policy
+from scheduler.rl.replay import ReplayBuffer
+from scheduler.rl.rollout import run_grid_episodes, run_local_episodes
+
+
+def _median_time(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def train_step_times(repeats: int) -> list[tuple[str, int, float]]:
+    """Median seconds of one Double DQN update at batch 128 from a filled replay."""
+    rows = []
+    env = CollisionControlEnv()
+    obs, _ = env.reset(seed=0)
+    for network in ("source", "lean", "qmap"):
+        cfg = DDQNConfig(network=network)
+        torch.manual_seed(0)
+        agent = DoubleDQN(cfg, build_network(cfg))
+        buf = ReplayBuffer(2000, obs, packed=True)
+        rng = np.random.default_rng(0)
+        o = obs
+        for _ in range(1000):
+            o2, r, term, trunc, _ = env.step(int(rng.integers(3)))
+            buf.add(o, 0, r, o2, term)
+            o = env.reset()[0] if term or trunc else o2
+        agent.update(buf.sample(rng, 128))  # warm-up
+        t = _median_time(lambda a=agent, b=buf, g=rng: a.update(b.sample(g, 128)),
+                         max(3, repeats // (4 if network != "lean" else 1)))
+        rows.append((network, count_parameters(agent.online), t))
+    return rows
+
+
+def inference_times(repeats: int) -> list[tuple[str, float, int]]:
+    """Median seconds of one greedy 40 x 40 episode played alone (n1 = 37, n2 = 40)."""
+    mats = [source_random_matrix(np.random.default_rng(s), 37, 40) for s in range(repeats)]
+    rows = []
+    for network in ("source", "lean", "qmap"):
+        torch.manual_seed(0)
+        cfg = DDQNConfig(network=network)
+        policy = Policy(cfg, build_network(cfg))
+        rows.append((f"{network} (random weights)", _episode_time(policy, mats), 40))
+    path = default_policy_path("dqn")
+    if path.exists():
+        rows.append((f"shipped {path.name}", _episode_time(load_policy(path), mats), 40))
+    return rows
+
+
+def _episode_time(policy: Policy, mats: list[np.ndarray]) -> float:
+    run_grid_episodes(policy, mats[:1])
+    return float(np.median([_timed(lambda m=m: run_grid_episodes(policy, [m])) for m in mats]))
+
+
+def _timed(fn) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+def local_times(repeats: int) -> list[tuple[str, float, int]]:
+    """Seconds per episode of the egocentric agent on large real-like matrices."""
+    rows = []
+    path = default_policy_path("dqn-local")
+    if path.exists():
+        policy = load_policy(path)
+    else:
+        cfg = DDQNConfig(env="local", network="local")
+        policy = Policy(cfg, build_network(cfg))
+    for n in (1000, 2000):
+        m = reallike_matrix(np.random.default_rng(n), n, int(0.94 * n))
+        t = _timed(lambda m=m: run_local_episodes(policy, [m], shield=True))
+        rows.append((f"{path.name if path.exists() else 'local (random)'} {m.shape}", t, n))
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--repeats", type=int, default=20)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    print(f"torch {torch.__version__}, {args.threads} thread(s)\n")
+    rows = train_step_times(args.repeats)
+    base = rows[0][2]
+    print("Double DQN train step, batch 128         params     ms/step   vs source")
+    for name, params, t in rows:
+        print(f"  {name:36s} {params:>9,d}  {1e3 * t:9.1f}   {t / base:6.2f}x")
+    print("  (source's 1 000 000 iterations at this rate: "
+          f"{base * 1e6 / 3600:.1f} h source net, {rows[1][2] * 1e6 / 3600:.1f} h lean)\n")
+    inf = inference_times(args.repeats)
+    base = inf[0][1]
+    print("Greedy episode alone, 37 x 40             ms/episode   vs source   source thesis")
+    for name, t, _ in inf:
+        print(f"  {name:38s} {1e3 * t:9.2f}   {t / base:8.3f}x   198.4 ms")
+    print()
+    print("Egocentric agent with shield, one episode        s/episode")
+    for name, t, _ in local_times(args.repeats):
+        print(f"  {name:46s} {t:8.2f}")
+
+
+if __name__ == "__main__":
+    main()
