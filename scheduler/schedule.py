@@ -20,10 +20,11 @@ class Schedule:
     states differ by one move (each robot advances 0 or 1 step, at least one advances).
     ``makespan_steps`` = S - 1 moves of 4 ms; ``seconds`` = makespan x 0.004.
     ``weighted_cost``: the source's weight, 1 per move plus 1 per waiting robot (2-D: diagonal
-    1, straight 2). ``visited``: vertices settled (graph search), states expanded (A*), or
-    cells evaluated (dp). ``sequential_steps``: makespan of running the robots one after the
-    other; ``sequential_free`` whether that is collision-free. ``diagonal_free``: whether all
-    robots running from the start without waiting is collision-free. ``feasible`` False (with
+    1, straight 2). ``visited``: vertices settled (graph search), states expanded (n-D A*),
+    cells of the table (dp) or states played (learned policies). ``sequential_steps``:
+    makespan of running the robots one after the other; ``sequential_free`` whether that is
+    collision-free. ``diagonal_free``: whether all robots running from the start without
+    waiting is collision-free. ``feasible`` False (with
     an empty path, makespan -1 and ``farthest_state``) only when asked not to raise.
     """
 

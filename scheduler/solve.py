@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from .errors import NoScheduleError, ScheduleInputError, UnsupportedOptionError
-from .schedule import Schedule, make_schedule
+from .schedule import Schedule, make_schedule, path_problem
 from .space import CoordinationSpace
 
 GRAPH_ALGOS = ("dijkstra", "astar", "bidijkstra", "biastar")
@@ -76,7 +76,8 @@ def solve(
     space = as_space(space_or_matrix, can_wait)
     k = space.n_robots
     if algo in LEARNED_ALGOS:
-        return _solve_learned(space, algo, shield=shield, policy_path=policy_path)
+        return _solve_learned(space, algo, shield=shield, policy_path=policy_path,
+                              allow_infeasible=allow_infeasible)
     if (band is not None or drop_collision_vertices) and (k != 2 or algo == "dp"):
         raise UnsupportedOptionError(
             f"--band / --drop-collision-vertices choose a 2-D graph representation; they do "
@@ -177,10 +178,14 @@ def _farthest(space: CoordinationSpace):
 
 
 def _solve_learned(space: CoordinationSpace, algo: str, *, shield: bool,
-                   policy_path: str | None) -> Schedule:
-    """Dispatch to ``scheduler.rl.policy_solve`` (imports torch only now)."""
+                   policy_path: str | None, allow_infeasible: bool) -> Schedule:
+    """Play the trained policy (``scheduler.rl.policy_solve``; imports torch only now)."""
     if space.n_robots != 2:
         raise UnsupportedOptionError(f"{algo} schedules 2 robots, this space has {space.n_robots}")
+    if any(not m.all() for m in space.can_wait):
+        raise UnsupportedOptionError(
+            f"{algo}: the learned policies do not know wait masks; use --algo dp or astar"
+        )
     try:
         from .rl import policy_solve
     except ImportError as exc:
@@ -188,4 +193,21 @@ def _solve_learned(space: CoordinationSpace, algo: str, *, shield: bool,
             f"{algo}: the learned scheduler (scheduler.rl.policy_solve) is not available "
             f"({exc}); use an exact solver such as --algo dp"
         ) from None
-    return policy_solve(space.matrix, algo=algo, shield=shield, policy_path=policy_path)
+    t0 = time.perf_counter()
+    path, info = policy_solve(space.matrix, algo=algo, shield=shield, policy_path=policy_path)
+    elapsed = time.perf_counter() - t0
+    path = np.asarray(path, dtype=np.int64)
+    problem = path_problem(space, path) if info.get("success") else "did not reach the goal"
+    visited = len(path)
+    if problem is None:
+        return make_schedule(space, path, algo=algo, solve_seconds=elapsed, visited=visited)
+    far = tuple(int(x) for x in path[-1]) if len(path) else None
+    if allow_infeasible:
+        return make_schedule(space, None, algo=algo, solve_seconds=elapsed, visited=visited,
+                             farthest_state=far)
+    raise NoScheduleError(
+        f"the learned policy ({algo}{', shielded' if shield else ''}) found no collision-free "
+        f"schedule: {problem} (outcome {info.get('outcome')!r}, stopped at {list(far or ())}); "
+        "a schedule may still exist: the exact solvers (--algo dp) are complete",
+        farthest_state=far, step_counts=space.step_counts,
+    )
