@@ -24,5 +24,13 @@ from .parts import place_on_mould as place_on_mould
 from .plies import Ply as Ply
 from .plies import PlyBook as PlyBook
 from .plies import default_plybook as default_plybook
+from .programs import PHASES as PHASES
+from .programs import JobConfig as JobConfig
+from .programs import Program as Program
+from .programs import load_program as load_program
+from .programs import plan_programs as plan_programs
+from .programs import save_program as save_program
+from .programs import tcp_frames as tcp_frames
+from .programs import validate_program as validate_program
 from .timing import DT_S as DT_S
 from .timing import speed_profile as speed_profile

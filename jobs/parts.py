@@ -16,10 +16,11 @@ y up the face (world z), its layup side towards the robots (world -y); see
 Library (dimensions are the defaults of the constructors):
 
 - ``wingcover``: upper skin of a tapered, swept, cambered wing box. Span 4.6 m along x
-  (root at x = -2.3 m, tip at x = +2.3 m), chord 1.5 m at the root tapering linearly to
-  0.9 m at the tip, leading edge swept back by 0.3 m over the span, camber (skin height above
-  the chord plane) 40 mm at the root scaling with the chord (24 mm at the tip), peak at 1/3
-  of the chord. Two units on one rail share it: one span half each.
+  (root at x = -2.3 m, tip at x = +2.3 m), chord 1.2 m at the root tapering linearly to
+  0.8 m at the tip (1.0 m mid-span), leading edge swept back by 0.3 m over the span, camber
+  (skin height above the chord plane) 40 mm at the root scaling with the chord (27 mm at the
+  tip), peak at 1/3 of the chord. Two units on one rail share it: one span half each, and
+  their zones meet mid-span, where a 90-degree course is 1.0 m long (3.8 s at 0.3 m/s).
 - ``fuselage``: a cylindrical half-shell segment (radius 0.5 m, length 3.0 m, 180 degrees),
   axis along x, convex side out (on the mould face its apex points at the rail); on the
   double-sided mould units on the other rail lay its mirror image on the other face.
@@ -105,8 +106,8 @@ class WingSurface:
     convex_domain = True  # the chart domain is the unit square
 
     span_m: float = 4.6
-    root_chord_m: float = 1.5
-    tip_chord_m: float = 0.9
+    root_chord_m: float = 1.2
+    tip_chord_m: float = 0.8
     sweep_m: float = 0.3
     root_camber_m: float = 0.04
 

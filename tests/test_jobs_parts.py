@@ -28,11 +28,11 @@ def test_wingcover_dimensions_and_placement():
     """The wing cover has the documented span, chords and camber and sits on the -y face."""
     part = make_part("wingcover")
     s = part.surface
-    assert (s.span_m, s.root_chord_m, s.tip_chord_m) == (4.6, 1.5, 0.9)
+    assert (s.span_m, s.root_chord_m, s.tip_chord_m) == (4.6, 1.2, 0.8)
     root = part.evaluate(np.array([[0.0, 0.0], [0.0, 1.0]])).p
     tip = part.evaluate(np.array([[1.0, 0.0], [1.0, 1.0]])).p
-    assert np.linalg.norm(root[1] - root[0]) == pytest.approx(1.5)
-    assert np.linalg.norm(tip[1] - tip[0]) == pytest.approx(0.9)
+    assert np.linalg.norm(root[1] - root[0]) == pytest.approx(1.2)
+    assert np.linalg.norm(tip[1] - tip[0]) == pytest.approx(0.8)
     assert tip[0, 0] - root[0, 0] == pytest.approx(4.6)
     # camber: the skin bulges towards the robots (world -y) by 40 mm at the root
     v = np.linspace(0, 1, 301)

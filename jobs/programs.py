@@ -1,0 +1,727 @@
+"""Robot programs: joint trajectories sampled every 4 ms, each step labelled.
+
+``plan_programs(cell_model, part, plybook, config, seed)`` turns a part and a ply book into
+one :class:`Program` per unit of the cell:
+
+1. Courses of the selected plies (:mod:`jobs.courses`). On a double-sided mould, units on
+   the other rail lay the same part mirrored onto their face.
+2. Assignment of courses to units: units on one rail share the part's span in zones that
+   meet in the middle (``assignment="zones"``: equal spanwise widths; ``"balanced"``:
+   contiguous spanwise groups of about equal course length). That middle is where the units
+   can collide. Each unit's carriage is kept on its side of the zone boundary (half a
+   carriage plus ``rail_keepout_m``), the arm reaches across.
+3. Selection and order: by default ``courses_per_unit`` courses per unit, taken every
+   ``course_stride`` courses from the zone boundary outwards, laid outside-in so that the
+   units arrive at the shared boundary together (a real scheduling problem: left alone they
+   would collide there). ``full_ply=True`` takes every course of the selected plies.
+4. Each course is a job: approach (lower along the surface normal by
+   ``approach_height_m``), layup (the course at ``speed_mps`` with ramps), retract (lift
+   off). Between jobs a time-optimal jerk-limited joint-space transit computed with Ruckig
+   under the unit's velocity / acceleration limits. The program starts at the first
+   approach point and ends with a transit to a parking pose away from the zone boundary.
+   Courses are laid in whichever direction starts nearer to the head.
+5. IK along every Cartesian step with ``robots.solve_ik`` seeded step to step (the rail is
+   the redundant axis; jobs chooses its smooth trajectory inside the unit's zone).
+6. Validation (:func:`validate_program`): FK reproduces the planned TCP pose, joint limits,
+   joint jumps, velocity and acceleration limits between steps, self-collision and
+   collision with the static cell and the part (the roller may touch the part and the mould
+   during approach, layup and retract). Errors name robot, job and step.
+
+``seed`` only matters for ``order="shuffle"``; the same inputs give bit-identical programs.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from robots.errors import ConfigError, UnreachableError
+from robots.files import atomic_save_npz, load_npz
+
+from .courses import Course, plan_ply_courses
+from .errors import (
+    JointJumpError,
+    JointLimitError,
+    JointVelocityError,
+    ProgramError,
+    StaticCollisionError,
+    UnreachableCourseError,
+)
+from .parts import Part, place_on_mould
+from .plies import PlyBook
+from .timing import DT_S, speed_profile
+
+PHASES = ("idle", "approach", "layup", "retract", "transit")
+IDLE, APPROACH, LAYUP, RETRACT, TRANSIT = range(5)
+NO_JOB = -1
+
+ASSIGNMENTS = ("zones", "balanced")
+ORDERS = ("outside_in", "inside_out", "shuffle")
+ENDS = ("park", "home", "stay")
+STARTS = ("first_course", "home")
+CONTACT_LINKS = frozenset({"afp_roller"})
+
+# Numerical slack of the step checks: the limits are physical, the samples exact.
+_LIMIT_TOL = 1e-6
+_IK_POS_TOL_M = 0.5e-3
+_IK_ROT_TOL_RAD = math.radians(0.5)
+
+
+@dataclass(frozen=True)
+class JobConfig:
+    """How jobs are planned (speeds in m/s, accelerations in m/s^2, lengths in m).
+
+    ``plies``: indices into the ply book that are laid (in order). ``courses_per_unit``:
+    courses per unit when not ``full_ply`` (None: all), taken every ``course_stride``
+    courses from the zone boundary. ``assignment``: ``zones`` | ``balanced``; ``order``:
+    ``outside_in`` | ``inside_out`` | ``shuffle``. ``start``: ``first_course`` (the program
+    starts at the first approach point) | ``home``; ``end``: ``park`` (retreat
+    ``park_shift_m`` away from the zone boundary, arm at home) | ``home`` | ``stay``.
+    ``jerk_per_acc``: transit jerk limit = acc limit x this [1/s]; ``transit_vel_scale`` /
+    ``transit_acc_scale`` use a fraction of the unit's limits. ``collision_stride``: static
+    and self collisions are checked every this many steps (and at both ends of each phase)
+    with ``clearance_m``.
+    """
+
+    speed_mps: float = 0.3
+    accel_mps2: float = 1.0
+    approach_height_m: float = 0.03
+    approach_speed_mps: float = 0.25
+    approach_accel_mps2: float = 2.0
+    plies: tuple[int, ...] = (0,)
+    courses_per_unit: int | None = 2
+    course_stride: int = 5
+    full_ply: bool = False
+    assignment: str = "zones"
+    order: str = "outside_in"
+    start: str = "first_course"
+    end: str = "park"
+    park_shift_m: float = 0.5
+    rail_keepout_m: float | None = None
+    rail_smoothing_s: float = 0.1
+    transit_vel_scale: float = 1.0
+    transit_acc_scale: float = 1.0
+    jerk_per_acc: float = 10.0
+    min_course_length_m: float = 0.1
+    course_step_m: float = 0.005
+    validate: bool = True
+    check_collisions: bool = True
+    collision_stride: int = 5
+    clearance_m: float = 0.0
+
+    def __post_init__(self):
+        def bad(field_name, why):
+            raise ConfigError(f"JobConfig.{field_name} = {getattr(self, field_name)!r}: {why}")
+
+        for name in ("speed_mps", "accel_mps2", "approach_height_m", "approach_speed_mps",
+                     "approach_accel_mps2", "jerk_per_acc", "course_step_m"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                bad(name, "must be a positive number")
+        if self.speed_mps > 2.0:
+            bad("speed_mps", "layup speeds above 2 m/s are not plausible")
+        for name in ("transit_vel_scale", "transit_acc_scale"):
+            if not 0 < getattr(self, name) <= 1:
+                bad(name, "must be in (0, 1]")
+        if self.assignment not in ASSIGNMENTS:
+            bad("assignment", f"use one of {ASSIGNMENTS}")
+        if self.order not in ORDERS:
+            bad("order", f"use one of {ORDERS}")
+        if self.end not in ENDS:
+            bad("end", f"use one of {ENDS}")
+        if self.start not in STARTS:
+            bad("start", f"use one of {STARTS}")
+        if not self.plies or any(int(p) != p or p < 0 for p in self.plies):
+            bad("plies", "must be a non-empty tuple of ply indices")
+        object.__setattr__(self, "plies", tuple(int(p) for p in self.plies))
+        if self.courses_per_unit is not None and self.courses_per_unit < 1:
+            bad("courses_per_unit", "must be >= 1 or None")
+        if self.course_stride < 1:
+            bad("course_stride", "must be >= 1")
+        if self.collision_stride < 1:
+            bad("collision_stride", "must be >= 1")
+        if self.clearance_m < 0 or self.park_shift_m < 0:
+            bad("clearance_m", "clearance, keep-out and park shift must be >= 0")
+
+    def to_dict(self) -> dict:
+        """Plain-JSON form (for manifests)."""
+        d = asdict(self)
+        d["plies"] = list(self.plies)
+        return d
+
+
+@dataclass(frozen=True, eq=False)
+class Program:
+    """One robot's program, sampled every ``DT_S`` = 4 ms.
+
+    ``t (T,)`` s, ``q (T, 7)`` joint positions in ``joint_names`` order [m | rad],
+    ``T_world_tcp (T, 4, 4)`` the planned TCP pose (FK of ``q`` within 0.5 mm / 0.5 deg),
+    ``job_id (T,) int32`` (the course being worked or approached; -1 outside any job),
+    ``phase (T,) int8`` (index into :data:`PHASES`), ``can_wait (T,) bool`` (False during
+    layup: the head must not stop on the part). ``jobs (J, 3) int32`` lists the robot's
+    jobs in order as ``[job_id, ply_index, course_index]``.
+    """
+
+    robot: str
+    t: np.ndarray
+    q: np.ndarray
+    T_world_tcp: np.ndarray
+    job_id: np.ndarray
+    phase: np.ndarray
+    can_wait: np.ndarray
+    joint_names: tuple[str, ...]
+    jobs: np.ndarray
+
+    def __post_init__(self):
+        n = len(self.t)
+        shapes = {"q": (n, len(self.joint_names)), "T_world_tcp": (n, 4, 4), "job_id": (n,),
+                  "phase": (n,), "can_wait": (n,)}
+        for key, shape in shapes.items():
+            if np.shape(getattr(self, key)) != shape:
+                raise ProgramError(f"{key} has shape {np.shape(getattr(self, key))}, expected "
+                                   f"{shape}", robot=self.robot)
+
+    @property
+    def n_steps(self) -> int:
+        """Number of 4 ms steps ``T``."""
+        return len(self.t)
+
+    @property
+    def duration_s(self) -> float:
+        """Programme duration in seconds (``(T - 1) * dt``)."""
+        return float(self.t[-1]) if len(self.t) else 0.0
+
+    def phase_steps(self) -> dict[str, int]:
+        """Number of steps spent in each phase."""
+        counts = np.bincount(self.phase, minlength=len(PHASES))
+        return {name: int(c) for name, c in zip(PHASES, counts, strict=True)}
+
+
+def save_program(program: Program, path) -> None:
+    """Write ``program`` as a bit-reproducible ``.npz`` (atomic)."""
+    atomic_save_npz(path, {
+        "t": program.t, "q": program.q, "T_world_tcp": program.T_world_tcp,
+        "job_id": program.job_id.astype(np.int32), "phase": program.phase.astype(np.int8),
+        "can_wait": program.can_wait.astype(bool),
+        "joint_names": np.array(program.joint_names, dtype=np.str_),
+        "robot": np.array(program.robot, dtype=np.str_),
+        "jobs": program.jobs.astype(np.int32).reshape(-1, 3),
+        "phases": np.array(PHASES, dtype=np.str_),
+    })
+
+
+_PROGRAM_KEYS = ("t", "q", "T_world_tcp", "job_id", "phase", "can_wait", "joint_names")
+
+
+def load_program(path) -> Program:
+    """Read a program written by :func:`save_program` (untrusted file: no pickle)."""
+    from robots.errors import InputFileError
+
+    data = load_npz(path, required=_PROGRAM_KEYS)
+    try:
+        names = tuple(str(s) for s in data["joint_names"].tolist())
+        robot = str(data["robot"]) if "robot" in data else "robot"
+        phase = data["phase"].astype(np.int8)
+        if phase.size and (phase.min() < 0 or phase.max() >= len(PHASES)):
+            raise InputFileError(f"{path}: phase codes outside 0..{len(PHASES) - 1}")
+        jobs = data.get("jobs", np.zeros((0, 3), np.int32)).astype(np.int32).reshape(-1, 3)
+        return Program(robot, data["t"].astype(float), data["q"].astype(float),
+                       data["T_world_tcp"].astype(float), data["job_id"].astype(np.int32),
+                       phase, data["can_wait"].astype(bool), names, jobs)
+    except ProgramError as exc:
+        raise InputFileError(f"{path}: inconsistent program ({exc})") from None
+    except (ValueError, TypeError) as exc:
+        raise InputFileError(f"{path}: malformed program arrays ({exc})") from None
+
+
+# ----------------------------------------------------------------------------- geometry
+
+def tcp_frames(p: np.ndarray, n: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """TCP poses ``(N, 4, 4)`` on the surface: ``z`` = -normal (compaction into the part),
+    ``x`` = layup direction, ``y = z x x`` (the roller axis), origin on the surface."""
+    z = -n
+    x = t - np.einsum("ij,ij->i", t, z)[:, None] * z
+    x /= np.linalg.norm(x, axis=1, keepdims=True)
+    y = np.cross(z, x)
+    T = np.zeros((len(p), 4, 4))
+    T[:, :3, 0], T[:, :3, 1], T[:, :3, 2], T[:, :3, 3] = x, y, z, p
+    T[:, 3, 3] = 1.0
+    return T
+
+
+def _job_poses(course: Course, cfg: JobConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Cartesian TCP poses of approach + layup + retract ``(N, 4, 4)`` and phase codes."""
+    s = speed_profile(course.length_m, cfg.speed_mps, cfg.accel_mps2)
+    p, n, t = course.frames_at(s)
+    layup = tcp_frames(p, n, t)
+    h = speed_profile(cfg.approach_height_m, cfg.approach_speed_mps, cfg.approach_accel_mps2)
+    down = np.repeat(layup[:1], len(h), axis=0)
+    down[:, :3, 3] = p[0] + (cfg.approach_height_m - h)[:, None] * n[0]
+    up = np.repeat(layup[-1:], len(h), axis=0)
+    up[:, :3, 3] = p[-1] + h[:, None] * n[-1]
+    # contact samples are shared: approach ends where layup starts, layup ends where retract
+    # starts; keep each pose once
+    poses = np.concatenate([down[:-1], layup, up[1:]], axis=0)
+    phase = np.concatenate([np.full(len(h) - 1, APPROACH), np.full(len(layup), LAYUP),
+                            np.full(len(h) - 1, RETRACT)]).astype(np.int8)
+    return poses, phase
+
+
+# ----------------------------------------------------------------------------- assignment
+
+@dataclass(frozen=True)
+class _Group:
+    """Units on one rail working one part (its courses)."""
+
+    unit_indices: tuple[int, ...]  # sorted by home rail position
+    part: Part
+
+
+def _rail_axis(unit) -> tuple[np.ndarray, np.ndarray]:
+    chain = unit.chain
+    origin = chain.T_prev_joint[0][:3, 3]
+    direction = chain.T_prev_joint[0][:3, :3] @ chain.axis[0]
+    return origin, direction / np.linalg.norm(direction)
+
+
+def _groups(cell_model, part: Part) -> list[_Group]:
+    cell = cell_model.config
+    by_rail: dict[str, list[int]] = {}
+    for i, unit in enumerate(cell_model.units):
+        by_rail.setdefault(unit.rail_name, []).append(i)
+    groups = []
+    for on_rail in by_rail.values():
+        indices = sorted(on_rail, key=lambda i: cell_model.units[i].home_q[0])
+        unit_part = part
+        if part.mould_side != 0:
+            side = cell.unit_side(indices[0])
+            if side != part.mould_side:
+                unit_part = place_on_mould(part, side, cell.mould)
+        groups.append(_Group(tuple(indices), unit_part))
+    return groups
+
+
+def _split_zones(x: np.ndarray, lengths: np.ndarray, n_units: int, mode: str,
+                 x_lo: float, x_hi: float) -> tuple[np.ndarray, np.ndarray]:
+    """Zone of each course ``(C,)`` and zone boundaries ``(n_units + 1,)`` along the rail."""
+    if mode == "zones":
+        bounds = np.linspace(x_lo, x_hi, n_units + 1)
+    else:  # balanced: contiguous groups of about equal total length
+        order = np.argsort(x, kind="stable")
+        cum = np.cumsum(lengths[order])
+        bounds = [x_lo]
+        for k in range(1, n_units):
+            j = int(np.searchsorted(cum, cum[-1] * k / n_units))
+            j = min(j, len(order) - 2)
+            bounds.append(0.5 * (x[order[j]] + x[order[j + 1]]))
+        bounds.append(x_hi)
+        bounds = np.asarray(bounds)
+    zone = np.clip(np.searchsorted(bounds, x, side="right") - 1, 0, n_units - 1)
+    return zone, bounds
+
+
+def _select(courses: list[tuple[int, Course]], boundary_x: list[float], cfg: JobConfig,
+            x_of, rng) -> list[tuple[int, Course]]:
+    """Pick and order one unit's courses: ``[(job_id, course), ...]``."""
+    if not courses:
+        return []
+    def dist(c):
+        return min(abs(x_of(c[1]) - b) for b in boundary_x) if boundary_x else 0.0
+    near_first = sorted(courses, key=lambda c: (dist(c), c[0]))
+    if not cfg.full_ply and cfg.courses_per_unit is not None:
+        near_first = near_first[::cfg.course_stride][:cfg.courses_per_unit]
+    if cfg.order == "outside_in":
+        chosen = near_first[::-1]
+    elif cfg.order == "inside_out":
+        chosen = near_first
+    else:
+        chosen = [near_first[i] for i in rng.permutation(len(near_first))]
+    # plies in book order: a later ply is laid only after the earlier one
+    return sorted(chosen, key=lambda c: cfg.plies.index(c[1].ply_index))
+
+
+# ----------------------------------------------------------------------------- motion
+
+def _ruckig_transit(unit, q0: np.ndarray, q1: np.ndarray, cfg: JobConfig) -> np.ndarray:
+    """Time-optimal jerk-limited joint move ``q0 -> q1`` sampled at 4 ms, ``(N, 7)``,
+    starting and ending at rest; includes ``q0`` and ``q1``."""
+    import ruckig
+
+    dof = len(q0)
+    if np.allclose(q0, q1, atol=1e-12):
+        return np.array([q0, q1])
+    otg = ruckig.Ruckig(dof, DT_S)
+    inp = ruckig.InputParameter(dof)
+    inp.current_position = q0.tolist()
+    inp.current_velocity = [0.0] * dof
+    inp.current_acceleration = [0.0] * dof
+    inp.target_position = q1.tolist()
+    inp.target_velocity = [0.0] * dof
+    inp.target_acceleration = [0.0] * dof
+    vmax = unit.vel_limit * cfg.transit_vel_scale
+    amax = unit.acc_limit * cfg.transit_acc_scale
+    inp.max_velocity = vmax.tolist()
+    inp.max_acceleration = amax.tolist()
+    inp.max_jerk = (amax * cfg.jerk_per_acc).tolist()
+    inp.duration_discretization = ruckig.DurationDiscretization.Discrete
+    traj = ruckig.Trajectory(dof)
+    result = otg.calculate(inp, traj)
+    if result not in (ruckig.Result.Working, ruckig.Result.Finished):
+        raise ProgramError(f"Ruckig could not plan the transit ({result})", robot=unit.name)
+    n = int(round(traj.duration / DT_S))
+    out = np.empty((n + 1, dof))
+    for k in range(n + 1):
+        out[k] = traj.at_time(k * DT_S)[0]
+    out[0], out[-1] = q0, q1
+    return out
+
+
+def _smooth(x: np.ndarray, sigma_steps: float) -> np.ndarray:
+    if sigma_steps <= 0 or len(x) < 3:
+        return x
+    from scipy.ndimage import gaussian_filter1d
+
+    return gaussian_filter1d(x, sigma_steps, mode="nearest")
+
+
+def _rail_track(unit, poses: np.ndarray, lo: float, hi: float, cfg: JobConfig) -> np.ndarray:
+    """Smooth rail positions ``(N,)`` for Cartesian poses: square to the TCP, in the zone."""
+    origin, direction = _rail_axis(unit)
+    s = (poses[:, :3, 3] - origin) @ direction + unit.config.rail_lead_m
+    target = np.clip(s, lo, hi)
+    return np.clip(_smooth(target, cfg.rail_smoothing_s / DT_S), lo, hi)
+
+
+def _ik(unit, poses, q_seed, rail, job: int, step0: int) -> np.ndarray:
+    from robots.ik import solve_ik
+
+    try:
+        return solve_ik(unit, poses, q_seed, rail_m=rail)
+    except UnreachableError as exc:
+        m = re.search(r"at step (\d+) of", str(exc))
+        step = step0 + int(m.group(1)) if m else step0
+        raise UnreachableCourseError(
+            f"course pose not reachable ({exc}); move the part closer to the rail, assign the "
+            "course to another unit or drop it", robot=unit.name, job=job, step=step) from None
+
+
+class _Builder:
+    """Accumulates one unit's program segments."""
+
+    def __init__(self, unit):
+        self.unit = unit
+        self.q: list[np.ndarray] = []
+        self.T: list[np.ndarray | None] = []
+        self.job: list[np.ndarray] = []
+        self.phase: list[np.ndarray] = []
+        self.n = 0
+
+    def add(self, q, T, job, phase, drop_first: bool):
+        if drop_first and self.n:
+            q = q[1:]
+            T = None if T is None else T[1:]
+            phase = phase[1:] if np.ndim(phase) else phase
+        k = len(q)
+        if k == 0:
+            return
+        self.q.append(q)
+        self.T.append(T)
+        self.job.append(np.full(k, job, dtype=np.int32))
+        self.phase.append(np.broadcast_to(np.asarray(phase, dtype=np.int8), (k,)).copy())
+        self.n += k
+
+    @property
+    def last_q(self) -> np.ndarray:
+        return self.q[-1][-1]
+
+    def program(self, jobs) -> Program:
+        from robots.kinematics import fk_tcp
+
+        q = np.concatenate(self.q)
+        Ts = [fk_tcp(self.unit, qq) if T is None else T for qq, T in zip(self.q, self.T,
+                                                                           strict=True)]
+        phase = np.concatenate(self.phase)
+        return Program(self.unit.name, np.arange(len(q)) * DT_S, q, np.concatenate(Ts),
+                       np.concatenate(self.job), phase, phase != LAYUP,
+                       tuple(self.unit.joint_names), np.asarray(jobs, np.int32).reshape(-1, 3))
+
+
+def _lifted(unit, q: np.ndarray, height_m: float) -> np.ndarray:
+    """Pose ``(4, 4)`` of the TCP at ``q`` moved ``height_m`` back along its tool axis."""
+    from robots.kinematics import fk_tcp
+
+    T = fk_tcp(unit, q).copy()
+    T[:3, 3] -= height_m * T[:3, 2]
+    return T
+
+
+def _transit_collides(unit, path, cfg: JobConfig, bodies) -> bool:
+    from .collide import first_collision
+
+    if not cfg.check_collisions or not bodies:
+        return False
+    steps = np.unique(np.r_[np.arange(0, len(path), cfg.collision_stride), len(path) - 1])
+    hit = first_collision(unit, path, bodies, steps=steps,
+                          contact=np.zeros(len(path), dtype=bool), clearance_m=cfg.clearance_m)
+    return hit is not None
+
+
+def _plan_transit(unit, q0, q1, cfg: JobConfig, bodies, lift0: bool, lift1: bool, job: int,
+                  step0: int, direct: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
+    """Transit ``q0 -> q1`` (``(N, 7)``, both included) and whether it is collision-free.
+
+    First the direct Ruckig move; if that hits the cell, the part or the unit itself, via
+    poses lifted off the surface along the tool axis at the start (``lift0``) and the end
+    (``lift1``) by growing heights, each a stop between two Ruckig moves.
+    """
+    if direct is None:
+        direct = _ruckig_transit(unit, q0, q1, cfg)
+    if not _transit_collides(unit, direct, cfg, bodies):
+        return direct, True
+    if not (lift0 or lift1):
+        return direct, False
+    for height in (0.1, 0.2, 0.35):
+        waypoints = [q0]
+        try:
+            if lift0:  # same rail position: the carriage stays in its zone
+                waypoints.append(_ik(unit, _lifted(unit, q0, height)[None], q0, q0[0], job,
+                                     step0)[0])
+            if lift1:
+                waypoints.append(_ik(unit, _lifted(unit, q1, height)[None], q1, q1[0], job,
+                                     step0)[0])
+        except UnreachableCourseError:
+            continue
+        waypoints.append(q1)
+        pieces = [_ruckig_transit(unit, a, b, cfg)
+                  for a, b in zip(waypoints[:-1], waypoints[1:], strict=True)]
+        path = np.concatenate([pieces[0]] + [p[1:] for p in pieces[1:]])
+        if not _transit_collides(unit, path, cfg, bodies):
+            return path, True
+    return direct, False  # validation names the collision
+
+
+def _plan_unit(unit, jobs: list[tuple[int, Course]], rail_lo: float, rail_hi: float,
+               outward: float, cfg: JobConfig, bodies) -> Program:
+    from robots.kinematics import fk_tcp
+
+    b = _Builder(unit)
+    q_cur = unit.home_q.copy()
+    q_cur[0] = float(np.clip(q_cur[0], rail_lo, rail_hi))
+    on_part = False  # the head is just above the part (after a retract)
+    if cfg.start == "home":
+        b.add(q_cur[None], None, NO_JOB, IDLE, drop_first=False)
+    tcp_now = fk_tcp(unit, q_cur)[:3, 3]
+    for job_id, planned in jobs:
+        # Lay the course in the direction with the quicker collision-free transit from the
+        # current pose (reversing a course turns the head half a turn about its axis). The
+        # tool roll (last joint) may also reach the same pose one turn either way, which
+        # changes the way the head turns (and whether its creel sweeps past the forearm).
+        first = b.n == 0 and cfg.start == "first_course"
+        candidates = []  # (transit steps, poses, phase, q_job, transit or None)
+        for course in (planned, planned.reversed()):
+            poses, phase = _job_poses(course, cfg)
+            rail = _rail_track(unit, poses, rail_lo, rail_hi, cfg)
+            q_ik = _ik(unit, poses, q_cur, rail, job_id, b.n)
+            if first:
+                candidates.append((float(np.linalg.norm(course.p[0] - tcp_now)), poses, phase,
+                                   q_ik, None))
+                continue
+            for turn in (0.0, 2 * np.pi, -2 * np.pi):
+                q_job = q_ik.copy()
+                q_job[:, -1] += turn
+                if turn and (q_job[:, -1].min() < unit.lower[-1]
+                             or q_job[:, -1].max() > unit.upper[-1]):
+                    continue
+                direct = _ruckig_transit(unit, q_cur, q_job[0], cfg)
+                candidates.append((len(direct), poses, phase, q_job, direct))
+        candidates.sort(key=lambda c: c[0])
+        chosen = candidates[0]
+        if not first:
+            for cand in candidates:  # quickest collision-free direct transit
+                if not _transit_collides(unit, cand[4], cfg, bodies):
+                    chosen = cand
+                    break
+            else:  # none: lift off the surface on the way (quickest candidate)
+                transit, _ = _plan_transit(unit, q_cur, chosen[3][0], cfg, bodies, on_part,
+                                           True, job_id, b.n, direct=chosen[4])
+                chosen = (*chosen[:4], transit)
+        _, poses, phase, q_job, transit = chosen
+        if transit is not None:
+            b.add(transit, None, job_id, TRANSIT, drop_first=True)
+        b.add(q_job, poses, job_id, phase, drop_first=b.n > 0)
+        q_cur = q_job[-1].copy()
+        tcp_now = poses[-1, :3, 3]
+        on_part = True
+    if b.n == 0:
+        b.add(q_cur[None], None, NO_JOB, IDLE, drop_first=False)
+    if cfg.end != "stay" and jobs:
+        q_end = unit.home_q.copy()
+        if cfg.end == "park":
+            q_end[0] = q_cur[0] + outward * cfg.park_shift_m
+        q_end[0] = float(np.clip(q_end[0], unit.lower[0], unit.upper[0]))
+        transit, _ = _plan_transit(unit, q_cur, q_end, cfg, bodies, on_part, False, NO_JOB,
+                                   b.n)
+        b.add(transit, None, NO_JOB, TRANSIT, drop_first=True)
+    return b.program([[j, c.ply_index, c.index] for j, c in jobs])
+
+
+def _collision_bodies(cell_model, part: Part):
+    from robots.model import MeshBody
+
+    return tuple(cell_model.static_bodies) + (
+        MeshBody(f"part:{part.name}", part.vertices_world, part.faces),)
+
+
+def plan_programs(cell_model, part: Part, plybook: PlyBook, config: JobConfig | None = None,
+                  seed: int = 0) -> tuple[Program, ...]:
+    """One validated :class:`Program` per unit of ``cell_model`` (robot order).
+
+    Raises :class:`~jobs.errors.ProgramError` subclasses naming robot, job and step.
+    """
+    cfg = JobConfig() if config is None else config
+    if not isinstance(plybook, PlyBook):
+        raise ConfigError(f"plybook must be a PlyBook, got {type(plybook).__name__}")
+    for p in cfg.plies:
+        if p >= len(plybook):
+            raise ConfigError(f"JobConfig.plies: ply index {p} is not in the ply book "
+                              f"({len(plybook)} plies)")
+    rng = np.random.default_rng(seed)
+    programs: dict[int, Program] = {}
+    next_job = 0
+    for group in _groups(cell_model, part):
+        units = [cell_model.units[i] for i in group.unit_indices]
+        bodies = _collision_bodies(cell_model, group.part)
+        origin, direction = _rail_axis(units[0])
+        def x_of(course, origin=origin, direction=direction):
+            return float((course.centroid - origin) @ direction)
+        courses: list[tuple[int, Course]] = []
+        for ply_index in cfg.plies:
+            for c in plan_ply_courses(group.part, plybook[ply_index], ply_index=ply_index,
+                                      step_m=cfg.course_step_m,
+                                      min_length_m=cfg.min_course_length_m):
+                courses.append((next_job, c))
+                next_job += 1
+        xs = np.array([x_of(c) for _, c in courses])
+        lengths = np.array([c.length_m for _, c in courses])
+        v = group.part.vertices_world
+        span = (v - origin) @ direction
+        zone, bounds = _split_zones(xs, lengths, len(units), cfg.assignment,
+                                    float(span.min()), float(span.max()))
+        for k, (ui, unit) in enumerate(zip(group.unit_indices, units, strict=True)):
+            inner = [float(bounds[j]) for j in (k, k + 1) if 0 < j < len(units)]
+            mine = [courses[i] for i in np.flatnonzero(zone == k)]
+            jobs = _select(mine, inner, cfg, x_of, rng)
+            lo, hi = float(unit.lower[0]), float(unit.upper[0])
+            if cfg.rail_keepout_m is not None:
+                half = unit.config.carriage_size_m[0] / 2 + cfg.rail_keepout_m
+                lo = lo if k == 0 else max(lo, bounds[k] + half)
+                hi = hi if k == len(units) - 1 else min(hi, bounds[k + 1] - half)
+            if lo > hi:
+                raise ConfigError(f"unit {unit.name!r}: its rail zone [{bounds[k]:.2f}, "
+                                  f"{bounds[k + 1]:.2f}] m is shorter than its carriage")
+            outward = 0.0
+            if len(units) > 1:
+                outward = -1.0 if k == 0 else (1.0 if k == len(units) - 1 else 0.0)
+            program = _plan_unit(unit, jobs, lo, hi, outward, cfg, bodies)
+            if cfg.validate:
+                validate_program(unit, program, cell_model, group.part, cfg)
+            programs[ui] = program
+    return tuple(programs[i] for i in range(len(cell_model.units)))
+
+
+# ----------------------------------------------------------------------------- validation
+
+def _rotation_angle(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
+    c = (np.einsum("nij,nij->n", Ra, Rb) - 1.0) / 2.0
+    return np.arccos(np.clip(c, -1.0, 1.0))
+
+
+def validate_program(unit, program: Program, cell_model=None, part: Part | None = None,
+                     config: JobConfig | None = None) -> None:
+    """Raise the first problem of ``program`` for ``unit`` (robot, job and step named).
+
+    Checks: finite values, joint limits, joint jumps (> 5x the velocity limit in one step),
+    velocity and acceleration between steps, FK of ``q`` against ``T_world_tcp``
+    (0.5 mm / 0.5 deg) and, given ``cell_model``, self-collision and collision with the
+    static cell and ``part`` (the roller may touch the part and the mould while in contact).
+    """
+    from robots.kinematics import fk_tcp
+
+    cfg = JobConfig() if config is None else config
+    q = program.q
+    robot = unit.name
+
+    def job_at(step):
+        return int(program.job_id[min(max(step, 0), len(q) - 1)])
+
+    if not np.all(np.isfinite(q)):
+        step = int(np.argwhere(~np.isfinite(q))[0, 0])
+        raise ProgramError("joint positions contain NaN/inf", robot=robot, job=job_at(step),
+                           step=step)
+    low = q < unit.lower - _LIMIT_TOL
+    high = q > unit.upper + _LIMIT_TOL
+    if low.any() or high.any():
+        step, j = np.argwhere(low | high)[0]
+        raise JointLimitError(
+            f"joint {unit.joint_names[j]} = {q[step, j]:.4f} outside "
+            f"[{unit.lower[j]:.4f}, {unit.upper[j]:.4f}]", robot=robot, job=job_at(step),
+            step=int(step))
+    if len(q) > 1:
+        v = np.diff(q, axis=0) / DT_S
+        ratio = np.abs(v) / unit.vel_limit
+        if ratio.max() > 5.0:
+            step, j = np.argwhere(ratio > 5.0)[0]
+            raise JointJumpError(
+                f"joint {unit.joint_names[j]} jumps by {q[step + 1, j] - q[step, j]:+.4f} in one "
+                f"4 ms step (an IK branch flip?)", robot=robot, job=job_at(step + 1),
+                step=int(step + 1))
+        if ratio.max() > 1.0 + _LIMIT_TOL:
+            step, j = np.argwhere(ratio > 1.0 + _LIMIT_TOL)[0]
+            raise JointVelocityError(
+                f"joint {unit.joint_names[j]} velocity {v[step, j]:+.3f} exceeds its limit "
+                f"{unit.vel_limit[j]:.3f}", robot=robot, job=job_at(step + 1),
+                step=int(step + 1))
+    if len(q) > 2:
+        a = np.diff(q, 2, axis=0) / DT_S**2
+        ratio = np.abs(a) / unit.acc_limit
+        if ratio.max() > 1.0 + 1e-3:
+            step, j = np.argwhere(ratio > 1.0 + 1e-3)[0]
+            raise JointVelocityError(
+                f"joint {unit.joint_names[j]} acceleration {a[step, j]:+.2f} exceeds its limit "
+                f"{unit.acc_limit[j]:.2f}", robot=robot, job=job_at(step + 1),
+                step=int(step + 1))
+    T_fk = fk_tcp(unit, q)
+    pos_err = np.linalg.norm(T_fk[:, :3, 3] - program.T_world_tcp[:, :3, 3], axis=1)
+    rot_err = _rotation_angle(T_fk[:, :3, :3], program.T_world_tcp[:, :3, :3])
+    bad = (pos_err > _IK_POS_TOL_M) | (rot_err > _IK_ROT_TOL_RAD)
+    if bad.any():
+        step = int(np.flatnonzero(bad)[0])
+        raise UnreachableCourseError(
+            f"FK of q misses the planned TCP pose by {pos_err[step] * 1e3:.2f} mm / "
+            f"{math.degrees(rot_err[step]):.2f} deg", robot=robot, job=job_at(step), step=step)
+    if cell_model is None or not cfg.check_collisions:
+        return
+    from .collide import first_collision
+
+    if part is None:
+        bodies = tuple(cell_model.static_bodies)
+    else:
+        bodies = _collision_bodies(cell_model, part)
+    contact = program.phase != TRANSIT
+    contact &= program.phase != IDLE
+    # every stride-th step plus both ends of every phase run
+    change = np.flatnonzero(np.diff(program.phase) != 0)
+    steps = np.unique(np.r_[np.arange(0, len(q), cfg.collision_stride), change, change + 1,
+                            len(q) - 1])
+    contact_bodies = frozenset(b.name for b in bodies if b.name.startswith("part:")
+                               or b.name == "mould")
+    hit = first_collision(unit, q, bodies, steps=steps, contact=contact,
+                          contact_links=CONTACT_LINKS, contact_bodies=contact_bodies,
+                          clearance_m=cfg.clearance_m)
+    if hit is not None:
+        raise StaticCollisionError(
+            f"{hit.mesh_a} hits {hit.mesh_b} during {PHASES[program.phase[hit.step]]}",
+            robot=robot, job=job_at(hit.step), step=hit.step)
