@@ -201,13 +201,17 @@ import numpy as np
 from scheduler import reallike_matrix, solve
 
 
-def peak_mb():
+def status_mb(field):
     # VmHWM: this process's own peak RSS (ru_maxrss would include the forking parent's)
     for line in open("/proc/self/status"):
-        if line.startswith("VmHWM:"):
+        if line.startswith(field + ":"):
             return int(line.split()[1]) / 1024
     import resource
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def peak_mb():
+    return status_mb("VmHWM")
 
 
 c = np.zeros((8, 8), bool); solve(c)  # load the compiled kernels
@@ -215,9 +219,11 @@ n = int(sys.argv[1])
 t = time.perf_counter(); m = reallike_matrix(np.random.default_rng(2), n, n, 0.4)
 t_gen = time.perf_counter() - t
 rss_gen = peak_mb()
+rss_before = status_mb("VmRSS")
 t = time.perf_counter(); s = solve(m, "dp"); t_solve = time.perf_counter() - t
 print(json.dumps({"n": n, "gen_s": t_gen, "solve_s": t_solve, "makespan": s.makespan_steps,
-                  "peak_rss_mb": peak_mb(), "rss_after_gen_mb": rss_gen}))
+                  "peak_rss_mb": peak_mb(), "rss_after_gen_mb": rss_gen,
+                  "rss_before_solve_mb": rss_before}))
 """
 
 
@@ -241,9 +247,9 @@ def floors(real_matrix):
                          check=True)
     r = json.loads(res.stdout.strip().splitlines()[-1])
     print(f"  15000 x 15000 (fresh process): dp {r['solve_s']:.2f} s (floor 2 s: "
-          f"{'met' if r['solve_s'] < 2 else 'MISSED'}), peak RSS {r['peak_rss_mb']:.0f} MB of "
-          f"which {r['rss_after_gen_mb']:.0f} MB before solving (Python, numba, the 225 MB "
-          f"matrix and its generation) (floor 1.5 GB: "
+          f"{'met' if r['solve_s'] < 2 else 'MISSED'}), process peak RSS {r['peak_rss_mb']:.0f} MB"
+          f" (the generator's peak {r['rss_after_gen_mb']:.0f} MB; {r['rss_before_solve_mb']:.0f}"
+          f" MB resident when the solve starts: Python, numba, the 225 MB matrix) (floor 1.5 GB: "
           f"{'met' if r['peak_rss_mb'] < 1536 else 'MISSED'}); generation {r['gen_s']:.1f} s, "
           f"makespan {r['makespan']}")
     return med, r

@@ -13,6 +13,8 @@ from .generate import reallike_matrix as reallike_matrix
 from .generate import reallike_pairs as reallike_pairs
 from .generate import source_random_matrix as source_random_matrix
 from .graph import REPRESENTATIONS as REPRESENTATIONS
+from .io import load_space as load_space
+from .io import save_space as save_space
 from .schedule import DT_S as DT_S
 from .schedule import Schedule as Schedule
 from .schedule import check_path as check_path

@@ -82,3 +82,24 @@ def test_human_summary(tmp_path, capsys):
     assert main(["schedule", str(tmp_path / "z.npy"), "--algo", "biastar"]) == 0
     out = capsys.readouterr().out
     assert "makespan 5 steps" in out and "sequential 8 steps" in out
+
+
+def test_learned_algo_with_missing_policy_is_a_clear_error(tmp_path, capsys):
+    """--algo dqn-local with a policy file that does not exist: exit status 2, one message."""
+    atomic_save_npy(tmp_path / "z.npy", np.zeros((5, 5), dtype=bool))
+    status = main(["schedule", str(tmp_path / "z.npy"), "--algo", "dqn-local", "--policy",
+                   str(tmp_path / "missing.pt")])
+    assert status == 2
+    assert "missing.pt" in capsys.readouterr().err
+
+
+def test_import_scheduler_stays_light():
+    """`import scheduler` and `sim schedule --help` import neither torch nor networkx."""
+    import subprocess
+    import sys
+
+    code = ("import sys, scheduler, sim.commands.schedule; "
+            "print(sorted(m for m in ('torch', 'networkx') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "[]"
