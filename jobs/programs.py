@@ -90,7 +90,7 @@ class JobConfig:
     accel_mps2: float = 1.0
     approach_height_m: float = 0.03
     approach_speed_mps: float = 0.25
-    approach_accel_mps2: float = 2.0
+    approach_accel_mps2: float = 1.5
     plies: tuple[int, ...] = (0,)
     courses_per_unit: int | None = 2
     course_stride: int = 5
@@ -252,12 +252,16 @@ def tcp_frames(p: np.ndarray, n: np.ndarray, t: np.ndarray) -> np.ndarray:
     return T
 
 
-def _job_poses(course: Course, cfg: JobConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Cartesian TCP poses of approach + layup + retract ``(N, 4, 4)`` and phase codes."""
+def _job_poses(course: Course, cfg: JobConfig,
+               approach_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Cartesian TCP poses of approach + layup + retract ``(N, 4, 4)`` and phase codes.
+
+    ``approach_scale`` (<= 1) slows the approach and retract (speed and acceleration)."""
     s = speed_profile(course.length_m, cfg.speed_mps, cfg.accel_mps2)
     p, n, t = course.frames_at(s)
     layup = tcp_frames(p, n, t)
-    h = speed_profile(cfg.approach_height_m, cfg.approach_speed_mps, cfg.approach_accel_mps2)
+    h = speed_profile(cfg.approach_height_m, cfg.approach_speed_mps * approach_scale,
+                      cfg.approach_accel_mps2 * approach_scale)
     down = np.repeat(layup[:1], len(h), axis=0)
     down[:, :3, 3] = p[0] + (cfg.approach_height_m - h)[:, None] * n[0]
     up = np.repeat(layup[-1:], len(h), axis=0)
@@ -503,6 +507,24 @@ def _plan_transit(unit, q0, q1, cfg: JobConfig, bodies, lift0: bool, lift1: bool
     return direct, False  # validation names the collision
 
 
+def _solve_job(unit, course: Course, q_seed, rail_lo, rail_hi, cfg: JobConfig, job_id: int,
+               step0: int):
+    """Poses, phases and IK joints of one job; the approach and retract are slowed down
+    (up to 4 times) where they would exceed a joint's acceleration limit."""
+    scale = 1.0
+    for _ in range(4):
+        poses, phase = _job_poses(course, cfg, scale)
+        rail = _rail_track(unit, poses, rail_lo, rail_hi, cfg)
+        q = _ik(unit, poses, q_seed, rail, job_id, step0)
+        acc = np.abs(np.diff(q, 2, axis=0)) / DT_S**2 / unit.acc_limit
+        lift = (phase[1:-1] == APPROACH) | (phase[1:-1] == RETRACT)
+        worst = float(acc[lift].max()) if lift.any() else 0.0
+        if worst <= 0.95:
+            break
+        scale *= 0.9 / worst
+    return poses, phase, q
+
+
 def _plan_unit(unit, jobs: list[tuple[int, Course]], rail_lo: float, rail_hi: float,
                outward: float, cfg: JobConfig, bodies) -> Program:
     from robots.kinematics import fk_tcp
@@ -522,9 +544,8 @@ def _plan_unit(unit, jobs: list[tuple[int, Course]], rail_lo: float, rail_hi: fl
         first = b.n == 0 and cfg.start == "first_course"
         candidates = []  # (transit steps, poses, phase, q_job, transit or None)
         for course in (planned, planned.reversed()):
-            poses, phase = _job_poses(course, cfg)
-            rail = _rail_track(unit, poses, rail_lo, rail_hi, cfg)
-            q_ik = _ik(unit, poses, q_cur, rail, job_id, b.n)
+            poses, phase, q_ik = _solve_job(unit, course, q_cur, rail_lo, rail_hi, cfg, job_id,
+                                            b.n)
             if first:
                 candidates.append((float(np.linalg.norm(course.p[0] - tcp_now)), poses, phase,
                                    q_ik, None))
