@@ -173,9 +173,12 @@ def networkx_peer(m, ours_astar_s, ours_dp_s):
 
 
 def n_robot_rows():
-    print("\n(4) n robots: implicit A* with the pairwise-dp heuristic (tensor never built)")
-    print(f"{'space':<16}{'pairs':<26}{'A* time':>9}{'expanded':>11}{'of space':>10}"
-          f"{'makespan':>9}{'h(start)':>9}{'sequential':>11}")
+    from scheduler.dp import dp_nd_table_bytes
+
+    print("\n(4) n robots: implicit A* with the pairwise-dp heuristic (tensor never built) vs the "
+          "dense n-D dp (k bits per cell)")
+    print(f"{'space':<10}{'pairs (collision %)':<22}{'A* time':>9}{'expanded':>10}{'of space':>9}"
+          f"{'makespan':>9}{'h(start)':>9}{'sequential':>11}{'dense dp':>10}{'dp/A*':>7}")
     cases = [
         ("3 x 1000", 3, 1000, {(0, 1): 0.35, (1, 2): 0.3, (0, 2): 0.15}, 11),
         ("3 x 1000", 3, 1000, {(0, 1): 0.35, (1, 2): 0.35, (0, 2): 0.35}, 12),
@@ -188,10 +191,18 @@ def n_robot_rows():
         sp = CoordinationSpace((n,) * k, pairs)
         h0 = max(int(scheduler.cost_to_go_2d(m)[0, 0]) for m in pairs.values())
         s, t = timed(lambda sp=sp: solve(sp, "astar"))
-        desc = ",".join(f"{int(f * 100)}%" for f in fractions.values())
-        print(f"{name:<16}{desc:<26}{t:>8.2f}s{s.visited:>11}{s.visited / sp.n_cells:>10.3%}"
-              f"{s.makespan_steps:>9}{h0:>9}{s.sequential_steps:>11}")
+        need = dp_nd_table_bytes(sp.step_counts)
+        if need <= 1 << 30:
+            d, t_dp = timed(lambda sp=sp: solve(sp, "dp"))
+            assert d.makespan_steps == s.makespan_steps
+            dp_cols = f"{t_dp:>9.1f}s{t_dp / t:>6.0f}x"
+        else:
+            dp_cols = f"{need / 2**30:>7.1f}GiB{'-':>7}"
+        desc = ",".join(f"{int(f * 100)}" for f in fractions.values())
+        print(f"{name:<10}{desc:<22}{t:>8.2f}s{s.visited:>10}{s.visited / sp.n_cells:>9.3%}"
+              f"{s.makespan_steps:>9}{h0:>9}{s.sequential_steps:>11}" + dp_cols)
         out.append((name, desc, t, s.visited, s.makespan_steps))
+    print("  (dense dp refused above 1 GiB of tables; the 4 x 300 space has 8.1e9 cells)")
     return out
 
 
