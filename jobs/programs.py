@@ -311,15 +311,15 @@ def _groups(cell_model, part: Part) -> list[_Group]:
 def _split_zones(x: np.ndarray, lengths: np.ndarray, n_units: int, mode: str,
                  x_lo: float, x_hi: float) -> tuple[np.ndarray, np.ndarray]:
     """Zone of each course ``(C,)`` and zone boundaries ``(n_units + 1,)`` along the rail."""
-    if mode == "zones":
+    if mode == "zones" or len(x) < n_units:
         bounds = np.linspace(x_lo, x_hi, n_units + 1)
     else:  # balanced: contiguous groups of about equal total length
         order = np.argsort(x, kind="stable")
         cum = np.cumsum(lengths[order])
         bounds = [x_lo]
         for k in range(1, n_units):
-            j = int(np.searchsorted(cum, cum[-1] * k / n_units))
-            j = min(j, len(order) - 2)
+            # the cut whose left share is nearest to k / n of the total
+            j = int(np.argmin(np.abs(cum[:-1] - cum[-1] * k / n_units)))
             bounds.append(0.5 * (x[order[j]] + x[order[j + 1]]))
         bounds.append(x_hi)
         bounds = np.asarray(bounds)
@@ -712,8 +712,8 @@ def validate_program(unit, program: Program, cell_model=None, part: Part | None 
             step, j = np.argwhere(ratio > 1.0 + 1e-3)[0]
             raise JointVelocityError(
                 f"joint {unit.joint_names[j]} acceleration {a[step, j]:+.2f} exceeds its limit "
-                f"{unit.acc_limit[j]:.2f}", robot=robot, job=job_at(step + 1),
-                step=int(step + 1))
+                f"{unit.acc_limit[j]:.2f}", robot=robot, job=job_at(step + 2),
+                step=int(step + 2))
     T_fk = fk_tcp(unit, q)
     pos_err = np.linalg.norm(T_fk[:, :3, 3] - program.T_world_tcp[:, :3, 3], axis=1)
     rot_err = _rotation_angle(T_fk[:, :3, :3], program.T_world_tcp[:, :3, :3])
