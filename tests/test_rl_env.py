@@ -141,3 +141,35 @@ def test_egocentric_env_border_is_a_wall():
     env.step(RIGHT)  # (2, 0): last row of robot 1
     _, r, term, _, info = env.step(RIGHT)
     assert term and r == -1.0 and info["outcome"] == "collision"
+
+
+def test_egocentric_reach_marks_known_answer():
+    """Reach marks: the dead cell before a wall reads 0; blocks give their reachable share."""
+    m = np.zeros((6, 5), bool)
+    m[2, 3] = m[3, 2] = m[3, 3] = True  # (2, 2) can only move into collisions: a dead end
+    view = MatrixView(m, ViewSpec(window=4, scales=(1, 2), relative=()))
+    window, _ = view.observe(np.array([[1, 1]]))
+    fine, coarse = window[0, 2], window[0, 3]
+    assert fine[1, 1] == 0 and fine[0, 0] == 255 and fine[1, 2] == 0
+    assert coarse[0, 0] == round(3 * 255 // 4)  # rows 1-2, cols 1-2: (2, 2) is dead
+    assert coarse[2, 1] == 255  # the goal's block
+    assert (coarse[3] == 0).all()  # beyond the matrix
+
+
+@given(st.integers(0, 500))
+def test_egocentric_scale1_reach_matches_cost_to_go_inside_the_region(seed):
+    """Where the exact region holds the whole rest of the matrix, reach = a schedule exists."""
+    from scheduler import cost_to_go_2d, reallike_matrix
+
+    m = reallike_matrix(np.random.default_rng(seed), 40, 36)
+    view = MatrixView(m, ViewSpec(window=16, scales=(1,), relative=()))
+    ctg = cost_to_go_2d(m)
+    rng = np.random.default_rng(seed)
+    pos = np.argwhere(~m)[rng.integers(int((~m).sum()), size=5)]
+    pos = pos[(pos[:, 0] >= 26) & (pos[:, 1] >= 22)]  # 16 x 16 window reaches the goal
+    if len(pos):
+        window, _ = view.observe(pos)
+        for p, w in zip(pos, window, strict=True):
+            h, wd = m.shape[0] - p[0], m.shape[1] - p[1]
+            np.testing.assert_array_equal(
+                w[1, :h, :wd] == 255, ctg[p[0]:, p[1]:] >= 0)

@@ -64,6 +64,7 @@ class DDQNConfig:
     pretrain_lr: float = 1e-3
     margin: float = 0.1
     margin_weight: float = 0.0
+    dagger_interval: int = 0
     checkpoint_interval: int = 5000
     seed: int = 0
     torch_threads: int = 1

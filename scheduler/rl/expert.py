@@ -90,8 +90,9 @@ class LocalExpertPool:
 
     Labelling a fresh real-like matrix (generator, exact cost-to-go, one optimal schedule)
     costs milliseconds, so the pool keeps ``size`` of them and replaces ``refresh`` per batch;
-    each batch takes states from ``per_batch`` pool matrices: half on or beside the expert's
-    schedule, half anywhere a schedule still exists.
+    each batch takes states from ``per_batch`` pool matrices: on or beside the expert's
+    schedule, anywhere a schedule still exists, and (DAgger) where the learner itself went
+    (``add_visited``), in equal shares.
     """
 
     def __init__(self, source, rng: np.random.Generator, spec: ViewSpec, size: int = 96,
@@ -99,6 +100,7 @@ class LocalExpertPool:
         self.source, self.rng, self.spec = source, rng, spec
         self.size, self.refresh, self.per_batch = size, refresh, per_batch
         self.items: list[tuple] = [self._label(np.asarray(source.draw(rng))) for _ in range(size)]
+        self.visited: list[np.ndarray | None] = [None] * size
         self.cursor = 0
 
     def _label(self, matrix: np.ndarray) -> tuple:
@@ -113,21 +115,39 @@ class LocalExpertPool:
         """``(window, goal, optimal bool (count, 3))`` drawn from the pool."""
         for _ in range(self.refresh):
             self.items[self.cursor] = self._label(np.asarray(self.source.draw(self.rng)))
+            self.visited[self.cursor] = None
             self.cursor = (self.cursor + 1) % self.size
         picks = self.rng.integers(self.size, size=self.per_batch)
         per = max(1, count // self.per_batch)
         windows, goals, labels = [], [], []
         for k in picks:
             view, optimal, live, path, ctg = self.items[k]
-            n_path = per // 2
+            seen = self.visited[k]
+            n_seen = per // 3 if seen is not None else 0
+            n_path = (per - n_seen) // 2
             on = path[self.rng.integers(len(path), size=n_path)]
             near = np.clip(on + self.rng.integers(-3, 4, size=on.shape), 0,
                            np.array(view.shape) - 1)
             near = np.where((ctg[near[:, 0], near[:, 1]] > 0)[:, None], near, on)
-            pos = np.concatenate([near, live[self.rng.integers(len(live), size=per - n_path)]])
+            parts = [near, live[self.rng.integers(len(live), size=per - n_path - n_seen)]]
+            if n_seen:
+                parts.append(seen[self.rng.integers(len(seen), size=n_seen)])
+            pos = np.concatenate(parts)
             w, g = view.observe(pos)
             windows.append(w)
             goals.append(g)
             labels.append(optimal[:, pos[:, 0], pos[:, 1]].T)
         return (np.concatenate(windows), np.clip(np.concatenate(goals), -1.0, 1.0),
                 np.concatenate(labels))
+
+    def add_visited(self, k: int, path: np.ndarray) -> None:
+        """Record the learner's states ``int64 (S, 2)`` on pool matrix ``k`` (live ones only)."""
+        ctg = self.items[k][4]
+        path = path[(path[:, 0] < ctg.shape[0]) & (path[:, 1] < ctg.shape[1])]
+        path = path[ctg[path[:, 0], path[:, 1]] > 0]
+        if len(path):
+            old = self.visited[k]
+            self.visited[k] = path if old is None else np.concatenate([old, path])[-4096:]
+
+    def matrix(self, k: int) -> np.ndarray:
+        return self.items[k][0].collision

@@ -35,6 +35,11 @@ class ViewSpec:
     window: int = 16
     scales: tuple[int, ...] = (1, 4)
     relative: tuple[float, ...] = (1 / 128, 1 / 32, 1 / 8)
+    exact_reach: float = 1 / 8
+
+    def reach_side(self, shape: tuple[int, int]) -> int:
+        """Side of the forward region whose reach marks are exact (>= 64 cells)."""
+        return max(64, round(self.exact_reach * max(shape)))
 
     @property
     def n_goal_features(self) -> int:
@@ -105,6 +110,58 @@ def _reach_kernel(window, goal_block, out):  # pragma: no cover - compiled
                     out[b, s, a, c] = 1 if ok else 0
 
 
+@numba.njit(cache=True, nogil=True)
+def _exact_reach_kernel(collision, pos, side, scales, k, out):  # pragma: no cover
+    """Exact reach marks in the ``side x side`` region ahead of each state, as the fraction
+    (0-255) of each block's cells (inside region and matrix) that are free and have a monotone
+    free path to the goal or out of the region (optimistic there). Blocks outside the region
+    keep the value already in ``out``."""
+    n1, n2 = collision.shape
+    reach = np.zeros((side + 1, side + 1), dtype=np.uint8)
+    integral = np.zeros((side + 1, side + 1), dtype=np.int64)
+    for b in range(pos.shape[0]):
+        i0 = pos[b, 0]
+        j0 = pos[b, 1]
+        h = min(side, n1 - i0)
+        w = min(side, n2 - j0)
+        for a in range(h - 1, -1, -1):
+            for c in range(w - 1, -1, -1):
+                ok = 0
+                if not collision[i0 + a, j0 + c]:
+                    if i0 + a == n1 - 1 and j0 + c == n2 - 1:
+                        ok = 1
+                    for da, dc in ((1, 0), (0, 1), (1, 1)):
+                        a2 = a + da
+                        c2 = c + dc
+                        if ok or i0 + a2 >= n1 or j0 + c2 >= n2:
+                            continue
+                        if a2 >= h or c2 >= w or reach[a2, c2]:
+                            ok = 1
+                reach[a, c] = ok
+        for a in range(h):
+            row = 0
+            for c in range(w):
+                row += reach[a, c]
+                integral[a + 1, c + 1] = integral[a, c + 1] + row
+        for si in range(scales.shape[0]):
+            s = scales[si]
+            for a in range(k):
+                r0 = a * s
+                if r0 >= h:
+                    break
+                r1 = min(r0 + s, h)
+                for c in range(k):
+                    c0 = c * s
+                    if c0 >= w:
+                        break
+                    c1 = min(c0 + s, w)
+                    if r1 - r0 < s and r0 + s <= n1 - i0 or c1 - c0 < s and c0 + s <= n2 - j0:
+                        continue  # block leaves the region inside the matrix: keep coarse mark
+                    cnt = (integral[r1, c1] - integral[r0, c1] - integral[r1, c0]
+                           + integral[r0, c0])
+                    out[b, si, a, c] = (cnt * 255) // ((r1 - r0) * (c1 - c0))
+
+
 class MatrixView:
     """Integral image of one matrix; ``observe(pos)`` gives the views of many states at once."""
 
@@ -117,11 +174,12 @@ class MatrixView:
         np.cumsum(np.cumsum(c, axis=0, dtype=np.int64), axis=1, out=integral[1:, 1:])
         self.integral = integral
         self._scales = spec.block_sizes(c.shape)
+        self._reach_side = spec.reach_side(c.shape)
 
     def observe(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(view uint8 (B, 2S, k, k), goal float32 (B, 5))`` for ``pos int (B, 2)``.
 
-        Channels ``[0, S)`` are the collision fractions (0-255), ``[S, 2S)`` the reach marks (0/1).
+        Channels ``[0, S)`` are the collision fractions, ``[S, 2S)`` the reach marks (0-255).
         """
         pos = np.asarray(pos, dtype=np.int64).reshape(-1, 2)
         n1, n2 = self.shape
@@ -134,6 +192,8 @@ class MatrixView:
         goal_block = np.stack([(n1 - 1 - pos[:, 0:1]) // scales, (n2 - 1 - pos[:, 1:2]) // scales],
                               axis=2)
         _reach_kernel(in_frac, goal_block, out[:, n_s:])
+        out[:, n_s:] *= 255
+        _exact_reach_kernel(self.collision, pos, self._reach_side, scales, k, out[:, n_s:])
         r1 = (n1 - 1 - pos[:, 0]).astype(np.float64)
         r2 = (n2 - 1 - pos[:, 1]).astype(np.float64)
         goal = np.stack(

@@ -35,16 +35,17 @@ class SourceRandomMatrices:
 
 @dataclass(frozen=True)
 class RealLikeMatrices:
-    """``scheduler.reallike_matrix`` with sides log-uniform in ``[n_min, n_max]``.
+    """``scheduler.reallike_matrix`` with the longer side log-uniform in ``[n_min, n_max]``.
 
-    The aspect ratio is drawn in ``[1 - aspect_jitter, 1]`` and the collision fraction uniform in
+    The shorter side is that times a ratio uniform in ``[1 - aspect_jitter, 1]`` (default down
+    to 1/3, like two robots of 1000 and 3000 steps) and the collision fraction is uniform in
     ``collision_fraction``; used to train the egocentric agent on small matrices.
     """
 
     n_min: int = 64
     n_max: int = 512
     collision_fraction: tuple[float, float] = (0.3, 0.5)
-    aspect_jitter: float = 0.15
+    aspect_jitter: float = 0.67
 
     def draw(self, rng: np.random.Generator) -> np.ndarray:
         from scheduler import reallike_matrix

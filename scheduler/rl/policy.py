@@ -125,6 +125,18 @@ def default_policy_path(algo: str = "dqn") -> Path:
 _CACHE: dict[str, Policy] = {}
 
 
+class single_thread:
+    """Run torch on one CPU thread inside the block: for these small networks one thread is
+    faster than several (no fork-join per layer) and leaves the other cores to the caller."""
+
+    def __enter__(self) -> None:
+        self._saved = torch.get_num_threads()
+        torch.set_num_threads(1)
+
+    def __exit__(self, *exc: object) -> None:
+        torch.set_num_threads(self._saved)
+
+
 def _cached_policy(path: Path) -> Policy:
     key = str(path.resolve())
     if key not in _CACHE:
@@ -152,18 +164,20 @@ def policy_solve(matrix: np.ndarray, algo: str = "dqn", shield: bool = False,
     policy = _cached_policy(path)
     if algo == "dqn-local" and not policy.is_local:
         raise RLConfigError(f"{path}: algo 'dqn-local' needs an egocentric policy")
-    t0 = time.perf_counter()
-    if policy.is_local:
-        (ep,) = run_local_episodes(policy, [m], shield=shield)
-    else:
+    if not policy.is_local:
         p = policy.config.n_max
         if m.shape[0] > p or m.shape[1] > p:
             raise RLConfigError(
                 f"matrix {m.shape}: the dqn policy reads at most {p} x {p}; use "
                 "algo='dqn-local' (any size) or an exact solver"
             )
-        (ep,) = run_grid_episodes(policy, [m], shield=shield)
-    seconds = time.perf_counter() - t0
+    with single_thread():
+        t0 = time.perf_counter()
+        if policy.is_local:
+            (ep,) = run_local_episodes(policy, [m], shield=shield)
+        else:
+            (ep,) = run_grid_episodes(policy, [m], shield=shield)
+        seconds = time.perf_counter() - t0
     return ep.path, {
         "success": ep.success,
         "outcome": ep.outcome,

@@ -223,6 +223,9 @@ class _Run:
                                             ViewSpec(cfg.window, tuple(cfg.scales),
                                                      tuple(cfg.relative_scales)),
                                             per_batch=cfg.pretrain_batch, size=64)
+            if cfg.dagger_interval and self.pretrain_done % cfg.dagger_interval == 0 \
+                    and self.pretrain_done > 0:
+                self.dagger_round()
             window, goal, optimal = self.pool.batch(cfg.batch_size)
             q = net(obs_to_torch({"window": window, "goal": goal}))
             loss = margin_loss(q, torch.from_numpy(optimal), cfg.margin).mean()
@@ -244,6 +247,16 @@ class _Run:
         loss.backward()
         self.pre_opt.step()
         return float(loss.detach())
+
+    def dagger_round(self, count: int = 4) -> None:
+        """Play the learner greedily on pool matrices; its states join the training mix."""
+        picks = [int(k) for k in self.rng.integers(self.pool.size, size=count)]
+        policy = Policy(self.config, self.agent.online)
+        with torch.no_grad():
+            episodes = run_local_episodes(policy, [self.pool.matrix(k) for k in picks])
+        self.agent.online.train()
+        for k, ep in zip(picks, episodes, strict=True):
+            self.pool.add_visited(k, ep.path)
 
     def env_step(self, action: int) -> None:
         obs2, reward, terminated, truncated, info2 = self.env.step(int(action))

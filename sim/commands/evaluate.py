@@ -22,6 +22,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--latency-episodes", type=int, default=50,
                         help="episodes timed one by one for the inference time (default 50)")
     parser.add_argument("--no-table", action="store_true", help="skip the Table 5.1 row")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="torch CPU threads (default 1: fastest for these networks)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -35,6 +37,9 @@ def run(args: argparse.Namespace) -> int:
 
     path = default_policy_path(args.policy) if args.policy in ("dqn", "dqn-local") \
         else Path(args.policy)
+    import torch
+
+    torch.set_num_threads(max(1, args.threads))
     policy = load_policy(path)
     episodes = args.episodes or (30 if policy.is_local else 1000)
     if episodes < 1:

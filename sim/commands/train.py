@@ -34,6 +34,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--epsilon-decay-steps", type=int, default=250_000)
     parser.add_argument("--pretrain-batch", type=int, default=32,
                         help="matrices per pre-training step (default 32)")
+    parser.add_argument("--dagger-interval", type=int, default=0,
+                        help="dqn-local pre-training: every N steps the learner plays 4 pool "
+                        "matrices and its states join the labelled mix (DAgger; 0 = off)")
     parser.add_argument("--checkpoint-interval", type=int, default=5000)
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -59,6 +62,7 @@ def run(args: argparse.Namespace) -> int:
         batch_size=args.batch_size, epsilon_decay_steps=args.epsilon_decay_steps,
         epsilon_start=args.epsilon_start,
         pretrain_batch=args.pretrain_batch, checkpoint_interval=args.checkpoint_interval,
+        dagger_interval=args.dagger_interval,
         torch_threads=args.threads,
     )
     if args.iterations is not None:
