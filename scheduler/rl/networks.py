@@ -107,7 +107,6 @@ class LocalQNet(nn.Module):
 
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         x = obs["window"].to(torch.float32)
-        n = x.shape[1] // 2
         x = x * (1.0 / 255.0)  # collision fractions, reach marks
         return self.head(torch.cat([self.features(x), obs["goal"].to(torch.float32)], dim=1))
 
