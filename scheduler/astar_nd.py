@@ -67,8 +67,10 @@ def _heuristic(state, counts, pa, pb, offsets, ctg):  # pragma: no cover - compi
 
 
 @numba.njit(cache=True, nogil=True)
-def astar_nd_kernel(counts, pa, pb, offsets, flat, ctg, waits, wait_off, use_h):  # pragma: no cover
-    """Returns ``(path int64 (S, k) or empty, expanded, generated, farthest state (k,))``.
+def astar_nd_kernel(counts, pa, pb, offsets, flat, ctg, waits, wait_off, use_h,
+                    max_slots):  # pragma: no cover
+    """Returns ``(path int64 (S, k) or empty, expanded, generated, farthest state (k,))``;
+    ``expanded`` is -2 when the hash table would outgrow ``max_slots``.
 
     The open list is a bucket queue on f (all moves cost 1 and h is consistent, so the smallest
     open f never decreases), last-in first-out within a bucket: among equal f the most recently
@@ -194,6 +196,8 @@ def astar_nd_kernel(counts, pa, pb, offsets, flat, ctg, waits, wait_off, use_h):
             node_next[node] = head[fv]
             head[fv] = node
             if 10 * used > 7 * cap:
+                if 2 * cap > max_slots:
+                    return empty, -2, used, far
                 table = _grow(table)
                 cap *= 2
     if not found:
@@ -245,12 +249,17 @@ def pairwise_cost_to_go(step_counts, pair_matrices, waits) -> tuple[np.ndarray, 
     return pa, pb, offsets, flat, ctg
 
 
-def astar_nd(step_counts, pair_matrices, waits, use_heuristic: bool = True):
-    """Optimal k-robot schedule: ``(path or None, expanded states, farthest state or None)``."""
+def astar_nd(step_counts, pair_matrices, waits, use_heuristic: bool = True,
+             max_bytes: int = 3 << 30):
+    """Optimal k-robot schedule: ``(path or None, expanded states, farthest state or None)``.
+
+    Refuses (``SpaceTooLargeError``) when the touched states would need more than about
+    ``max_bytes`` (hash table plus open list, ~20 bytes per state).
+    """
+    from .errors import SpaceTooLargeError
+
     counts = np.array(step_counts, dtype=np.int64)
     if float(np.prod(counts.astype(np.float64))) >= _KEY_LIMIT or int(counts.sum()) >= 1 << 20:
-        from .errors import SpaceTooLargeError
-
         raise SpaceTooLargeError(
             f"space {'x'.join(map(str, step_counts))} is too large for the A* state keys "
             f"(at most {_KEY_LIMIT:.2e} states and 2^20 steps in all)"
@@ -259,16 +268,25 @@ def astar_nd(step_counts, pair_matrices, waits, use_heuristic: bool = True):
     wait_off = np.zeros(len(counts) + 1, dtype=np.int64)
     wait_off[1:] = np.cumsum(counts)
     wflat = np.concatenate([np.asarray(w, dtype=np.bool_) for w in waits])
-    path, expanded, _, far = astar_nd_kernel(counts, pa, pb, offsets, flat, ctg, wflat, wait_off,
-                                             use_heuristic)
+    max_slots = max(1 << 16, 1 << int(np.log2(max(max_bytes // 20, 1))))
+    path, expanded, used, far = astar_nd_kernel(counts, pa, pb, offsets, flat, ctg, wflat,
+                                                wait_off, use_heuristic, max_slots)
+    if expanded == -2:
+        raise SpaceTooLargeError(
+            f"astar over {'x'.join(map(str, step_counts))}: more than {used} states touched "
+            f"would exceed the {max_bytes / 2**30:.1f} GiB allowed; raise max_bytes, or use dp "
+            f"(needs {np.prod(counts.astype(np.float64)) * len(counts) / 8 / 2**30:.1f} GiB)"
+        )
     if expanded < 0:  # pragma: no cover - would be a solver bug
         raise RuntimeError("A* path reconstruction failed")
     if path.shape[0] == 0:
         if use_heuristic and far[0] >= 0 and float(np.prod(counts.astype(np.float64))) <= 2e8:
             # the heuristic prunes dead ends early; search without it for the farthest
             # reachable state the error message names
-            _, more, _, far = astar_nd_kernel(counts, pa, pb, offsets, flat, ctg, wflat,
-                                              wait_off, False)
-            expanded += more
+            _, more, _, far2 = astar_nd_kernel(counts, pa, pb, offsets, flat, ctg, wflat,
+                                               wait_off, False, max_slots)
+            if more >= 0:
+                expanded += more
+                far = far2
         return None, int(expanded), (None if far[0] < 0 else tuple(int(x) for x in far))
     return path, int(expanded), tuple(int(n) - 1 for n in counts)

@@ -104,7 +104,7 @@ def solve(
         from .astar_nd import astar_nd
 
         path, visited, far = astar_nd(space.step_counts, space.pair_matrices, space.can_wait,
-                                      use_heuristic=algo == "astar")
+                                      use_heuristic=algo == "astar", max_bytes=max_bytes)
     else:
         from .graph import representation_name
 

@@ -88,3 +88,12 @@ def test_nd_infeasible_and_unsupported():
         solve(space, "biastar")
     with pytest.raises(UnsupportedOptionError):
         solve(space, "astar", band=2)
+
+
+def test_astar_memory_limit_is_a_clear_error():
+    """An A* that would touch more states than max_bytes allows stops with SpaceTooLargeError."""
+    pairs = {(0, 1): np.zeros((60, 60), bool)}
+    space = CoordinationSpace((60, 60, 60), pairs)
+    with pytest.raises(SpaceTooLargeError, match="GiB"):
+        solve(space, "dijkstra", max_bytes=1 << 20)
+    assert solve(space, "astar", max_bytes=1 << 20).makespan_steps == 59
