@@ -220,3 +220,27 @@ def test_dp_windowed_sweep_matches_backward_cost_to_go(n1, n2, density, masked, 
     else:
         far = s.farthest_state
         assert far is not None and far != (n1 - 1, n2 - 1)
+
+
+def test_path_checker_names_each_violation():
+    """check_path (used on every solver's output) rejects each kind of invalid path."""
+    c = np.zeros((4, 4), dtype=bool)
+    c[1, 2] = True
+    space = CoordinationSpace.from_matrix(c, (np.ones(4, bool), np.array([0, 1, 1, 1], bool)))
+    good = np.array([[0, 0], [1, 1], [2, 2], [3, 3]])
+    assert path_problem(space, good) is None
+    cases = {
+        "out of bounds": [[0, 0], [1, 1], [2, 2], [3, 3], [4, 3]],
+        "not at the origin": [[1, 1], [2, 2], [3, 3]],
+        "not at the goal": [[0, 0], [1, 1], [2, 2]],
+        "not a unit move": [[0, 0], [2, 2], [3, 3]],
+        "in collision": [[0, 0], [0, 1], [1, 2], [2, 3], [3, 3]],
+        "robot 1 waits": [[0, 0], [1, 0], [2, 1], [3, 2], [3, 3]],
+    }
+    for reason, path in cases.items():
+        with pytest.raises(ScheduleInputError, match=reason):
+            check_path(space, np.array(path))
+    with pytest.raises(ScheduleInputError, match="not a unit move"):
+        check_path(space, np.array([[0, 0], [1, 1], [1, 1], [2, 2], [3, 3]]))
+    with pytest.raises(ScheduleInputError, match="shape"):
+        check_path(space, np.zeros((3, 3), dtype=int))
