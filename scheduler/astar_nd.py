@@ -115,6 +115,18 @@ def astar_nd_kernel(counts, pa, pb, offsets, flat, ctg, waits, wait_off, use_h,
     found = False
     nmoves = (1 << k) - 1
     g_goal = -1
+    n_pairs = pa.shape[0]
+    base = np.zeros(max(n_pairs, 1), dtype=np.int64)
+    move_delta = np.zeros(nmoves + 1, dtype=np.int64)
+    for m in range(1, nmoves + 1):
+        for r in range(k):
+            if (m >> r) & 1:
+                move_delta[m] += strides[r]
+    paired = np.zeros(k, dtype=np.bool_)
+    for p in range(n_pairs):
+        paired[pa[p]] = True
+        paired[pb[p]] = True
+    all_paired = paired.all()
     while True:
         while f_cur <= f_max and head[f_cur] < 0:
             f_cur += 1
@@ -146,30 +158,43 @@ def astar_nd_kernel(counts, pa, pb, offsets, flat, ctg, waits, wait_off, use_h,
             g_goal = g
             break
         g += 1
+        # which robots may advance (not finished) and which may wait here, as bit masks
+        adv = 0
+        wait_ok = 0
+        for r in range(k):
+            if state[r] + 1 < counts[r]:
+                adv |= 1 << r
+            if waits[wait_off[r] + state[r]]:
+                wait_ok |= 1 << r
+        for p in range(n_pairs):
+            base[p] = offsets[p] + state[pa[p]] * counts[pb[p]] + state[pb[p]]
         for m in range(1, nmoves + 1):
-            ok = True
-            nkey = key
-            for r in range(k):
-                if (m >> r) & 1:
-                    if state[r] + 1 >= counts[r]:
-                        ok = False
-                        break
-                    nxt[r] = state[r] + 1
-                    nkey += strides[r]
-                else:
-                    if not waits[wait_off[r] + state[r]]:
-                        ok = False
-                        break
-                    nxt[r] = state[r]
-            if not ok:
+            if (m & ~adv) != 0 or (~m & nmoves & ~wait_ok) != 0:
                 continue
+            nkey = key + move_delta[m]
             if use_h:
                 # the pairwise cost-to-go is -1 on the pair's collision cells too
-                h = _heuristic(nxt, counts, pa, pb, offsets, ctg)
-                if h < 0:
+                h = 0
+                if not all_paired:
+                    for r in range(k):
+                        rem_r = counts[r] - 1 - state[r] - ((m >> r) & 1)
+                        h = max(h, rem_r)
+                dead = False
+                for p in range(n_pairs):
+                    d = ctg[base[p] + ((m >> pa[p]) & 1) * counts[pb[p]] + ((m >> pb[p]) & 1)]
+                    if d < 0:
+                        dead = True
+                        break
+                    h = max(h, d)
+                if dead:
                     continue
             else:
-                if collides(nxt, counts, pa, pb, offsets, flat):
+                hit = False
+                for p in range(n_pairs):
+                    if flat[base[p] + ((m >> pa[p]) & 1) * counts[pb[p]] + ((m >> pb[p]) & 1)]:
+                        hit = True
+                        break
+                if hit:
                     continue
                 h = 0
             u = _slot(table, nkey, cap - 1)
