@@ -92,6 +92,7 @@ def _from_npz(arrays: dict[str, np.ndarray], where: Path) -> CoordinationSpace:
 
 
 def _load_run_dir(run_dir: Path) -> CoordinationSpace:
+    run_dir = run_dir.resolve()
     collision_dir = safe_join(run_dir, "collision")
     if not collision_dir.is_dir():
         raise InputFileError(f"{run_dir}: not a run directory (no collision/ folder); run "
@@ -101,8 +102,9 @@ def _load_run_dir(run_dir: Path) -> CoordinationSpace:
         m = _PAIR.match(f.stem)
         if m is None:
             continue
-        safe_join(run_dir, f.relative_to(run_dir))
-        pairs[(int(m.group(1)), int(m.group(2)))] = load_npy(f)
+        # a symlink pointing out of the run directory is refused
+        pairs[(int(m.group(1)), int(m.group(2)))] = load_npy(safe_join(run_dir,
+                                                                      f"collision/{f.name}"))
     if not pairs:
         raise InputFileError(f"{collision_dir}: no pair_a_b.npy collision matrices")
     counts: tuple[int, ...] | None = None

@@ -54,7 +54,7 @@ def test_npy_and_npz_round_trip(tmp_path):
     assert np.array_equal(load_space(tmp_path / "one.npz").matrix, m)
 
 
-def test_run_directory(tmp_path):
+def test_run_directory(tmp_path, monkeypatch):
     """collision/pair_a_b.npy + programs/robot{k}.npz (can_wait) + manifest step counts."""
     run = tmp_path / "run"
     c01 = np.zeros((5, 6), dtype=bool)
@@ -69,6 +69,13 @@ def test_run_directory(tmp_path):
     assert not space.can_wait[1][2]
     s = solve(space, "astar")
     assert s.feasible
+    monkeypatch.chdir(tmp_path)
+    assert load_space("run").step_counts == (5, 6)  # a relative run directory
+    (run / "collision" / "pair_0_2.npy").symlink_to(tmp_path / "outside.npy")
+    atomic_save_npy(tmp_path / "outside.npy", np.zeros((5, 3), bool))
+    with pytest.raises(InputFileError, match="escapes"):
+        load_space(run)
+    (run / "collision" / "pair_0_2.npy").unlink()
     atomic_write_json(run / "manifest.json", {"step_counts": [5, 7]})
     with pytest.raises(ScheduleInputError, match="does not match"):
         load_space(run)
