@@ -86,6 +86,7 @@ def solve(
     if band is not None and int(band) < 0:
         raise ScheduleInputError(f"band c must be >= 0, got {band}")
     representation = ""
+    _load_kernels(algo, k == 2)
     t0 = time.perf_counter()
     if algo == "dp":
         from .dp import dp_2d, dp_nd
@@ -118,6 +119,24 @@ def solve(
                              representation=representation, farthest_state=far)
     return make_schedule(space, path, algo=algo, solve_seconds=elapsed, visited=visited,
                          representation=representation)
+
+
+_LOADED: set[tuple[str, bool]] = set()
+
+
+def _load_kernels(algo: str, two_d: bool) -> None:
+    """Run ``algo`` once on a tiny space so that ``solve_seconds`` excludes numba's one-off
+    compilation or cache loading (hundreds of ms in a fresh process)."""
+    if (algo, two_d) in _LOADED:
+        return
+    _LOADED.add((algo, two_d))
+    tiny = np.zeros((3, 3), dtype=np.bool_)
+    if two_d:
+        solve(tiny, algo)
+        if algo in GRAPH_ALGOS:
+            solve(tiny, algo, band=1, drop_collision_vertices=True)
+    else:
+        solve(CoordinationSpace((2, 3, 2), {(0, 1): np.zeros((2, 3), bool)}), algo)
 
 
 def _solve_graph(space: CoordinationSpace, algo: str, representation: str, band, max_bytes):
