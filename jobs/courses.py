@@ -77,6 +77,13 @@ class Course:
         t /= np.linalg.norm(t, axis=1, keepdims=True)
         return sp.p, sp.n, t
 
+    def piece(self, first: int, last: int) -> Course:
+        """The samples ``first..last`` (inclusive) as a course of their own."""
+        sl = slice(first, last + 1)
+        return Course(self.part, self.ply_index, self.index, self.offset_m, self.band_width_m,
+                      self.uv[sl].copy(), self.s_m[sl] - self.s_m[first], self.p[sl].copy(),
+                      self.n[sl].copy(), self.t[sl].copy())
+
     def reversed(self) -> Course:
         """The same band laid in the opposite direction."""
         s = self.length_m - self.s_m[::-1]

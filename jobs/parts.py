@@ -21,9 +21,12 @@ Library (dimensions are the defaults of the constructors):
   (skin height above the chord plane) 40 mm at the root scaling with the chord (27 mm at the
   tip), peak at 1/3 of the chord. Two units on one rail share it: one span half each, and
   their zones meet mid-span, where a 90-degree course is 1.0 m long (3.8 s at 0.3 m/s).
-- ``fuselage``: a cylindrical half-shell segment (radius 0.5 m, length 3.0 m, 180 degrees),
-  axis along x, convex side out (on the mould face its apex points at the rail); on the
-  double-sided mould units on the other rail lay its mirror image on the other face.
+- ``fuselage``: a cylindrical fuselage shell segment: radius 2.0 m (a single-aisle
+  fuselage), length 3.0 m, 45 degrees of arc (1.53 m wide, its crown 0.15 m proud of the
+  mould face), axis along x, convex side out. Larger arcs (``arc_deg`` up to 180, a full
+  half-shell) are supported by the chart, but a half-shell stands a radius proud of the
+  face, too close to the preset rail for a UR10 to fold onto; on the double-sided mould the
+  units of the other rail lay its mirror image on the other face (worked from both sides).
 - ``coupon``: a flat 0.6 m x 0.4 m plate, for fast tests.
 - a mesh file (STL/OBJ/PLY): the top (+z after the given rotation) of the mesh is the layup
   surface, charted as a height field over its bounding box.
@@ -142,9 +145,9 @@ class CylinderShellSurface:
 
     convex_domain = True  # the chart domain is the unit square
 
-    radius_m: float = 0.5
+    radius_m: float = 2.0
     length_m: float = 3.0
-    arc_deg: float = 180.0
+    arc_deg: float = 45.0
 
     def evaluate(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         uv = np.atleast_2d(uv)
@@ -386,11 +389,11 @@ def wingcover(T_world_part: np.ndarray | None = None, **dims: float) -> Part:
 
 
 def fuselage(T_world_part: np.ndarray | None = None, **dims: float) -> Part:
-    """A cylindrical half-shell segment, axis along x, convex side out (module docstring)."""
+    """A cylindrical fuselage shell segment, axis along x, convex side out (module docstring)."""
     surface = _build(CylinderShellSurface, "fuselage", dims)
     verts, faces = triangulate(surface, 61, 257)
     desc = (
-        f"fuselage half-shell: radius {surface.radius_m} m, length {surface.length_m} m, "
+        f"fuselage shell: radius {surface.radius_m} m, length {surface.length_m} m, "
         f"arc {surface.arc_deg} deg"
     )
     return _finish(Part("fuselage", surface, np.eye(4), verts, faces, description=desc),

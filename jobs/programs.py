@@ -43,6 +43,7 @@ from robots.files import atomic_save_npz, load_npz
 
 from .courses import Course, plan_ply_courses
 from .errors import (
+    CourseError,
     JointJumpError,
     JointLimitError,
     JointVelocityError,
@@ -80,6 +81,10 @@ class JobConfig:
     ``outside_in`` | ``inside_out`` | ``shuffle``. ``start``: ``first_course`` (the program
     starts at the first approach point) | ``home``; ``end``: ``park`` (retreat
     ``park_shift_m`` away from the zone boundary, arm at home) | ``home`` | ``stay``.
+    ``max_tilt_deg``: courses are cut to where the surface normal is within this angle of
+    the part's layup direction (its frame's z; the side the units face), and at the zone
+    boundaries. ``accel_mps2`` (layup ramps) stays below the rail's 1 m/s^2 so the carriage
+    can follow spanwise courses.
     ``jerk_per_acc``: transit jerk limit = acc limit x this [1/s]; ``transit_vel_scale`` /
     ``transit_acc_scale`` use a fraction of the unit's limits. ``collision_stride``: static
     and self collisions are checked every this many steps (and at both ends of each phase)
@@ -87,7 +92,7 @@ class JobConfig:
     """
 
     speed_mps: float = 0.3
-    accel_mps2: float = 1.0
+    accel_mps2: float = 0.8
     approach_height_m: float = 0.03
     approach_speed_mps: float = 0.25
     approach_accel_mps2: float = 1.5
@@ -106,6 +111,7 @@ class JobConfig:
     transit_acc_scale: float = 1.0
     jerk_per_acc: float = 10.0
     min_course_length_m: float = 0.1
+    max_tilt_deg: float = 60.0
     course_step_m: float = 0.005
     validate: bool = True
     check_collisions: bool = True
@@ -327,6 +333,29 @@ def _split_zones(x: np.ndarray, lengths: np.ndarray, n_units: int, mode: str,
     return zone, bounds
 
 
+def _cut_courses(courses: list[Course], part: Part, cfg: JobConfig, origin: np.ndarray,
+                 direction: np.ndarray, inner_bounds) -> list[Course]:
+    """Course pieces inside the layup window (normal within ``max_tilt_deg`` of the part's
+    layup direction) and on one side of every zone boundary; pieces shorter than
+    ``min_course_length_m`` are dropped."""
+    axis = part.T_world_part[:3, 2]
+    cos_max = math.cos(math.radians(cfg.max_tilt_deg))
+    out = []
+    for c in courses:
+        ok = c.n @ axis >= cos_max
+        x = (c.p - origin) @ direction
+        side = np.searchsorted(np.asarray(inner_bounds, dtype=float), x)
+        label = np.where(ok, side, -1)
+        cuts = np.flatnonzero(np.diff(label) != 0) + 1
+        for run in np.split(np.arange(len(label)), cuts):
+            if label[run[0]] < 0 or len(run) < 2:
+                continue
+            piece = c.piece(int(run[0]), int(run[-1]))
+            if piece.length_m >= cfg.min_course_length_m:
+                out.append(piece)
+    return out
+
+
 def _select(courses: list[tuple[int, Course]], boundary_x: list[float], cfg: JobConfig,
             x_of, rng) -> list[tuple[int, Course]]:
     """Pick and order one unit's courses: ``[(job_id, course), ...]``."""
@@ -453,15 +482,6 @@ class _Builder:
                        tuple(self.unit.joint_names), np.asarray(jobs, np.int32).reshape(-1, 3))
 
 
-def _lifted(unit, q: np.ndarray, height_m: float) -> np.ndarray:
-    """Pose ``(4, 4)`` of the TCP at ``q`` moved ``height_m`` back along its tool axis."""
-    from robots.kinematics import fk_tcp
-
-    T = fk_tcp(unit, q).copy()
-    T[:3, 3] -= height_m * T[:3, 2]
-    return T
-
-
 def _transit_collides(unit, path, cfg: JobConfig, bodies) -> bool:
     from .collide import first_collision
 
@@ -473,13 +493,43 @@ def _transit_collides(unit, path, cfg: JobConfig, bodies) -> bool:
     return hit is not None
 
 
+def _cartesian_lift(unit, q0: np.ndarray, height_m: float, cfg: JobConfig, job: int,
+                    step0: int) -> np.ndarray:
+    """Joint path ``(N, 7)`` that moves the TCP from ``q0`` straight back along its tool
+    axis by ``height_m`` (approach speed profile, rail fixed)."""
+    from robots.kinematics import fk_tcp
+
+    T0 = fk_tcp(unit, q0)
+    scale = 1.0
+    for _ in range(4):
+        h = speed_profile(height_m, cfg.approach_speed_mps * scale,
+                          cfg.approach_accel_mps2 * scale)
+        poses = np.repeat(T0[None], len(h), axis=0)
+        poses[:, :3, 3] = T0[:3, 3] - h[:, None] * T0[:3, 2]
+        q = _ik(unit, poses, q0, np.full(len(h), q0[0]), job, step0)
+        q[0] = q0
+        worst = _acc_ratio(unit, q)
+        if worst <= 0.95 or scale <= 0.25:
+            break
+        scale = max(0.25, scale * 0.9 / worst)
+    return q
+
+
+def _acc_ratio(unit, q: np.ndarray) -> float:
+    """Largest |joint acceleration| / limit along ``q (N, 7)`` (finite differences)."""
+    if len(q) < 3:
+        return 0.0
+    return float((np.abs(np.diff(q, 2, axis=0)) / DT_S**2 / unit.acc_limit).max())
+
+
 def _plan_transit(unit, q0, q1, cfg: JobConfig, bodies, lift0: bool, lift1: bool, job: int,
                   step0: int, direct: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
     """Transit ``q0 -> q1`` (``(N, 7)``, both included) and whether it is collision-free.
 
-    First the direct Ruckig move; if that hits the cell, the part or the unit itself, via
-    poses lifted off the surface along the tool axis at the start (``lift0``) and the end
-    (``lift1``) by growing heights, each a stop between two Ruckig moves.
+    First the direct Ruckig move; if that hits the cell, the part or the unit itself, the
+    head first backs off the surface in a straight line along its tool axis (``lift0``),
+    moves in joint space, and comes down in a straight line to ``q1`` (``lift1``), for
+    growing heights.
     """
     if direct is None:
         direct = _ruckig_transit(unit, q0, q1, cfg)
@@ -488,29 +538,52 @@ def _plan_transit(unit, q0, q1, cfg: JobConfig, bodies, lift0: bool, lift1: bool
     if not (lift0 or lift1):
         return direct, False
     for height in (0.1, 0.2, 0.35):
-        waypoints = [q0]
         try:
-            if lift0:  # same rail position: the carriage stays in its zone
-                waypoints.append(_ik(unit, _lifted(unit, q0, height)[None], q0, q0[0], job,
-                                     step0)[0])
-            if lift1:
-                waypoints.append(_ik(unit, _lifted(unit, q1, height)[None], q1, q1[0], job,
-                                     step0)[0])
+            up = _cartesian_lift(unit, q0, height, cfg, job, step0) if lift0 else q0[None]
+            down = (_cartesian_lift(unit, q1, height, cfg, job, step0)[::-1] if lift1
+                    else q1[None])
         except UnreachableCourseError:
             continue
-        waypoints.append(q1)
-        pieces = [_ruckig_transit(unit, a, b, cfg)
-                  for a, b in zip(waypoints[:-1], waypoints[1:], strict=True)]
-        path = np.concatenate([pieces[0]] + [p[1:] for p in pieces[1:]])
+        middle = _ruckig_transit(unit, up[-1], down[0], cfg)
+        path = np.concatenate([up, middle[1:], down[1:]])
+        if not _transit_collides(unit, path, cfg, bodies):
+            return path, True
+        # over a convex part the joint-space move can still sag onto it: pass through a
+        # pose above the middle of the two lifted poses, backed off by the same height
+        via = _via_pose(unit, up[-1], down[0], height)
+        try:
+            q_via = _ik(unit, via[None], up[-1], 0.5 * (up[-1][0] + down[0][0]), job, step0)[0]
+        except UnreachableCourseError:
+            continue
+        a = _ruckig_transit(unit, up[-1], q_via, cfg)
+        c = _ruckig_transit(unit, q_via, down[0], cfg)
+        path = np.concatenate([up, a[1:], c[1:], down[1:]])
         if not _transit_collides(unit, path, cfg, bodies):
             return path, True
     return direct, False  # validation names the collision
+
+
+def _via_pose(unit, qa: np.ndarray, qb: np.ndarray, height_m: float) -> np.ndarray:
+    """TCP pose ``(4, 4)`` midway between the poses at ``qa`` and ``qb``, backed off along
+    their mean tool axis by ``height_m``, oriented as at ``qa``."""
+    from robots.kinematics import fk_tcp
+
+    Ta, Tb = fk_tcp(unit, qa), fk_tcp(unit, qb)
+    axis = Ta[:3, 2] + Tb[:3, 2]
+    axis /= max(np.linalg.norm(axis), 1e-9)
+    T = Ta.copy()
+    T[:3, 3] = 0.5 * (Ta[:3, 3] + Tb[:3, 3]) - height_m * axis
+    return T
 
 
 def _solve_job(unit, course: Course, q_seed, rail_lo, rail_hi, cfg: JobConfig, job_id: int,
                step0: int):
     """Poses, phases and IK joints of one job; the approach and retract are slowed down
     (up to 4 times) where they would exceed a joint's acceleration limit."""
+    # Seed the tool roll near the middle of its range: the solution then has a turn of
+    # margin either way (the caller may add a full turn for a shorter transit).
+    q_seed = np.array(q_seed, dtype=float)
+    q_seed[-1] = (q_seed[-1] + np.pi) % (2 * np.pi) - np.pi
     scale = 1.0
     for _ in range(4):
         poses, phase = _job_poses(course, cfg, scale)
@@ -519,9 +592,9 @@ def _solve_job(unit, course: Course, q_seed, rail_lo, rail_hi, cfg: JobConfig, j
         acc = np.abs(np.diff(q, 2, axis=0)) / DT_S**2 / unit.acc_limit
         lift = (phase[1:-1] == APPROACH) | (phase[1:-1] == RETRACT)
         worst = float(acc[lift].max()) if lift.any() else 0.0
-        if worst <= 0.95:
-            break
-        scale *= 0.9 / worst
+        if worst <= 0.95 or scale <= 0.25:
+            break  # fine, or not a matter of speed (a branch flip): validation names it
+        scale = max(0.25, scale * 0.9 / worst)
     return poses, phase, q
 
 
@@ -543,9 +616,19 @@ def _plan_unit(unit, jobs: list[tuple[int, Course]], rail_lo: float, rail_hi: fl
         # changes the way the head turns (and whether its creel sweeps past the forearm).
         first = b.n == 0 and cfg.start == "first_course"
         candidates = []  # (transit steps, poses, phase, q_job, transit or None)
+        seeds = [q_cur, unit.home_q.copy()]  # continue, or restart from the home branch
+        seeds[1][0] = q_cur[0]
+        solutions, error = [], None
         for course in (planned, planned.reversed()):
-            poses, phase, q_ik = _solve_job(unit, course, q_cur, rail_lo, rail_hi, cfg, job_id,
-                                            b.n)
+            for seed in seeds:
+                try:
+                    solutions.append((course, *_solve_job(unit, course, seed, rail_lo, rail_hi,
+                                                          cfg, job_id, b.n)))
+                except UnreachableCourseError as exc:
+                    error = error or exc
+        if not solutions:
+            raise error
+        for course, poses, phase, q_ik in solutions:
             if first:
                 candidates.append((float(np.linalg.norm(course.p[0] - tcp_now)), poses, phase,
                                    q_ik, None))
@@ -618,19 +701,27 @@ def plan_programs(cell_model, part: Part, plybook: PlyBook, config: JobConfig | 
         origin, direction = _rail_axis(units[0])
         def x_of(course, origin=origin, direction=direction):
             return float((course.centroid - origin) @ direction)
-        courses: list[tuple[int, Course]] = []
+        planned: list[Course] = []
         for ply_index in cfg.plies:
-            for c in plan_ply_courses(group.part, plybook[ply_index], ply_index=ply_index,
-                                      step_m=cfg.course_step_m,
-                                      min_length_m=cfg.min_course_length_m):
-                courses.append((next_job, c))
-                next_job += 1
-        xs = np.array([x_of(c) for _, c in courses])
-        lengths = np.array([c.length_m for _, c in courses])
+            planned.extend(plan_ply_courses(group.part, plybook[ply_index],
+                                            ply_index=ply_index, step_m=cfg.course_step_m,
+                                            min_length_m=cfg.min_course_length_m))
+        xs = np.array([x_of(c) for c in planned])
+        lengths = np.array([c.length_m for c in planned])
         v = group.part.vertices_world
         span = (v - origin) @ direction
-        zone, bounds = _split_zones(xs, lengths, len(units), cfg.assignment,
-                                    float(span.min()), float(span.max()))
+        _, bounds = _split_zones(xs, lengths, len(units), cfg.assignment,
+                                 float(span.min()), float(span.max()))
+        # cut courses where they leave the layup window and at the zone boundaries
+        pieces = _cut_courses(planned, group.part, cfg, origin, direction, bounds[1:-1])
+        if not pieces:
+            raise CourseError(f"part {group.part.name!r}: no course piece of at least "
+                              f"{cfg.min_course_length_m} m lies within "
+                              f"{cfg.max_tilt_deg} deg of the part's layup direction")
+        courses = [(next_job + i, c) for i, c in enumerate(pieces)]
+        next_job += len(pieces)
+        xs = np.array([x_of(c) for _, c in courses])
+        zone = np.clip(np.searchsorted(bounds, xs, side="right") - 1, 0, len(units) - 1)
         for k, (ui, unit) in enumerate(zip(group.unit_indices, units, strict=True)):
             inner = [float(bounds[j]) for j in (k, k + 1) if 0 < j < len(units)]
             mine = [courses[i] for i in np.flatnonzero(zone == k)]

@@ -88,7 +88,7 @@ def test_layup_speed_and_surface_contact(programs, wing):
         for run in runs:
             pos = p.T_world_tcp[run, :3, 3]
             speed = np.linalg.norm(np.diff(pos, axis=0), axis=1) / 0.004
-            ramp = int(np.ceil(np.pi * 0.3 / 2.0 / 0.004)) + 2
+            ramp = int(np.ceil(np.pi * 0.3 / (2.0 * JobConfig().accel_mps2) / 0.004)) + 2
             cruise = speed[ramp:-ramp]
             assert np.abs(cruise / 0.3 - 1).max() < 0.01
             assert speed.max() <= 0.3 * 1.001
