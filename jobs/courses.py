@@ -222,7 +222,7 @@ def plan_ply_courses(
     ply_index: int = 0,
     step_m: float = 0.005,
     min_length_m: float = 0.1,
-    trace_step_m: float = 0.01,
+    trace_step_m: float = 0.02,
 ) -> tuple[Course, ...]:
     """All courses of ``ply`` on ``part``, ordered by their offset across the ply.
 
@@ -337,7 +337,7 @@ def plan_ply_courses(
 
 def plan_courses(
     part: Part, plybook: PlyBook, *, step_m: float = 0.005, min_length_m: float = 0.1,
-    trace_step_m: float = 0.01,
+    trace_step_m: float = 0.02,
 ) -> tuple[tuple[Course, ...], ...]:
     """Courses of every ply of ``plybook``: one tuple per ply, in ply order."""
     return tuple(

@@ -673,10 +673,15 @@ def _plan_unit(unit, jobs: list[tuple[int, Course]], rail_lo: float, rail_hi: fl
 
 
 def _collision_bodies(cell_model, part: Part):
+    """The cell's static bodies plus the part's mesh (one body per part object, so its FCL
+    model is built once)."""
     from robots.model import MeshBody
 
-    return tuple(cell_model.static_bodies) + (
-        MeshBody(f"part:{part.name}", part.vertices_world, part.faces),)
+    body = part.__dict__.get("_mesh_body")
+    if body is None:
+        body = MeshBody(f"part:{part.name}", part.vertices_world, part.faces)
+        part.__dict__["_mesh_body"] = body
+    return tuple(cell_model.static_bodies) + (body,)
 
 
 def plan_programs(cell_model, part: Part, plybook: PlyBook, config: JobConfig | None = None,
