@@ -250,6 +250,46 @@ class MeshHeightSurface:
         uv = np.atleast_2d(np.asarray(uv, dtype=float))
         return _unit_square(uv) & (self._hit(uv)[1] >= 0)
 
+    def _top_vertex_normals(self) -> np.ndarray:
+        """``(V, 3)`` area-weighted vertex normals of the upward faces only (the layup side),
+        so the sides of a solid do not bend the normals at its edges."""
+        cached = self.__dict__.get("_top_normals")
+        if cached is None:
+            mesh = self._mesh()
+            fn = mesh.face_normals * mesh.area_faces[:, None]
+            fn[mesh.face_normals[:, 2] <= 0.05] = 0.0
+            cached = np.zeros((len(mesh.vertices), 3))
+            for k in range(3):
+                np.add.at(cached, mesh.faces[:, k], fn)
+            norm = np.linalg.norm(cached, axis=1, keepdims=True)
+            cached = np.where(norm > 0, cached / np.maximum(norm, 1e-300), [0.0, 0.0, 1.0])
+            self.__dict__["_top_normals"] = cached
+        return cached
+
+    def smooth_normals(self, uv: np.ndarray) -> np.ndarray:
+        """``(N, 3)`` unit normals interpolated from the vertex normals (barycentric in x-y),
+        so the tool turns smoothly across triangle edges; the fitted plane's off the mesh."""
+        uv = np.atleast_2d(np.asarray(uv, dtype=float))
+        xy, tri, _ = self._hit(uv)
+        a, b, _ = self.plane
+        n = np.tile(np.array([-a, -b, 1.0]) / np.sqrt(a * a + b * b + 1.0), (len(uv), 1))
+        ok = tri >= 0
+        if ok.any():
+            mesh = self._mesh()
+            corners = mesh.vertices[mesh.faces[tri[ok]]][:, :, :2]  # (K, 3, 2)
+            vn = self._top_vertex_normals()[mesh.faces[tri[ok]]]  # (K, 3, 3)
+            e1, e2 = corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]
+            d = xy[ok] - corners[:, 0]
+            det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+            det = np.where(np.abs(det) < 1e-18, 1e-18, det)
+            w1 = (d[:, 0] * e2[:, 1] - d[:, 1] * e2[:, 0]) / det
+            w2 = (e1[:, 0] * d[:, 1] - e1[:, 1] * d[:, 0]) / det
+            w = np.clip(np.stack([1.0 - w1 - w2, w1, w2], axis=1), 0.0, 1.0)
+            m = np.einsum("kj,kjc->kc", w, vn)
+            m *= np.sign(m[:, 2:3] + 1e-12)  # the layup side is +z
+            n[ok] = m / np.linalg.norm(m, axis=1, keepdims=True)
+        return n
+
 
 @dataclass(frozen=True, eq=False)
 class Part:
@@ -301,10 +341,15 @@ class Part:
 
     def evaluate(self, uv: np.ndarray) -> SurfacePoints:
         """World point, unit normal (layup side) and chart tangents at ``uv (N, 2)``."""
-        p, pu, pv = self.surface.evaluate(np.atleast_2d(np.asarray(uv, dtype=float)))
+        uv = np.atleast_2d(np.asarray(uv, dtype=float))
+        p, pu, pv = self.surface.evaluate(uv)
         r, o = self.T_world_part[:3, :3], self.T_world_part[:3, 3]
-        n = _cross(pu, pv)
-        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        smooth = getattr(self.surface, "smooth_normals", None)
+        if smooth is not None:  # meshes: interpolated vertex normals
+            n = smooth(uv)
+        else:
+            n = _cross(pu, pv)
+            n /= np.linalg.norm(n, axis=1, keepdims=True)
         return SurfacePoints(p @ r.T + o, n @ r.T, pu @ r.T, pv @ r.T)
 
     def inside(self, uv: np.ndarray) -> np.ndarray:

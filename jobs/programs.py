@@ -258,12 +258,14 @@ def tcp_frames(p: np.ndarray, n: np.ndarray, t: np.ndarray) -> np.ndarray:
     return T
 
 
-def _job_poses(course: Course, cfg: JobConfig,
-               approach_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+def _job_poses(course: Course, cfg: JobConfig, approach_scale: float = 1.0,
+               ramp_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """Cartesian TCP poses of approach + layup + retract ``(N, 4, 4)`` and phase codes.
 
-    ``approach_scale`` (<= 1) slows the approach and retract (speed and acceleration)."""
-    s = speed_profile(course.length_m, cfg.speed_mps, cfg.accel_mps2)
+    ``approach_scale`` (<= 1) slows the approach and retract (speed and acceleration),
+    ``ramp_scale`` (<= 1) softens the layup's start and stop ramps (the cruise speed stays).
+    """
+    s = speed_profile(course.length_m, cfg.speed_mps, cfg.accel_mps2 * ramp_scale)
     p, n, t = course.frames_at(s)
     layup = tcp_frames(p, n, t)
     h = speed_profile(cfg.approach_height_m, cfg.approach_speed_mps * approach_scale,
@@ -362,7 +364,7 @@ def _select(courses: list[tuple[int, Course]], boundary_x: list[float], cfg: Job
     if not courses:
         return []
     def dist(c):
-        return min(abs(x_of(c[1]) - b) for b in boundary_x) if boundary_x else 0.0
+        return min(abs(x_of(c[1]) - b) for b in boundary_x)
     near_first = sorted(courses, key=lambda c: (dist(c), c[0]))
     if not cfg.full_ply and cfg.courses_per_unit is not None:
         near_first = near_first[::cfg.course_stride][:cfg.courses_per_unit]
@@ -578,23 +580,32 @@ def _via_pose(unit, qa: np.ndarray, qb: np.ndarray, height_m: float) -> np.ndarr
 
 def _solve_job(unit, course: Course, q_seed, rail_lo, rail_hi, cfg: JobConfig, job_id: int,
                step0: int):
-    """Poses, phases and IK joints of one job; the approach and retract are slowed down
-    (up to 4 times) where they would exceed a joint's acceleration limit."""
+    """Poses, phases and IK joints of one job. Where a joint would exceed its acceleration
+    limit, the approach / retract are slowed and the layup ramps softened (the layup cruise
+    speed is kept), up to 4 times; what remains is left for validation to name."""
     # Seed the tool roll near the middle of its range: the solution then has a turn of
     # margin either way (the caller may add a full turn for a shorter transit).
     q_seed = np.array(q_seed, dtype=float)
     q_seed[-1] = (q_seed[-1] + np.pi) % (2 * np.pi) - np.pi
-    scale = 1.0
-    for _ in range(4):
-        poses, phase = _job_poses(course, cfg, scale)
+    lift_scale = ramp_scale = 1.0
+    for _ in range(5):
+        poses, phase = _job_poses(course, cfg, lift_scale, ramp_scale)
         rail = _rail_track(unit, poses, rail_lo, rail_hi, cfg)
         q = _ik(unit, poses, q_seed, rail, job_id, step0)
-        acc = np.abs(np.diff(q, 2, axis=0)) / DT_S**2 / unit.acc_limit
-        lift = (phase[1:-1] == APPROACH) | (phase[1:-1] == RETRACT)
-        worst = float(acc[lift].max()) if lift.any() else 0.0
-        if worst <= 0.95 or scale <= 0.25:
-            break  # fine, or not a matter of speed (a branch flip): validation names it
-        scale = max(0.25, scale * 0.9 / worst)
+        acc = (np.abs(np.diff(q, 2, axis=0)) / DT_S**2 / unit.acc_limit).max(axis=1)
+        mid = phase[1:-1]
+        lift = (mid == APPROACH) | (mid == RETRACT)
+        worst_lift = float(acc[lift].max()) if lift.any() else 0.0
+        worst_lay = float(acc[mid == LAYUP].max()) if (mid == LAYUP).any() else 0.0
+        done = True
+        if worst_lift > 0.95 and lift_scale > 0.25:
+            lift_scale = max(0.25, lift_scale * 0.9 / worst_lift)
+            done = False
+        if worst_lay > 0.95 and ramp_scale > 0.25:
+            ramp_scale = max(0.25, ramp_scale * 0.9 / worst_lay)
+            done = False
+        if done:
+            break
     return poses, phase, q
 
 
@@ -728,7 +739,11 @@ def plan_programs(cell_model, part: Part, plybook: PlyBook, config: JobConfig | 
         xs = np.array([x_of(c) for _, c in courses])
         zone = np.clip(np.searchsorted(bounds, xs, side="right") - 1, 0, len(units) - 1)
         for k, (ui, unit) in enumerate(zip(group.unit_indices, units, strict=True)):
+            # courses nearest the neighbours' zones first; a unit alone on its rail works
+            # near its home position
             inner = [float(bounds[j]) for j in (k, k + 1) if 0 < j < len(units)]
+            if not inner:
+                inner = [float(unit.home_q[0])]
             mine = [courses[i] for i in np.flatnonzero(zone == k)]
             jobs = _select(mine, inner, cfg, x_of, rng)
             lo, hi = float(unit.lower[0]), float(unit.upper[0])

@@ -209,3 +209,23 @@ def test_load_program_rejects_bad_files(tmp_path):
     atomic_save_npz(tmp_path / "part.npz", {"t": np.zeros(3)})
     with pytest.raises(InputFileError, match="missing"):
         load_program(tmp_path / "part.npz")
+
+
+def test_user_mesh_part_programs(cell, tmp_path):
+    """A faceted STL panel (mm) gets valid programs that stay within 0.2 mm of its mesh."""
+    u, v = np.meshgrid(np.linspace(-400, 400, 41), np.linspace(-250, 250, 26), indexing="ij")
+    top = np.c_[u.ravel(), v.ravel(), (20.0 * (1 - (v / 250.0) ** 2)).ravel()]
+    idx = np.arange(41 * 26).reshape(41, 26)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), \
+        idx[:-1, 1:].ravel()
+    path = tmp_path / "panel.stl"
+    trimesh.Trimesh(top, np.r_[np.c_[a, b, c], np.c_[a, c, d]]).export(path)
+    from jobs import load_part_mesh
+
+    part = load_part_mesh(path, scale=0.001)
+    programs = plan_programs(cell, part, PlyBook((Ply(90.0),)), JobConfig())
+    mesh = part.mesh_world()
+    for p in programs:
+        assert len(p.jobs) == 1
+        lay = p.T_world_tcp[p.phase == LAYUP][::10, :3, 3]
+        assert trimesh.proximity.closest_point(mesh, lay)[1].max() < 2e-4
