@@ -149,14 +149,29 @@ class JobConfig:
             bad("course_stride", "must be >= 1")
         if self.collision_stride < 1:
             bad("collision_stride", "must be >= 1")
-        if self.clearance_m < 0 or self.park_shift_m < 0:
-            bad("clearance_m", "clearance, keep-out and park shift must be >= 0")
+        for name in ("clearance_m", "park_shift_m", "max_tilt_deg", "rail_smoothing_s"):
+            if not getattr(self, name) >= 0:
+                bad(name, "must be >= 0")
+        if self.rail_keepout_m is not None and not self.rail_keepout_m >= 0:
+            bad("rail_keepout_m", "must be None (the carriage follows the head) or >= 0")
 
     def to_dict(self) -> dict:
         """Plain-JSON form (for manifests)."""
         d = asdict(self)
         d["plies"] = list(self.plies)
         return d
+
+    @classmethod
+    def from_dict(cls, data: dict) -> JobConfig:
+        """Inverse of :meth:`to_dict`; unknown keys are a :class:`ConfigError`."""
+        known = set(cls.__dataclass_fields__)
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ConfigError(f"JobConfig: unknown field(s) {unknown}; known: {sorted(known)}")
+        values = dict(data)
+        if "plies" in values:
+            values["plies"] = tuple(values["plies"])
+        return cls(**values)
 
 
 @dataclass(frozen=True, eq=False)

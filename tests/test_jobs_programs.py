@@ -229,3 +229,13 @@ def test_user_mesh_part_programs(cell, tmp_path):
         assert len(p.jobs) == 1
         lay = p.T_world_tcp[p.phase == LAYUP][::10, :3, 3]
         assert trimesh.proximity.closest_point(mesh, lay)[1].max() < 2e-4
+
+
+def test_fuselage_programs_and_config_roundtrip(cell):
+    """The fuselage shell gets valid hoop-ply programs; JobConfig survives its dict form."""
+    cfg = JobConfig(plies=(0,), courses_per_unit=1)
+    programs = plan_programs(cell, make_part("fuselage"), default_plybook(), cfg)
+    assert all(len(p.jobs) == 1 and p.n_steps > 500 for p in programs)
+    assert JobConfig.from_dict(cfg.to_dict()) == cfg
+    with pytest.raises(ConfigError, match="unknown field"):
+        JobConfig.from_dict({"speed": 0.3})
