@@ -27,6 +27,7 @@ from .plies import default_plybook as default_plybook
 from .programs import PHASES as PHASES
 from .programs import JobConfig as JobConfig
 from .programs import Program as Program
+from .programs import cell_parts as cell_parts
 from .programs import load_program as load_program
 from .programs import plan_programs as plan_programs
 from .programs import save_program as save_program

@@ -331,6 +331,17 @@ def _groups(cell_model, part: Part) -> list[_Group]:
     return groups
 
 
+def cell_parts(cell_model, part: Part) -> tuple[Part, ...]:
+    """The parts the cell's units lay: ``part`` and, on a double-sided mould with units on
+    both rails, its mirror image on the other face (what :func:`plan_programs` uses; show
+    and collision-check all of them)."""
+    out: list[Part] = []
+    for group in _groups(cell_model, part):
+        if not any(g is group.part for g in out):
+            out.append(group.part)
+    return tuple(out)
+
+
 def _split_zones(x: np.ndarray, lengths: np.ndarray, n_units: int, mode: str,
                  x_lo: float, x_hi: float) -> tuple[np.ndarray, np.ndarray]:
     """Zone of each course ``(C,)`` and zone boundaries ``(n_units + 1,)`` along the rail."""

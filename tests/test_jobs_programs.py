@@ -239,3 +239,15 @@ def test_fuselage_programs_and_config_roundtrip(cell):
     assert JobConfig.from_dict(cfg.to_dict()) == cfg
     with pytest.raises(ConfigError, match="unknown field"):
         JobConfig.from_dict({"speed": 0.3})
+
+
+def test_cell_parts_mirror_on_the_double_sided_mould(cell, wing, tmp_path):
+    """Two units on one rail lay the part itself; with a second rail, also its mirror."""
+    from jobs import cell_parts
+
+    assert cell_parts(cell, wing) == (wing,)
+    cell4 = robots.build_cell(robots.preset_cell(4), tmp_path / "cell4")
+    parts = cell_parts(cell4, wing)
+    assert [p.mould_side for p in parts] == [-1, 1]
+    np.testing.assert_allclose(parts[1].vertices_world[:, 1], -wing.vertices_world[:, 1],
+                               atol=1e-12)
