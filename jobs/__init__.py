@@ -1,6 +1,22 @@
 """What each robot does: parts, plies, courses and joint trajectories sampled every 4 ms.
 
-Light to import (numpy only); trimesh, ruckig, PyBullet and FCL load on first use.
+Pipeline (each step a pure function on frozen dataclasses and plain arrays):
+
+- :func:`make_part` -> :class:`Part`: ``wingcover`` (default), ``fuselage``, ``coupon`` or an
+  STL/OBJ/PLY file (:func:`load_part_mesh`), laid on the preset mould's -y face
+  (:func:`place_on_mould`); :func:`cell_parts` adds the mirror image for units on the other
+  rail of the double-sided mould.
+- :class:`PlyBook` of :class:`Ply` (angle, tows, tow width -> band width, start offset);
+  :func:`default_plybook` is 90/0/45/-45 with 16 quarter-inch tows (101.6 mm bands).
+- :func:`plan_ply_courses` / :func:`plan_courses` -> :class:`Course`: parallel geodesic
+  bands on the exact surface, clipped to the part edge, 5 mm arc-length samples.
+- :func:`speed_profile`: arc length at every 4 ms step of a ramped constant-speed move.
+- :func:`plan_programs` (``cell_model, part, plybook, JobConfig, seed``) -> one
+  :class:`Program` per unit: ``t, q (T, 7), T_world_tcp (T, 4, 4), job_id, phase`` (codes
+  in :data:`PHASES`), ``can_wait``, ``joint_names``, ``jobs``; validated by
+  :func:`validate_program`; :func:`save_program` / :func:`load_program` as ``.npz``.
+
+Light to import (numpy only); scipy, trimesh, ruckig, numba IK and FCL load on first use.
 """
 
 from .courses import Course as Course
