@@ -153,7 +153,10 @@ def policy_solve(matrix: np.ndarray, algo: str = "dqn", shield: bool = False,
     collision or a dead end (exactly, from ``scheduler.cost_to_go_2d``). ``info``: ``success``
     (goal reached without collision), ``outcome``, ``steps``, ``episode_return``,
     ``shield_interventions``, ``inference_seconds`` and ``policy``. A failed episode returns the
-    path up to the failure with ``success=False``; the caller decides.
+    path up to the failure with ``success=False``; the caller decides. In the source's
+    environment a move past a robot's last step is clipped and can leave the state unchanged:
+    such repeats are dropped from the path (every returned move advances a robot) and counted
+    in ``info["idle_steps"]``.
     """
     from scheduler._checks import as_collision_matrix
 
@@ -178,7 +181,10 @@ def policy_solve(matrix: np.ndarray, algo: str = "dqn", shield: bool = False,
         else:
             (ep,) = run_grid_episodes(policy, [m], shield=shield)
         seconds = time.perf_counter() - t0
-    return ep.path, {
+    keep = np.ones(len(ep.path), dtype=bool)
+    keep[1:] = (np.diff(ep.path, axis=0) != 0).any(axis=1)
+    return ep.path[keep], {
+        "idle_steps": int((~keep).sum()),
         "success": ep.success,
         "outcome": ep.outcome,
         "steps": ep.steps,

@@ -63,6 +63,44 @@ def _choose(q: np.ndarray, allowed: np.ndarray | None) -> tuple[np.ndarray, np.n
     return np.where(overridden, masked, greedy), overridden
 
 
+def _walk_map(qmap: np.ndarray, grid: np.ndarray, near: np.ndarray, start: tuple[int, int],
+              max_steps: int, table: RewardTable, ctg: np.ndarray | None) -> Episode:
+    """One greedy episode on a precomputed Q-map ``(3, P, P)``: plain Python, no array ops.
+
+    The same dynamics as :func:`rewards.step_batch` (clipped moves, the reward table).
+    """
+    p = grid.shape[0]
+    i, j = start
+    moves = ((1, 0), (0, 1), (1, 1))
+    costs = table.move_costs().tolist()
+    path = [(i, j)]
+    ret, interventions, outcome = 0.0, 0, -1
+    for _ in range(max_steps):
+        q = qmap[:, i, j]
+        a = int(q.argmax())
+        if ctg is not None:
+            ok = []
+            for b, (di, dj) in enumerate(moves):
+                ni, nj = min(i + di, p - 1), min(j + dj, p - 1)
+                ok.append((ni, nj) != (i, j) and ctg[ni, nj] >= 0)
+            if not ok[a] and any(ok):
+                a = max((b for b in range(3) if ok[b]), key=lambda b: q[b])
+                interventions += 1
+        i, j = min(i + moves[a][0], p - 1), min(j + moves[a][1], p - 1)
+        path.append((i, j))
+        if grid[i, j]:
+            ret += table.collision
+            outcome = OUTCOME_COLLISION
+            break
+        if i == p - 1 and j == p - 1:
+            ret += table.goal
+            outcome = OUTCOME_GOAL
+            break
+        ret += costs[a] + (table.near_collision if near[i, j] else 0.0)
+    return Episode(outcome == OUTCOME_GOAL, OUTCOME_NAMES[outcome], len(path) - 1, ret,
+                   np.array(path, dtype=np.int64) - np.array(path[0]), interventions)
+
+
 def run_grid_episodes(policy, matrices: list[np.ndarray], *, shield: bool = False,
                       table: RewardTable = RewardTable()) -> list[Episode]:
     """Greedy episodes of a source-environment policy on the given matrices (batched)."""
@@ -75,6 +113,10 @@ def run_grid_episodes(policy, matrices: list[np.ndarray], *, shield: bool = Fals
     offs = np.array([(p - m.shape[0], p - m.shape[1]) for m in matrices], dtype=np.int64)
     pos = offs.copy()
     maps = policy.q_maps(grids)  # None unless the network is a Q-map
+    if maps is not None:  # one network pass for all episodes, then walk each map
+        return [_walk_map(maps[b], grids[b], near[b], (int(offs[b, 0]), int(offs[b, 1])),
+                          max_steps, table, None if ctg is None else ctg[b])
+                for b in range(b_all)]
     active = np.ones(b_all, dtype=bool)
     returns = np.zeros(b_all)
     steps = np.zeros(b_all, dtype=np.int64)
