@@ -8,8 +8,10 @@ one :class:`Program` per unit of the cell:
 2. Assignment of courses to units: units on one rail share the part's span in zones that
    meet in the middle (``assignment="zones"``: equal spanwise widths; ``"balanced"``:
    contiguous spanwise groups of about equal course length). That middle is where the units
-   can collide. Each unit's carriage is kept on its side of the zone boundary (half a
-   carriage plus ``rail_keepout_m``), the arm reaches across.
+   can collide. Courses are cut at the zone boundaries. Each unit's carriage is kept on its
+   side of the boundary (half a carriage plus ``rail_keepout_m``, so carriages on one rail
+   never touch or pass), the arm reaches across; ``rail_keepout_m=None`` lets the carriage
+   follow the head (then carriages overlap in the middle and the units must take turns).
 3. Selection and order: by default ``courses_per_unit`` courses per unit, taken every
    ``course_stride`` courses from the zone boundary outwards, laid outside-in so that the
    units arrive at the shared boundary together (a real scheduling problem: left alone they
@@ -32,6 +34,7 @@ one :class:`Program` per unit of the cell:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 from dataclasses import asdict, dataclass
@@ -79,8 +82,13 @@ class JobConfig:
     courses per unit when not ``full_ply`` (None: all), taken every ``course_stride``
     courses from the zone boundary. ``assignment``: ``zones`` | ``balanced``; ``order``:
     ``outside_in`` | ``inside_out`` | ``shuffle``. ``start``: ``first_course`` (the program
-    starts at the first approach point) | ``home``; ``end``: ``park`` (retreat
-    ``park_shift_m`` away from the zone boundary, arm at home) | ``home`` | ``stay``.
+    starts at the first approach point) | ``home``; ``end``: ``park`` (back off
+    ``park_lift_m``, then run the carriage ``park_shift_m`` away from the zone boundary) |
+    ``home`` | ``stay``.
+    ``rail_keepout_m``: gap kept between the carriages of one rail (each stays on its side
+    of the zone boundary; None: the carriage follows the head). ``keepout_fallback``: if a
+    rail's units cannot lay their courses that way (reach, IK branch, self-collision), plan
+    that rail with carriages following the heads (they then take turns in the middle).
     ``max_tilt_deg``: courses are cut to where the surface normal is within this angle of
     the part's layup direction (its frame's z; the side the units face), and at the zone
     boundaries. ``accel_mps2`` (layup ramps) stays below the rail's 1 m/s^2 so the carriage
@@ -98,18 +106,24 @@ class JobConfig:
     approach_accel_mps2: float = 1.5
     plies: tuple[int, ...] = (0,)
     courses_per_unit: int | None = 2
-    course_stride: int = 5
+    course_stride: int = 2
+    boundary_margin_m: float = 0.0
+    boundary_gap_m: float = 0.0
     full_ply: bool = False
     assignment: str = "zones"
     order: str = "outside_in"
     start: str = "first_course"
     end: str = "park"
-    park_shift_m: float = 0.5
-    rail_keepout_m: float | None = None
+    park_shift_m: float = 0.3
+    park_lift_m: float = 0.1
+    rail_keepout_m: float | None = 0.05
+    keepout_fallback: bool = True
     rail_smoothing_s: float = 0.1
     transit_vel_scale: float = 1.0
     transit_acc_scale: float = 1.0
     jerk_per_acc: float = 10.0
+    lin_speed_mps: float = 0.6
+    lin_accel_mps2: float = 1.0
     min_course_length_m: float = 0.1
     max_tilt_deg: float = 60.0
     course_step_m: float = 0.005
@@ -393,7 +407,10 @@ def _select(courses: list[tuple[int, Course]], boundary_x: list[float], cfg: Job
         return min(abs(x_of(c[1]) - b) for b in boundary_x)
     near_first = sorted(courses, key=lambda c: (dist(c), c[0]))
     if not cfg.full_ply and cfg.courses_per_unit is not None:
-        near_first = near_first[::cfg.course_stride][:cfg.courses_per_unit]
+        if boundary_x:
+            near_first = [c for c in near_first if dist(c) >= cfg.boundary_margin_m] or near_first
+        away = [c for c in near_first if dist(c) >= cfg.boundary_gap_m]
+        near_first = (away or near_first)[::cfg.course_stride][:cfg.courses_per_unit]
     if cfg.order == "outside_in":
         chosen = near_first[::-1]
     elif cfg.order == "inside_out":
@@ -510,6 +527,21 @@ class _Builder:
                        tuple(self.unit.joint_names), np.asarray(jobs, np.int32).reshape(-1, 3))
 
 
+def _job_collides(unit, q: np.ndarray, phase: np.ndarray, cfg: JobConfig, bodies) -> bool:
+    """Whether the approach-layup-retract joints ``q`` hit the unit itself or the cell
+    (roller contact with the part and mould allowed), checked every few steps."""
+    from .collide import first_collision
+
+    if not cfg.check_collisions:
+        return False
+    steps = np.unique(np.r_[np.arange(0, len(q), 4 * cfg.collision_stride), len(q) - 1])
+    names = frozenset(b.name for b in bodies if b.name.startswith("part:") or b.name == "mould")
+    hit = first_collision(unit, q, bodies, steps=steps, contact=np.ones(len(q), dtype=bool),
+                          contact_links=CONTACT_LINKS, contact_bodies=names,
+                          clearance_m=cfg.clearance_m)
+    return hit is not None
+
+
 def _transit_collides(unit, path, cfg: JobConfig, bodies) -> bool:
     from .collide import first_collision
 
@@ -565,13 +597,19 @@ def _plan_transit(unit, q0, q1, cfg: JobConfig, bodies, lift0: bool, lift1: bool
         return direct, True
     if not (lift0 or lift1):
         return direct, False
-    for height in (0.1, 0.2, 0.35):
+    for height in (0.05, 0.1, 0.2, 0.35):
         try:
             up = _cartesian_lift(unit, q0, height, cfg, job, step0) if lift0 else q0[None]
             down = (_cartesian_lift(unit, q1, height, cfg, job, step0)[::-1] if lift1
                     else q1[None])
         except UnreachableCourseError:
             continue
+        # a straight line of the head between the lifted poses (an industrial LIN move)
+        line = _linear_move(unit, up[-1], down[0], cfg, job, step0)
+        if line is not None:
+            path = np.concatenate([up, line[1:], down[1:]])
+            if not _transit_collides(unit, path, cfg, bodies):
+                return path, True
         middle = _ruckig_transit(unit, up[-1], down[0], cfg)
         path = np.concatenate([up, middle[1:], down[1:]])
         if not _transit_collides(unit, path, cfg, bodies):
@@ -589,6 +627,44 @@ def _plan_transit(unit, q0, q1, cfg: JobConfig, bodies, lift0: bool, lift1: bool
         if not _transit_collides(unit, path, cfg, bodies):
             return path, True
     return direct, False  # validation names the collision
+
+
+def _linear_move(unit, qa: np.ndarray, qb: np.ndarray, cfg: JobConfig, job: int,
+                 step0: int) -> np.ndarray | None:
+    """Joint path ``(N, 7)`` moving the TCP on a straight line from its pose at ``qa`` to
+    that at ``qb`` (orientation slerped, rail linear), ramped, slowed down until within the
+    joint limits; None if the IK lands on another branch than ``qb`` or limits stay broken.
+    """
+    from scipy.spatial.transform import Rotation, Slerp
+
+    from robots.kinematics import fk_tcp
+
+    Ta, Tb = fk_tcp(unit, qa), fk_tcp(unit, qb)
+    dist = float(np.linalg.norm(Tb[:3, 3] - Ta[:3, 3]))
+    angle = float(_rotation_angle(Ta[None, :3, :3], Tb[None, :3, :3])[0])
+    length = max(dist, 0.3 * angle, 1e-6)  # 0.3 m of travel per radian of head turn
+    slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([Ta[:3, :3], Tb[:3, :3]])))
+    scale = 1.0
+    for _ in range(4):
+        lam = speed_profile(length, cfg.lin_speed_mps * scale, cfg.lin_accel_mps2 * scale)
+        lam = lam / length
+        poses = np.repeat(Ta[None], len(lam), axis=0)
+        poses[:, :3, 3] = Ta[:3, 3] + lam[:, None] * (Tb[:3, 3] - Ta[:3, 3])
+        poses[:, :3, :3] = slerp(lam).as_matrix()
+        rail = qa[0] + lam * (qb[0] - qa[0])
+        try:
+            q = _ik(unit, poses, qa, rail, job, step0)
+        except UnreachableCourseError:
+            return None
+        if np.abs(q[-1] - qb).max() > 1e-3:
+            return None  # ended on another IK branch than the target joints
+        q[0], q[-1] = qa, qb
+        vel = (np.abs(np.diff(q, axis=0)) / DT_S / unit.vel_limit).max()
+        worst = max(_acc_ratio(unit, q), vel)
+        if worst <= 0.95:
+            return q
+        scale *= 0.9 / worst
+    return None
 
 
 def _via_pose(unit, qa: np.ndarray, qb: np.ndarray, height_m: float) -> np.ndarray:
@@ -618,6 +694,12 @@ def _solve_job(unit, course: Course, q_seed, rail_lo, rail_hi, cfg: JobConfig, j
         poses, phase = _job_poses(course, cfg, lift_scale, ramp_scale)
         rail = _rail_track(unit, poses, rail_lo, rail_hi, cfg)
         q = _ik(unit, poses, q_seed, rail, job_id, step0)
+        jump = np.abs(np.diff(q, axis=0)) > 5.0 * unit.vel_limit * DT_S
+        if jump.any() or np.abs(q[:, 0] - rail).max() > 1e-6:
+            step = int(np.argwhere(jump)[0, 0]) + 1 if jump.any() else 0
+            raise UnreachableCourseError(
+                "the course is reachable only by switching IK branch (or moving the carriage "
+                "out of its zone) on the way", robot=unit.name, job=job_id, step=step0 + step)
         acc = (np.abs(np.diff(q, 2, axis=0)) / DT_S**2 / unit.acc_limit).max(axis=1)
         mid = phase[1:-1]
         lift = (mid == APPROACH) | (mid == RETRACT)
@@ -679,6 +761,9 @@ def _plan_unit(unit, jobs: list[tuple[int, Course]], rail_lo: float, rail_hi: fl
                 direct = _ruckig_transit(unit, q_cur, q_job[0], cfg)
                 candidates.append((len(direct), poses, phase, q_job, direct))
         candidates.sort(key=lambda c: c[0])
+        # the job itself must be free of self / static collisions (roller contact allowed)
+        clean = [c for c in candidates if not _job_collides(unit, c[3], c[2], cfg, bodies)]
+        candidates = clean or candidates
         chosen = candidates[0]
         if not first:
             for cand in candidates:  # quickest collision-free direct transit
@@ -698,15 +783,38 @@ def _plan_unit(unit, jobs: list[tuple[int, Course]], rail_lo: float, rail_hi: fl
         on_part = True
     if b.n == 0:
         b.add(q_cur[None], None, NO_JOB, IDLE, drop_first=False)
-    if cfg.end != "stay" and jobs:
+    if cfg.end == "park" and jobs:
+        transit = _park(unit, q_cur, outward, cfg, bodies, b.n)
+        b.add(transit, None, NO_JOB, TRANSIT, drop_first=True)
+    elif cfg.end == "home" and jobs:
         q_end = unit.home_q.copy()
-        if cfg.end == "park":
-            q_end[0] = q_cur[0] + outward * cfg.park_shift_m
-        q_end[0] = float(np.clip(q_end[0], unit.lower[0], unit.upper[0]))
         transit, _ = _plan_transit(unit, q_cur, q_end, cfg, bodies, on_part, False, NO_JOB,
                                    b.n)
         b.add(transit, None, NO_JOB, TRANSIT, drop_first=True)
     return b.program([[j, c.ply_index, c.index] for j, c in jobs])
+
+
+def _park(unit, q_cur: np.ndarray, outward: float, cfg: JobConfig, bodies,
+          step0: int) -> np.ndarray:
+    """Leave the part: back the head off by ``park_lift_m`` in a straight line (or stay at
+    the retract height), then run the carriage ``park_shift_m`` away from the neighbours
+    with the arm still; if that is blocked, the arm's home pose at the shifted rail
+    position instead."""
+    rail = float(np.clip(q_cur[0] + outward * cfg.park_shift_m, unit.lower[0], unit.upper[0]))
+    for lift in (cfg.park_lift_m, 0.0):  # backed off, or at the retract height
+        try:
+            up = (_cartesian_lift(unit, q_cur, lift, cfg, NO_JOB, step0) if lift > 0
+                  else q_cur[None])
+        except UnreachableCourseError:
+            continue
+        q_end = up[-1].copy()
+        q_end[0] = rail
+        path = np.concatenate([up, _ruckig_transit(unit, up[-1], q_end, cfg)[1:]])
+        if not _transit_collides(unit, path, cfg, bodies):
+            return path
+    q_end = unit.home_q.copy()
+    q_end[0] = rail
+    return _plan_transit(unit, q_cur, q_end, cfg, bodies, True, False, NO_JOB, step0)[0]
 
 
 def _collision_bodies(cell_model, part: Part):
@@ -719,6 +827,36 @@ def _collision_bodies(cell_model, part: Part):
         body = MeshBody(f"part:{part.name}", part.vertices_world, part.faces)
         part.__dict__["_mesh_body"] = body
     return tuple(cell_model.static_bodies) + (body,)
+
+
+def _plan_group(cell_model, group: _Group, units, courses, zone, bounds, x_of,
+                cfg: JobConfig, rng, bodies) -> dict[int, Program]:
+    """Programs of the units of one rail: ``{unit index: Program}``."""
+    out = {}
+    for k, (ui, unit) in enumerate(zip(group.unit_indices, units, strict=True)):
+        # courses nearest the neighbours' zones first; a unit alone on its rail works
+        # near its home position
+        inner = [float(bounds[j]) for j in (k, k + 1) if 0 < j < len(units)]
+        if not inner:
+            inner = [float(unit.home_q[0])]
+        mine = [courses[i] for i in np.flatnonzero(zone == k)]
+        jobs = _select(mine, inner, cfg, x_of, rng)
+        lo, hi = float(unit.lower[0]), float(unit.upper[0])
+        if cfg.rail_keepout_m is not None:
+            half = unit.config.carriage_size_m[0] / 2 + cfg.rail_keepout_m
+            lo = lo if k == 0 else max(lo, bounds[k] + half)
+            hi = hi if k == len(units) - 1 else min(hi, bounds[k + 1] - half)
+        if lo > hi:
+            raise ConfigError(f"unit {unit.name!r}: its rail zone [{bounds[k]:.2f}, "
+                              f"{bounds[k + 1]:.2f}] m is shorter than its carriage")
+        outward = 0.0
+        if len(units) > 1:
+            outward = -1.0 if k == 0 else (1.0 if k == len(units) - 1 else 0.0)
+        program = _plan_unit(unit, jobs, lo, hi, outward, cfg, bodies)
+        if cfg.validate:
+            validate_program(unit, program, cell_model, group.part, cfg)
+        out[ui] = program
+    return out
 
 
 def plan_programs(cell_model, part: Part, plybook: PlyBook, config: JobConfig | None = None,
@@ -764,29 +902,17 @@ def plan_programs(cell_model, part: Part, plybook: PlyBook, config: JobConfig | 
         next_job += len(pieces)
         xs = np.array([x_of(c) for _, c in courses])
         zone = np.clip(np.searchsorted(bounds, xs, side="right") - 1, 0, len(units) - 1)
-        for k, (ui, unit) in enumerate(zip(group.unit_indices, units, strict=True)):
-            # courses nearest the neighbours' zones first; a unit alone on its rail works
-            # near its home position
-            inner = [float(bounds[j]) for j in (k, k + 1) if 0 < j < len(units)]
-            if not inner:
-                inner = [float(unit.home_q[0])]
-            mine = [courses[i] for i in np.flatnonzero(zone == k)]
-            jobs = _select(mine, inner, cfg, x_of, rng)
-            lo, hi = float(unit.lower[0]), float(unit.upper[0])
-            if cfg.rail_keepout_m is not None:
-                half = unit.config.carriage_size_m[0] / 2 + cfg.rail_keepout_m
-                lo = lo if k == 0 else max(lo, bounds[k] + half)
-                hi = hi if k == len(units) - 1 else min(hi, bounds[k + 1] - half)
-            if lo > hi:
-                raise ConfigError(f"unit {unit.name!r}: its rail zone [{bounds[k]:.2f}, "
-                                  f"{bounds[k + 1]:.2f}] m is shorter than its carriage")
-            outward = 0.0
-            if len(units) > 1:
-                outward = -1.0 if k == 0 else (1.0 if k == len(units) - 1 else 0.0)
-            program = _plan_unit(unit, jobs, lo, hi, outward, cfg, bodies)
-            if cfg.validate:
-                validate_program(unit, program, cell_model, group.part, cfg)
-            programs[ui] = program
+        state = rng.bit_generator.state  # a fallback replans with the same draws
+        try:
+            programs.update(_plan_group(cell_model, group, units, courses, zone, bounds,
+                                        x_of, cfg, rng, bodies))
+        except ProgramError:
+            if cfg.rail_keepout_m is None or not cfg.keepout_fallback:
+                raise
+            rng.bit_generator.state = state
+            follow = dataclasses.replace(cfg, rail_keepout_m=None)
+            programs.update(_plan_group(cell_model, group, units, courses, zone, bounds,
+                                        x_of, follow, rng, bodies))
     return tuple(programs[i] for i in range(len(cell_model.units)))
 
 

@@ -100,14 +100,16 @@ def test_layup_speed_and_surface_contact(programs, wing):
 
 
 def test_units_meet_in_the_middle(programs):
-    """Zones meet mid-span: run side by side, the carriages would overlap (a real
-    scheduling problem), but the programs start and end apart."""
+    """Zones meet mid-span: run side by side, the heads come within a few centimetres (a real
+    scheduling problem), while the carriages never touch and both ends are apart."""
     a, b = programs
     n = min(a.n_steps, b.n_steps)
-    gap = (b.q[:n, 0] - a.q[:n, 0]) - 0.9  # carriage length 0.9 m
-    assert gap.min() < 0.0
-    assert b.q[0, 0] - a.q[0, 0] > 0.9 and b.q[-1, 0] - a.q[-1, 0] > 0.9
-    assert a.q[:, 0].max() <= 0.05 and b.q[:, 0].min() >= -0.05
+    head_gap = np.linalg.norm(a.T_world_tcp[:n, :3, 3] - b.T_world_tcp[:n, :3, 3], axis=1)
+    assert head_gap.min() < 0.15
+    carriage_gap = b.q[:, 0].min() - a.q[:, 0].max() - 0.9  # carriage length 0.9 m
+    assert carriage_gap >= 0.1 - 1e-9
+    for i, j in ((0, 0), (-1, -1)):
+        assert np.linalg.norm(a.T_world_tcp[i, :3, 3] - b.T_world_tcp[j, :3, 3]) > 0.4
 
 
 def test_same_seed_bit_identical_and_roundtrip(cell, wing, programs, tmp_path):
@@ -226,7 +228,7 @@ def test_user_mesh_part_programs(cell, tmp_path):
     programs = plan_programs(cell, part, PlyBook((Ply(90.0),)), JobConfig())
     mesh = part.mesh_world()
     for p in programs:
-        assert len(p.jobs) == 1
+        assert len(p.jobs) >= 1
         lay = p.T_world_tcp[p.phase == LAYUP][::10, :3, 3]
         assert trimesh.proximity.closest_point(mesh, lay)[1].max() < 2e-4
 
