@@ -19,9 +19,12 @@ one :class:`Program` per unit of the cell:
 4. Each course is a job: approach (lower along the surface normal by
    ``approach_height_m``), layup (the course at ``speed_mps`` with ramps), retract (lift
    off). Between jobs a time-optimal jerk-limited joint-space transit computed with Ruckig
-   under the unit's velocity / acceleration limits. The program starts at the first
-   approach point and ends with a transit to a parking pose away from the zone boundary.
-   Courses are laid in whichever direction starts nearer to the head.
+   under the unit's velocity / acceleration limits; where that would touch the part, the
+   mould or the unit itself, the head backs off in a straight line, crosses in a straight
+   line (or via a pose above the middle) and comes down again. The program starts at the
+   first approach point and ends by backing off and running the carriage ``park_shift_m``
+   away from the zone boundary. Each course is laid in the direction (and with the tool
+   roll, one turn either way) that gives the quickest collision-free transit.
 5. IK along every Cartesian step with ``robots.solve_ik`` seeded step to step (the rail is
    the redundant axis; jobs chooses its smooth trajectory inside the unit's zone).
 6. Validation (:func:`validate_program`): FK reproduces the planned TCP pose, joint limits,
