@@ -1,0 +1,45 @@
+"""`sim generate`: the whole pipeline (cell, programs, collision matrices, schedule, recording)."""
+
+from __future__ import annotations
+
+import argparse
+
+HELP = "build the cell, plan the programs, compute the collision matrices, schedule and record"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of `sim generate` (mirrors `sim.pipeline.GenerateConfig`)."""
+    parser.add_argument("--robots", type=int, default=2, help="number of layup units (2-4)")
+    parser.add_argument("--part", default="wingcover",
+                        help="wingcover | fuselage | coupon | path to a mesh file (STL/OBJ/PLY)")
+    parser.add_argument("--out", default=None, help="run directory (default runs/<part>-<N>r)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--clearance", type=float, default=0.01, dest="clearance_m",
+                        help="clearance in metres below which two units count as colliding")
+    parser.add_argument("--method", default="fast", choices=["fast", "brute"])
+    parser.add_argument("--executor", default="local", choices=["local", "ray", "serial"])
+    parser.add_argument("--address", default=None, help="Ray cluster address (with --executor ray)")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="worker processes (default: all cores)")
+    parser.add_argument("--cell", default=None, help="TOML cell description instead of the preset")
+    parser.add_argument("--full-ply", action="store_true", help="lay whole plies (long programs)")
+    parser.add_argument("--dense", action="store_true",
+                        help="also write the dense n-D collision tensor (refused when too large)")
+    parser.add_argument("--no-record", action="store_true", help="skip the Rerun recording")
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the pipeline and print a short summary."""
+    from sim.pipeline import GenerateConfig, generate_run, summary_lines
+
+    config = GenerateConfig(
+        robots=args.robots, part=args.part, seed=args.seed, clearance_m=args.clearance_m,
+        method=args.method, executor=args.executor, address=args.address, workers=args.workers,
+        cell_toml=args.cell, full_ply=args.full_ply, dense=args.dense,
+        record=not args.no_record,
+    )
+    result = generate_run(config, out_dir=args.out, progress=not args.quiet)
+    for line in summary_lines(result):
+        print(line)
+    return 0

@@ -1,0 +1,329 @@
+"""The `sim generate` pipeline: cell -> programs -> pairwise collision matrices -> schedule.
+
+Every stage writes its outputs atomically into the run directory; the collision stage keeps
+per-tile checkpoints, so an interrupted run resumes where it stopped. A run directory records
+its config in ``manifest.json``; re-running the same config in it reuses finished work, and a
+different config in the same directory is refused (it would mix two runs).
+
+Run directory layout (see ARCHITECTURE.md): ``manifest.json``, ``cell.toml``,
+``robots/robot{k}.urdf``, ``programs/robot{k}.npz``, ``collision/pair_{a}_{b}.npy``,
+``schedule.json``, ``static/*.stl``, ``courses.npz``, ``recordings/*.rrd``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from robots.errors import ConfigError, InputFileError
+from robots.files import (
+    atomic_save_npy,
+    atomic_write_json,
+    load_npy,
+    package_versions,
+    sha256_file,
+)
+
+DT_S = 0.004
+MANIFEST = "manifest.json"
+
+# The everyday run's job options: two courses per unit on the 90-degree ply, the inner ones
+# 0.3 m from the units' shared zone boundary (there the units collide, carriages first), the
+# outer ones 0.6 m further out, each program starting from the unit's home pose. This gives
+# a real scheduling problem like the source's data: about 19 % collision cells in one blob,
+# the pure parallel run collides, and the optimum is about a third shorter than sequential.
+DEFAULT_JOB_OPTIONS = {"boundary_margin_m": 0.3, "course_stride": 6, "courses_per_unit": 2,
+                       "start": "home"}
+
+
+@dataclass(frozen=True)
+class GenerateConfig:
+    """Everything that determines a run's bits (saved as ``manifest.json["config"]``)."""
+
+    robots: int = 2
+    part: str = "wingcover"
+    seed: int = 0
+    clearance_m: float = 0.01
+    method: str = "fast"  # "fast" | "brute"
+    executor: str = "local"  # "local" | "ray" | "serial"
+    address: str | None = None
+    workers: int | None = None
+    cell_toml: str | None = None
+    full_ply: bool = False
+    dense: bool = False
+    record: bool = True
+
+    def __post_init__(self) -> None:
+        if not 2 <= self.robots <= 4 and self.cell_toml is None:
+            raise ConfigError(f"--robots {self.robots}: presets exist for 2, 3 and 4 units")
+        if self.clearance_m < 0:
+            raise ConfigError(f"--clearance {self.clearance_m}: must be >= 0 metres")
+        if self.method not in ("fast", "brute"):
+            raise ConfigError(f"--method {self.method!r}: choose fast or brute")
+        if self.executor not in ("local", "ray", "serial"):
+            raise ConfigError(f"--executor {self.executor!r}: choose local, ray or serial")
+
+    def bits_key(self) -> dict:
+        """The fields that change the outputs (not where or how fast they are computed)."""
+        d = dataclasses.asdict(self)
+        for k in ("executor", "address", "workers", "record", "dense"):
+            d.pop(k)
+        return d
+
+
+class RunResult(NamedTuple):
+    """What `generate_run` produced."""
+
+    run_dir: Path
+    manifest: dict
+    schedule: dict
+
+
+def default_run_dir(config: GenerateConfig) -> Path:
+    """``runs/<part>-<N>r`` (the part's file stem for a mesh file)."""
+    return Path("runs") / f"{Path(config.part).stem}-{config.robots}r"
+
+
+def _check_run_dir(run_dir: Path, config: GenerateConfig) -> None:
+    manifest_path = run_dir / MANIFEST
+    if not manifest_path.exists():
+        return
+    try:
+        old = json.loads(manifest_path.read_text())
+        old_key = old["bits_key"]
+    except (OSError, ValueError, KeyError, TypeError):
+        raise InputFileError(
+            f"{manifest_path}: unreadable manifest; delete the run directory or choose --out"
+        ) from None
+    if old_key != json.loads(json.dumps(config.bits_key())):
+        raise ConfigError(
+            f"{run_dir} holds a run with a different config ({old_key}); "
+            "choose another --out or delete that directory"
+        )
+
+
+def _stage(progress: bool, text: str) -> float:
+    if progress:
+        print(f"[sim generate] {text}", flush=True)
+    return time.perf_counter()
+
+
+def _write_static(run_dir: Path, cell_model, part) -> list[str]:
+    """Static geometry for viewers: rails, mould and the part surface as STL (world frame)."""
+    import trimesh
+
+    from robots.files import atomic_write_bytes
+
+    names = []
+    bodies = [(b.name, b.vertices, b.faces) for b in cell_model.static_bodies]
+    bodies.append(("part", part.vertices_world, part.faces))
+    for name, vertices, faces in bodies:
+        mesh = trimesh.Trimesh(np.asarray(vertices), np.asarray(faces), process=False)
+        atomic_write_bytes(run_dir / "static" / f"{name}.stl", mesh.export(file_type="stl"))
+        names.append(name)
+    return names
+
+
+def _pair_key(a: int, b: int) -> str:
+    return f"pair_{a}_{b}"
+
+
+def _collision_stage(run_dir: Path, config: GenerateConfig, cell_model, programs,
+                     progress: bool):
+    """Every pairwise collision matrix (tile-checkpointed under ``checkpoints/``) and each
+    robot's largest per-step motion bound [m]."""
+    import warnings
+
+    from robots import fk_links
+    from sim.collision import BetweenStepsWarning, collision_matrix, prepare_links, step_motion
+
+    n = len(programs)
+    poses = [fk_links(unit, prog.q) for unit, prog in zip(cell_model.units, programs)]
+    links = [prepare_links(unit.collision_links, unit.name) for unit in cell_model.units]
+    matrices = {}
+    for a in range(n):
+        for b in range(a + 1, n):
+            out = run_dir / "collision" / f"{_pair_key(a, b)}.npy"
+            if out.exists():
+                m = load_npy(out)
+                if m.dtype == bool and m.shape == (len(programs[a].t), len(programs[b].t)):
+                    matrices[(a, b)] = m
+                    continue
+            with warnings.catch_warnings():
+                # The between-step report goes into the manifest and the summary instead.
+                warnings.simplefilter("ignore", BetweenStepsWarning)
+                m = collision_matrix(
+                    links[a], poses[a], links[b], poses[b], clearance_m=config.clearance_m,
+                    method=config.method, executor=config.executor,
+                    ray_address=config.address, workers=config.workers,
+                    checkpoint_dir=run_dir / "checkpoints" / _pair_key(a, b),
+                    progress=progress, names=(cell_model.units[a].name,
+                                              cell_model.units[b].name),
+                )
+            atomic_save_npy(out, m)
+            matrices[(a, b)] = m
+    bounds = [step_motion(links[k], poses[k]) for k in range(n)]
+    return matrices, bounds
+
+
+def _write_courses(run_dir: Path, programs) -> int:
+    """The laid fibre paths (TCP positions during layup, per robot and job) as polylines."""
+    from jobs import PHASES
+    from robots.files import atomic_save_npz
+
+    layup = PHASES.index("layup")
+    arrays = {}
+    for k, prog in enumerate(programs):
+        on = prog.phase == layup
+        for job in np.unique(prog.job_id[on]):
+            pts = prog.T_world_tcp[on & (prog.job_id == job), :3, 3]
+            arrays[f"course_{len(arrays)}"] = pts[:: 5] if len(pts) > 10 else pts
+            arrays[f"robot_of_course_{len(arrays) - 1}"] = np.array(k)
+    atomic_save_npz(run_dir / "courses.npz", arrays)
+    return sum(1 for key in arrays if key.startswith("course_"))
+
+
+def generate_run(config: GenerateConfig, out_dir: str | Path | None = None,
+                 progress: bool = True) -> RunResult:
+    """Run the whole pipeline into ``out_dir`` (default ``runs/<part>-<N>r``)."""
+    import jobs
+    import robots
+    import scheduler
+
+    run_dir = Path(out_dir) if out_dir is not None else default_run_dir(config)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    run_dir = run_dir.resolve()
+    _check_run_dir(run_dir, config)
+    timings: dict[str, float] = {}
+
+    t0 = _stage(progress, f"cell: {config.robots} units -> {run_dir}")
+    if config.cell_toml is not None:
+        cell = robots.load_cell_toml(config.cell_toml)
+    else:
+        cell = robots.preset_cell(config.robots)
+    robots.save_cell_toml(cell, run_dir / "cell.toml")
+    cell_model = robots.build_cell(cell, run_dir / "robots")
+    timings["cell_s"] = time.perf_counter() - t0
+
+    t0 = _stage(progress, f"programs: part {config.part!r}")
+    part = jobs.make_part(config.part)
+    job_config = jobs.JobConfig(**{**DEFAULT_JOB_OPTIONS, "full_ply": config.full_ply})
+    programs = jobs.plan_programs(cell_model, part, jobs.default_plybook(), job_config,
+                                  seed=config.seed)
+    for k, prog in enumerate(programs):
+        jobs.save_program(prog, run_dir / "programs" / f"robot{k}.npz")
+    static_names = _write_static(run_dir, cell_model, part)
+    _write_courses(run_dir, programs)
+    timings["programs_s"] = time.perf_counter() - t0
+
+    steps = tuple(len(p.t) for p in programs)
+    t0 = _stage(progress, f"collision matrices: steps {steps}, clearance "
+                f"{config.clearance_m} m, method {config.method}, executor {config.executor}")
+    matrices, bounds = _collision_stage(run_dir, config, cell_model, programs, progress)
+    timings["collision_s"] = time.perf_counter() - t0
+
+    if config.dense:
+        space_dense = scheduler.CoordinationSpace(steps, matrices).dense()
+        atomic_save_npy(run_dir / "collision" / "dense.npy", space_dense)
+
+    t0 = _stage(progress, "schedule")
+    space = scheduler.CoordinationSpace(steps, matrices, tuple(p.can_wait for p in programs))
+    algo = "dp" if len(steps) == 2 else "astar"
+    schedule = scheduler.solve(space, algo=algo, allow_infeasible=True)
+    sched_json = schedule.to_json()
+    atomic_write_json(run_dir / "schedule.json", sched_json)
+    timings["schedule_s"] = time.perf_counter() - t0
+
+    manifest = _manifest(run_dir, config, cell, steps, matrices, bounds, sched_json,
+                         static_names, timings)
+    atomic_write_json(run_dir / MANIFEST, manifest)
+
+    if config.record:
+        t0 = _stage(progress, "recording")
+        from sim.recording import record_run
+
+        record_run(run_dir, run_dir / "recordings" / "scheduled.rrd", mode="scheduled")
+        timings["record_s"] = time.perf_counter() - t0
+        manifest = _manifest(run_dir, config, cell, steps, matrices, bounds, sched_json,
+                             static_names, timings)
+        atomic_write_json(run_dir / MANIFEST, manifest)
+    return RunResult(run_dir, manifest, sched_json)
+
+
+def _manifest(run_dir: Path, config: GenerateConfig, cell, steps, matrices, bounds,
+              sched: dict, static_names, timings) -> dict:
+    pairs = {}
+    for (a, b), m in sorted(matrices.items()):
+        ma = float(bounds[a].max()) if len(bounds[a]) else 0.0
+        mb = float(bounds[b].max()) if len(bounds[b]) else 0.0
+        combined = ma + mb
+        pairs[_pair_key(a, b)] = {
+            "shape": list(m.shape),
+            "collision_fraction": float(m.mean()),
+            "max_step_motion_m": [ma, mb],
+            "between_step_safe": bool(config.clearance_m >= combined),
+        }
+    files = {}
+    for path in sorted(run_dir.rglob("*")):
+        rel = path.relative_to(run_dir).as_posix()
+        if path.is_file() and rel != MANIFEST and not rel.startswith("checkpoints/"):
+            files[rel] = sha256_file(path)
+    return {
+        "format": "fibresim-run/1",
+        "config": dataclasses.asdict(config),
+        "bits_key": config.bits_key(),
+        "seed": config.seed,
+        "cell_preset": cell.name,
+        "versions": package_versions(),
+        "dt_s": DT_S,
+        "clearance_m": config.clearance_m,
+        "robots": len(steps),
+        "step_counts": list(steps),
+        "pairs": pairs,
+        "makespans": {
+            "optimal_steps": sched["makespan_steps"],
+            "sequential_steps": sched["sequential_steps"],
+            "pure_parallel_free": sched["diagonal_free"],
+            "optimal_seconds": sched["seconds"],
+            "saving_vs_sequential": (
+                None if not sched["feasible"]
+                else 1.0 - sched["makespan_steps"] / max(1, sched["sequential_steps"])
+            ),
+        },
+        "timings_s": {k: round(v, 3) for k, v in timings.items()},
+        "static": list(static_names),
+        "files_sha256": files,
+    }
+
+
+def summary_lines(result: RunResult) -> list[str]:
+    """Human summary of a finished run."""
+    m = result.manifest
+    mk = m["makespans"]
+    lines = [f"run directory: {result.run_dir}",
+             f"robots: {m['robots']}, steps per robot: {m['step_counts']} "
+             f"({', '.join(f'{n * DT_S:.2f} s' for n in m['step_counts'])})"]
+    for name, p in m["pairs"].items():
+        lines.append(f"{name}: {p['shape'][0]} x {p['shape'][1]}, "
+                     f"{100 * p['collision_fraction']:.1f} % collision cells")
+        if not p["between_step_safe"]:
+            lines.append(f"  warning: clearance {m['clearance_m']} m is below the two robots' "
+                         f"combined per-step motion {sum(p['max_step_motion_m']):.4f} m; a "
+                         "collision between steps could be missed (raise --clearance)")
+    if result.schedule["feasible"]:
+        lines.append(f"optimal makespan: {mk['optimal_steps']} steps "
+                     f"({mk['optimal_seconds']:.3f} s)"
+                     f"; sequential {mk['sequential_steps']} steps "
+                     f"({100 * mk['saving_vs_sequential']:.1f} % saved); pure parallel "
+                     f"{'free' if mk['pure_parallel_free'] else 'collides'}")
+    else:
+        lines.append(f"no collision-free schedule; farthest state "
+                     f"{result.schedule['farthest_state']}")
+    lines.append(f"timings: {m['timings_s']}")
+    return lines
