@@ -13,8 +13,12 @@ from sim.cli import main
 from sim.export import iter_dataset, load_minari, verify_dataset
 from sim.export.record import path_collides
 
-ARGS = ["export", "--count", "5", "--parts", "coupon", "--robots", "2", "--seed", "11",
-        "--courses-per-robot", "1", "--format", "both", "--workers", "2", "--no-progress"]
+# the coupon, one course per robot from and back to home, on a 32 ms grid (every 8th step):
+# real geometry, about 200 x 200 cells per matrix
+ARGS = ["export", "--count", "5", "--parts", "coupon", "--robots", "2", "--seed", "5",
+        "--courses-per-robot", "1", "--starts", "home", "--ends", "home",
+        "--rail-inset", "0.9,1.3", "--step-stride", "8", "--format", "both", "--shard-size", "2",
+        "--workers", "2", "--no-progress"]
 
 
 @pytest.fixture(scope="module")
@@ -87,10 +91,17 @@ def test_rerun_resumes_without_recomputing(exported, capsys):
     assert {s["path"]: s["sha256"] for s in verify_dataset(exported)["shards"]} == before
 
 
-def test_ray_gives_the_same_dataset(exported, tmp_path):
-    """A local Ray instance (127.0.0.1) writes the same manifest and shard bytes as the pool."""
+def test_ray_gives_the_same_dataset(exported, tmp_path, capsys):
+    """Scenarios computed on a local Ray instance (127.0.0.1) have the pool's bits: with three
+    finished scenarios given, Ray computes the other two and the dataset is byte-identical."""
     out = tmp_path / "ray"
+    manifest = verify_dataset(exported)
+    (out / "scenarios").mkdir(parents=True)
+    for sid in manifest["scenario_ids"][:3]:
+        shutil.copy(exported / "scenarios" / f"{sid}.npz", out / "scenarios")
+    capsys.readouterr()
     assert main([*ARGS, "--out", str(out), "--executor", "ray"]) == 0
+    assert "(2 computed, 3 reused" in capsys.readouterr().out
     assert (out / "manifest.json").read_bytes() == (exported / "manifest.json").read_bytes()
     for shard in verify_dataset(out)["shards"]:
         assert (out / shard["path"]).read_bytes() == (exported / shard["path"]).read_bytes()

@@ -20,23 +20,24 @@ from sim.export.scenarios import (
 def test_draws_are_seeded_and_within_bounds(seed, index):
     """A draw is a pure function of (seed, index) and respects every bound of the distribution."""
     d = ScenarioDistribution(parts=("coupon", "wingcover"), clearance_m=(0.01, 0.02),
-                             layup_speed_m_s=(0.1, 0.2), rail_offset_m=(-0.1, 0.1),
+                             layup_speed_m_s=(0.1, 0.2), rail_inset_m=(-0.1, 0.1),
                              plies=(1, 3))
     s = draw_scenario(d, seed, index)
     assert s == draw_scenario(d, seed, index)
     assert s.part in d.parts and set(s.arm_models) <= set(d.arm_models)
     assert 1 <= len(s.ply_angles_deg) <= 3 and set(s.ply_angles_deg) <= set(d.ply_angles_deg)
     assert 0.01 <= s.clearance_m <= 0.02 and 0.1 <= s.layup_speed_m_s <= 0.2
-    assert all(-0.1 <= x <= 0.1 for x in s.rail_offsets_m) and len(s.rail_offsets_m) == 2
+    assert all(-0.1 <= x <= 0.1 for x in s.rail_insets_m) and len(s.rail_insets_m) == 2
     assert s.scenario_id == scenario_hash(s) and len(s.scenario_id) == 64
 
 
 def test_hash_identifies_scenarios_and_dedup_skips_repeats():
     """Equal scenarios hash equal; a narrow distribution yields only its distinct scenarios."""
     narrow = ScenarioDistribution(parts=("coupon",), arm_models=("ur10",),
-                                  ply_angles_deg=(0.0, 90.0), course_assignments=("split",),
-                                  course_orders=("forward",), layup_speed_m_s=(0.2, 0.2),
-                                  clearance_m=(0.01, 0.01), rail_offset_m=(0.0, 0.0))
+                                  ply_angles_deg=(0.0, 90.0), course_assignments=("zones",),
+                                  course_orders=("outside_in",), course_strides=(5,),
+                                  layup_speed_m_s=(0.2, 0.2), clearance_m=(0.01, 0.01),
+                                  rail_inset_m=(0.0, 0.0), starts=("home",))
     got = unique_scenarios(narrow, seed=3, count=2)
     assert len({s.scenario_id for _, s in got}) == 2
     assert {s.ply_angles_deg for _, s in got} == {(0.0,), (90.0,)}

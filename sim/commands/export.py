@@ -36,10 +36,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="clearance range [m] (default 0.005,0.03)")
     parser.add_argument("--speed", type=_range, default=None, metavar="LOW,HIGH",
                         help="layup speed range [m/s] (default 0.1,0.3)")
-    parser.add_argument("--rail-offset", type=_range, default=None, metavar="LOW,HIGH",
-                        help="unit placement along the rail around its preset [m]")
+    parser.add_argument("--rail-inset", type=_range, default=None, metavar="LOW,HIGH",
+                        help="units moved along the rail towards the part [m]")
+    parser.add_argument("--starts", type=_csv, default=None,
+                        help="where programs start: first_course,home (default both)")
+    parser.add_argument("--ends", type=_csv, default=None,
+                        help="where programs end: park (default), home, stay")
     parser.add_argument("--courses-per-robot", type=int, default=None,
                         help="courses each robot lays (default 2; 0 = whole plies)")
+    parser.add_argument("--step-stride", type=int, default=None, metavar="K",
+                        help="keep every K-th 4 ms step (coarse, small matrices; default 1)")
     parser.add_argument("--distribution", default=None, metavar="FILE.toml",
                         help="scenario distribution (keys of ScenarioDistribution); the "
                         "options above override it")
@@ -90,7 +96,10 @@ def run(args: argparse.Namespace) -> int:
         "arm_models": args.arms,
         "clearance_m": args.clearance,
         "layup_speed_m_s": args.speed,
-        "rail_offset_m": args.rail_offset,
+        "rail_inset_m": args.rail_inset,
+        "starts": args.starts,
+        "ends": args.ends,
+        "step_stride": args.step_stride,
     }
     overrides = {k: v for k, v in given.items() if v is not None}
     if args.courses_per_robot is not None:

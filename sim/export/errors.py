@@ -19,3 +19,10 @@ class DatasetFileError(InputFileError):
 
 class CorruptShardError(DatasetFileError):
     """A shard's bytes do not match the sha256 (or size) recorded in the manifest."""
+
+
+class ScenarioRejected(ExportConfigError):
+    """A drawn scenario makes no coordination problem (no course, start or goal in collision).
+
+    The exporter records the draw as rejected and draws the next one; it never reaches the CLI.
+    """

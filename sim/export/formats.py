@@ -40,7 +40,7 @@ SCHEMA: dict[str, tuple[str, str]] = {
     "part": ("string", "part name (wingcover, fuselage, coupon)"),
     "n_robots": ("int8", "number of robots k"),
     "config_json": ("string", "the scenario's full config as JSON"),
-    "dt_s": ("float64", "time step of every program step [s] (0.004)"),
+    "dt_s": ("float64", "time between two steps [s]: 0.004 x the scenario's step_stride"),
     "step_counts": ("list<int32>", "steps n_k of each robot's program, length k"),
     "pair_a": ("list<int8>", "first robot of each collision matrix, length P = k(k-1)/2"),
     "pair_b": ("list<int8>", "second robot of each collision matrix"),
@@ -57,6 +57,9 @@ SCHEMA: dict[str, tuple[str, str]] = {
     "sequential_free": ("bool", "the sequential schedule is collision-free"),
     "diagonal_makespan_steps": ("int32", "makespan of the pure diagonal (no robot waits)"),
     "diagonal_free": ("bool", "the pure diagonal is collision-free (no coordination needed)"),
+    "between_steps_safe": ("list<bool>", "per matrix: the clearance covers both robots' "
+                           "largest motion between two steps (no collision hides between "
+                           "samples)"),
 }
 
 
@@ -106,7 +109,7 @@ def _arrow_schema():
         "string": pa.string(), "int64": pa.int64(), "int32": pa.int32(), "int8": pa.int8(),
         "float64": pa.float64(), "bool": pa.bool_(), "list<int32>": pa.list_(pa.int32()),
         "list<int8>": pa.list_(pa.int8()), "list<binary>": pa.list_(pa.binary()),
-        "list<float64>": pa.list_(pa.float64()),
+        "list<float64>": pa.list_(pa.float64()), "list<bool>": pa.list_(pa.bool_()),
     }
     meta = {b"fibresim.format": FORMAT_NAME.encode(),
             b"fibresim.format_version": str(FORMAT_VERSION).encode()}
@@ -121,7 +124,7 @@ def _row(record: ScenarioRecord) -> dict:
         "part": _part_of(record),
         "n_robots": record.n_robots,
         "config_json": record.config_json,
-        "dt_s": 0.004,
+        "dt_s": 0.004 * int(record.config.get("step_stride", 1)),
         "step_counts": list(record.step_counts),
         "pair_a": [a for a, _ in record.pairs],
         "pair_b": [b for _, b in record.pairs],
@@ -137,6 +140,7 @@ def _row(record: ScenarioRecord) -> dict:
         "sequential_free": record.sequential_free,
         "diagonal_makespan_steps": record.diagonal_makespan_steps,
         "diagonal_free": record.diagonal_free,
+        "between_steps_safe": list(record.between_steps_safe),
     }
 
 
@@ -174,7 +178,7 @@ def _record_from_row(row: dict, where: str) -> ScenarioRecord:
     meta = {key: row[key] for key in (
         "scenario_id", "index", "config_json", "makespan_steps", "weighted_cost",
         "sequential_makespan_steps", "sequential_free", "diagonal_makespan_steps",
-        "diagonal_free")}
+        "diagonal_free", "between_steps_safe")}
     meta.update(record_version=1, step_counts=counts,
                 pairs=[[int(a), int(b)] for a, b in pairs])
     arrays["meta_json"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
@@ -227,6 +231,9 @@ def hdf5_bytes(records: Sequence[ScenarioRecord]) -> bytes:
                              track_times=False)
             g.create_dataset("pairs", data=np.asarray(record.pairs, np.int8).reshape(-1, 2),
                              track_times=False)
+            g.create_dataset("between_steps_safe",
+                             data=np.asarray(record.between_steps_safe, np.bool_),
+                             track_times=False)
             g.create_dataset("collision_fraction",
                              data=np.asarray(record.collision_fractions, np.float64),
                              track_times=False)
@@ -255,7 +262,8 @@ def read_hdf5_shard(path: str | Path) -> list[ScenarioRecord]:
                 meta = {key: g.attrs[key] for key in _H5_SCALARS}
                 meta = {key: (v.item() if hasattr(v, "item") else v) for key, v in meta.items()}
                 meta.update(record_version=1, scenario_id=sid, step_counts=counts,
-                            pairs=[list(p) for p in pairs])
+                            pairs=[list(p) for p in pairs],
+                            between_steps_safe=[bool(x) for x in g["between_steps_safe"][()]])
                 arrays["meta_json"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
                 out.append(record_from_arrays(arrays, f"{path} scenario {i} ({sid})"))
     except (OSError, KeyError, ValueError) as exc:

@@ -1,15 +1,128 @@
-"""Scenario -> collision matrices. DEVELOPMENT STAND-IN (replaced by real geometry)."""
+"""Scenario -> collision matrices from geometry, with the building blocks of `sim generate`.
+
+The same stages as :func:`sim.pipeline.generate_run` (cell -> programs -> pairwise collision
+matrices), run in memory in one worker process and parameterised by a :class:`Scenario`: each
+unit's arm model and home position along its rail change the preset cell; the ply angles, the
+layup speed, the course assignment, order, stride and count, and where the programs start and
+end change the job; the clearance changes the collision matrices. Only the composed URDFs touch
+the disk, in a temporary folder.
+
+A draw that cannot make a coordination problem is rejected with :class:`ScenarioRejected`
+before its matrices are computed in full: a robot without any course, or a start or goal state
+in collision (checked on the corner cells first, which costs one FCL query per pair instead
+of millions).
+"""
 
 from __future__ import annotations
 
+import dataclasses
+import tempfile
+import warnings
+
 import numpy as np
 
+from .errors import ScenarioRejected
+from .scenarios import Scenario
 
-def scenario_arrays(scenario, method: str = "fast"):
-    """``(step_counts, {(0, 1): bool (n0, n1)}, can_wait)`` of a scenario."""
-    from scheduler import reallike_matrix
+ARM_URDFS = {
+    "ur10": "ur_description/urdf/ur10_robot.urdf",
+    "ur5": "ur_description/urdf/ur5_robot.urdf",
+}
 
-    rng = np.random.default_rng(int(scenario.scenario_id[:8], 16))
-    n0, n1 = (int(x) for x in rng.integers(60, 200, size=2))
-    m = reallike_matrix(rng, n0, n1)
-    return (n0, n1), {(0, 1): m}, (np.ones(n0, bool), np.ones(n1, bool))
+
+def scenario_cell(scenario: Scenario):
+    """The preset cell of ``scenario.robots`` units with the scenario's arms and rail insets."""
+    from robots import preset_cell
+
+    cell = preset_cell(scenario.robots)
+    centre = float(cell.mould.centre_m[0])
+    units = []
+    for k, unit in enumerate(cell.units):
+        lo, hi = unit.rail_travel_m
+        towards = -np.sign(unit.home_rail_m - centre)
+        home = float(np.clip(unit.home_rail_m + towards * scenario.rail_insets_m[k], lo, hi))
+        units.append(dataclasses.replace(unit, arm_urdf=ARM_URDFS[scenario.arm_models[k]],
+                                         home_rail_m=home))
+    return dataclasses.replace(cell, name=f"{cell.name}_export", units=tuple(units))
+
+
+def scenario_job(scenario: Scenario):
+    """``(PlyBook, JobConfig)`` of the scenario."""
+    import jobs
+
+    plybook = jobs.PlyBook.from_angles(scenario.ply_angles_deg, stagger_m=0.0254)
+    config = jobs.JobConfig(
+        speed_mps=scenario.layup_speed_m_s,
+        plies=tuple(range(len(scenario.ply_angles_deg))),
+        courses_per_unit=scenario.courses_per_robot,
+        course_stride=scenario.course_stride,
+        full_ply=scenario.courses_per_robot is None,
+        assignment=scenario.course_assignment,
+        order=scenario.course_order,
+        start=scenario.start,
+        end=scenario.end,
+    )
+    return plybook, config
+
+
+def scenario_programs(scenario: Scenario, workdir: str):
+    """``(cell_model, programs)`` of a scenario (composed URDFs under ``workdir``)."""
+    import jobs
+    from robots import build_cell
+
+    cell = scenario_cell(scenario)
+    plybook, job_config = scenario_job(scenario)
+    cell_model = build_cell(cell, workdir)
+    part = jobs.make_part(scenario.part)
+    programs = jobs.plan_programs(cell_model, part, plybook, job_config,
+                                  seed=scenario.shuffle_seed)
+    return cell_model, programs
+
+
+def scenario_arrays(scenario: Scenario, method: str = "fast"):
+    """``(step_counts, {(a, b): bool (n_a, n_b)}, can_wait)`` of a scenario, and per pair
+    whether the clearance covers both robots' largest motion between two steps.
+
+    Raises :class:`ScenarioRejected` (a robot without a course, start or goal in collision),
+    ``robots.UnreachableError`` and the jobs package's ``ProgramError`` subclasses (a program
+    that leaves the joint limits or hits the static cell); the exporter records such draws as
+    rejected.
+    """
+    from robots import fk_links
+    from sim.collision import between_steps, collision_matrix, prepare_links
+
+    with tempfile.TemporaryDirectory(prefix="fibresim_export_") as work:
+        cell_model, programs = scenario_programs(scenario, work)
+    for k, p in enumerate(programs):
+        if p.can_wait.all():
+            raise ScenarioRejected(f"robot{k} got no course (program of {len(p.t)} steps "
+                                   "without layup)")
+    # every step_stride-th step and the last: exact sub-matrices on a coarser time grid
+    keep = [np.unique(np.r_[0:len(p.t):scenario.step_stride, len(p.t) - 1]) for p in programs]
+    poses = [fk_links(unit, p.q[idx]) for unit, p, idx in zip(cell_model.units, programs, keep,
+                                                              strict=True)]
+    links = [prepare_links(unit.collision_links, f"robot{k}")
+             for k, unit in enumerate(cell_model.units)]
+    n = len(programs)
+    pairs = [(a, b) for a in range(n) for b in range(a + 1, n)]
+    options = {"clearance_m": scenario.clearance_m, "method": method, "executor": "serial",
+               "progress": False}
+    with warnings.catch_warnings():
+        # the between-step report is stored with the scenario instead of warned per pair
+        warnings.simplefilter("ignore")
+        for a, b in pairs:
+            corners = np.asarray(collision_matrix(links[a], poses[a][[0, -1]], links[b],
+                                                  poses[b][[0, -1]], **options))
+            if corners[0, 0] or corners[1, 1]:
+                which = "start" if corners[0, 0] else "goal"
+                raise ScenarioRejected(f"robot{a} and robot{b} collide at the {which} "
+                                       f"(clearance {scenario.clearance_m} m)")
+        matrices = {(a, b): np.asarray(collision_matrix(
+            links[a], poses[a], links[b], poses[b], names=(f"robot{a}", f"robot{b}"),
+            **options), dtype=np.bool_) for a, b in pairs}
+    safe = tuple(bool(between_steps(links[a], poses[a], links[b], poses[b],
+                                    scenario.clearance_m).safe) for a, b in pairs)
+    counts = tuple(len(idx) for idx in keep)
+    waits = tuple(np.asarray(p.can_wait[idx], dtype=np.bool_) for p, idx in zip(programs, keep,
+                                                                               strict=True))
+    return counts, matrices, waits, safe

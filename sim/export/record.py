@@ -34,7 +34,9 @@ class ScenarioRecord:
     its step i and robot b at its step j come closer than the clearance. ``can_wait[k]``:
     ``bool (n_k,)``, False where robot k may not pause (during layup). ``expert_path``:
     ``int32 (S, k)``, the optimal monotone schedule from ``(0, ..)`` to ``(n_0 - 1, ..)``;
-    its makespan is ``S - 1`` steps.
+    its makespan is ``S - 1`` steps. ``between_steps_safe[p]``: the clearance covers both
+    robots' largest motion between two steps, so no collision can hide between samples
+    (empty when unknown).
     """
 
     scenario_id: str
@@ -51,6 +53,7 @@ class ScenarioRecord:
     sequential_free: bool
     diagonal_makespan_steps: int
     diagonal_free: bool
+    between_steps_safe: tuple[bool, ...] = ()
 
     @property
     def n_robots(self) -> int:
@@ -75,7 +78,8 @@ class ScenarioRecord:
         """True when both records hold exactly the same data."""
         scalars = ("scenario_id", "index", "config_json", "step_counts", "pairs",
                    "makespan_steps", "weighted_cost", "sequential_makespan_steps",
-                   "sequential_free", "diagonal_makespan_steps", "diagonal_free")
+                   "sequential_free", "diagonal_makespan_steps", "diagonal_free",
+                   "between_steps_safe")
         if any(getattr(self, s) != getattr(other, s) for s in scalars):
             return False
         arrays = [*zip(self.matrices, other.matrices, strict=True),
@@ -97,6 +101,7 @@ def make_record(
     step_counts: tuple[int, ...],
     pair_matrices: dict[tuple[int, int], np.ndarray],
     can_wait: tuple[np.ndarray, ...],
+    between_steps_safe: tuple[bool, ...] = (),
 ) -> ScenarioRecord:
     """Solve the scenario exactly (``scheduler.solve(..., algo="dp")``) and build its record.
 
@@ -126,6 +131,7 @@ def make_record(
         # all robots start together and never wait: the longest program sets the makespan
         diagonal_makespan_steps=int(max(counts) - 1),
         diagonal_free=bool(schedule.diagonal_free),
+        between_steps_safe=tuple(bool(x) for x in between_steps_safe),
     )
 
 
@@ -146,6 +152,7 @@ def _record_arrays(record: ScenarioRecord) -> dict[str, np.ndarray]:
         "sequential_free": record.sequential_free,
         "diagonal_makespan_steps": record.diagonal_makespan_steps,
         "diagonal_free": record.diagonal_free,
+        "between_steps_safe": list(record.between_steps_safe),
     }
     arrays = {"meta_json": np.frombuffer(json.dumps(meta, sort_keys=True).encode(), np.uint8),
               "expert_path": record.expert_path}
@@ -218,6 +225,7 @@ def record_from_arrays(arrays: dict[str, np.ndarray], where: str) -> ScenarioRec
         sequential_free=bool(meta["sequential_free"]),
         diagonal_makespan_steps=int(meta["diagonal_makespan_steps"]),
         diagonal_free=bool(meta["diagonal_free"]),
+        between_steps_safe=tuple(bool(x) for x in meta.get("between_steps_safe", ())),
     )
 
 

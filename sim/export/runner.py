@@ -104,19 +104,21 @@ def compute_task(task: dict) -> tuple[int, str, bytes]:
     ``task``: ``{"index", "scenario" (JSON), "method"}``. Only plain data crosses the process
     boundary, so the same function runs in a local pool and on Ray.
     """
+    from jobs import JobError
     from robots.errors import UnreachableError
     from scheduler.errors import NoScheduleError
 
+    from .errors import ScenarioRejected
     from .geometry import scenario_arrays
     from .record import make_record
 
     scenario = Scenario(**{k: tuple(v) if isinstance(v, list) else v
                            for k, v in task["scenario"].items()})
     try:
-        counts, pair_matrices, can_wait = scenario_arrays(scenario, method=task["method"])
+        counts, pair_matrices, can_wait, safe = scenario_arrays(scenario, method=task["method"])
         record = make_record(scenario.scenario_id, task["index"], scenario.to_json(), counts,
-                             pair_matrices, can_wait)
-    except (UnreachableError, NoScheduleError) as exc:
+                             pair_matrices, can_wait, safe)
+    except (ScenarioRejected, UnreachableError, JobError, NoScheduleError) as exc:
         return task["index"], "rejected", f"{type(exc).__name__}: {exc}".encode()
     return task["index"], "ok", record_to_npz_bytes(record)
 

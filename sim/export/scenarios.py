@@ -24,8 +24,11 @@ from .errors import ExportConfigError
 
 PARTS = ("wingcover", "fuselage", "coupon")
 ARM_MODELS = ("ur10", "ur5")
-COURSE_ASSIGNMENTS = ("alternate", "split", "random")
-COURSE_ORDERS = ("forward", "reverse", "shuffled")
+# the job planner's names (jobs.programs.ASSIGNMENTS / ORDERS)
+COURSE_ASSIGNMENTS = ("zones", "balanced")
+COURSE_ORDERS = ("outside_in", "inside_out", "shuffle")
+STARTS = ("first_course", "home")
+ENDS = ("park", "home", "stay")
 
 
 @dataclass(frozen=True)
@@ -33,8 +36,13 @@ class ScenarioDistribution:
     """What an export may vary, and within which bounds (units in the names).
 
     Ranges are ``(low, high)`` inclusive; tuples of names are drawn uniformly. ``plies`` is the
-    range of the number of plies, their angles drawn from ``ply_angles_deg``. ``courses_per_robot``
-    caps the courses each robot lays (None: the whole ply), which bounds the step counts.
+    range of the number of plies, their angles drawn from ``ply_angles_deg``. ``rail_inset_m``
+    moves each unit's home along its rail towards the part centre (negative: away). ``starts``
+    / ``ends``: where the programs start (at the first course, or at home) and end.
+    ``courses_per_robot`` caps the courses each robot lays (None: the whole ply), which bounds
+    the step counts; they are taken every ``course_stride`` courses from the zone boundary.
+    ``step_stride`` k > 1 keeps every k-th program step (and the last): the matrices are then
+    the exact sub-matrices of the 4 ms ones on a ``4k`` ms grid, for small, coarse datasets.
     """
 
     robots: int = 2
@@ -42,12 +50,16 @@ class ScenarioDistribution:
     arm_models: tuple[str, ...] = ARM_MODELS
     ply_angles_deg: tuple[float, ...] = (0.0, 45.0, -45.0, 90.0)
     plies: tuple[int, int] = (1, 1)
-    course_assignments: tuple[str, ...] = ("alternate", "split")
-    course_orders: tuple[str, ...] = ("forward", "reverse")
+    course_assignments: tuple[str, ...] = COURSE_ASSIGNMENTS
+    course_orders: tuple[str, ...] = COURSE_ORDERS
+    course_strides: tuple[int, ...] = (3, 5)
     layup_speed_m_s: tuple[float, float] = (0.1, 0.3)
     clearance_m: tuple[float, float] = (0.005, 0.03)
-    rail_offset_m: tuple[float, float] = (-0.25, 0.25)
+    rail_inset_m: tuple[float, float] = (-0.25, 0.25)
+    starts: tuple[str, ...] = ("first_course", "home")
+    ends: tuple[str, ...] = ("park",)
     courses_per_robot: int | None = 2
+    step_stride: int = 1
 
     def __post_init__(self) -> None:
         where = "scenario distribution"
@@ -62,16 +74,23 @@ class ScenarioDistribution:
         _check_choices(where, "course_assignments", self.course_assignments,
                        COURSE_ASSIGNMENTS)
         _check_choices(where, "course_orders", self.course_orders, COURSE_ORDERS)
+        _check_choices(where, "starts", self.starts, STARTS)
+        _check_choices(where, "ends", self.ends, ENDS)
         if not self.ply_angles_deg:
             raise ExportConfigError(f"{where}: ply_angles_deg is empty")
         for name, lo_min in (("plies", 1), ("layup_speed_m_s", 1e-3), ("clearance_m", 0.0),
-                             ("rail_offset_m", None)):
+                             ("rail_inset_m", None)):
             lo, hi = getattr(self, name)
             if lo > hi or (lo_min is not None and lo < lo_min):
                 raise ExportConfigError(
                     f"{where}: {name} = ({lo}, {hi}) must be an ordered range"
                     + (f" with low >= {lo_min}" if lo_min is not None else "")
                 )
+        if not self.course_strides or min(self.course_strides) < 1:
+            raise ExportConfigError(f"{where}: course_strides {self.course_strides} must be "
+                                    "positive integers")
+        if self.step_stride < 1:
+            raise ExportConfigError(f"{where}: step_stride = {self.step_stride} must be >= 1")
         if self.courses_per_robot is not None and self.courses_per_robot < 1:
             raise ExportConfigError(f"{where}: courses_per_robot = {self.courses_per_robot} "
                                     "must be >= 1 (or unset for whole plies)")
@@ -121,11 +140,20 @@ class Scenario:
     ply_angles_deg: tuple[float, ...]
     course_assignment: str
     course_order: str
+    course_stride: int
     shuffle_seed: int
     layup_speed_m_s: float
     clearance_m: float
-    rail_offsets_m: tuple[float, ...]
+    rail_insets_m: tuple[float, ...]
+    start: str
+    end: str
     courses_per_robot: int | None
+    step_stride: int
+
+    @property
+    def dt_s(self) -> float:
+        """Time between two steps of the exported matrices [s]."""
+        return 0.004 * self.step_stride
 
     def to_json(self) -> dict:
         """Canonical JSON form (the hash input and the ``config_json`` column)."""
@@ -162,17 +190,21 @@ def draw_scenario(distribution: ScenarioDistribution, seed: int, index: int) -> 
                    for _ in range(n_plies))
     assignment = str(d.course_assignments[int(rng.integers(len(d.course_assignments)))])
     order = str(d.course_orders[int(rng.integers(len(d.course_orders)))])
+    stride = int(d.course_strides[int(rng.integers(len(d.course_strides)))])
     # the shuffle seed only matters for shuffled orders; 0 otherwise so equal jobs hash equal
-    shuffle_seed = int(rng.integers(1, 2**31)) if order == "shuffled" or assignment == "random" \
-        else 0
+    shuffle_seed = int(rng.integers(1, 2**31)) if order == "shuffle" else 0
     speed = _uniform(rng, d.layup_speed_m_s, 0.001)
     clearance = _uniform(rng, d.clearance_m, 0.001)
-    offsets = tuple(_uniform(rng, d.rail_offset_m, 0.001) for _ in range(k))
+    insets = tuple(_uniform(rng, d.rail_inset_m, 0.001) for _ in range(k))
+    start = str(d.starts[int(rng.integers(len(d.starts)))])
+    end = str(d.ends[int(rng.integers(len(d.ends)))])
     return Scenario(
         robots=k, part=part, arm_models=arms, ply_angles_deg=angles,
-        course_assignment=assignment, course_order=order, shuffle_seed=shuffle_seed,
-        layup_speed_m_s=speed, clearance_m=clearance, rail_offsets_m=offsets,
-        courses_per_robot=d.courses_per_robot,
+        course_assignment=assignment, course_order=order, course_stride=stride,
+        shuffle_seed=shuffle_seed,
+        layup_speed_m_s=speed, clearance_m=clearance, rail_insets_m=insets, start=start,
+        end=end,
+        courses_per_robot=d.courses_per_robot, step_stride=d.step_stride,
     )
 
 

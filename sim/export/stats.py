@@ -44,7 +44,8 @@ def dataset_stats(records: Sequence[ScenarioRecord]) -> dict:
         "parts": dict(sorted(parts.items())),
         "robots": {str(k): v for k, v in sorted(robots.items())},
         "step_counts": _summary(steps),
-        "program_seconds": _summary([s * DT_S for s in steps]),
+        "program_seconds": _summary([s * DT_S * int(r.config.get("step_stride", 1))
+                                     for r in records for s in r.step_counts]),
         "matrix_cells": _summary(cells),
         "matrix_cells_total": int(sum(cells)),
         "collision_fraction": _summary(fractions),
