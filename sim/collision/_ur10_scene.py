@@ -142,19 +142,29 @@ def base_pose(x: float, y: float = 0.0, yaw: float = 0.0) -> np.ndarray:
 
 
 def write_placed_urdf(arm: DemoArm, path: str | Path) -> Path:
-    """Write a self-contained URDF of ``arm``: absolute mesh paths and a fixed ``world`` root
+    """Write a self-contained URDF of ``arm``: absolute mesh paths and its ``world_joint``
     at the base placement, so it loads in PyBullet with no search path and the base fixed."""
     from scipy.spatial.transform import Rotation
 
     text = ur10_urdf_path().read_text()
+    # the stock ee_link carries a 1 cm placeholder box that is not one of the 7 meshes we check
+    start = text.index('<link name="ee_link">')
+    col0, col1 = text.index("<collision>", start), text.index("</collision>", start)
+    text = text[:col0] + text[col1 + len("</collision>"):]
     text = text.replace(f"package://{_EXAMPLE_ROBOT_DATA}/", str(_erd_root()) + "/")
     xyz = " ".join(f"{v:.12g}" for v in arm.T_world_base[:3, 3])
     rpy = " ".join(f"{v:.12g}" for v in Rotation.from_matrix(arm.T_world_base[:3, :3])
                    .as_euler("xyz"))
-    root = (f'<link name="world"/><joint name="world_to_base" type="fixed"><parent link="world"/>'
-            f'<child link="base_link"/><origin xyz="{xyz}" rpy="{rpy}"/></joint>')
-    head, sep, tail = text.partition("<link name=\"base_link\">")
+    joint = ('<joint name="world_joint" type="fixed">\n    <parent link="world"/>\n'
+             '    <child link="base_link"/>\n')
+    head, sep, tail = text.partition(joint)
+    if not sep:
+        from robots.errors import RobotModelError
+
+        raise RobotModelError(f"{ur10_urdf_path()}: no world_joint to place the base with")
+    tail = tail.replace('<origin rpy="0.0 0.0 0.0" xyz="0.0 0.0 0.0"/>',
+                        f'<origin rpy="{rpy}" xyz="{xyz}"/>', 1)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(head + root + sep + tail)
+    path.write_text(head + sep + tail)
     return path
