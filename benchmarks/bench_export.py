@@ -31,39 +31,50 @@ def main() -> None:
     parser.add_argument("--robots", type=int, default=2)
     parser.add_argument("--courses-per-robot", type=int, default=2)
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--starts", default="home")
+    parser.add_argument("--ends", default="home")
+    parser.add_argument("--rail-inset", default="0.9,1.3")
+    parser.add_argument("--step-stride", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--target", type=int, default=10_000)
     args = parser.parse_args()
 
+    from robots.errors import FibreSimError
     from sim.export import ExportConfig, ScenarioDistribution, export_dataset
     from sim.export.geometry import scenario_arrays
     from sim.export.record import make_record
     from sim.export.runner import write_dataset
     from sim.export.scenarios import unique_scenarios
 
+    lo, hi = (float(x) for x in args.rail_inset.split(","))
     distribution = ScenarioDistribution(robots=args.robots,
                                         parts=tuple(args.parts.split(",")),
-                                        courses_per_robot=args.courses_per_robot or None)
+                                        courses_per_robot=args.courses_per_robot or None,
+                                        starts=tuple(args.starts.split(",")),
+                                        ends=tuple(args.ends.split(",")),
+                                        rail_inset_m=(lo, hi), step_stride=args.step_stride)
     scenarios = unique_scenarios(distribution, args.seed, args.count)
 
     # 1. per-scenario cost in one process
     geometry_s, solve_s, records, cells = [], [], [], []
     for index, scenario in scenarios:
         t0 = time.perf_counter()
+        t1 = t0
         try:
-            counts, pairs, waits = scenario_arrays(scenario)
-        except Exception as exc:  # a rejected draw still costs its time; report and go on
-            print(f"  scenario {index}: rejected ({type(exc).__name__}: {exc})")
+            counts, pairs, waits, safe = scenario_arrays(scenario)
+            t1 = time.perf_counter()
+            record = make_record(scenario.scenario_id, index, scenario.to_json(), counts,
+                                 pairs, waits, safe)
+        except FibreSimError as exc:  # a rejected draw still costs its time; report, go on
+            print(f"  scenario {index}: rejected ({type(exc).__name__}: {str(exc)[:100]})")
             geometry_s.append(time.perf_counter() - t0)
             continue
-        t1 = time.perf_counter()
-        record = make_record(scenario.scenario_id, index, scenario.to_json(), counts, pairs,
-                             waits)
         t2 = time.perf_counter()
         geometry_s.append(t1 - t0)
         solve_s.append(t2 - t1)
         records.append(record)
         cells.append(sum(m.size for m in record.matrices))
+    # rejected draws cost time too: charge it to the accepted ones
     per_scenario = (sum(geometry_s) + sum(solve_s)) / max(len(records), 1)
 
     tmp = Path(tempfile.mkdtemp(prefix="bench_export_"))
@@ -87,7 +98,8 @@ def main() -> None:
     pool_rate = 60.0 * result.computed / result.seconds
     efficiency = pool_rate / (serial_rate * args.workers)
     print(f"\nsim export benchmark: {len(records)} of {args.count} scenarios feasible, parts "
-          f"{args.parts}, {args.robots} robots, {args.courses_per_robot} course(s) per robot")
+          f"{args.parts}, {args.robots} robots, {args.courses_per_robot} course(s) per robot, "
+          f"start {args.starts}, end {args.ends}, step stride {args.step_stride}")
     print(f"  matrix cells per scenario: median {statistics.median(cells):.0f}, "
           f"max {max(cells)}" if cells else "  no feasible scenario")
     print(f"{'stage':<40}{'s / scenario':>14}{'scenarios/min':>16}{'ratio':>8}")

@@ -182,12 +182,11 @@ class _Pool:
         del self._pending[ref]
         return ray.get(ref)
 
-    def close(self) -> None:
-        """Stop the workers (and a Ray instance this pool started)."""
+    def close(self, interrupted: bool = False) -> None:
+        """Stop the workers (and a Ray instance this pool started); on an interrupt, do not
+        wait for running scenarios (their results are lost, finished ones are kept)."""
         if self.kind == "local":
-            for f in self._pending:
-                f.cancel()
-            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool.shutdown(wait=not interrupted, cancel_futures=True)
         elif self.kind == "ray":
             import ray
 
@@ -225,9 +224,11 @@ def _check_out_dir(out_dir: Path, config: ExportConfig) -> None:
         raise DatasetFileError(f"{path}: unreadable; delete the export folder or choose "
                                "another --out") from None
     new = json.loads(json.dumps(config.bits_key()))
-    # the count may grow or shrink (scenario i never changes); nothing else may differ
-    old.pop("count", None)
-    new.pop("count", None)
+    # what the finished scenarios depend on must match; the count, formats, shard size and
+    # Minari kinds may change (the dataset files are rewritten from the scenarios every run)
+    keys = ("seed", "distribution", "method", "max_draws")
+    old = {k: old.get(k) for k in keys}
+    new = {k: new.get(k) for k in keys}
     if old != new:
         changed = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
         raise ExportConfigError(
@@ -274,6 +275,7 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
     pool: _Pool | None = None
     bar = tqdm(total=config.count, unit="scenario", desc="sim export", disable=not progress,
                dynamic_ncols=True, smoothing=0.1)
+    interrupted = True
     try:
         while len(accepted) < config.count:
             # keep the pool busy with the next draws, but never ask for more than needed
@@ -321,10 +323,11 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
                                    "reason": payload.decode()})
                 rejected += 1
             bar.set_postfix(computed=computed, reused=reused, rejected=rejected, refresh=False)
+        interrupted = False
     finally:
         bar.close()
         if pool is not None:
-            pool.close()
+            pool.close(interrupted)
 
     records = [accepted[i] for i in sorted(accepted)][: config.count]
     manifest, stats = write_dataset(out, records, config, counter["duplicates"], rejected)
