@@ -168,3 +168,14 @@ def write_placed_urdf(arm: DemoArm, path: str | Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(head + sep + tail)
     return path
+
+
+def demo_pair(n_a: int, n_b: int, distance_m: float = 0.9, seed: int = 3, n_knots: int = 4):
+    """Two UR10s facing each other ``distance_m`` apart on smooth random paths:
+    ``(arm_a, q_a (n_a, 6), T_a (n_a, 7, 4, 4), arm_b, q_b, T_b)``."""
+    rng = np.random.default_rng(seed)
+    arm_a = make_arm("a", base_pose(0.0))
+    arm_b = make_arm("b", base_pose(distance_m, yaw=np.pi))
+    q_a = smooth_joint_path(rng, n_a, n_knots=n_knots)
+    q_b = smooth_joint_path(rng, n_b, n_knots=n_knots)
+    return arm_a, q_a, arm_fk(arm_a, q_a), arm_b, q_b, arm_fk(arm_b, q_b)

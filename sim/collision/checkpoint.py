@@ -4,6 +4,7 @@ Layout: ``header.json`` (format, sha256 digest of the inputs, matrix shape, tile
 ``tile_{index:06d}.npz`` per finished tile (bit-packed cells, the digest, the tile's place and
 a sha256 of its bits). A folder made for other inputs, or a tile file that does not verify,
 raises :class:`CheckpointError` naming the file and what to do; nothing is silently reused.
+``restart=True`` forgets every finished tile of the folder and starts over.
 """
 
 from __future__ import annotations
@@ -32,24 +33,22 @@ class TileCheckpoint:
         self.header = {"format": FORMAT, "digest": digest, "shape": list(map(int, shape)),
                        "tile": int(tile)}
         header_path = self.folder / "header.json"
-        if header_path.exists():
+        if restart:  # recompute everything: forget the finished tiles
+            for f in self.folder.glob("tile_*.npz"):
+                f.unlink()
+        elif header_path.exists():
             try:
                 old = json.loads(header_path.read_text())
             except (OSError, ValueError) as exc:
                 raise CheckpointError(f"{header_path}: unreadable checkpoint header ({exc}); "
-                                      "delete the folder to start over") from None
+                                      "delete the folder or pass restart=True") from None
             if old != self.header:
-                if not restart:
-                    what = ("other inputs (geometry, poses or clearance changed)"
-                            if old.get("digest") != digest else "another tile size or shape")
-                    raise CheckpointError(
-                        f"{self.folder}: checkpoint belongs to {what}; delete the folder or "
-                        "pass restart=True to recompute")
-                for f in self.folder.glob("tile_*.npz"):
-                    f.unlink()
-                atomic_write_json(header_path, self.header)
-        else:
-            atomic_write_json(header_path, self.header)
+                what = ("other inputs (geometry, poses or clearance changed)"
+                        if old.get("digest") != digest else "another tile size or shape")
+                raise CheckpointError(f"{self.folder}: checkpoint belongs to {what}; delete "
+                                      "the folder or pass restart=True to recompute")
+            return
+        atomic_write_json(header_path, self.header)
 
     def path(self, index: int) -> Path:
         return self.folder / f"tile_{index:06d}.npz"
