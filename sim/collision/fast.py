@@ -261,10 +261,11 @@ def _capsule_gap(M, p0, p1, ra, q0, q1, rb):
 @_jit
 def _link_pair(la, Ta, va, fa, n0a, n1a, nra, nla, nrra, nfa, nna, toa, roota, t0a, t1a, tra,
                lb, Tb, vb, fb, n0b, n1b, nrb, nlb, nrrb, nfb, nnb, tob, rootb, t0b, t1b, trb,
-               clearance, stack, triP, triQ, M):
+               clearance, stack, triP, triQ, M, hit_cache):
     """Exact thresholded test of link ``la`` of a (world pose ``Ta (4, 4)``) against link ``lb``
     of b: dual traversal of their capsule trees in b's link frame, nearer node pairs first.
-    FREE, HIT or UNSURE."""
+    FREE, HIT or UNSURE. ``hit_cache (La, Lb, 2)``: the triangle pair that hit last time for
+    this link pair, tried first (neighbouring cells usually collide in the same place)."""
     # x_b = M[:, :3] x_a + M[:, 3] with M = Tb^-1 Ta
     for r in range(3):
         for c in range(3):
@@ -273,6 +274,17 @@ def _link_pair(la, Ta, va, fa, n0a, n1a, nra, nla, nrra, nfa, nna, toa, roota, t
                    + Tb[2, r] * (Ta[2, 3] - Tb[2, 3]))
     reach = clearance + (BAND_M if clearance > 0.0 else BAND_CONTACT_M) + CULL_EPS_M
     unsure = False
+    fi = hit_cache[la, lb, 0]
+    if fi >= 0:
+        fj = hit_cache[la, lb, 1]
+        for k in range(3):
+            p = va[fa[fi, k]]
+            q = vb[fb[fj, k]]
+            for r in range(3):
+                triP[k, r] = M[r, 0] * p[0] + M[r, 1] * p[1] + M[r, 2] * p[2] + M[r, 3]
+                triQ[k, r] = q[r]
+        if _tri_tri(triP, triQ, clearance) == HIT:
+            return HIT
     na0 = roota[la]
     nb0 = rootb[lb]
     if _capsule_gap(M, n0a[na0], n1a[na0], nra[na0], n0b[nb0], n1b[nb0], nrb[nb0]) > reach:
@@ -309,6 +321,8 @@ def _link_pair(la, Ta, va, fa, n0a, n1a, nra, nla, nrra, nfa, nna, toa, roota, t
                         triQ[k, 2] = q[2]
                     res = _tri_tri(triP, triQ, clearance)
                     if res == HIT:
+                        hit_cache[la, lb, 0] = fi
+                        hit_cache[la, lb, 1] = fj
                         return HIT
                     if res == UNSURE:
                         unsure = True
@@ -377,6 +391,7 @@ def classify_tile(i0, i1, j0, j1, capA, capB, radA, radB,
     triP = np.empty((3, 3))
     triQ = np.empty((3, 3))
     M = np.empty((3, 4))
+    hit_cache = np.full((La, Lb, 2), -1, dtype=np.int64)
     bc = BLOCK_COARSE
     bf = BLOCK_FINE
     for ci in range(i0 // bc, (i1 - 1) // bc + 1):
@@ -417,8 +432,8 @@ def classify_tile(i0, i1, j0, j1, capA, capB, radA, radB,
                                                nra, nla, nrra, nfa, nna, toa, roota, t0a, t1a,
                                                tra, pair_b[k], TB[j, pair_b[k]], vb, fb, n0b,
                                                n1b, nrb, nlb, nrrb, nfb, nnb, tob, rootb, t0b,
-                                               t1b, trb,
-                                               clearance, stack, triP, triQ, M)
+                                               t1b, trb, clearance, stack, triP, triQ, M,
+                                               hit_cache)
                                 if r == HIT:
                                     state = HIT
                                     break

@@ -1,0 +1,87 @@
+"""Collision matrix throughput: FCL brute force vs the fast exact method.
+
+Two UR10s (real collision meshes) facing each other 0.9 m apart on smooth random joint paths
+of N steps (default 2500 x 2500, 10 mm clearance). Brute force is timed on a random sample of
+cells (it would take hours on the whole matrix) and extrapolated; the fast method is run on the
+whole matrix, on one core and on the local process pool, and checked against brute force on
+the sampled cells. Then the 15000 x 15000 case is projected (or run with ``--run-15000``).
+
+    nice -n 10 python benchmarks/bench_collision.py [--n 2500] [--brute-samples 400]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+import warnings
+
+import numpy as np
+
+
+def main() -> None:
+    from sim.collision import BetweenStepsWarning, collision_matrix, prepare_links
+    from sim.collision._ur10_scene import demo_pair
+    from sim.collision.brute import FclRobot, brute_cells
+    from sim.collision.executors import default_workers
+    from sim.collision.motion_bound import between_steps
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--n", type=int, default=2500)
+    parser.add_argument("--brute-samples", type=int, default=400)
+    parser.add_argument("--clearance", type=float, default=0.01)
+    parser.add_argument("--run-15000", action="store_true")
+    args = parser.parse_args()
+    warnings.simplefilter("ignore", BetweenStepsWarning)
+    n, c = args.n, args.clearance
+    arm_a, _, T_a, arm_b, _, T_b = demo_pair(n, n, distance_m=0.9, seed=3, n_knots=max(4, n // 200))
+    A, B = prepare_links(arm_a.collision_links), prepare_links(arm_b.collision_links)
+    motion = between_steps(A, T_a, B, T_b, c)
+    cores = default_workers()
+
+    rng = np.random.default_rng(0)
+    cells = np.stack([rng.integers(0, n, args.brute_samples),
+                      rng.integers(0, n, args.brute_samples)], 1)
+    ra, rb = FclRobot(A), FclRobot(B)
+    t0 = time.perf_counter()
+    brute = brute_cells(ra, T_a, rb, T_b, cells, c)
+    brute_s = time.perf_counter() - t0
+    brute_rate = len(cells) / brute_s
+
+    collision_matrix(A, T_a[:64], B, T_b[:64], c, executor="serial", progress=False)  # JIT
+    t0 = time.perf_counter()
+    serial_n = min(n, 1000)
+    collision_matrix(A, T_a[:serial_n], B, T_b[:serial_n], c, executor="serial",
+                     progress=False)
+    fast1_rate = serial_n * serial_n / (time.perf_counter() - t0)
+    t0 = time.perf_counter()
+    fast = collision_matrix(A, T_a, B, T_b, c, executor="local", progress=True)
+    fast_s = time.perf_counter() - t0
+    fast_rate = n * n / fast_s
+    agree = bool(np.array_equal(fast[cells[:, 0], cells[:, 1]], brute))
+
+    print(f"\nscene: 2 x UR10 (7 meshes, {len(A.faces)} triangles each), {n} x {n} steps, "
+          f"clearance {c * 1e3:g} mm, collision fraction {fast.mean():.1%}")
+    print(f"max per-step motion: a {motion.motion_a_m * 1e3:.1f} mm, b "
+          f"{motion.motion_b_m * 1e3:.1f} mm")
+    print(f"{'method':<28}{'cells/s':>14}{'vs brute (1 core)':>20}")
+    print(f"{'brute (1 core, sampled)':<28}{brute_rate:>14,.0f}{1.0:>20.1f}")
+    print(f"{'fast (1 core)':<28}{fast1_rate:>14,.0f}{fast1_rate / brute_rate:>20.1f}")
+    print(f"{f'fast (pool, {cores} cores)':<28}{fast_rate:>14,.0f}{fast_rate / brute_rate:>20.1f}")
+    print(f"fast == brute on the {len(cells)} sampled cells: {agree}")
+    print(f"brute on the whole {n} x {n}: ~{n * n / brute_rate / 3600:.1f} h on 1 core "
+          f"(~{n * n / brute_rate / cores / 3600:.1f} h on {cores}); fast: {fast_s:.1f} s")
+    big = 15000 * 15000
+    print(f"15000 x 15000 projected at this rate: {big / fast_rate / 60:.1f} min, output "
+          f"{big / 8 / 2**20:.0f} MiB bit-packed")
+    if args.run_15000:
+        arm_a, _, T_a, arm_b, _, T_b = demo_pair(15000, 15000, distance_m=0.9, seed=3,
+                                                 n_knots=75)
+        t0 = time.perf_counter()
+        packed = collision_matrix(A, T_a, B, T_b, c, executor="local", packed=True)
+        s = time.perf_counter() - t0
+        print(f"15000 x 15000 run: {s / 60:.1f} min ({big / s:,.0f} cells/s), collision "
+              f"fraction {packed.unpack().mean():.1%}")
+
+
+if __name__ == "__main__":
+    main()
