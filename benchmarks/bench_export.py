@@ -17,6 +17,7 @@ From these it projects the wall time of 10 000 scenarios on k workers: per-scena
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import statistics
 import tempfile
@@ -97,32 +98,36 @@ def main() -> None:
     serial_rate = 60.0 / (per_scenario + write_s)
     pool_rate = 60.0 * result.computed / result.seconds
     efficiency = pool_rate / (serial_rate * args.workers)
-    print(f"\nsim export benchmark: {len(records)} of {args.count} scenarios feasible, parts "
+    n_draws = len(geometry_s)
+    print(f"\nsim export benchmark: {len(records)} of {n_draws} draws accepted, parts "
           f"{args.parts}, {args.robots} robots, {args.courses_per_robot} course(s) per robot, "
           f"start {args.starts}, end {args.ends}, step stride {args.step_stride}")
-    print(f"  matrix cells per scenario: median {statistics.median(cells):.0f}, "
-          f"max {max(cells)}" if cells else "  no feasible scenario")
-    print(f"{'stage':<40}{'s / scenario':>14}{'scenarios/min':>16}{'ratio':>8}")
-    rows = [
-        ("geometry (cell, programs, matrices)", statistics.mean(geometry_s)),
-        ("exact solve + record", statistics.mean(solve_s) if solve_s else 0.0),
-        ("writing (shards x2, Minari, manifest)", write_s),
-        ("one process, all stages", per_scenario + write_s),
-    ]
+    if cells:
+        print(f"  matrix cells per scenario: median {statistics.median(cells):.0f}, "
+              f"max {max(cells)}")
+    print(f"{'stage':<48}{'s':>10}{'per min':>10}{'ratio':>8}")
     base = per_scenario + write_s
-    for name, s in rows:
-        rate = 60.0 / s if s > 0 else float("inf")
-        print(f"{name:<40}{s:>14.3f}{rate:>16.1f}{s / base:>8.2f}")
-    print(f"{f'local pool, {args.workers} workers (whole export)':<40}"
-          f"{60.0 / pool_rate:>14.3f}{pool_rate:>16.1f}{(60.0 / pool_rate) / base:>8.2f}")
-    print(f"  parallel efficiency on {args.workers} workers: {efficiency:.2f}")
-    print(f"\nprojected wall time for {args.target} scenarios "
-          f"(compute / (k x {efficiency:.2f}) + serial writing):")
-    print(f"{'workers k':>10}{'hours':>10}")
+    rows = [
+        ("per draw: cell + programs + matrices", statistics.mean(geometry_s)),
+        ("per accepted: exact solve + record", statistics.mean(solve_s) if solve_s else 0.0),
+        ("per accepted: writing (2 formats, Minari)", write_s),
+        ("per accepted, one process (rejects charged)", base),
+        (f"per accepted, local pool of {args.workers} (whole export)", 60.0 / pool_rate),
+    ]
+    for name, sec in rows:
+        rate = 60.0 / sec if sec > 0 else float("inf")
+        print(f"{name:<48}{sec:>10.3f}{rate:>10.1f}{sec / base:>8.2f}")
+    print(f"  local pool speed-up {efficiency * args.workers:.2f} on {args.workers} workers "
+          f"(efficiency {efficiency:.2f}; machine load average {os.getloadavg()[0]:.1f})")
+    print(f"\nprojected wall time for {args.target} scenarios on k independent workers: "
+          "compute / k (ideal; scenarios share nothing) and / (k x the measured efficiency),"
+          " plus the driver's serial writing:")
+    print(f"{'workers k':>10}{'ideal h':>10}{'measured h':>12}")
     for k in (1, 2, 8, 32, 128, 512):
         eff = 1.0 if k == 1 else min(efficiency, 1.0)
-        seconds = args.target * (per_scenario / (k * eff) + write_s)
-        print(f"{k:>10}{seconds / 3600:>10.2f}")
+        ideal = args.target * (per_scenario / k + write_s)
+        measured = args.target * (per_scenario / (k * eff) + write_s)
+        print(f"{k:>10}{ideal / 3600:>10.2f}{measured / 3600:>12.2f}")
 
 
 if __name__ == "__main__":

@@ -23,7 +23,6 @@ import dataclasses
 import json
 import os
 import time
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
@@ -33,7 +32,7 @@ from robots.files import atomic_write_bytes, atomic_write_json, package_versions
 from . import formats
 from .errors import DatasetFileError, ExportConfigError
 from .record import ScenarioRecord, load_record, record_from_npz_bytes, record_to_npz_bytes
-from .scenarios import Scenario, ScenarioDistribution, draw_scenario
+from .scenarios import Scenario, ScenarioDistribution, default_max_draws, iter_distinct
 from .stats import dataset_stats
 
 EXECUTORS = ("local", "ray", "serial")
@@ -200,20 +199,6 @@ class _Pool:
 # ---------------------------------------------------------------------------------------------
 # the export
 # ---------------------------------------------------------------------------------------------
-def _iter_distinct(config: ExportConfig, counter: dict) -> Iterator[tuple[int, Scenario]]:
-    """Distinct draws in index order; ``counter["duplicates"]`` counts skipped repeats."""
-    seen: set[str] = set()
-    limit = config.max_draws if config.max_draws is not None else 20 * config.count + 100
-    for index in range(limit):
-        scenario = draw_scenario(config.distribution, config.seed, index)
-        sid = scenario.scenario_id
-        if sid in seen:
-            counter["duplicates"] += 1
-            continue
-        seen.add(sid)
-        yield index, scenario
-
-
 def _check_out_dir(out_dir: Path, config: ExportConfig) -> None:
     path = out_dir / "export_config.json"
     if not path.exists():
@@ -269,7 +254,8 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
     counter = {"duplicates": 0}
     accepted: dict[int, ScenarioRecord] = {}
     computed = reused = rejected = 0
-    draws = _iter_distinct(config, counter)
+    limit = config.max_draws if config.max_draws is not None else default_max_draws(config.count)
+    draws = iter_distinct(config.distribution, config.seed, limit, counter)
     exhausted = False
     ids: dict[int, str] = {}
     pool: _Pool | None = None
@@ -304,7 +290,7 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
                 if exhausted:
                     raise ExportConfigError(
                         f"scenario distribution: only {len(accepted)} distinct feasible "
-                        f"scenarios in {config.max_draws or 20 * config.count + 100} draws "
+                        f"scenarios in {limit} draws "
                         f"(asked for {config.count}; {counter['duplicates']} duplicates, "
                         f"{rejected} rejected); widen the distribution"
                     )

@@ -13,8 +13,10 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import itertools
 import json
 import tomllib
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -208,6 +210,27 @@ def draw_scenario(distribution: ScenarioDistribution, seed: int, index: int) -> 
     )
 
 
+def iter_distinct(distribution: ScenarioDistribution, seed: int, max_draws: int,
+                  counter: dict | None = None) -> Iterator[tuple[int, Scenario]]:
+    """Distinct draws ``(index, scenario)`` in index order among the first ``max_draws``;
+    ``counter["duplicates"]`` (when given) counts the repeats skipped."""
+    seen: set[str] = set()
+    for index in range(max_draws):
+        scenario = draw_scenario(distribution, seed, index)
+        sid = scenario.scenario_id
+        if sid in seen:
+            if counter is not None:
+                counter["duplicates"] = counter.get("duplicates", 0) + 1
+            continue
+        seen.add(sid)
+        yield index, scenario
+
+
+def default_max_draws(count: int) -> int:
+    """How many draws an export of ``count`` scenarios may make (duplicates, rejections)."""
+    return 20 * count + 100
+
+
 def unique_scenarios(distribution: ScenarioDistribution, seed: int, count: int,
                      max_draws: int | None = None) -> list[tuple[int, Scenario]]:
     """The first ``count`` distinct scenarios ``(index, scenario)``; duplicates are skipped.
@@ -217,20 +240,11 @@ def unique_scenarios(distribution: ScenarioDistribution, seed: int, count: int,
     """
     if count < 0:
         raise ExportConfigError(f"--count {count}: must be >= 0")
-    limit = max_draws if max_draws is not None else 20 * count + 100
-    seen: set[str] = set()
-    out: list[tuple[int, Scenario]] = []
-    index = 0
-    while len(out) < count:
-        if index >= limit:
-            raise ExportConfigError(
-                f"scenario distribution: only {len(out)} distinct scenarios in {limit} draws "
-                f"(asked for {count}); widen the distribution (more parts, ranges, angles)"
-            )
-        scenario = draw_scenario(distribution, seed, index)
-        sid = scenario.scenario_id
-        if sid not in seen:
-            seen.add(sid)
-            out.append((index, scenario))
-        index += 1
+    limit = max_draws if max_draws is not None else default_max_draws(count)
+    out = list(itertools.islice(iter_distinct(distribution, seed, limit), count))
+    if len(out) < count:
+        raise ExportConfigError(
+            f"scenario distribution: only {len(out)} distinct scenarios in {limit} draws "
+            f"(asked for {count}); widen the distribution (more parts, ranges, angles)"
+        )
     return out
