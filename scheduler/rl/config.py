@@ -37,6 +37,7 @@ class DDQNConfig:
     window: int = 16
     scales: tuple[int, ...] = (1, 4)
     relative_scales: tuple[float, ...] = (1 / 128, 1 / 32, 1 / 8)
+    exact_reach: float = 1 / 8
     local_n_min: int = 64
     local_n_max: int = 768
     # network
@@ -65,6 +66,7 @@ class DDQNConfig:
     margin: float = 0.1
     margin_weight: float = 0.0
     dagger_interval: int = 0
+    init_policy: str = ""
     checkpoint_interval: int = 5000
     seed: int = 0
     torch_threads: int = 1

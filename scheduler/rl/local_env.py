@@ -59,13 +59,14 @@ class EgocentricCollisionEnv(gym.Env):
         max_steps: int | None = None,
         reward: RewardTable = RewardTable(),
         expert_labels: bool = False,
+        exact_reach: float = 1 / 8,
     ) -> None:
         if window < 2 or not scales or min(scales) < 1:
             raise RLConfigError(
                 f"EgocentricCollisionEnv: need window >= 2 and scales >= 1, got {window}, {scales}"
             )
         self.spec_view = ViewSpec(int(window), tuple(int(s) for s in scales),
-                                  tuple(float(f) for f in relative_scales))
+                                  tuple(float(f) for f in relative_scales), float(exact_reach))
         self.matrices = as_matrix_source(matrices, RealLikeMatrices())
         self.max_steps = max_steps
         self.reward_table = reward

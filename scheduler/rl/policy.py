@@ -45,7 +45,7 @@ class Policy:
     @property
     def view_spec(self) -> ViewSpec:
         return ViewSpec(self.config.window, tuple(self.config.scales),
-                        tuple(self.config.relative_scales))
+                        tuple(self.config.relative_scales), self.config.exact_reach)
 
     @torch.no_grad()
     def q_batch(self, obs: object) -> np.ndarray:

@@ -91,13 +91,23 @@ class _Run:
         self.config = config
         self.out = out
         torch.manual_seed(config.seed)
-        self.agent = DoubleDQN(config, build_network(config))
+        network = build_network(config)
+        if config.init_policy:  # warm start from another run's policy (same network)
+            from .policy import load_policy
+
+            try:
+                network.load_state_dict(load_policy(config.init_policy).net.state_dict())
+            except RuntimeError as exc:
+                raise RLConfigError(f"init_policy {config.init_policy}: other network "
+                                    f"({str(exc)[:160]})") from None
+        self.agent = DoubleDQN(config, network)
         self.pre_opt = torch.optim.Adam(self.agent.online.parameters(), lr=config.pretrain_lr)
         self.rng = np.random.default_rng([config.seed, 0])
         labels = config.margin_weight > 0
         if config.env == "local":
             self.env = EgocentricCollisionEnv(config.window, config.scales, config.relative_scales,
-                                              matrices=_matrix_source(config), expert_labels=labels)
+                                              matrices=_matrix_source(config), expert_labels=labels,
+                                              exact_reach=config.exact_reach)
         else:
             self.env = CollisionControlEnv(config.n_max, config.n_min, max_steps=config.max_steps,
                                            expert_labels=labels)
@@ -221,7 +231,7 @@ class _Run:
             if self.pool is None:
                 self.pool = LocalExpertPool(_matrix_source(cfg), self.rng,
                                             ViewSpec(cfg.window, tuple(cfg.scales),
-                                                     tuple(cfg.relative_scales)),
+                                                     tuple(cfg.relative_scales), cfg.exact_reach),
                                             per_batch=cfg.pretrain_batch, size=64)
             if cfg.dagger_interval and self.pretrain_done % cfg.dagger_interval == 0 \
                     and self.pretrain_done > 0:

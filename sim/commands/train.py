@@ -37,6 +37,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dagger-interval", type=int, default=0,
                         help="dqn-local pre-training: every N steps the learner plays 4 pool "
                         "matrices and its states join the labelled mix (DAgger; 0 = off)")
+    parser.add_argument("--exact-reach", type=float, default=1 / 8,
+                        help="dqn-local: side of the exact reach region, as a fraction of the "
+                        "matrix's longer side (default 1/8, at least 64 cells)")
+    parser.add_argument("--local-n-max", type=int, default=768,
+                        help="dqn-local: longest training matrix side (default 768)")
+    parser.add_argument("--init-policy", default="",
+                        help="warm start from this policy file (same network)")
     parser.add_argument("--checkpoint-interval", type=int, default=5000)
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -62,14 +69,15 @@ def run(args: argparse.Namespace) -> int:
         batch_size=args.batch_size, epsilon_decay_steps=args.epsilon_decay_steps,
         epsilon_start=args.epsilon_start,
         pretrain_batch=args.pretrain_batch, checkpoint_interval=args.checkpoint_interval,
-        dagger_interval=args.dagger_interval,
+        dagger_interval=args.dagger_interval, exact_reach=args.exact_reach,
+        local_n_max=args.local_n_max, init_policy=args.init_policy,
         torch_threads=args.threads,
     )
     if args.iterations is not None:
         fields["iterations"] = args.iterations
     config = DDQNConfig(**fields)
     out = args.out or f"runs/train-{args.algo}-{network}-s{args.seed}"
-    command = "sim train " + " ".join(shlex.quote(a) for a in sys.argv[1:]) \
+    command = "sim " + " ".join(shlex.quote(a) for a in sys.argv[1:]) \
         if sys.argv and sys.argv[0].endswith(("sim", "__main__.py")) else None
     summary = train(config, out, progress=not args.no_progress, command=command)
     print(json.dumps({"out": out, **summary}, indent=2, sort_keys=True))

@@ -1,0 +1,57 @@
+"""The shipped policies: manifest, checksums, schedules through policy_solve and the shield."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from robots.files import sha256_file
+from scheduler import cost_to_go_2d, reallike_matrix, source_random_matrix
+from scheduler.rl.errors import RLConfigError
+from scheduler.rl.policy import POLICY_DIR, default_policy_path, load_policy, policy_solve
+
+
+def _valid(path: np.ndarray, m: np.ndarray) -> bool:
+    steps = np.diff(path, axis=0)
+    monotone = ((steps >= 0) & (steps <= 1)).all() and (steps.sum(axis=1) > 0).all()
+    ends = path[0].tolist() == [0, 0] and path[-1].tolist() == [m.shape[0] - 1, m.shape[1] - 1]
+    return bool(monotone and ends and not m[path[:, 0], path[:, 1]].any())
+
+
+def test_manifest_matches_shipped_files():
+    """Every shipped policy is listed with its sha256, seed, config and held-out metrics."""
+    manifest = json.loads((POLICY_DIR / "manifest.json").read_text())
+    assert set(manifest) == {"dqn", "dqn-local"}
+    total = 0
+    for algo, entry in manifest.items():
+        path = default_policy_path(algo)
+        assert path.name == entry["file"] and sha256_file(path) == entry["sha256"]
+        assert isinstance(entry["seed"], int) and entry["train_wall_s"] > 0
+        assert load_policy(path).config.to_dict() == entry["config"]
+        total += path.stat().st_size
+    assert total < 20 * 2**20
+
+
+def test_dqn_policy_solves_source_matrices():
+    """`dqn` schedules held-out 40 x 40 matrices; the shielded schedules are always valid."""
+    ok = 0
+    for s in range(30):
+        m = source_random_matrix(np.random.default_rng([99, s]))
+        path, info = policy_solve(m, algo="dqn")
+        ok += info["success"] and _valid(path, m)
+        path, info = policy_solve(m, algo="dqn", shield=True)
+        assert info["success"] and _valid(path, m)
+        assert len(path) - 1 >= cost_to_go_2d(m)[0, 0]
+    assert ok >= 28  # the floor is 99.5 % on 1000 matrices; see `sim evaluate dqn`
+    with pytest.raises(RLConfigError, match="dqn-local"):
+        policy_solve(np.zeros((50, 50), bool), algo="dqn")
+
+
+def test_dqn_local_policy_solves_a_large_matrix():
+    """`dqn-local` reads any size: a shielded 600 x 560 real-like matrix gives a valid path."""
+    m = reallike_matrix(np.random.default_rng(7), 600, 560)
+    path, info = policy_solve(m, algo="dqn-local", shield=True)
+    assert info["success"] and _valid(path, m)
+    assert info["steps"] <= 1.2 * cost_to_go_2d(m)[0, 0]
