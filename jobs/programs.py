@@ -764,16 +764,19 @@ def _plan_unit(unit, jobs: list[tuple[int, Course]], rail_lo: float, rail_hi: fl
                 direct = _ruckig_transit(unit, q_cur, q_job[0], cfg)
                 candidates.append((len(direct), poses, phase, q_job, direct))
         candidates.sort(key=lambda c: c[0])
-        # the job itself must be free of self / static collisions (roller contact allowed)
-        clean = [c for c in candidates if not _job_collides(unit, c[3], c[2], cfg, bodies)]
-        candidates = clean or candidates
-        chosen = candidates[0]
-        if not first:
-            for cand in candidates:  # quickest collision-free direct transit
-                if not _transit_collides(unit, cand[4], cfg, bodies):
-                    chosen = cand
-                    break
-            else:  # none: lift off the surface on the way (quickest candidate)
+        # quickest candidate whose job is free of self / static collisions (roller contact
+        # allowed) and whose direct transit is free; checked lazily, in that order
+        chosen, fallback = None, None
+        for cand in candidates:
+            if _job_collides(unit, cand[3], cand[2], cfg, bodies):
+                continue
+            if first or not _transit_collides(unit, cand[4], cfg, bodies):
+                chosen = cand
+                break
+            fallback = fallback or cand
+        if chosen is None:
+            chosen = fallback or candidates[0]
+            if not first:  # lift off the surface on the way
                 transit, _ = _plan_transit(unit, q_cur, chosen[3][0], cfg, bodies, on_part,
                                            True, job_id, b.n, direct=chosen[4])
                 chosen = (*chosen[:4], transit)
@@ -825,11 +828,24 @@ def _collision_bodies(cell_model, part: Part):
     model is built once)."""
     from robots.model import MeshBody
 
-    body = part.__dict__.get("_mesh_body")
-    if body is None:
-        body = MeshBody(f"part:{part.name}", part.vertices_world, part.faces)
-        part.__dict__["_mesh_body"] = body
-    return tuple(cell_model.static_bodies) + (body,)
+    tiles = part.__dict__.get("_mesh_tiles")
+    if tiles is None:
+        # tiles (about 0.5 m square) so that box culling skips most of a large part
+        v, f = part.vertices_world, part.faces
+        centre = v[f].mean(axis=1)
+        lo, hi = centre.min(axis=0), centre.max(axis=0)
+        n_bins = np.maximum(1, np.ceil((hi - lo) / 0.5)).astype(int)
+        key = np.minimum(((centre - lo) / np.maximum(hi - lo, 1e-9) * n_bins).astype(int),
+                         n_bins - 1)
+        flat = np.ravel_multi_index(key.T, n_bins)
+        tiles = []
+        for k in np.unique(flat):
+            faces = f[flat == k]
+            used, inverse = np.unique(faces, return_inverse=True)
+            tiles.append(MeshBody(f"part:{part.name}", v[used], inverse.reshape(-1, 3)))
+        tiles = tuple(tiles)
+        part.__dict__["_mesh_tiles"] = tiles
+    return tuple(cell_model.static_bodies) + tiles
 
 
 def _plan_group(cell_model, group: _Group, units, courses, zone, bounds, x_of,
@@ -999,10 +1015,12 @@ def validate_program(unit, program: Program, cell_model=None, part: Part | None 
         bodies = _collision_bodies(cell_model, part)
     contact = program.phase != TRANSIT
     contact &= program.phase != IDLE
-    # every stride-th step plus both ends of every phase run
+    # transits every stride-th step, the slow contact phases (1.2 mm per step) every 4th
+    # stride, plus both ends of every phase run
     change = np.flatnonzero(np.diff(program.phase) != 0)
-    steps = np.unique(np.r_[np.arange(0, len(q), cfg.collision_stride), change, change + 1,
-                            len(q) - 1])
+    every = np.arange(0, len(q), cfg.collision_stride)
+    slow = contact[every] & (every % (4 * cfg.collision_stride) != 0)
+    steps = np.unique(np.r_[every[~slow], change, change + 1, len(q) - 1])
     contact_bodies = frozenset(b.name for b in bodies if b.name.startswith("part:")
                                or b.name == "mould")
     hit = first_collision(unit, q, bodies, steps=steps, contact=contact,
