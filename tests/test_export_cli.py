@@ -92,16 +92,18 @@ def test_rerun_resumes_without_recomputing(exported, capsys):
 
 
 def test_ray_gives_the_same_dataset(exported, tmp_path, capsys):
-    """Scenarios computed on a local Ray instance (127.0.0.1) have the pool's bits: with three
-    finished scenarios given, Ray computes the other two and the dataset is byte-identical."""
+    """Scenarios computed on a local Ray instance (127.0.0.1) have the pool's bits: with four
+    finished scenarios given, Ray computes the fifth and the dataset is byte-identical."""
     out = tmp_path / "ray"
     manifest = verify_dataset(exported)
     (out / "scenarios").mkdir(parents=True)
-    for sid in manifest["scenario_ids"][:3]:
+    for sid in manifest["scenario_ids"][:4]:
         shutil.copy(exported / "scenarios" / f"{sid}.npz", out / "scenarios")
+    for rejected in (exported / "scenarios").glob("*.rejected.json"):
+        shutil.copy(rejected, out / "scenarios")
     capsys.readouterr()
     assert main([*ARGS, "--out", str(out), "--executor", "ray"]) == 0
-    assert "(2 computed, 3 reused" in capsys.readouterr().out
+    assert "(1 computed, 4 reused" in capsys.readouterr().out
     assert (out / "manifest.json").read_bytes() == (exported / "manifest.json").read_bytes()
     for shard in verify_dataset(out)["shards"]:
         assert (out / shard["path"]).read_bytes() == (exported / shard["path"]).read_bytes()
