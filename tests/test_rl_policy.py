@@ -29,7 +29,8 @@ def test_manifest_matches_shipped_files():
         path = default_policy_path(algo)
         assert path.name == entry["file"] and sha256_file(path) == entry["sha256"]
         assert isinstance(entry["seed"], int) and entry["train_wall_s"] > 0
-        assert load_policy(path).config.to_dict() == entry["config"]
+        loaded = load_policy(path).config.to_dict()  # newer options take their defaults
+        assert {k: loaded[k] for k in entry["config"]} == entry["config"]
         total += path.stat().st_size
     assert total < 20 * 2**20
 
