@@ -1,10 +1,11 @@
 """Collision matrix throughput: FCL brute force vs the fast exact method.
 
-Two UR10s (real collision meshes) facing each other 0.9 m apart on smooth random joint paths
-of N steps (default 2500 x 2500, 10 mm clearance). Brute force is timed on a random sample of
-cells (it would take hours on the whole matrix) and extrapolated; the fast method is run on the
-whole matrix, on one core and on the local process pool, and checked against brute force on
-the sampled cells. Then the 15000 x 15000 case is projected (or run with ``--run-15000``).
+Two UR10s (real collision meshes) facing each other 0.9 m (``--distance``) apart on
+smooth random joint paths of N steps (default 2500 x 2500, 10 mm clearance). Brute force is
+timed on a random sample of cells (it would take hours on the whole matrix) and extrapolated;
+the fast method is run on the whole matrix, on one core and on the local process pool, and
+checked against brute force on the sampled cells. Then the 15000 x 15000 case is projected
+(or run with ``--run-15000``).
 
     nice -n 10 python benchmarks/bench_collision.py [--n 2500] [--brute-samples 400]
 """
@@ -29,11 +30,14 @@ def main() -> None:
     parser.add_argument("--n", type=int, default=2500)
     parser.add_argument("--brute-samples", type=int, default=400)
     parser.add_argument("--clearance", type=float, default=0.01)
+    parser.add_argument("--distance", type=float, default=0.9,
+                        help="base distance, m (0.5 gives about 30 %% collision cells)")
     parser.add_argument("--run-15000", action="store_true")
     args = parser.parse_args()
     warnings.simplefilter("ignore", BetweenStepsWarning)
     n, c = args.n, args.clearance
-    arm_a, _, T_a, arm_b, _, T_b = demo_pair(n, n, distance_m=0.9, seed=3, n_knots=max(4, n // 200))
+    arm_a, _, T_a, arm_b, _, T_b = demo_pair(n, n, distance_m=args.distance, seed=3,
+                                           n_knots=max(4, n // 200))
     A, B = prepare_links(arm_a.collision_links), prepare_links(arm_b.collision_links)
     motion = between_steps(A, T_a, B, T_b, c)
     cores = default_workers()
@@ -59,7 +63,8 @@ def main() -> None:
     fast_rate = n * n / fast_s
     agree = bool(np.array_equal(fast[cells[:, 0], cells[:, 1]], brute))
 
-    print(f"\nscene: 2 x UR10 (7 meshes, {len(A.faces)} triangles each), {n} x {n} steps, "
+    print(f"\nscene: 2 x UR10 (7 meshes, {len(A.faces)} triangles each) {args.distance} m "
+          f"apart, {n} x {n} steps, "
           f"clearance {c * 1e3:g} mm, collision fraction {fast.mean():.1%}")
     print(f"max per-step motion: a {motion.motion_a_m * 1e3:.1f} mm, b "
           f"{motion.motion_b_m * 1e3:.1f} mm")
@@ -74,7 +79,7 @@ def main() -> None:
     print(f"15000 x 15000 projected at this rate: {big / fast_rate / 60:.1f} min, output "
           f"{big / 8 / 2**20:.0f} MiB bit-packed")
     if args.run_15000:
-        arm_a, _, T_a, arm_b, _, T_b = demo_pair(15000, 15000, distance_m=0.9, seed=3,
+        arm_a, _, T_a, arm_b, _, T_b = demo_pair(15000, 15000, distance_m=args.distance, seed=3,
                                                  n_knots=75)
         t0 = time.perf_counter()
         packed = collision_matrix(A, T_a, B, T_b, c, executor="local", packed=True)

@@ -233,6 +233,8 @@ def _tri_tri(P, Q, clearance):
         if r == 2:
             marginal = True
     d = _tri_tri_dist(P, Q)
+    if not d >= 0.0:  # nan from a degenerate triangle: let FCL decide
+        return UNSURE
     if clearance > 0.0:
         if d < clearance - BAND_M:
             return HIT
