@@ -766,20 +766,25 @@ def _plan_unit(unit, jobs: list[tuple[int, Course]], rail_lo: float, rail_hi: fl
         candidates.sort(key=lambda c: c[0])
         # quickest candidate whose job is free of self / static collisions (roller contact
         # allowed) and whose direct transit is free; checked lazily, in that order
-        chosen, fallback = None, None
+        chosen, blocked = None, []
         for cand in candidates:
             if _job_collides(unit, cand[3], cand[2], cfg, bodies):
                 continue
             if first or not _transit_collides(unit, cand[4], cfg, bodies):
                 chosen = cand
                 break
-            fallback = fallback or cand
+            blocked.append(cand)
+        if chosen is None and not first:
+            # lift off the surface on the way, for each job-clean candidate in turn
+            for cand in blocked or candidates[:1]:
+                transit, ok = _plan_transit(unit, q_cur, cand[3][0], cfg, bodies, on_part,
+                                            True, job_id, b.n, direct=cand[4])
+                if ok or chosen is None:
+                    chosen = (*cand[:4], transit)
+                if ok:
+                    break
         if chosen is None:
-            chosen = fallback or candidates[0]
-            if not first:  # lift off the surface on the way
-                transit, _ = _plan_transit(unit, q_cur, chosen[3][0], cfg, bodies, on_part,
-                                           True, job_id, b.n, direct=chosen[4])
-                chosen = (*chosen[:4], transit)
+            chosen = candidates[0]
         _, poses, phase, q_job, transit = chosen
         if transit is not None:
             b.add(transit, None, job_id, TRANSIT, drop_first=True)
