@@ -38,6 +38,14 @@ def test_tiny_training_run_end_to_end(tmp_path, capsys):
     before = (out / "metrics.csv").read_bytes()
     assert main(["train", "--network", "lean", "--seed", "3", "--out", str(out), *TINY]) == 0
     assert (out / "metrics.csv").read_bytes() == before  # resumed: nothing left to do
+    # the same seed gives the same run, bit for bit
+    twin = tmp_path / "twin"
+    assert main(["train", "--network", "lean", "--seed", "3", "--out", str(twin), *TINY]) == 0
+    def no_wall(path):
+        return [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader(path.open())]
+
+    assert no_wall(twin / "metrics.csv") == no_wall(out / "metrics.csv")
+    assert (twin / "policy_best.pt").read_bytes() == (out / "policy_best.pt").read_bytes()
     # resuming with other options is refused clearly
     assert main(["train", "--network", "lean", "--seed", "4", "--out", str(out), *TINY]) == 2
     assert "other options" in capsys.readouterr().err

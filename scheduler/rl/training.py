@@ -212,7 +212,9 @@ class _Run:
         key = (m["accuracy"], m["avg_return"])
         if self.best is None or key > (self.best["accuracy"], self.best["avg_return"]):
             self.best = dict(row)
-            save_policy(self.out / "policy_best.pt", self.config, self.agent.online, self.best)
+            # no wall time inside the policy: the same seed gives the same bytes
+            save_policy(self.out / "policy_best.pt", self.config, self.agent.online,
+                        {k: v for k, v in row.items() if k != "wall_s"})
         self._write_csv()
         return row
 
@@ -365,7 +367,8 @@ def train(config: DDQNConfig, out_dir: str | Path, *, resume: bool = True,
     if not run.rows:
         run.evaluate("final", run.iteration, last_loss)
     run.save()
-    save_policy(out / "policy_last.pt", config, run.agent.online, run.rows[-1])
+    save_policy(out / "policy_last.pt", config, run.agent.online,
+                {k: v for k, v in run.rows[-1].items() if k != "wall_s"})
     summary = {"best": run.best, "last": run.rows[-1], "wall_s": round(run.wall_s, 1),
                "pretrain_steps": run.pretrain_done, "iterations": run.iteration,
                "train_steps": run.agent.train_steps, "seed": config.seed}
