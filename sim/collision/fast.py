@@ -54,6 +54,50 @@ def block_deviation(P0: np.ndarray, P1: np.ndarray, block: int) -> tuple[np.ndar
     return ref, dev
 
 
+def corner_deviation(C: np.ndarray, ref: np.ndarray, block: int) -> np.ndarray:
+    """Per block and link: the largest distance of any box corner ``C (T, L, 8, 3)`` from its
+    position at the block's reference step ``ref (B,)`` -> ``dev (B, L)`` m."""
+    T = C.shape[0]
+    dev = np.zeros((len(ref), C.shape[1]))
+    for b in range(len(ref)):
+        s = slice(b * block, min((b + 1) * block, T))
+        dev[b] = np.linalg.norm(C[s] - C[ref[b]], axis=-1).max(axis=(0, 2))
+    return dev
+
+
+@_jit
+def _obb_gap(Ca, Aa, ha, Cb, Ab, hb):
+    """Lower bound (m) on the distance between boxes ``(centre (3,), axes (3, 3) columns,
+    half extents (3,))``: the largest separation of their projections on the 15 axes of the
+    separating-axis test (for any unit n, dist >= min n.Y - max n.X). Negative if they may
+    overlap."""
+    dx, dy, dz = Cb[0] - Ca[0], Cb[1] - Ca[1], Cb[2] - Ca[2]
+    best = -1e300
+    for k in range(15):
+        if k < 3:
+            nx, ny, nz = Aa[0, k], Aa[1, k], Aa[2, k]
+        elif k < 6:
+            nx, ny, nz = Ab[0, k - 3], Ab[1, k - 3], Ab[2, k - 3]
+        else:
+            p = (k - 6) // 3
+            q = (k - 6) % 3
+            ux, uy, uz = Aa[0, p], Aa[1, p], Aa[2, p]
+            vx, vy, vz = Ab[0, q], Ab[1, q], Ab[2, q]
+            nx = uy * vz - uz * vy
+            ny = uz * vx - ux * vz
+            nz = ux * vy - uy * vx
+        nn = np.sqrt(nx * nx + ny * ny + nz * nz)
+        if nn < 1e-6:
+            continue
+        nx, ny, nz = nx / nn, ny / nn, nz / nn
+        sep = abs(nx * dx + ny * dy + nz * dz)
+        for m in range(3):
+            sep -= ha[m] * abs(nx * Aa[0, m] + ny * Aa[1, m] + nz * Aa[2, m])
+            sep -= hb[m] * abs(nx * Ab[0, m] + ny * Ab[1, m] + nz * Ab[2, m])
+        best = max(best, sep)
+    return best
+
+
 @_jit
 def _seg_seg_dist(p1x, p1y, p1z, q1x, q1y, q1z, p2x, p2y, p2z, q2x, q2y, q2z):
     """Distance between segments p1q1 and p2q2 (Ericson, Real-Time Collision Detection 5.1.9)."""
@@ -357,14 +401,36 @@ def _link_pair(la, Ta, va, fa, n0a, n1a, nra, nla, nrra, nfa, nna, toa, roota, t
 
 
 @_jit
-def _blocks_free(capA, devA, capB, devB, radA, radB, limit, mask):
-    """Block-pair test: capsules at the reference steps ``capA (L, 2, 3)`` grown by ``devA (L,)``.
-    Writes the link pairs that may be within ``limit`` into ``mask (La, Lb)``; True if none."""
+def _witness_hit(la, Ta, va, fa, fi, lb, Tb, vb, fb, fj, clearance, triP, triQ):
+    """Re-test one remembered triangle pair (triangle ``fi`` of link ``la`` of a, ``fj`` of
+    link ``lb`` of b) at new poses ``Ta, Tb (4, 4)``, both placed in the world. True only when
+    :func:`_tri_tri` says HIT, which is a certificate for the cell whatever the culling says
+    (the cell is an OR over all link and triangle pairs)."""
+    for k in range(3):
+        p = va[fa[fi, k]]
+        q = vb[fb[fj, k]]
+        for r in range(3):
+            triP[k, r] = Ta[r, 0] * p[0] + Ta[r, 1] * p[1] + Ta[r, 2] * p[2] + Ta[r, 3]
+            triQ[k, r] = Tb[r, 0] * q[0] + Tb[r, 1] * q[1] + Tb[r, 2] * q[2] + Tb[r, 3]
+    return _tri_tri(triP, triQ, clearance) == HIT
+
+
+@_jit
+def _blocks_free(capA, devA, capB, devB, radA, radB, oCA, oAA, ohA, odevA, oCB, oAB, ohB,
+                 odevB, limit, mask):
+    """Block-pair test: capsules at the reference steps ``capA (L, 2, 3)`` grown by ``devA (L,)``,
+    then (for pairs the capsules cannot separate) boxes ``oCA (L, 3)``, ``oAA (L, 3, 3)``,
+    ``ohA (L, 3)`` grown by ``odevA (L,)``. Writes the link pairs that may be within ``limit``
+    into ``mask (La, Lb)``; True if none."""
     free = True
     for la in range(capA.shape[0]):
         for lb in range(capB.shape[0]):
             d = _seg_dist_v(capA, la, capB, lb) - radA[la] - radB[lb] - devA[la] - devB[lb]
             near = d <= limit
+            if near:
+                g = (_obb_gap(oCA[la], oAA[la], ohA[la], oCB[lb], oAB[lb], ohB[lb])
+                     - odevA[la] - odevB[lb])
+                near = g <= limit
             mask[la, lb] = near
             if near:
                 free = False
@@ -374,12 +440,14 @@ def _blocks_free(capA, devA, capB, devB, radA, radB, limit, mask):
 @_jit
 def classify_tile(i0, i1, j0, j1, capA, capB, radA, radB,
                   refA_c, devA_c, refB_c, devB_c, refA_f, devA_f, refB_f, devB_f,
-                  TA, TB,
+                  TA, TB, oCA, oAA, ohA, odevA_c, odevA_f, oCB, oAB, ohB, odevB_c, odevB_f,
                   va, fa, n0a, n1a, nra, nla, nrra, nfa, nna, toa, roota, t0a, t1a, tra,
                   vb, fb, n0b, n1b, nrb, nlb, nrrb, nfb, nnb, tob, rootb, t0b, t1b, trb,
                   clearance):
     """Classify the cells ``[i0, i1) x [j0, j1)``: ``(i1 - i0, j1 - j0) int8`` of FREE / HIT /
-    UNSURE. ``capA (Ta, La, 2, 3)`` world capsule endpoints per step, ``TA (Ta, La, 4, 4)``."""
+    UNSURE. ``capA (Ta, La, 2, 3)`` world capsule endpoints per step, ``TA (Ta, La, 4, 4)``;
+    world boxes ``oCA (Ta, La, 3)``, ``oAA (Ta, La, 3, 3)``, half extents ``ohA (La, 3)``, their
+    corner deviations per coarse / fine block ``odevA_c``, ``odevA_f``."""
     La = capA.shape[1]
     Lb = capB.shape[1]
     out = np.zeros((i1 - i0, j1 - j0), dtype=np.int8)
@@ -394,20 +462,40 @@ def classify_tile(i0, i1, j0, j1, capA, capB, radA, radB,
     triQ = np.empty((3, 3))
     M = np.empty((3, 4))
     hit_cache = np.full((La, Lb, 2), -1, dtype=np.int64)
+    # witnesses (la, lb, fi, fj) of the last HIT cell of each column and of the last cell
+    col_hit = np.full((j1 - j0, 4), -1, dtype=np.int64)
+    last_hit = np.full(4, -1, dtype=np.int64)
     bc = BLOCK_COARSE
     bf = BLOCK_FINE
     for ci in range(i0 // bc, (i1 - 1) // bc + 1):
         for cj in range(j0 // bc, (j1 - 1) // bc + 1):
             if _blocks_free(capA[refA_c[ci]], devA_c[ci], capB[refB_c[cj]], devB_c[cj],
-                            radA, radB, limit, mask_c):
+                            radA, radB, oCA[refA_c[ci]], oAA[refA_c[ci]], ohA, odevA_c[ci],
+                            oCB[refB_c[cj]], oAB[refB_c[cj]], ohB, odevB_c[cj], limit, mask_c):
                 continue
             for fi in range(max(ci * bc, i0) // bf, (min((ci + 1) * bc, i1) - 1) // bf + 1):
                 for fj in range(max(cj * bc, j0) // bf, (min((cj + 1) * bc, j1) - 1) // bf + 1):
                     if _blocks_free(capA[refA_f[fi]], devA_f[fi], capB[refB_f[fj]],
-                                    devB_f[fj], radA, radB, limit, mask_f):
+                                    devB_f[fj], radA, radB, oCA[refA_f[fi]], oAA[refA_f[fi]],
+                                    ohA, odevA_f[fi], oCB[refB_f[fj]], oAB[refB_f[fj]], ohB,
+                                    odevB_f[fj], limit, mask_f):
                         continue
                     for i in range(max(fi * bf, i0), min((fi + 1) * bf, i1)):
                         for j in range(max(fj * bf, j0), min((fj + 1) * bf, j1)):
+                            hit = False
+                            for w in range(2):
+                                wit = last_hit if w == 0 else col_hit[j - j0]
+                                if wit[0] >= 0 and _witness_hit(
+                                        wit[0], TA[i, wit[0]], va, fa, wit[2], wit[1],
+                                        TB[j, wit[1]], vb, fb, wit[3], clearance, triP, triQ):
+                                    if w == 1:
+                                        last_hit[:] = wit
+                                    hit = True
+                                    break
+                            if hit:
+                                out[i - i0, j - j0] = HIT
+                                col_hit[j - j0, :] = last_hit
+                                continue
                             n = 0
                             for la in range(La):
                                 for lb in range(Lb):
@@ -417,6 +505,11 @@ def classify_tile(i0, i1, j0, j1, capA, capB, radA, radB,
                                          - radA[la] - radB[lb])
                                     if d > limit:
                                         continue
+                                    g = _obb_gap(oCA[i, la], oAA[i, la], ohA[la], oCB[j, lb],
+                                                 oAB[j, lb], ohB[lb])
+                                    if g > limit:
+                                        continue
+                                    d = max(d, g)
                                     # insertion sort: closest bound first
                                     k = n
                                     while k > 0 and pair_d[k - 1] > d:
@@ -438,8 +531,15 @@ def classify_tile(i0, i1, j0, j1, capA, capB, radA, radB,
                                                hit_cache)
                                 if r == HIT:
                                     state = HIT
+                                    last_hit[0] = pair_a[k]
+                                    last_hit[1] = pair_b[k]
+                                    last_hit[2] = hit_cache[pair_a[k], pair_b[k], 0]
+                                    last_hit[3] = hit_cache[pair_a[k], pair_b[k], 1]
+                                    col_hit[j - j0, :] = last_hit
                                     break
                                 if r == UNSURE:
                                     state = UNSURE
+                            if state != HIT:
+                                col_hit[j - j0, 0] = -1
                             out[i - i0, j - j0] = state
     return out

@@ -4,6 +4,9 @@ Everything here is computed once per link, in the link's mesh frame, with numpy:
 
 - an outer capsule (segment ``p0, p1`` and ``radius`` m) that contains every triangle (it
   contains every vertex and is convex), used to cull whole blocks of time steps;
+- an oriented bounding box (``obb_centre``, ``obb_axes`` columns, ``obb_half`` extents m) that
+  contains every vertex (so every triangle: a box is convex), the tighter bound for box-like
+  links (carriages, risers) whose capsule is far too fat; see :func:`fit_obb`;
 - a bounding sphere (``centre``, ``radius``) used by the per-step motion bound;
 - a binary sphere tree over the triangles (each node's sphere contains all vertices of its
   triangles), used by the exact thresholded triangle test in :mod:`sim.collision.fast`.
@@ -38,7 +41,8 @@ class LinkSet:
     ``sphere_centre (L, 3)``, ``sphere_radius (L,)``; capsule tree ``node_p0, node_p1 (N, 3)``,
     ``node_radius (N,)``, ``node_left, node_right (N,)`` (-1 at leaves), ``node_first,
     node_count (N,)`` (leaf triangles ``tri_order[first:first + count]``), ``link_root (L,)``;
-    per-triangle capsules ``tri_p0, tri_p1 (NF, 3)``, ``tri_radius (NF,)``.
+    per-triangle capsules ``tri_p0, tri_p1 (NF, 3)``, ``tri_radius (NF,)``; oriented boxes
+    ``obb_centre (L, 3)``, ``obb_axes (L, 3, 3)`` (orthonormal columns), ``obb_half (L, 3)``.
     """
 
     names: tuple[str, ...]
@@ -62,6 +66,9 @@ class LinkSet:
     tri_p0: np.ndarray
     tri_p1: np.ndarray
     tri_radius: np.ndarray
+    obb_centre: np.ndarray
+    obb_axes: np.ndarray
+    obb_half: np.ndarray
 
     @property
     def n_links(self) -> int:
@@ -101,6 +108,40 @@ def fit_capsule(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     p0, p1 = centre + t0 * axis, centre + t1 * axis
     radius = float(_point_segment_distances(v, p0, p1).max()) + COVER_PAD_M
     return p0, p1, radius
+
+
+def fit_obb(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """An oriented box containing all ``vertices (V, 3)``: the smaller (by volume) of the box
+    on the mesh frame's axes and the box on the principal axes. Returns ``centre (3,)``,
+    ``axes (3, 3)`` (orthonormal columns) and ``half (3,)`` extents m, padded by
+    ``COVER_PAD_M`` so that rounding never makes the box too small."""
+    v = np.asarray(vertices, float)
+    candidates = [np.eye(3)]
+    if len(v) > 3:
+        _, _, vt = np.linalg.svd(v - v.mean(axis=0), full_matrices=False)
+        if vt.shape[0] == 3:
+            q, _ = np.linalg.qr(vt.T)
+            candidates.append(q)
+    best = None
+    for axes in candidates:
+        s = v @ axes
+        lo, hi = s.min(axis=0), s.max(axis=0)
+        half = 0.5 * (hi - lo)
+        centre = axes @ (0.5 * (hi + lo))
+        # the exact containment margin after rounding, plus the pad
+        local = (v - centre) @ axes
+        half = np.maximum(half, np.abs(local).max(axis=0)) + COVER_PAD_M
+        vol = float(np.prod(half))
+        if best is None or vol < best[0] - 1e-15:
+            best = (vol, centre, np.ascontiguousarray(axes), half)
+    return best[1], best[2], best[3]
+
+
+def obb_corners(links: LinkSet) -> np.ndarray:
+    """The 8 corners of every link's box in its mesh frame: ``(L, 8, 3)`` m."""
+    signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+    return links.obb_centre[:, None, :] + np.einsum(
+        "lij,lkj->lki", links.obb_axes, signs[None] * links.obb_half[:, None])
 
 
 def _point_segment_distances(points: np.ndarray, p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
@@ -176,6 +217,7 @@ def prepare_links(links: Sequence[Any], robot: str = "robot") -> LinkSet:
         raise CollisionInputError(f"{robot}: no collision links")
     names, all_v, all_f, face_start = [], [], [], [0]
     p0s, p1s, caps, sc, sr, roots = [], [], [], [], [], []
+    oc, oa, oh = [], [], []
     nodes: list = []
     order: list = []
     n_vertices = 0
@@ -185,6 +227,10 @@ def prepare_links(links: Sequence[Any], robot: str = "robot") -> LinkSet:
         used = v[np.unique(f)]
         p0, p1, r = fit_capsule(used)
         centre, radius = _sphere_of(used)
+        c, ax, h = fit_obb(used)
+        oc.append(c)
+        oa.append(ax)
+        oh.append(h)
         roots.append(_build_tree(v[f], face_start[-1], nodes, order))
         names.append(name)
         all_v.append(v)
@@ -216,6 +262,7 @@ def prepare_links(links: Sequence[Any], robot: str = "robot") -> LinkSet:
         node_count=np.asarray([n[5] for n in nodes], dtype=np.int64),
         tri_order=np.asarray(order, dtype=np.int64),
         link_root=np.asarray(roots, dtype=np.int64),
+        obb_centre=np.asarray(oc), obb_axes=np.asarray(oa), obb_half=np.asarray(oh),
     )
 
 
@@ -244,3 +291,11 @@ def world_capsules(links: LinkSet, T_world_link: np.ndarray) -> tuple[np.ndarray
     P0 = np.einsum("tlij,lj->tli", R, links.cap_p0) + t
     P1 = np.einsum("tlij,lj->tli", R, links.cap_p1) + t
     return np.ascontiguousarray(P0), np.ascontiguousarray(P1)
+
+
+def world_obbs(links: LinkSet, T_world_link: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Box centres ``(T, L, 3)`` and axes ``(T, L, 3, 3)`` (columns) in the world per step."""
+    R, t = T_world_link[..., :3, :3], T_world_link[..., :3, 3]
+    C = np.einsum("tlij,lj->tli", R, links.obb_centre) + t
+    Ax = np.einsum("tlij,ljk->tlik", R, links.obb_axes)
+    return np.ascontiguousarray(C), np.ascontiguousarray(Ax)

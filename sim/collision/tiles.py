@@ -15,7 +15,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .geometry import LinkSet, world_capsules
+from .geometry import LinkSet, obb_corners, world_capsules, world_obbs
 
 METHODS = ("fast", "brute")
 
@@ -94,7 +94,14 @@ class TileWorker:
                 P0, P1 = world_capsules(links, T)
                 coarse = fast.block_deviation(P0, P1, fast.BLOCK_COARSE)
                 fine = fast.block_deviation(P0, P1, fast.BLOCK_FINE)
-                caps.append((np.ascontiguousarray(np.stack([P0, P1], axis=2)), coarse, fine))
+                C, Ax = world_obbs(links, T)
+                R, t = T[..., :3, :3], T[..., :3, 3]
+                corners = np.einsum("tlij,lkj->tlki", R, obb_corners(links)) + t[:, :, None]
+                boxes = (C, Ax, np.ascontiguousarray(links.obb_half),
+                         fast.corner_deviation(corners, coarse[0], fast.BLOCK_COARSE),
+                         fast.corner_deviation(corners, fine[0], fast.BLOCK_FINE))
+                caps.append((np.ascontiguousarray(np.stack([P0, P1], axis=2)), coarse, fine,
+                             boxes))
             self._caps = caps
 
     def _robots(self):
@@ -115,12 +122,12 @@ class TileWorker:
         from . import fast
         from .brute import brute_cells
 
-        (capA, (refAc, devAc), (refAf, devAf)), (capB, (refBc, devBc), (refBf, devBf)) = \
-            self._caps
+        (capA, (refAc, devAc), (refAf, devAf), boxA), \
+            (capB, (refBc, devBc), (refBf, devBf), boxB) = self._caps
         A, B = p.links_a, p.links_b
         state = fast.classify_tile(
             tile.i0, tile.i1, tile.j0, tile.j1, capA, capB, A.cap_radius, B.cap_radius,
-            refAc, devAc, refBc, devBc, refAf, devAf, refBf, devBf, p.T_a, p.T_b,
+            refAc, devAc, refBc, devBc, refAf, devAf, refBf, devBf, p.T_a, p.T_b, *boxA, *boxB,
             A.vertices, A.faces, A.node_p0, A.node_p1, A.node_radius, A.node_left, A.node_right,
             A.node_first, A.node_count, A.tri_order, A.link_root, A.tri_p0, A.tri_p1, A.tri_radius,
             B.vertices, B.faces, B.node_p0, B.node_p1, B.node_radius, B.node_left, B.node_right,
