@@ -32,14 +32,8 @@ from robots.files import (
 
 DT_S = 0.004
 MANIFEST = "manifest.json"
+TIMINGS = "timings.json"
 
-# The everyday run's job options: two courses per unit on the 90-degree ply, the inner ones
-# 0.3 m from the units' shared zone boundary (there the units collide, carriages first), the
-# outer ones 0.6 m further out, each program starting from the unit's home pose. This gives
-# a real scheduling problem like the source's data: about 19 % collision cells in one blob,
-# the pure parallel run collides, and the optimum is about a third shorter than sequential.
-DEFAULT_JOB_OPTIONS = {"boundary_margin_m": 0.3, "course_stride": 6, "courses_per_unit": 2,
-                       "start": "home"}
 
 
 @dataclass(frozen=True)
@@ -58,8 +52,12 @@ class GenerateConfig:
     full_ply: bool = False
     dense: bool = False
     record: bool = True
+    # JobConfig overrides as (field, value) pairs, e.g. (("speed_mps", 0.5),).
+    job_options: tuple[tuple[str, object], ...] = ()
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "job_options",
+                           tuple((str(k), v) for k, v in dict(self.job_options).items()))
         if not 2 <= self.robots <= 4 and self.cell_toml is None:
             raise ConfigError(f"--robots {self.robots}: presets exist for 2, 3 and 4 units")
         if self.clearance_m < 0:
@@ -72,6 +70,7 @@ class GenerateConfig:
     def bits_key(self) -> dict:
         """The fields that change the outputs (not where or how fast they are computed)."""
         d = dataclasses.asdict(self)
+        d["job_options"] = {k: v for k, v in self.job_options}
         for k in ("executor", "address", "workers", "record", "dense"):
             d.pop(k)
         return d
@@ -83,6 +82,7 @@ class RunResult(NamedTuple):
     run_dir: Path
     manifest: dict
     schedule: dict
+    timings_s: dict
 
 
 def default_run_dir(config: GenerateConfig) -> Path:
@@ -118,11 +118,13 @@ def _write_static(run_dir: Path, cell_model, part) -> list[str]:
     """Static geometry for viewers: rails, mould and the part surface as STL (world frame)."""
     import trimesh
 
+    from jobs import cell_parts
     from robots.files import atomic_write_bytes
 
     names = []
     bodies = [(b.name, b.vertices, b.faces) for b in cell_model.static_bodies]
-    bodies.append(("part", part.vertices_world, part.faces))
+    for k, placed in enumerate(cell_parts(cell_model, part)):
+        bodies.append(("part" if k == 0 else f"part_{k}", placed.vertices_world, placed.faces))
     for name, vertices, faces in bodies:
         mesh = trimesh.Trimesh(np.asarray(vertices), np.asarray(faces), process=False)
         atomic_write_bytes(run_dir / "static" / f"{name}.stl", mesh.export(file_type="stl"))
@@ -213,7 +215,8 @@ def generate_run(config: GenerateConfig, out_dir: str | Path | None = None,
 
     t0 = _stage(progress, f"programs: part {config.part!r}")
     part = jobs.make_part(config.part)
-    job_config = jobs.JobConfig(**{**DEFAULT_JOB_OPTIONS, "full_ply": config.full_ply})
+    job_config = jobs.JobConfig.from_dict({"full_ply": config.full_ply,
+                                           **dict(config.job_options)})
     programs = jobs.plan_programs(cell_model, part, jobs.default_plybook(), job_config,
                                   seed=config.seed)
     for k, prog in enumerate(programs):
@@ -237,27 +240,48 @@ def generate_run(config: GenerateConfig, out_dir: str | Path | None = None,
     algo = "dp" if len(steps) == 2 else "astar"
     schedule = scheduler.solve(space, algo=algo, allow_infeasible=True)
     sched_json = schedule.to_json()
+    timings["solve_s"] = sched_json["solve_seconds"]
+    # Wall-clock figures live in timings.json, so that the same config gives the same bytes.
+    sched_json["solve_seconds"] = None
     atomic_write_json(run_dir / "schedule.json", sched_json)
     timings["schedule_s"] = time.perf_counter() - t0
 
-    manifest = _manifest(run_dir, config, cell, steps, matrices, bounds, sched_json,
-                         static_names, timings)
+    manifest = _manifest(run_dir, config, job_config, cell, steps, matrices, bounds,
+                         sched_json, static_names)
     atomic_write_json(run_dir / MANIFEST, manifest)
+    atomic_write_json(run_dir / TIMINGS, _rounded(timings))
 
     if config.record:
-        t0 = _stage(progress, "recording")
+        # With no collision-free schedule, record the unscheduled motion: it shows the
+        # collision that blocks every schedule.
+        mode = "scheduled" if sched_json["feasible"] else "unscheduled"
+        t0 = _stage(progress, f"recording ({mode})")
         from sim.recording import record_run
 
-        record_run(run_dir, run_dir / "recordings" / "scheduled.rrd", mode="scheduled")
+        record_run(run_dir, run_dir / "recordings" / f"{mode}.rrd", mode=mode)
         timings["record_s"] = time.perf_counter() - t0
-        manifest = _manifest(run_dir, config, cell, steps, matrices, bounds, sched_json,
-                             static_names, timings)
+        manifest = _manifest(run_dir, config, job_config, cell, steps, matrices, bounds,
+                             sched_json, static_names)
         atomic_write_json(run_dir / MANIFEST, manifest)
-    return RunResult(run_dir, manifest, sched_json)
+        atomic_write_json(run_dir / TIMINGS, _rounded(timings))
+    if not sched_json["feasible"]:
+        far = sched_json["farthest_state"]
+        where = ("even the start state, every robot at its step 0, collides" if far is None
+                 else f"the farthest reachable state is {far} of step counts {list(steps)}")
+        raise scheduler.NoScheduleError(
+            f"{run_dir}: the programs admit no collision-free schedule ({where}); "
+            "the matrices, programs and manifest are kept: inspect them with `sim schedule "
+            f"{run_dir} --json`, or change the jobs (e.g. --job start=home) or the clearance"
+        )
+    return RunResult(run_dir, manifest, sched_json, _rounded(timings))
 
 
-def _manifest(run_dir: Path, config: GenerateConfig, cell, steps, matrices, bounds,
-              sched: dict, static_names, timings) -> dict:
+def _rounded(timings: dict[str, float]) -> dict[str, float]:
+    return {k: round(float(v), 4) for k, v in timings.items()}
+
+
+def _manifest(run_dir: Path, config: GenerateConfig, job_config, cell, steps, matrices,
+              bounds, sched: dict, static_names) -> dict:
     pairs = {}
     for (a, b), m in sorted(matrices.items()):
         ma = float(bounds[a].max()) if len(bounds[a]) else 0.0
@@ -272,11 +296,13 @@ def _manifest(run_dir: Path, config: GenerateConfig, cell, steps, matrices, boun
     files = {}
     for path in sorted(run_dir.rglob("*")):
         rel = path.relative_to(run_dir).as_posix()
-        if path.is_file() and rel != MANIFEST and not rel.startswith("checkpoints/"):
+        if (path.is_file() and rel not in (MANIFEST, TIMINGS)
+                and not rel.startswith("checkpoints/")):
             files[rel] = sha256_file(path)
     return {
         "format": "fibresim-run/1",
         "config": dataclasses.asdict(config),
+        "job_config": job_config.to_dict(),
         "bits_key": config.bits_key(),
         "seed": config.seed,
         "cell_preset": cell.name,
@@ -296,7 +322,6 @@ def _manifest(run_dir: Path, config: GenerateConfig, cell, steps, matrices, boun
                 else 1.0 - sched["makespan_steps"] / max(1, sched["sequential_steps"])
             ),
         },
-        "timings_s": {k: round(v, 3) for k, v in timings.items()},
         "static": list(static_names),
         "files_sha256": files,
     }
@@ -325,5 +350,6 @@ def summary_lines(result: RunResult) -> list[str]:
     else:
         lines.append(f"no collision-free schedule; farthest state "
                      f"{result.schedule['farthest_state']}")
-    lines.append(f"timings: {m['timings_s']}")
+    lines.append("timings [s]: "
+                 + ", ".join(f"{k} {v:.2f}" for k, v in result.timings_s.items()))
     return lines

@@ -26,7 +26,31 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dense", action="store_true",
                         help="also write the dense n-D collision tensor (refused when too large)")
     parser.add_argument("--no-record", action="store_true", help="skip the Rerun recording")
+    parser.add_argument("--job", action="append", default=[], metavar="FIELD=VALUE",
+                        help="override a jobs.JobConfig field, e.g. --job speed_mps=0.5 "
+                        "(repeatable; values are JSON literals or plain strings)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def parse_job_options(items: list[str]) -> tuple[tuple[str, object], ...]:
+    """``["speed_mps=0.5", "order=shuffle"]`` -> ``(("speed_mps", 0.5), ("order", "shuffle"))``."""
+    import json
+
+    from robots.errors import ConfigError
+
+    out = []
+    for item in items:
+        key, sep, raw = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"--job {item!r}: expected FIELD=VALUE, e.g. --job speed_mps=0.5")
+        try:
+            value = json.loads(raw)
+        except ValueError:
+            value = raw
+        if isinstance(value, list):
+            value = tuple(value)
+        out.append((key.strip(), value))
+    return tuple(out)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -37,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
         robots=args.robots, part=args.part, seed=args.seed, clearance_m=args.clearance_m,
         method=args.method, executor=args.executor, address=args.address, workers=args.workers,
         cell_toml=args.cell, full_ply=args.full_ply, dense=args.dense,
-        record=not args.no_record,
+        record=not args.no_record, job_options=parse_job_options(args.job),
     )
     result = generate_run(config, out_dir=args.out, progress=not args.quiet)
     for line in summary_lines(result):

@@ -1,0 +1,125 @@
+"""End-to-end `sim generate` on small real scenarios (one brisk course per unit)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from robots.files import sha256_file
+from sim.cli import main
+
+# One course per unit on the wing cover, at a brisk pace, 0.3 m from the shared zone
+# boundary: ~750 steps per robot, a few seconds of collision checks.
+BRISK = ["--quiet", "--executor", "serial", "--job", "courses_per_unit=1",
+         "--job", "speed_mps=1.5", "--job", "approach_speed_mps=1.0",
+         "--job", "accel_mps2=3.0", "--job", "approach_accel_mps2=3.0",
+         "--job", "approach_height_m=0.01", "--job", "end=stay"]
+SMALL = ["--part", "wingcover", "--job", "boundary_margin_m=0.3", *BRISK]
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("gen") / "coupon-2r"
+    assert main(["generate", "--robots", "2", "--out", str(out), *SMALL]) == 0
+    return out
+
+
+def test_run_directory_layout_and_checksums(run_dir):
+    """The run directory holds every promised file and the manifest's checksums match."""
+    manifest = json.loads((run_dir / "manifest.json").read_text())
+    for rel in ("robots/robot0.urdf", "robots/robot1.urdf", "programs/robot0.npz",
+                "programs/robot1.npz", "collision/pair_0_1.npy", "schedule.json", "cell.toml",
+                "courses.npz", "static/part.stl", "recordings/scheduled.rrd"):
+        assert (run_dir / rel).is_file(), rel
+        assert manifest["files_sha256"][rel] == sha256_file(run_dir / rel), rel
+    assert manifest["dt_s"] == 0.004 and manifest["clearance_m"] == 0.01
+    assert set(manifest["versions"]) >= {"numpy", "python-fcl", "pybullet", "rerun-sdk"}
+    assert manifest["job_config"]["courses_per_unit"] == 1
+
+
+def test_matrix_and_schedule_are_consistent(run_dir):
+    """Matrix shape = step counts; the schedule is a valid collision-free path in it."""
+    import scheduler
+    from jobs import load_program
+
+    manifest = json.loads((run_dir / "manifest.json").read_text())
+    programs = [load_program(run_dir / f"programs/robot{k}.npz") for k in range(2)]
+    m = np.load(run_dir / "collision/pair_0_1.npy", allow_pickle=False)
+    assert m.dtype == bool
+    assert m.shape == tuple(manifest["step_counts"]) == tuple(p.n_steps for p in programs)
+    sched = json.loads((run_dir / "schedule.json").read_text())
+    space = scheduler.load_space(run_dir)
+    assert sched["feasible"]
+    path = np.array(sched["path"])
+    scheduler.check_path(space, path)
+    assert sched["makespan_steps"] == len(path) - 1 == manifest["makespans"]["optimal_steps"]
+    # dp is exact: nothing shorter exists.
+    assert scheduler.solve(space, algo="astar").makespan_steps == sched["makespan_steps"]
+
+
+def test_same_config_gives_identical_bits(run_dir, tmp_path):
+    """A second run of the same config in a fresh directory writes the same bytes."""
+    out = tmp_path / "again"
+    assert main(["generate", "--robots", "2", "--out", str(out), "--no-record", *SMALL]) == 0
+    for rel in ("programs/robot0.npz", "programs/robot1.npz", "collision/pair_0_1.npy",
+                "schedule.json", "robots/robot0.urdf", "courses.npz", "cell.toml"):
+        a, b = (run_dir / rel).read_bytes(), (out / rel).read_bytes()
+        if rel.endswith(".urdf"):  # absolute mesh paths name the run directory
+            a = a.replace(str(run_dir.resolve()).encode(), b"RUN")
+            b = b.replace(str(out.resolve()).encode(), b"RUN")
+        assert a == b, rel
+
+
+def test_rerun_in_place_resumes_and_other_config_is_refused(run_dir, capsys):
+    """Re-running reuses the finished matrices; a different config in the same dir is refused."""
+    before = sha256_file(run_dir / "collision/pair_0_1.npy")
+    assert main(["generate", "--robots", "2", "--out", str(run_dir), "--no-record",
+                 *SMALL]) == 0
+    assert sha256_file(run_dir / "collision/pair_0_1.npy") == before
+    capsys.readouterr()
+    assert main(["generate", "--robots", "2", "--out", str(run_dir), "--clearance", "0.02",
+                 *SMALL]) == 2
+    err = capsys.readouterr().err
+    assert "different config" in err and "Traceback" not in err
+
+
+def test_infeasible_run_keeps_its_work_and_exits_3(tmp_path, capsys):
+    """Both units' only course at the shared boundary: no schedule, exit 3, files kept."""
+    out = tmp_path / "blocked"
+    code = main(["generate", "--robots", "2", "--out", str(out), "--part", "wingcover",
+                 "--no-record", *BRISK])
+    err = capsys.readouterr().err
+    assert code == 3, err
+    assert "no collision-free schedule" in err and "Traceback" not in err
+    sched = json.loads((out / "schedule.json").read_text())
+    assert sched["feasible"] is False
+    assert ("start state" in err) == (sched["farthest_state"] is None)
+    assert np.load(out / "collision/pair_0_1.npy").any()
+    assert (out / "manifest.json").is_file()
+
+
+def test_bad_inputs_give_clear_errors(tmp_path, capsys):
+    """Unknown parts, job fields and robot counts are reported by name, without a traceback."""
+    cases = [(["--part", "no_such_part"], "no_such_part"),
+             (["--job", "warp_speed=9"], "warp_speed"),
+             (["--robots", "7"], "--robots 7")]
+    for extra, needle in cases:
+        code = main(["generate", "--out", str(tmp_path / "x"), "--quiet", *extra])
+        err = capsys.readouterr().err
+        assert code == 2, extra
+        assert needle in err and "Traceback" not in err, err
+
+
+def test_cli_help_imports_no_heavy_stack():
+    """`sim --help` stays instant: building the parser imports no heavy engine."""
+    code = ("import sys, sim.cli; sim.cli.build_parser(); "
+            "heavy = [m for m in ('torch', 'pybullet', 'rerun', 'ray', 'fcl', 'trimesh', "
+            "'numba', 'gymnasium') if m in sys.modules]; print(heavy)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "[]"
