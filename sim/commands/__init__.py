@@ -1,1 +1,4 @@
-"""One module per `sim` subcommand: `add_arguments(parser)` and `run(args) -> int`; heavy imports inside `run`."""
+"""One module per `sim` subcommand.
+
+Each has `HELP`, `add_arguments(parser)` and `run(args) -> int`; heavy imports inside `run`.
+"""
