@@ -51,7 +51,7 @@ def test_double_dqn_target_matches_hand_computation():
         q = agent.online(s)[torch.arange(16), torch.from_numpy(b["action"])]
         d = (q - y).abs()
         expected = torch.where(d < 1, 0.5 * d**2, d - 0.5).mean()
-    assert float(loss) == pytest.approx(float(expected), rel=1e-6)
+    assert float(loss.detach()) == pytest.approx(float(expected), rel=1e-6)
 
 
 def test_target_network_synced_every_period():
