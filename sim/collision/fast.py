@@ -33,6 +33,7 @@ PIERCE_M = 1e-4
 PIERCE_TOL_M = 1e-9
 BLOCK_COARSE = 128
 BLOCK_FINE = 16
+MEMORY_REACH_M = 0.003
 _STACK = 1024
 
 _jit = nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")
@@ -261,9 +262,10 @@ def _tri_tri_dist(P, Q):
 
 
 @_jit
-def _tri_tri(P, Q, clearance):
+def _tri_tri(P, Q, clearance, dout):
     """Classify triangles ``P, Q (3, 3)`` (same frame) against the clearance: FREE (farther
-    than the band), HIT (certainly closer / intersecting) or UNSURE."""
+    than the band), HIT (certainly closer / intersecting) or UNSURE. On FREE, ``dout[0]`` is
+    their distance (m)."""
     marginal = False
     for k in range(3):
         r = _pierce(P, k, (k + 1) % 3, Q, PIERCE_M)
@@ -279,6 +281,7 @@ def _tri_tri(P, Q, clearance):
     d = _tri_tri_dist(P, Q)
     if not d >= 0.0:  # nan from a degenerate triangle: let FCL decide
         return UNSURE
+    dout[0] = d
     if clearance > 0.0:
         if d < clearance - BAND_M:
             return HIT
@@ -307,19 +310,25 @@ def _capsule_gap(M, p0, p1, ra, q0, q1, rb):
 @_jit
 def _link_pair(la, Ta, va, fa, n0a, n1a, nra, nla, nrra, nfa, nna, toa, roota, t0a, t1a, tra,
                lb, Tb, vb, fb, n0b, n1b, nrb, nlb, nrrb, nfb, nnb, tob, rootb, t0b, t1b, trb,
-               clearance, stack, triP, triQ, M, hit_cache):
+               clearance, stack, triP, triQ, M, hit_cache, extra, lbout):
     """Exact thresholded test of link ``la`` of a (world pose ``Ta (4, 4)``) against link ``lb``
     of b: dual traversal of their capsule trees in b's link frame, nearer node pairs first.
     FREE, HIT or UNSURE. ``hit_cache (La, Lb, 2)``: the triangle pair that hit last time for
-    this link pair, tried first (neighbouring cells usually collide in the same place)."""
+    this link pair, tried first (neighbouring cells usually collide in the same place).
+    ``extra`` (m): culling reach beyond the clearance band; on FREE, ``lbout[0]`` is a lower
+    bound on the link pair's distance: every triangle pair is either culled by a bounding
+    capsule gap or measured, so the smallest culled gap or measured distance bounds them all
+    (a larger ``extra`` measures more pairs and gives a larger bound)."""
     # x_b = M[:, :3] x_a + M[:, 3] with M = Tb^-1 Ta
     for r in range(3):
         for c in range(3):
             M[r, c] = Tb[0, r] * Ta[0, c] + Tb[1, r] * Ta[1, c] + Tb[2, r] * Ta[2, c]
         M[r, 3] = (Tb[0, r] * (Ta[0, 3] - Tb[0, 3]) + Tb[1, r] * (Ta[1, 3] - Tb[1, 3])
                    + Tb[2, r] * (Ta[2, 3] - Tb[2, 3]))
-    reach = clearance + (BAND_M if clearance > 0.0 else BAND_CONTACT_M) + CULL_EPS_M
+    reach = clearance + (BAND_M if clearance > 0.0 else BAND_CONTACT_M) + CULL_EPS_M + extra
     unsure = False
+    low = 1e300
+    dout = np.empty(1)
     fi = hit_cache[la, lb, 0]
     if fi >= 0:
         fj = hit_cache[la, lb, 1]
@@ -329,11 +338,13 @@ def _link_pair(la, Ta, va, fa, n0a, n1a, nra, nla, nrra, nfa, nna, toa, roota, t
             for r in range(3):
                 triP[k, r] = M[r, 0] * p[0] + M[r, 1] * p[1] + M[r, 2] * p[2] + M[r, 3]
                 triQ[k, r] = q[r]
-        if _tri_tri(triP, triQ, clearance) == HIT:
+        if _tri_tri(triP, triQ, clearance, dout) == HIT:
             return HIT
     na0 = roota[la]
     nb0 = rootb[lb]
-    if _capsule_gap(M, n0a[na0], n1a[na0], nra[na0], n0b[nb0], n1b[nb0], nrb[nb0]) > reach:
+    g0 = _capsule_gap(M, n0a[na0], n1a[na0], nra[na0], n0b[nb0], n1b[nb0], nrb[nb0])
+    if g0 > reach:
+        lbout[0] = g0
         return FREE
     stack[0, 0] = na0
     stack[0, 1] = nb0
@@ -352,6 +363,7 @@ def _link_pair(la, Ta, va, fa, n0a, n1a, nra, nla, nrra, nfa, nna, toa, roota, t
                     fj = tob[ib]
                     gap = _capsule_gap(M, t0a[fi], t1a[fi], tra[fi], t0b[fj], t1b[fj], trb[fj])
                     if gap > reach:
+                        low = min(low, gap)
                         continue
                     if not placed:
                         for k in range(3):
@@ -365,7 +377,9 @@ def _link_pair(la, Ta, va, fa, n0a, n1a, nra, nla, nrra, nfa, nna, toa, roota, t
                         triQ[k, 0] = q[0]
                         triQ[k, 1] = q[1]
                         triQ[k, 2] = q[2]
-                    res = _tri_tri(triP, triQ, clearance)
+                    res = _tri_tri(triP, triQ, clearance, dout)
+                    if res == FREE:
+                        low = min(low, dout[0])
                     if res == HIT:
                         hit_cache[la, lb, 0] = fi
                         hit_cache[la, lb, 1] = fj
@@ -393,10 +407,15 @@ def _link_pair(la, Ta, va, fa, n0a, n1a, nra, nla, nrra, nfa, nna, toa, roota, t
             stack[top, 0] = a2
             stack[top, 1] = b2
             top += 1
+        else:
+            low = min(low, g2)
         if g1 <= reach:
             stack[top, 0] = a1
             stack[top, 1] = b1
             top += 1
+        else:
+            low = min(low, g1)
+    lbout[0] = low
     return UNSURE if unsure else FREE
 
 
@@ -412,7 +431,8 @@ def _witness_hit(la, Ta, va, fa, fi, lb, Tb, vb, fb, fj, clearance, triP, triQ):
         for r in range(3):
             triP[k, r] = Ta[r, 0] * p[0] + Ta[r, 1] * p[1] + Ta[r, 2] * p[2] + Ta[r, 3]
             triQ[k, r] = Tb[r, 0] * q[0] + Tb[r, 1] * q[1] + Tb[r, 2] * q[2] + Tb[r, 3]
-    return _tri_tri(triP, triQ, clearance) == HIT
+    dout = np.empty(1)
+    return _tri_tri(triP, triQ, clearance, dout) == HIT
 
 
 @_jit
@@ -443,11 +463,19 @@ def classify_tile(i0, i1, j0, j1, capA, capB, radA, radB,
                   TA, TB, oCA, oAA, ohA, odevA_c, odevA_f, oCB, oAB, ohB, odevB_c, odevB_f,
                   va, fa, n0a, n1a, nra, nla, nrra, nfa, nna, toa, roota, t0a, t1a, tra,
                   vb, fb, n0b, n1b, nrb, nlb, nrrb, nfb, nnb, tob, rootb, t0b, t1b, trb,
-                  clearance):
+                  clearance, cumA, cumB, extra):
     """Classify the cells ``[i0, i1) x [j0, j1)``: ``(i1 - i0, j1 - j0) int8`` of FREE / HIT /
     UNSURE. ``capA (Ta, La, 2, 3)`` world capsule endpoints per step, ``TA (Ta, La, 4, 4)``;
     world boxes ``oCA (Ta, La, 3)``, ``oAA (Ta, La, 3, 3)``, half extents ``ohA (La, 3)``, their
-    corner deviations per coarse / fine block ``odevA_c``, ``odevA_f``."""
+    corner deviations per coarse / fine block ``odevA_c``, ``odevA_f``; ``cumA (Ta, La)`` the
+    cumulative per-link motion bound (:func:`motion_bound.cumulative_link_motion`), ``extra``
+    (m) the culling reach beyond the band used to get useful distance lower bounds.
+
+    Distance memory (exact MISS by coherence): when link pair (la, lb) is proven FREE at cell
+    (i, j) with distance lower bound ``lb``, then at any cell (i', j') its distance is at least
+    ``lb - |cumA[i', la] - cumA[i, la]| - |cumB[j', lb] - cumB[j, lb]|`` (no point of either
+    link moves farther than its motion bound), so the pair is FREE there without a test when
+    that exceeds the clearance band."""
     La = capA.shape[1]
     Lb = capB.shape[1]
     out = np.zeros((i1 - i0, j1 - j0), dtype=np.int8)
@@ -462,6 +490,11 @@ def classify_tile(i0, i1, j0, j1, capA, capB, radA, radB,
     triQ = np.empty((3, 3))
     M = np.empty((3, 4))
     hit_cache = np.full((La, Lb, 2), -1, dtype=np.int64)
+    free_lim = clearance + (BAND_M if clearance > 0.0 else BAND_CONTACT_M) + CULL_EPS_M
+    mem_lb = np.full((La, Lb), -1.0)
+    mem_i = np.zeros((La, Lb), dtype=np.int64)
+    mem_j = np.zeros((La, Lb), dtype=np.int64)
+    lbout = np.empty(1)
     # witnesses (la, lb, fi, fj) of the last HIT cell of each column and of the last cell
     col_hit = np.full((j1 - j0, 4), -1, dtype=np.int64)
     last_hit = np.full(4, -1, dtype=np.int64)
@@ -510,6 +543,10 @@ def classify_tile(i0, i1, j0, j1, capA, capB, radA, radB,
                                     if g > limit:
                                         continue
                                     d = max(d, g)
+                                    if (mem_lb[la, lb] - abs(cumA[i, la] - cumA[mem_i[la, lb], la])
+                                            - abs(cumB[j, lb] - cumB[mem_j[la, lb], lb])
+                                            > free_lim):
+                                        continue
                                     # insertion sort: closest bound first
                                     k = n
                                     while k > 0 and pair_d[k - 1] > d:
@@ -528,7 +565,11 @@ def classify_tile(i0, i1, j0, j1, capA, capB, radA, radB,
                                                tra, pair_b[k], TB[j, pair_b[k]], vb, fb, n0b,
                                                n1b, nrb, nlb, nrrb, nfb, nnb, tob, rootb, t0b,
                                                t1b, trb, clearance, stack, triP, triQ, M,
-                                               hit_cache)
+                                               hit_cache, extra, lbout)
+                                if r == FREE:
+                                    mem_lb[pair_a[k], pair_b[k]] = lbout[0]
+                                    mem_i[pair_a[k], pair_b[k]] = i
+                                    mem_j[pair_a[k], pair_b[k]] = j
                                 if r == HIT:
                                     state = HIT
                                     last_hit[0] = pair_a[k]

@@ -23,6 +23,30 @@ def step_motion(links: LinkSet, T_world_link: np.ndarray) -> np.ndarray:
     T = np.asarray(T_world_link, float)
     if len(T) < 2:
         return np.zeros(0)
+    return link_step_motion(links, T).max(axis=1)
+
+
+def cumulative_link_motion(links: LinkSet, T_world_link: np.ndarray) -> np.ndarray:
+    """``cum (T, L)`` m with ``cum[0] = 0``: any point of link l moves by at most
+    ``|cum[j, l] - cum[i, l]|`` between steps i and j (the triangle inequality over the steps
+    between them). Per step it uses ``|dR c + dt| + ||dR||_F r`` (the Frobenius norm bounds the
+    2-norm of any matrix, so this holds even for poses that are rotations only to rounding),
+    padded by a relative 1e-9 plus 1e-12 m so that rounding never makes it too small."""
+    T = np.asarray(T_world_link, float)
+    out = np.zeros((len(T), T.shape[1]))
+    if len(T) >= 2:
+        dR = T[1:, :, :3, :3] - T[:-1, :, :3, :3]
+        centre = np.linalg.norm(np.einsum("tlij,lj->tli", dR, links.sphere_centre)
+                                + (T[1:, :, :3, 3] - T[:-1, :, :3, 3]), axis=-1)
+        step = centre + np.sqrt(np.einsum("tlij,tlij->tl", dR, dR)) * links.sphere_radius
+        out[1:] = np.cumsum(step * (1.0 + 1e-9) + 1e-12, axis=0)
+    return out
+
+
+def link_step_motion(links: LinkSet, T_world_link: np.ndarray) -> np.ndarray:
+    """Bound ``(T - 1, L)`` m on the displacement of any point of each link from step i to
+    i+1 (see the module docstring)."""
+    T = np.asarray(T_world_link, float)
     R0, R1 = T[:-1, :, :3, :3], T[1:, :, :3, :3]
     dR = R1 - R0
     centre_motion = np.linalg.norm(
@@ -30,7 +54,7 @@ def step_motion(links: LinkSet, T_world_link: np.ndarray) -> np.ndarray:
         axis=-1)
     trace = np.einsum("tlji,tlji->tl", R0, R1)
     spin = np.sqrt(np.maximum(3.0 - trace, 0.0))
-    return (centre_motion + spin * links.sphere_radius).max(axis=1)
+    return centre_motion + spin * links.sphere_radius
 
 
 class BetweenSteps(NamedTuple):

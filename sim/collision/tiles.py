@@ -16,6 +16,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .geometry import LinkSet, obb_corners, world_capsules, world_obbs
+from .motion_bound import cumulative_link_motion
 
 METHODS = ("fast", "brute")
 
@@ -101,7 +102,7 @@ class TileWorker:
                          fast.corner_deviation(corners, coarse[0], fast.BLOCK_COARSE),
                          fast.corner_deviation(corners, fine[0], fast.BLOCK_FINE))
                 caps.append((np.ascontiguousarray(np.stack([P0, P1], axis=2)), coarse, fine,
-                             boxes))
+                             boxes, cumulative_link_motion(links, T)))
             self._caps = caps
 
     def _robots(self):
@@ -122,8 +123,8 @@ class TileWorker:
         from . import fast
         from .brute import brute_cells
 
-        (capA, (refAc, devAc), (refAf, devAf), boxA), \
-            (capB, (refBc, devBc), (refBf, devBf), boxB) = self._caps
+        (capA, (refAc, devAc), (refAf, devAf), boxA, cumA), \
+            (capB, (refBc, devBc), (refBf, devBf), boxB, cumB) = self._caps
         A, B = p.links_a, p.links_b
         state = fast.classify_tile(
             tile.i0, tile.i1, tile.j0, tile.j1, capA, capB, A.cap_radius, B.cap_radius,
@@ -132,7 +133,7 @@ class TileWorker:
             A.node_first, A.node_count, A.tri_order, A.link_root, A.tri_p0, A.tri_p1, A.tri_radius,
             B.vertices, B.faces, B.node_p0, B.node_p1, B.node_radius, B.node_left, B.node_right,
             B.node_first, B.node_count, B.tri_order, B.link_root, B.tri_p0, B.tri_p1, B.tri_radius,
-            float(p.clearance_m))
+            float(p.clearance_m), cumA, cumB, fast.MEMORY_REACH_M)
         out = state == fast.HIT
         unsure = np.argwhere(state == fast.UNSURE)
         if len(unsure):
