@@ -8,6 +8,13 @@ checked against brute force on the sampled cells. Then the 15000 x 15000 case is
 (or run with ``--run-15000``).
 
     nice -n 10 python benchmarks/bench_collision.py [--n 2500] [--brute-samples 400]
+    nice -n 10 python benchmarks/bench_collision.py --real   # the `sim generate` default cell
+
+``--real`` times the project's default scenario instead (``robots.preset_cell(2)``, the
+``wingcover`` part, ``jobs.plan_programs`` with seed 0: about 3277 x 3067 steps of two
+carriage + UR10 + AFP-head units on one rail, 10 mm clearance): the whole matrix by the fast
+method (one core, then the local pool) against brute force on sampled cells (half of them on
+HIT/FREE boundaries, where the fast method works hardest), with the load average.
 """
 
 from __future__ import annotations
@@ -17,6 +24,52 @@ import time
 import warnings
 
 import numpy as np
+
+
+def real_scenario(samples: int, clearance: float) -> None:
+    """The default `sim generate --robots 2 --part wingcover` pair (see the module docstring)."""
+    import os
+    import tempfile
+
+    import jobs
+    import robots
+    from robots import fk_links
+    from sim.collision import collision_matrix, prepare_links
+    from sim.collision.brute import FclRobot, brute_cells
+
+    cell = robots.preset_cell(2)
+    cm = robots.build_cell(cell, tempfile.mkdtemp(prefix="bench_cell_"))
+    progs = jobs.plan_programs(cm, jobs.make_part("wingcover"), jobs.default_plybook(),
+                               jobs.JobConfig(), seed=0)
+    P = [fk_links(u, p.q) for u, p in zip(cm.units, progs, strict=True)]
+    A, B = (prepare_links(u.collision_links, u.name) for u in cm.units)
+    collision_matrix(A, P[0][:64], B, P[1][:64], clearance, executor="serial", progress=False)
+    rows = []
+    for ex in ("serial", "local"):
+        t0 = time.perf_counter()
+        m = collision_matrix(A, P[0], B, P[1], clearance, executor=ex, progress=False)
+        rows.append((ex, time.perf_counter() - t0))
+    rng = np.random.default_rng(0)
+    edge = np.argwhere(m[1:] != m[:-1])
+    edge = edge[rng.choice(len(edge), min(samples // 2, len(edge)), replace=False)]
+    rand = np.stack([rng.integers(0, m.shape[0], samples - len(edge)),
+                     rng.integers(0, m.shape[1], samples - len(edge))], 1)
+    cells = np.concatenate([edge, rand])
+    t0 = time.perf_counter()
+    brute = brute_cells(FclRobot(A), P[0], FclRobot(B), P[1], cells, clearance)
+    brute_rate = len(cells) / (time.perf_counter() - t0)
+    agree = bool(np.array_equal(m[cells[:, 0], cells[:, 1]], brute))
+    n = m.size
+    print(f"\nreal default scenario: {m.shape[0]} x {m.shape[1]} steps, clearance "
+          f"{clearance * 1e3:g} mm, collision fraction {m.mean():.2%}, load average "
+          f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    print(f"{'method':<28}{'cells/s':>14}{'seconds':>10}{'vs brute':>12}")
+    print(f"{'brute (1 core, sampled)':<28}{brute_rate:>14,.0f}{n / brute_rate:>10.0f}"
+          f"{1.0:>12.1f}")
+    for ex, s in rows:
+        print(f"{'fast (' + ex + ')':<28}{n / s:>14,.0f}{s:>10.1f}{n / s / brute_rate:>12.1f}")
+    print(f"fast == brute on the {len(cells)} sampled cells ({len(edge)} on boundaries): "
+          f"{agree}")
 
 
 def main() -> None:
@@ -33,8 +86,13 @@ def main() -> None:
     parser.add_argument("--distance", type=float, default=0.9,
                         help="base distance, m (0.5 gives about 30 %% collision cells)")
     parser.add_argument("--run-15000", action="store_true")
+    parser.add_argument("--real", action="store_true",
+                        help="time the project's default 2-robot wingcover scenario instead")
     args = parser.parse_args()
     warnings.simplefilter("ignore", BetweenStepsWarning)
+    if args.real:
+        real_scenario(args.brute_samples, args.clearance)
+        return
     n, c = args.n, args.clearance
     arm_a, _, T_a, arm_b, _, T_b = demo_pair(n, n, distance_m=args.distance, seed=3,
                                            n_knots=max(4, n // 200))
