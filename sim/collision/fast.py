@@ -17,6 +17,24 @@ Why it is exact (bit-identical to :mod:`sim.collision.brute`):
    FCL's own intersection tolerances apply) is far wider than floating-point error.
 3. FCL. An UNSURE cell is evaluated by the brute-force oracle itself.
 
+Three further exact shortcuts (all certificates, none a heuristic on the answer):
+
+4. Boxes. Every link also has an oriented box containing its vertices (``geometry.fit_obb``).
+   For any unit n, dist(X, Y) >= min n.Y - max n.X, so the largest projection gap on the 15
+   separating axes (:func:`_obb_gap`) bounds the link pair's distance from below. A box is the
+   convex hull of its 8 corners, so over a block the swept link stays inside the reference
+   box grown by the largest corner deviation (as for capsules). Box-like links (carriages,
+   risers: 12 triangles whose capsule is ~0.4 m fat) are culled here instead of reaching the
+   triangle test in every cell.
+5. HIT witnesses. The triangle pair that made the previous cell of the row (or the last cell
+   of the column) HIT is re-tested first at the new poses with the same thresholded
+   :func:`_tri_tri`; a HIT there is a HIT of the cell (an OR over all triangle pairs).
+6. Distance memory. A FREE traversal with reach ``clearance + band + MEMORY_REACH_M`` returns
+   a lower bound on the pair's distance (every triangle pair is culled by a bounding-capsule
+   gap or measured). Since no point of a link moves more than its cumulative motion bound
+   (``motion_bound.cumulative_link_motion``), the pair is FREE at any other cell where the
+   bound minus both links' motion since then is still above the band.
+
 A cell is HIT as soon as one link pair hits (the matrix entry is an OR over link pairs).
 """
 
