@@ -57,11 +57,11 @@ def atomic_save_npy(path: str | os.PathLike, array: np.ndarray) -> Path:
     return atomic_write_bytes(path, buf.getvalue())
 
 
-def atomic_save_npz(path: str | os.PathLike, arrays: Mapping[str, np.ndarray]) -> Path:
-    """Save arrays as a compressed ``.npz`` atomically and bit-reproducibly.
+def npz_bytes(arrays: Mapping[str, np.ndarray]) -> bytes:
+    """Arrays as compressed ``.npz`` bytes, bit-reproducibly.
 
     ``np.savez_compressed`` stamps the current time into the zip entries; we write the zip
-    ourselves with a fixed timestamp so the same arrays always give the same bytes.
+    ourselves with a fixed timestamp and sorted names so the same arrays give the same bytes.
     """
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
@@ -72,7 +72,12 @@ def atomic_save_npz(path: str | os.PathLike, arrays: Mapping[str, np.ndarray]) -
             info.compress_type = zipfile.ZIP_DEFLATED
             info.external_attr = 0o644 << 16
             zf.writestr(info, entry.getvalue())
-    return atomic_write_bytes(path, buf.getvalue())
+    return buf.getvalue()
+
+
+def atomic_save_npz(path: str | os.PathLike, arrays: Mapping[str, np.ndarray]) -> Path:
+    """Save arrays as a compressed ``.npz`` atomically and bit-reproducibly (:func:`npz_bytes`)."""
+    return atomic_write_bytes(path, npz_bytes(arrays))
 
 
 def load_npz(path: str | os.PathLike, required: tuple[str, ...] = ()) -> dict[str, np.ndarray]:

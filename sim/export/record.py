@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from robots.files import atomic_write_bytes
+from robots.files import atomic_write_bytes, npz_bytes
 
 from .errors import DatasetFileError
 
@@ -165,17 +165,7 @@ def _record_arrays(record: ScenarioRecord) -> dict[str, np.ndarray]:
 
 def record_to_npz_bytes(record: ScenarioRecord) -> bytes:
     """The record as ``.npz`` bytes (same record -> same bytes)."""
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
-        arrays = _record_arrays(record)
-        for name in sorted(arrays):
-            entry = io.BytesIO()
-            np.save(entry, np.asarray(arrays[name]), allow_pickle=False)
-            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
-            info.compress_type = zipfile.ZIP_DEFLATED
-            info.external_attr = 0o644 << 16
-            zf.writestr(info, entry.getvalue())
-    return buf.getvalue()
+    return npz_bytes(_record_arrays(record))
 
 
 def save_record(record: ScenarioRecord, path: str | Path) -> Path:
