@@ -173,3 +173,22 @@ def test_egocentric_scale1_reach_matches_cost_to_go_inside_the_region(seed):
             h, wd = m.shape[0] - p[0], m.shape[1] - p[1]
             np.testing.assert_array_equal(
                 w[1, :h, :wd] == 255, ctg[p[0]:, p[1]:] >= 0)
+
+
+@given(st.integers(0, 10_000))
+def test_whole_matrix_reach_fast_path_equals_region_kernel(seed):
+    """exact_reach >= 1 reads the marks from one whole-matrix pass: same bytes as per state."""
+    from scheduler import reallike_matrix
+
+    rng = np.random.default_rng(seed)
+    m = reallike_matrix(rng, int(rng.integers(70, 200)), int(rng.integers(70, 200)))
+    fast = MatrixView(m, ViewSpec(window=16, scales=(1, 4), relative=(1 / 32, 1 / 8),
+                                  exact_reach=1.0))
+    slow = MatrixView(m, ViewSpec(window=16, scales=(1, 4), relative=(1 / 32, 1 / 8),
+                                  exact_reach=1.0))
+    slow._reach_integral = None  # force the per-state region kernel
+    pos = np.stack([rng.integers(0, m.shape[0], 20), rng.integers(0, m.shape[1], 20)], axis=1)
+    a, ga = fast.observe(pos)
+    b, gb = slow.observe(pos)
+    np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(ga, gb)

@@ -162,6 +162,53 @@ def _exact_reach_kernel(collision, pos, side, scales, k, out):  # pragma: no cov
                     out[b, si, a, c] = (cnt * 255) // ((r1 - r0) * (c1 - c0))
 
 
+@numba.njit(cache=True, nogil=True)
+def _global_reach_integral(collision):  # pragma: no cover - compiled
+    """Integral image ``int64 (n1 + 1, n2 + 1)`` of the cells that are free and have a monotone
+    free path to the goal (the exact reach region when it covers the whole matrix)."""
+    n1, n2 = collision.shape
+    reach = np.zeros((n1 + 1, n2 + 1), dtype=np.uint8)
+    for a in range(n1 - 1, -1, -1):
+        for c in range(n2 - 1, -1, -1):
+            if not collision[a, c]:
+                if (a == n1 - 1 and c == n2 - 1) or reach[a + 1, c] or reach[a, c + 1] \
+                        or reach[a + 1, c + 1]:
+                    reach[a, c] = 1
+    integral = np.zeros((n1 + 1, n2 + 1), dtype=np.int64)
+    for a in range(n1):
+        row = 0
+        for c in range(n2):
+            row += reach[a, c]
+            integral[a + 1, c + 1] = integral[a, c + 1] + row
+    return integral
+
+
+@numba.njit(cache=True, nogil=True)
+def _global_reach_kernel(reach_integral, pos, scales, k, out):  # pragma: no cover - compiled
+    """What :func:`_exact_reach_kernel` gives when its region covers the rest of the matrix,
+    read in O(1) per block from the whole matrix's reach integral image."""
+    n1 = reach_integral.shape[0] - 1
+    n2 = reach_integral.shape[1] - 1
+    for b in range(pos.shape[0]):
+        i0 = pos[b, 0]
+        j0 = pos[b, 1]
+        for si in range(scales.shape[0]):
+            s = scales[si]
+            for a in range(k):
+                r0 = i0 + a * s
+                if r0 >= n1:
+                    break
+                r1 = min(r0 + s, n1)
+                for c in range(k):
+                    c0 = j0 + c * s
+                    if c0 >= n2:
+                        break
+                    c1 = min(c0 + s, n2)
+                    cnt = (reach_integral[r1, c1] - reach_integral[r0, c1]
+                           - reach_integral[r1, c0] + reach_integral[r0, c0])
+                    out[b, si, a, c] = (cnt * 255) // ((r1 - r0) * (c1 - c0))
+
+
 class MatrixView:
     """Integral image of one matrix; ``observe(pos)`` gives the views of many states at once."""
 
@@ -175,6 +222,10 @@ class MatrixView:
         self.integral = integral
         self._scales = spec.block_sizes(c.shape)
         self._reach_side = spec.reach_side(c.shape)
+        # exact region covering the whole matrix (``exact_reach >= 1``): one backward pass
+        # per matrix instead of one per state, same marks
+        self._reach_integral = (_global_reach_integral(c) if self._reach_side >= max(c.shape)
+                                else None)
 
     def observe(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(view uint8 (B, 2S, k, k), goal float32 (B, 5))`` for ``pos int (B, 2)``.
@@ -193,7 +244,10 @@ class MatrixView:
                               axis=2)
         _reach_kernel(in_frac, goal_block, out[:, n_s:])
         out[:, n_s:] *= 255
-        _exact_reach_kernel(self.collision, pos, self._reach_side, scales, k, out[:, n_s:])
+        if self._reach_integral is not None:
+            _global_reach_kernel(self._reach_integral, pos, scales, k, out[:, n_s:])
+        else:
+            _exact_reach_kernel(self.collision, pos, self._reach_side, scales, k, out[:, n_s:])
         r1 = (n1 - 1 - pos[:, 0]).astype(np.float64)
         r2 = (n2 - 1 - pos[:, 1]).astype(np.float64)
         goal = np.stack(
