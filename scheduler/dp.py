@@ -70,13 +70,19 @@ def cost_to_go_2d(collision: np.ndarray, can_wait: Sequence[object] | None = Non
 
 
 @numba.njit(cache=True, nogil=True)
-def _dp_2d_kernel(collision, wait0, wait1, back):  # pragma: no cover - compiled
+def _dp_2d_kernel(collision, wait0, wait1, back, bound):  # pragma: no cover - compiled
     """Forward pass; fills ``back`` (uint8 (n1, ceil(n2/4)), 2 bits/cell, zeroed by the
     caller); returns the goal's cost (>= _INF when unreachable).
 
     Only the reachable window of each row is swept: row i cannot reach left of the first
     reachable column of row i-1, and right of its last one only through a chain of
     right-moves (robot 1 running alone), which is followed separately.
+
+    ``bound``: cells whose cost plus the admissible, consistent lower bound
+    ``max(n1-1-i, n2-1-j)`` on their remaining makespan exceeds it are dropped (left
+    unreachable), which narrows each row's window to a band around the diagonal. No cell of
+    an optimal schedule of makespan <= bound is dropped, nor any cheapest predecessor of one,
+    so when the goal is reached its cost and the traced path are those of the unbounded pass.
     """
     n1, n2 = collision.shape
     prev = np.full(n2, _INF, dtype=np.int32)
@@ -119,6 +125,9 @@ def _dp_2d_kernel(collision, wait0, wait1, back):  # pragma: no cover - compiled
                             code = 2
                     if best < _INF:
                         val = best + 1
+                        if val + max(n1 - 1 - i, n2 - 1 - j) > bound:
+                            val = _INF
+                            code = 0
             cur[j] = val
             left = val
             packed |= code << (2 * (j & 3))
@@ -131,6 +140,8 @@ def _dp_2d_kernel(collision, wait0, wait1, back):  # pragma: no cover - compiled
         if left < _INF and w0:  # the chain of robot-1-only moves past the window
             while end < n2 and not row[end]:
                 left += 1
+                if left + max(n1 - 1 - i, n2 - 1 - end) > bound:
+                    break
                 cur[end] = left
                 back[i, end >> 2] |= 2 << (2 * (end & 3))
                 end += 1
@@ -197,7 +208,20 @@ def dp_2d(collision: np.ndarray, wait0: np.ndarray, wait1: np.ndarray):
     """
     n1, n2 = collision.shape
     back = np.zeros((n1, (n2 + 3) // 4), dtype=np.uint8)
-    cost = int(_dp_2d_kernel(collision, wait0, wait1, back))
+    # Bounded passes first (exact whenever they reach the goal, see ``_dp_2d_kernel``), the
+    # slack over the lower bound max(n1, n2) - 1 growing 4-fold; then the unbounded pass, which
+    # also proves infeasibility and gives the farthest state.
+    lower = max(n1, n2) - 1
+    slack = max(16, (n1 + n2) // 32)
+    cost = int(_INF)
+    while slack < min(n1, n2) - 1:
+        cost = int(_dp_2d_kernel(collision, wait0, wait1, back, lower + slack))
+        if cost < int(_INF):
+            break
+        back[:] = 0
+        slack *= 4
+    if cost >= int(_INF):
+        cost = int(_dp_2d_kernel(collision, wait0, wait1, back, int(_INF)))
     if cost >= int(_INF):
         fi, fj = _farthest_2d(collision, back)
         far = None if fi < 0 else (int(fi), int(fj))
