@@ -65,9 +65,9 @@ def weighted_cost(path: np.ndarray) -> int:
     """Sum over moves of 1 + the number of robots that wait (2-D: diagonal 1, straight 2)."""
     if len(path) < 2:
         return 0
-    moved = np.diff(path, axis=0)
+    # the robots' advances telescope: sum over moves = last state - first state
     k = path.shape[1]
-    return int(np.sum(1 + k - moved.sum(axis=1)))
+    return int((len(path) - 1) * (1 + k) - int(np.sum(path[-1]) - np.sum(path[0])))
 
 
 def sequential_path(step_counts: tuple[int, ...]) -> np.ndarray:
@@ -84,6 +84,35 @@ def diagonal_path(step_counts: tuple[int, ...]) -> np.ndarray:
     """All robots start together and never wait (a finished robot stays at its last step)."""
     t = np.arange(max(step_counts), dtype=np.int64)[:, None]
     return np.minimum(t, np.array(step_counts, dtype=np.int64)[None, :] - 1)
+
+
+def sequential_free(space: CoordinationSpace) -> bool:
+    """Whether ``sequential_path`` is a valid schedule of ``space``, from the cells it visits.
+
+    Robot a runs while b > a waits at step 0, then waits at its last step while b runs: per
+    pair that is column 0 and the last row of the pair's matrix. Robot r waits at its step 0
+    while earlier robots run (its last step always allows waiting).
+    """
+    for m in space.pair_matrices.values():
+        if m[:, 0].any() or m[-1, :].any():
+            return False
+    moved = 0
+    for n, mask in zip(space.step_counts, space.can_wait, strict=True):
+        if moved and not mask[0]:
+            return False
+        moved += n - 1
+    return True
+
+
+def diagonal_free(space: CoordinationSpace) -> bool:
+    """Whether ``diagonal_path`` is a valid schedule of ``space`` (robots only wait at their
+    last step, which is always allowed): per pair, the cells (min(t, n_a-1), min(t, n_b-1))."""
+    for (a, b), m in space.pair_matrices.items():
+        na, nb = m.shape
+        t = np.arange(max(na, nb))
+        if m[np.minimum(t, na - 1), np.minimum(t, nb - 1)].any():
+            return False
+    return True
 
 
 def path_problem(space: CoordinationSpace, path: np.ndarray) -> str | None:
@@ -131,13 +160,11 @@ def make_schedule(space: CoordinationSpace, path: np.ndarray | None, *, algo: st
                   solve_seconds: float, visited: int, representation: str = "",
                   farthest_state: tuple[int, ...] | None = None) -> Schedule:
     """Assemble a ``Schedule`` with costs and baselines (``path`` None = infeasible)."""
-    seq = sequential_path(space.step_counts)
-    diag = diagonal_path(space.step_counts)
     common = dict(
         solve_seconds=float(solve_seconds), visited=int(visited), algo=algo,
-        sequential_steps=len(seq) - 1,
-        sequential_free=path_problem(space, seq) is None,
-        diagonal_free=path_problem(space, diag) is None,
+        sequential_steps=sum(space.step_counts) - space.n_robots,
+        sequential_free=sequential_free(space),
+        diagonal_free=diagonal_free(space),
         representation=representation,
     )
     if path is None:

@@ -1,0 +1,97 @@
+"""The bounded dp passes and the cell-only baselines agree with their full-length references."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from scheduler import CoordinationSpace, path_problem, reallike_matrix, solve
+from scheduler.dp import _INF, _dp_2d_kernel, _farthest_2d, _trace_2d, dp_2d
+from scheduler.schedule import (
+    diagonal_free,
+    diagonal_path,
+    sequential_free,
+    sequential_path,
+    weighted_cost,
+)
+
+
+def _unbounded_dp(collision, w0, w1):
+    """The single unbounded pass: (path or None, makespan or -1, farthest)."""
+    n1, n2 = collision.shape
+    back = np.zeros((n1, (n2 + 3) // 4), dtype=np.uint8)
+    cost = int(_dp_2d_kernel(collision, w0, w1, back, int(_INF)))
+    if cost >= int(_INF):
+        fi, fj = _farthest_2d(collision, back)
+        return None, -1, None if fi < 0 else (int(fi), int(fj))
+    return _trace_2d(back, n1, n2, cost + 1), cost, (n1 - 1, n2 - 1)
+
+
+def _assert_same(collision, w0, w1):
+    ref = _unbounded_dp(collision, w0, w1)
+    got = dp_2d(collision, w0, w1)
+    assert got[1] == ref[1] and got[2] == ref[2]
+    if ref[0] is None:
+        assert got[0] is None
+    else:
+        np.testing.assert_array_equal(got[0], ref[0])
+
+
+@settings(max_examples=80)
+@given(st.integers(1, 150), st.integers(1, 150), st.sampled_from([0.05, 0.2, 0.35, 0.5]),
+       st.booleans(), st.booleans(), st.integers(0, 2**31 - 1))
+def test_bounded_dp_gives_the_unbounded_path(n1, n2, density, masked, clear_ends, seed):
+    """Bounded passes return the same makespan, path (ties included) and farthest state."""
+    rng = np.random.default_rng(seed)
+    collision = rng.random((n1, n2)) < density
+    if clear_ends:
+        collision[0, 0] = collision[-1, -1] = False
+    w0 = rng.random(n1) < 0.8 if masked else np.ones(n1, dtype=bool)
+    w1 = rng.random(n2) < 0.8 if masked else np.ones(n2, dtype=bool)
+    w0[-1] = w1[-1] = True
+    _assert_same(collision, w0, w1)
+
+
+def test_bounded_dp_on_reallike_and_detour_matrices():
+    """Real-like blobs, a schedule that needs the full sequential detour, and a wall."""
+    rng = np.random.default_rng(7)
+    ones = (np.ones(400, dtype=bool), np.ones(300, dtype=bool))
+    for frac in (0.3, 0.5):
+        _assert_same(reallike_matrix(rng, 400, 300, frac), *ones)
+    detour = np.ones((400, 300), dtype=bool)
+    detour[:, 0] = detour[-1, :] = False  # only the sequential schedule is free
+    _assert_same(detour, *ones)
+    assert dp_2d(detour, *ones)[1] == 400 + 300 - 3  # one diagonal at the corner
+    wall = reallike_matrix(rng, 400, 300, 0.3)
+    wall[200, :] = True  # infeasible: the farthest state comes from the unbounded pass
+    _assert_same(wall, *ones)
+
+
+@settings(max_examples=60)
+@given(st.lists(st.integers(1, 9), min_size=2, max_size=4), st.sampled_from([0.0, 0.05, 0.2]),
+       st.booleans(), st.integers(0, 2**31 - 1))
+def test_cell_baselines_match_the_path_checker(counts, density, masked, seed):
+    """sequential_free / diagonal_free equal path_problem on the full baseline paths."""
+    rng = np.random.default_rng(seed)
+    k = len(counts)
+    pairs = {(a, b): rng.random((counts[a], counts[b])) < density
+             for a in range(k) for b in range(a + 1, k) if rng.random() < 0.8}
+    masks = [rng.random(n) < 0.6 for n in counts] if masked else None
+    space = CoordinationSpace(tuple(counts), pairs, masks)
+    seq = sequential_path(space.step_counts)
+    assert sequential_free(space) == (path_problem(space, seq) is None)
+    assert diagonal_free(space) == (path_problem(space, diagonal_path(space.step_counts)) is None)
+    for path in (seq, diagonal_path(space.step_counts)):
+        moved = np.diff(path, axis=0)
+        assert weighted_cost(path) == int(np.sum(1 + k - moved.sum(axis=1)))
+
+
+def test_solve_on_the_reallike_matrix_matches_the_unbounded_pass():
+    """``solve`` on a 1761 x 1649 real-like matrix returns the unbounded dp's schedule."""
+    m = reallike_matrix(np.random.default_rng(1761), 1761, 1649, 0.5)
+    s = solve(m, "dp")
+    ref, cost, _ = _unbounded_dp(m, np.ones(1761, dtype=bool), np.ones(1649, dtype=bool))
+    assert s.makespan_steps == cost
+    np.testing.assert_array_equal(s.path, ref)
+    assert s.weighted_cost == 2 * (1761 + 1649 - 2) - 3 * (1761 + 1649 - 2 - cost)
