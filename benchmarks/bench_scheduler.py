@@ -238,6 +238,39 @@ print(json.dumps({"n": n, "gen_s": t_gen, "solve_s": t_solve, "makespan": s.make
 """
 
 
+def _unbounded_dp(collision, w0, w1):
+    """The single unbounded forward pass plus trace or farthest state (dp before the bound)."""
+    from scheduler.dp import _INF, _dp_2d_kernel, _farthest_2d, _trace_2d
+
+    n1, n2 = collision.shape
+    back = np.zeros((n1, (n2 + 3) // 4), dtype=np.uint8)
+    cost = int(_dp_2d_kernel(collision, w0, w1, back, int(_INF)))
+    if cost < int(_INF):
+        return _trace_2d(back, n1, n2, cost + 1)
+    return _farthest_2d(collision, back)
+
+
+def dp_bounded_vs_unbounded(real_matrix):
+    """dp_2d (a bounded pass, then unbounded) vs one unbounded pass, same process, medians."""
+    from scheduler._checks import wait_masks
+    from scheduler.dp import dp_2d
+
+    detour = np.ones_like(real_matrix)
+    detour[:, 0] = detour[-1, :] = False  # only the sequential schedule: the worst case
+    wall = real_matrix.copy()
+    wall[wall.shape[0] // 2, :] = True  # infeasible
+    print(f"  {'1761 x 1649 matrix':<30}{'bounded':>10}{'unbounded':>11}{'ratio':>7}")
+    for name, m in (("real-like, 50 %", real_matrix), ("sequential detour only", detour),
+                    ("infeasible (a blocked row)", wall)):
+        w = wait_masks(None, m.shape)
+        tb, tu = [], []
+        for _ in range(15):  # interleaved so that a busy neighbour hits both alike
+            tb.append(timed(lambda m=m, w=w: dp_2d(m, *w))[1])
+            tu.append(timed(lambda m=m, w=w: _unbounded_dp(m, *w))[1])
+        b, u = float(np.median(tb)), float(np.median(tu))
+        print(f"  {name:<30}{b * 1e3:>8.2f}ms{u * 1e3:>9.2f}ms{b / u:>7.2f}")
+
+
 def floors(real_matrix):
     print("\n(5) floors")
     ts = []
@@ -254,6 +287,7 @@ def floors(real_matrix):
     w = wait_masks(None, real_matrix.shape)
     ks = [timed(lambda: dp_2d(real_matrix, *w))[1] for _ in range(30)]
     print(f"  dp kernel alone: median {np.median(ks) * 1e3:.2f} ms, best {min(ks) * 1e3:.2f} ms")
+    dp_bounded_vs_unbounded(real_matrix)
     res = subprocess.run([sys.executable, "-c", CHILD, "15000"], capture_output=True, text=True,
                          check=True)
     r = json.loads(res.stdout.strip().splitlines()[-1])

@@ -208,18 +208,16 @@ def dp_2d(collision: np.ndarray, wait0: np.ndarray, wait1: np.ndarray):
     """
     n1, n2 = collision.shape
     back = np.zeros((n1, (n2 + 3) // 4), dtype=np.uint8)
-    # Bounded passes first (exact whenever they reach the goal, see ``_dp_2d_kernel``), the
-    # slack over the lower bound max(n1, n2) - 1 growing 4-fold; then the unbounded pass, which
-    # also proves infeasibility and gives the farthest state.
-    lower = max(n1, n2) - 1
-    slack = max(16, (n1 + n2) // 32)
+    # One bounded pass first (exact whenever it reaches the goal, see ``_dp_2d_kernel``) with
+    # a slack of (n1 + n2) / 16 steps over the lower bound max(n1, n2) - 1; when it fails, the
+    # unbounded pass, which also proves infeasibility and gives the farthest state. A failed
+    # bounded pass costs its band only, so the worst case stays within ~1.3x one full pass.
+    slack = max(16, (n1 + n2) // 16)
     cost = int(_INF)
-    while slack < min(n1, n2) - 1:
-        cost = int(_dp_2d_kernel(collision, wait0, wait1, back, lower + slack))
-        if cost < int(_INF):
-            break
-        back[:] = 0
-        slack *= 4
+    if slack < min(n1, n2) - 1:
+        cost = int(_dp_2d_kernel(collision, wait0, wait1, back, max(n1, n2) - 1 + slack))
+        if cost >= int(_INF):
+            back[:] = 0
     if cost >= int(_INF):
         cost = int(_dp_2d_kernel(collision, wait0, wait1, back, int(_INF)))
     if cost >= int(_INF):
