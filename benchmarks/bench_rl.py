@@ -98,6 +98,25 @@ def local_times(repeats: int) -> list[tuple[str, float, int]]:
     return rows
 
 
+def view_times(repeats: int) -> list[tuple[str, float, float]]:
+    """Egocentric view of one state on a 2000 x 1880 matrix: exact reach region 1/4 of the side
+    (marks recomputed per state) vs the whole matrix (one backward pass per matrix)."""
+    from scheduler.rl.local_view import MatrixView, ViewSpec
+
+    m = reallike_matrix(np.random.default_rng(2000), 2000, 1880)
+    rng = np.random.default_rng(0)
+    pos = np.stack([rng.integers(0, 1500, 64), rng.integers(0, 1400, 64)], axis=1)
+    rows = []
+    for reach in (0.25, 1.0):
+        spec = ViewSpec(exact_reach=reach)
+        MatrixView(m, spec).observe(pos[:1])  # compile
+        build = _median_time(lambda spec=spec: MatrixView(m, spec), max(3, repeats // 5))
+        view = MatrixView(m, spec)
+        per = float(np.median([_timed(lambda p=p, v=view: v.observe(p[None])) for p in pos]))
+        rows.append((f"exact_reach {reach:g}", build, per))
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--threads", type=int, default=1)
@@ -117,6 +136,11 @@ def main() -> None:
     print("Greedy episode alone, 37 x 40             ms/episode   vs source   source thesis")
     for name, t, _ in inf:
         print(f"  {name:38s} {1e3 * t:9.2f}   {t / base:8.3f}x   198.4 ms")
+    print()
+    vt = view_times(args.repeats)
+    print("Egocentric view, 2000 x 1880          build ms   ms/state   vs 1/4 region")
+    for name, build, per in vt:
+        print(f"  {name:34s} {1e3 * build:8.1f}  {1e3 * per:9.3f}   {per / vt[0][2]:8.3f}x")
     print()
     print("Egocentric agent with shield, one episode        s/episode")
     for name, t, _ in local_times(args.repeats):
