@@ -11,23 +11,34 @@ from pathlib import Path
 from .errors import RobotModelError
 
 
-def read_urdf_robot(path: str | Path):
-    """Parse ``path`` into a ``yourdfpy.Robot`` (no meshes loaded); ``RobotModelError`` if bad."""
-    import yourdfpy
+def parse_urdf_xml(path: str | Path):
+    """Parse an untrusted URDF file into its ``<robot>`` lxml element, comments dropped.
+
+    No entity expansion, no DTD, no network; ``RobotModelError`` naming the file when it is
+    missing, not well-formed XML, or not a ``<robot>``.
+    """
     from lxml import etree
 
     path = Path(path)
     if not path.is_file():
         raise RobotModelError(f"URDF {path}: file not found")
     parser = etree.XMLParser(remove_blank_text=True, resolve_entities=False, no_network=True,
-                             load_dtd=False, huge_tree=False)
+                             load_dtd=False, huge_tree=False, remove_comments=True)
     try:
         root = etree.parse(str(path), parser=parser).getroot()
-    except etree.XMLSyntaxError as exc:
+    except (etree.XMLSyntaxError, OSError) as exc:
         raise RobotModelError(f"URDF {path}: not well-formed XML ({exc})") from None
     if root.tag != "robot":
         raise RobotModelError(f"URDF {path}: root element is <{root.tag}>, expected <robot>")
-    etree.strip_tags(root, etree.Comment)
+    return root
+
+
+def read_urdf_robot(path: str | Path):
+    """Parse ``path`` into a ``yourdfpy.Robot`` (no meshes loaded); ``RobotModelError`` if bad."""
+    import yourdfpy
+
+    path = Path(path)
+    root = parse_urdf_xml(path)
     try:
         robot = yourdfpy.URDF._parse_robot(xml_element=root)
     except (ValueError, TypeError, AttributeError, KeyError) as exc:

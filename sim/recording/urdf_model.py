@@ -186,19 +186,10 @@ def load_urdf_model(path: str | Path) -> UrdfModel:
 
     Raises :class:`RobotModelError` naming the file, link or joint when it cannot be used.
     """
-    from lxml import etree
+    from robots.urdf_io import parse_urdf_xml
 
     path = Path(path)
-    if not path.is_file():
-        raise RobotModelError(f"{path}: URDF file not found")
-    parser = etree.XMLParser(resolve_entities=False, no_network=True, load_dtd=False,
-                             remove_comments=True, huge_tree=False)
-    try:
-        root = etree.parse(str(path), parser=parser).getroot()
-    except (etree.XMLSyntaxError, OSError) as exc:
-        raise RobotModelError(f"{path}: not a readable URDF ({exc})") from None
-    if root.tag != "robot":
-        raise RobotModelError(f"{path}: root element is <{root.tag}>, expected <robot>")
+    root = parse_urdf_xml(path)
 
     links = {link.get("name"): link for link in root.findall("link")}
     joints_by_child: dict[str, _Joint] = {}
