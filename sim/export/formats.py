@@ -134,13 +134,7 @@ def _row(record: ScenarioRecord) -> dict:
         "collision_fraction": list(record.collision_fractions),
         "can_wait_packed": [_pack(w) for w in record.can_wait],
         "expert_path": record.expert_path.ravel().tolist(),
-        "makespan_steps": record.makespan_steps,
-        "weighted_cost": record.weighted_cost,
-        "sequential_makespan_steps": record.sequential_makespan_steps,
-        "sequential_free": record.sequential_free,
-        "diagonal_makespan_steps": record.diagonal_makespan_steps,
-        "diagonal_free": record.diagonal_free,
-        "between_steps_safe": list(record.between_steps_safe),
+        **record.outcome_fields(),
     }
 
 

@@ -55,6 +55,19 @@ class ScenarioRecord:
     diagonal_free: bool
     between_steps_safe: tuple[bool, ...] = ()
 
+    def outcome_fields(self) -> dict:
+        """The schedule's figures and the between-step flags, as plain JSON-able values (the
+        same keys in every format)."""
+        return {
+            "makespan_steps": self.makespan_steps,
+            "weighted_cost": self.weighted_cost,
+            "sequential_makespan_steps": self.sequential_makespan_steps,
+            "sequential_free": self.sequential_free,
+            "diagonal_makespan_steps": self.diagonal_makespan_steps,
+            "diagonal_free": self.diagonal_free,
+            "between_steps_safe": list(self.between_steps_safe),
+        }
+
     @property
     def n_robots(self) -> int:
         """Number of robots k."""
@@ -146,13 +159,7 @@ def _record_arrays(record: ScenarioRecord) -> dict[str, np.ndarray]:
         "config_json": record.config_json,
         "step_counts": list(record.step_counts),
         "pairs": [list(p) for p in record.pairs],
-        "makespan_steps": record.makespan_steps,
-        "weighted_cost": record.weighted_cost,
-        "sequential_makespan_steps": record.sequential_makespan_steps,
-        "sequential_free": record.sequential_free,
-        "diagonal_makespan_steps": record.diagonal_makespan_steps,
-        "diagonal_free": record.diagonal_free,
-        "between_steps_safe": list(record.between_steps_safe),
+        **record.outcome_fields(),
     }
     arrays = {"meta_json": np.frombuffer(json.dumps(meta, sort_keys=True).encode(), np.uint8),
               "expert_path": record.expert_path}
