@@ -43,8 +43,8 @@ def main() -> None:
     from robots.errors import FibreSimError
     from sim.export import ExportConfig, ScenarioDistribution, export_dataset
     from sim.export.geometry import scenario_arrays
-    from sim.export.record import make_record
     from sim.export.runner import write_dataset
+    from sim.export.scenario_record import make_scenario_record
     from sim.export.scenarios import unique_scenarios
 
     lo, hi = (float(x) for x in args.rail_inset.split(","))
@@ -64,7 +64,7 @@ def main() -> None:
         try:
             counts, pairs, waits, safe = scenario_arrays(scenario)
             t1 = time.perf_counter()
-            record = make_record(scenario.scenario_id, index, scenario.to_json(), counts,
+            record = make_scenario_record(scenario.scenario_id, index, scenario.to_json(), counts,
                                  pairs, waits, safe)
         except FibreSimError as exc:  # a rejected draw still costs its time; report, go on
             print(f"  scenario {index}: rejected ({type(exc).__name__}: {str(exc)[:100]})")

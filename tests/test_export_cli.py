@@ -11,7 +11,7 @@ from test_export_formats import read_without_fibresim
 
 from sim.cli import main
 from sim.export import iter_dataset, load_minari, verify_dataset
-from sim.export.record import path_collides
+from sim.export.scenario_record import path_collides
 
 # the coupon, one course per robot from and back to home, on a 32 ms grid (every 8th step):
 # real geometry, about 200 x 200 cells per matrix

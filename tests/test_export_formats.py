@@ -13,13 +13,13 @@ import pytest
 from scheduler import reallike_matrix
 from sim.export import formats
 from sim.export.errors import CorruptShardError, DatasetFileError
-from sim.export.record import (
-    load_record,
-    make_record,
+from sim.export.scenario_record import (
+    load_scenario_record,
+    make_scenario_record,
     path_collides,
-    record_from_npz_bytes,
-    record_to_npz_bytes,
-    save_record,
+    save_scenario_record,
+    scenario_record_from_npz_bytes,
+    scenario_record_to_npz_bytes,
 )
 
 
@@ -31,7 +31,7 @@ def _records(n: int = 3, seed: int = 0):
         m = reallike_matrix(rng, n0, n1)
         wait0 = np.ones(n0, dtype=bool)
         wait0[5:9] = False  # robot 0 may not pause at steps 5-8 (as during a layup)
-        out.append(make_record(f"{i:064x}", i, {"part": "coupon", "i": i}, (n0, n1),
+        out.append(make_scenario_record(f"{i:064x}", i, {"part": "coupon", "i": i}, (n0, n1),
                                {(0, 1): m}, (wait0, np.ones(n1, dtype=bool))))
     return out
 
@@ -61,10 +61,10 @@ def test_shard_round_trip_and_same_bytes(tmp_path, fmt):
 def test_record_cache_file_round_trip(tmp_path):
     """The per-scenario cache file and its bytes form rebuild the same record."""
     record = _records(1)[0]
-    path = save_record(record, tmp_path / "r.npz")
-    assert load_record(path).same_bits(record)
-    assert record_from_npz_bytes(record_to_npz_bytes(record)).same_bits(record)
-    assert path.read_bytes() == record_to_npz_bytes(record)
+    path = save_scenario_record(record, tmp_path / "r.npz")
+    assert load_scenario_record(path).same_bits(record)
+    assert scenario_record_from_npz_bytes(scenario_record_to_npz_bytes(record)).same_bits(record)
+    assert path.read_bytes() == scenario_record_to_npz_bytes(record)
 
 
 def test_expert_paths_are_feasible_and_baselines_consistent():

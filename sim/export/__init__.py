@@ -16,11 +16,11 @@ from .formats import read_shard as read_shard
 from .formats import verify_dataset as verify_dataset
 from .minari_export import MINARI_DATASET_IDS as MINARI_DATASET_IDS
 from .minari_export import load_minari as load_minari
-from .record import ScenarioRecord as ScenarioRecord
-from .record import load_record as load_record
 from .runner import ExportConfig as ExportConfig
 from .runner import ExportResult as ExportResult
 from .runner import export_dataset as export_dataset
+from .scenario_record import ScenarioRecord as ScenarioRecord
+from .scenario_record import load_scenario_record as load_scenario_record
 from .scenarios import Scenario as Scenario
 from .scenarios import ScenarioDistribution as ScenarioDistribution
 from .scenarios import draw_scenario as draw_scenario

@@ -24,7 +24,7 @@ from robots.errors import InputFileError
 from robots.files import atomic_write_bytes, atomic_write_json, safe_join, sha256_file
 
 from .errors import CorruptShardError, DatasetFileError, ExportConfigError
-from .record import ScenarioRecord, record_from_arrays
+from .scenario_record import ScenarioRecord, scenario_record_from_arrays
 
 FORMAT_NAME = "fibresim-scenarios"
 FORMAT_VERSION = 1
@@ -176,7 +176,7 @@ def _record_from_row(row: dict, where: str) -> ScenarioRecord:
     meta.update(record_version=1, step_counts=counts,
                 pairs=[[int(a), int(b)] for a, b in pairs])
     arrays["meta_json"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
-    return record_from_arrays(arrays, where)
+    return scenario_record_from_arrays(arrays, where)
 
 
 def read_parquet_shard(path: str | Path) -> list[ScenarioRecord]:
@@ -259,7 +259,7 @@ def read_hdf5_shard(path: str | Path) -> list[ScenarioRecord]:
                             pairs=[list(p) for p in pairs],
                             between_steps_safe=[bool(x) for x in g["between_steps_safe"][()]])
                 arrays["meta_json"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
-                out.append(record_from_arrays(arrays, f"{path} scenario {i} ({sid})"))
+                out.append(scenario_record_from_arrays(arrays, f"{path} scenario {i} ({sid})"))
     except (OSError, KeyError, ValueError) as exc:
         raise DatasetFileError(f"{path}: not a readable HDF5 shard ({exc})") from None
     return out

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import DatasetFileError
-from .record import ScenarioRecord
+from .scenario_record import ScenarioRecord
 
 MINARI_KINDS = ("source40", "egocentric")
 MINARI_DATASET_IDS = {

@@ -31,7 +31,12 @@ from robots.files import atomic_write_bytes, atomic_write_json, package_versions
 
 from . import formats
 from .errors import DatasetFileError, ExportConfigError
-from .record import ScenarioRecord, load_record, record_from_npz_bytes, record_to_npz_bytes
+from .scenario_record import (
+    ScenarioRecord,
+    load_scenario_record,
+    scenario_record_from_npz_bytes,
+    scenario_record_to_npz_bytes,
+)
 from .scenarios import Scenario, ScenarioDistribution, default_max_draws, iter_distinct
 from .stats import dataset_stats
 
@@ -109,17 +114,17 @@ def compute_task(task: dict) -> tuple[int, str, bytes]:
 
     from .errors import ScenarioRejected
     from .geometry import scenario_arrays
-    from .record import make_record
+    from .scenario_record import make_scenario_record
 
     scenario = Scenario(**{k: tuple(v) if isinstance(v, list) else v
                            for k, v in task["scenario"].items()})
     try:
         counts, pair_matrices, can_wait, safe = scenario_arrays(scenario, method=task["method"])
-        record = make_record(scenario.scenario_id, task["index"], scenario.to_json(), counts,
-                             pair_matrices, can_wait, safe)
+        record = make_scenario_record(scenario.scenario_id, task["index"], scenario.to_json(),
+                                      counts, pair_matrices, can_wait, safe)
     except (ScenarioRejected, UnreachableError, JobError, NoScheduleError) as exc:
         return task["index"], "rejected", f"{type(exc).__name__}: {exc}".encode()
-    return task["index"], "ok", record_to_npz_bytes(record)
+    return task["index"], "ok", scenario_record_to_npz_bytes(record)
 
 
 class _Pool:
@@ -226,7 +231,7 @@ def _cached(out_dir: Path, scenario_id: str, index: int) -> tuple[str, ScenarioR
     done = out_dir / SCENARIO_DIR / f"{scenario_id}.npz"
     if done.is_file():
         try:
-            record = load_record(done)
+            record = load_scenario_record(done)
         except DatasetFileError:
             done.unlink()  # a damaged cache file is recomputed, not trusted
             return "missing", None
@@ -298,7 +303,7 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
             index, status, payload = pool.next_result()
             sid = ids[index]
             if status == "ok":
-                record = record_from_npz_bytes(payload, f"scenario {index} ({sid})")
+                record = scenario_record_from_npz_bytes(payload, f"scenario {index} ({sid})")
                 atomic_write_bytes(out / SCENARIO_DIR / f"{sid}.npz", payload)
                 accepted[index] = record
                 computed += 1

@@ -1,7 +1,7 @@
 """Dataset statistics: matrix sizes, collision fractions, optimal vs uncoordinated makespans.
 
-Pure functions over :class:`~sim.export.record.ScenarioRecord` sequences; the result is a plain
-JSON-able dict (saved as ``stats.json`` beside the manifest) and a printable table.
+Pure functions over :class:`~sim.export.scenario_record.ScenarioRecord` sequences; the result
+is a plain JSON-able dict (saved as ``stats.json`` beside the manifest) and a printable table.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .record import DT_S, ScenarioRecord
+from .scenario_record import DT_S, ScenarioRecord
 
 
 def _summary(values: Sequence[float]) -> dict:

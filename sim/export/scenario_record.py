@@ -107,7 +107,7 @@ def path_collides(path: np.ndarray, pairs, matrices) -> bool:
                for (a, b), m in zip(pairs, matrices, strict=True))
 
 
-def make_record(
+def make_scenario_record(
     scenario_id: str,
     index: int,
     config: dict,
@@ -151,7 +151,7 @@ def make_record(
 # ---------------------------------------------------------------------------------------------
 # per-scenario cache file: a bit-reproducible .npz, written atomically once a scenario is done
 # ---------------------------------------------------------------------------------------------
-def _record_arrays(record: ScenarioRecord) -> dict[str, np.ndarray]:
+def _scenario_record_arrays(record: ScenarioRecord) -> dict[str, np.ndarray]:
     meta = {
         "record_version": RECORD_VERSION,
         "scenario_id": record.scenario_id,
@@ -170,17 +170,17 @@ def _record_arrays(record: ScenarioRecord) -> dict[str, np.ndarray]:
     return arrays
 
 
-def record_to_npz_bytes(record: ScenarioRecord) -> bytes:
+def scenario_record_to_npz_bytes(record: ScenarioRecord) -> bytes:
     """The record as ``.npz`` bytes (same record -> same bytes)."""
-    return npz_bytes(_record_arrays(record))
+    return npz_bytes(_scenario_record_arrays(record))
 
 
-def save_record(record: ScenarioRecord, path: str | Path) -> Path:
+def save_scenario_record(record: ScenarioRecord, path: str | Path) -> Path:
     """Write the record's cache file atomically."""
-    return atomic_write_bytes(path, record_to_npz_bytes(record))
+    return atomic_write_bytes(path, scenario_record_to_npz_bytes(record))
 
 
-def record_from_arrays(arrays: dict[str, np.ndarray], where: str) -> ScenarioRecord:
+def scenario_record_from_arrays(arrays: dict[str, np.ndarray], where: str) -> ScenarioRecord:
     """Rebuild a record from its arrays, checking shapes; ``DatasetFileError`` naming ``where``."""
     try:
         meta = json.loads(bytes(np.asarray(arrays["meta_json"], dtype=np.uint8)).decode())
@@ -226,7 +226,7 @@ def record_from_arrays(arrays: dict[str, np.ndarray], where: str) -> ScenarioRec
     )
 
 
-def load_record(path: str | Path) -> ScenarioRecord:
+def load_scenario_record(path: str | Path) -> ScenarioRecord:
     """Load a per-scenario cache file (untrusted: no pickle, shapes checked)."""
     from robots.files import load_npz
 
@@ -236,14 +236,14 @@ def load_record(path: str | Path) -> ScenarioRecord:
         raise
     except Exception as exc:  # robots.files raises InputFileError; keep our error type
         raise DatasetFileError(str(exc)) from None
-    return record_from_arrays(arrays, str(path))
+    return scenario_record_from_arrays(arrays, str(path))
 
 
-def record_from_npz_bytes(data: bytes, where: str = "<bytes>") -> ScenarioRecord:
-    """Rebuild a record from :func:`record_to_npz_bytes` output."""
+def scenario_record_from_npz_bytes(data: bytes, where: str = "<bytes>") -> ScenarioRecord:
+    """Rebuild a record from :func:`scenario_record_to_npz_bytes` output."""
     try:
         with np.load(io.BytesIO(data), allow_pickle=False) as npz:
             arrays = {k: npz[k] for k in npz.files}
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
         raise DatasetFileError(f"{where}: not a readable record ({exc})") from None
-    return record_from_arrays(arrays, where)
+    return scenario_record_from_arrays(arrays, where)
