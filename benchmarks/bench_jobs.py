@@ -18,7 +18,10 @@ import numpy as np
 import robots
 from jobs import JobConfig, default_plybook, make_part, plan_courses, plan_programs
 from jobs.collide import first_collision
-from jobs.programs import TRANSIT, _collision_bodies, _job_poses, _ruckig_transit
+from jobs.motion import ruckig_transit
+from jobs.obstacles import collision_bodies
+from jobs.phases import TRANSIT
+from jobs.unit_plan import job_poses
 
 
 def _best(fn, repeat: int = 3) -> tuple[float, object]:
@@ -65,7 +68,7 @@ def bench_ik(cell) -> None:
     unit = cell.units[0]
     wing = make_part("wingcover")
     course = plan_courses(wing, default_plybook())[0][24]
-    poses, _ = _job_poses(course, JobConfig())
+    poses, _ = job_poses(course, JobConfig())
     t_ours, q = _best(lambda: robots.solve_ik(unit, poses, unit.home_q))
     sub = poses[::25]
     q_seed = q[::25]
@@ -90,7 +93,7 @@ def bench_checks(cell) -> None:
     wing = make_part("wingcover")
     prog = plan_programs(cell, wing, default_plybook(), JobConfig())[0]
     unit = cell.units[0]
-    bodies = _collision_bodies(cell, wing)
+    bodies = collision_bodies(cell, wing)
     steps = np.arange(0, prog.n_steps, 5)
     contact = prog.phase != TRANSIT
     t_ours, _ = _best(lambda: first_collision(
@@ -109,7 +112,7 @@ def bench_checks(cell) -> None:
           f"{1e6 * per_ours:>9.1f} {per_base / per_ours:>7.1f}x faster")
 
     q0, q1 = prog.q[0], prog.q[-1]
-    t_r, path = _best(lambda: _ruckig_transit(unit, q0, q1, JobConfig()))
+    t_r, path = _best(lambda: ruckig_transit(unit, q0, q1, JobConfig()))
     print(f"\nRuckig transit {len(path)} steps: {1e3 * t_r:.2f} ms "
           f"({1e6 * t_r / len(path):.2f} us/step)")
 

@@ -50,7 +50,11 @@ class JointLimitError(ProgramError):
 
 
 class JointVelocityError(ProgramError):
-    """The joint velocity or acceleration between two 4 ms steps exceeds the unit's limit."""
+    """The joint velocity between two 4 ms steps exceeds the unit's limit."""
+
+
+class JointAccelerationError(ProgramError):
+    """The joint acceleration over three 4 ms steps exceeds the unit's limit."""
 
 
 class JointJumpError(ProgramError):

@@ -12,6 +12,7 @@ import robots
 from jobs import (
     PHASES,
     JobConfig,
+    JointAccelerationError,
     JointJumpError,
     JointLimitError,
     JointVelocityError,
@@ -141,7 +142,7 @@ def test_validation_names_robot_job_and_step(cell, programs):
         validate_program(unit, dataclasses.replace(p, q=q))
     q = p.q.copy()
     q[lay:, 0] += 0.002  # 0.5 m/s in one step: within the velocity limit, not the acceleration
-    with pytest.raises(JointVelocityError, match=rf"step {lay}: joint rail acceleration"):
+    with pytest.raises(JointAccelerationError, match=rf"step {lay}: joint rail acceleration"):
         validate_program(unit, dataclasses.replace(p, q=q))
     q = p.q.copy()
     q[:, 0] = np.linspace(0, 1, len(q)) * 0 + unit.upper[0] + 0.01
@@ -183,14 +184,14 @@ def test_unreachable_part_is_a_clear_error(cell):
 
 def test_balanced_assignment_and_config_errors(cell, wing):
     """Balanced mode splits a full ply into two near-equal course lengths; bad configs fail."""
-    from jobs.programs import _split_zones
+    from jobs.assignment import split_zones
 
     x = np.linspace(-2.0, 2.0, 41)
     lengths = np.where(x < 0, 2.0, 1.0)
-    zone, bounds = _split_zones(x, lengths, 2, "balanced", -2.3, 2.3)
+    zone, bounds = split_zones(x, lengths, 2, "balanced", -2.3, 2.3)
     share = [lengths[zone == k].sum() for k in (0, 1)]
     assert abs(share[0] - share[1]) <= 2.0 and bounds[1] < 0
-    zone, bounds = _split_zones(x, lengths, 2, "zones", -2.3, 2.3)
+    zone, bounds = split_zones(x, lengths, 2, "zones", -2.3, 2.3)
     assert bounds[1] == 0.0 and np.all(x[zone == 0] < 0)
     with pytest.raises(ConfigError, match="assignment"):
         JobConfig(assignment="random")

@@ -26,7 +26,7 @@ from .errors import ExportConfigError
 
 PARTS = ("wingcover", "fuselage", "coupon")
 ARM_MODELS = ("ur10", "ur5")
-# the job planner's names (jobs.programs.ASSIGNMENTS / ORDERS)
+# the job planner's names (jobs.config.ASSIGNMENTS / ORDERS)
 COURSE_ASSIGNMENTS = ("zones", "balanced")
 COURSE_ORDERS = ("outside_in", "inside_out", "shuffle")
 STARTS = ("first_course", "home")

@@ -1,0 +1,121 @@
+"""Which unit lays which course: rail groups, spanwise zones, cuts at the zone boundaries,
+selection and order of each unit's courses."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import JobConfig
+from .courses import Course
+from .parts import Part, place_on_mould
+
+
+@dataclass(frozen=True)
+class RailGroup:
+    """Units on one rail working one part (its courses)."""
+
+    unit_indices: tuple[int, ...]  # sorted by home rail position
+    part: Part
+
+
+def rail_axis(unit) -> tuple[np.ndarray, np.ndarray]:
+    chain = unit.chain
+    origin = chain.T_prev_joint[0][:3, 3]
+    direction = chain.T_prev_joint[0][:3, :3] @ chain.axis[0]
+    return origin, direction / np.linalg.norm(direction)
+
+
+def rail_groups(cell_model, part: Part) -> list[RailGroup]:
+    cell = cell_model.config
+    by_rail: dict[str, list[int]] = {}
+    for i, unit in enumerate(cell_model.units):
+        by_rail.setdefault(unit.rail_name, []).append(i)
+    groups = []
+    for on_rail in by_rail.values():
+        indices = sorted(on_rail, key=lambda i: cell_model.units[i].home_q[0])
+        unit_part = part
+        if part.mould_side != 0:
+            side = cell.unit_side(indices[0])
+            if side != part.mould_side:
+                unit_part = place_on_mould(part, side, cell.mould)
+        groups.append(RailGroup(tuple(indices), unit_part))
+    return groups
+
+
+def cell_parts(cell_model, part: Part) -> tuple[Part, ...]:
+    """The parts the cell's units lay: ``part`` and, on a double-sided mould with units on
+    both rails, its mirror image on the other face (what :func:`plan_programs` uses; show
+    and collision-check all of them)."""
+    out: list[Part] = []
+    for group in rail_groups(cell_model, part):
+        if not any(g is group.part for g in out):
+            out.append(group.part)
+    return tuple(out)
+
+
+def split_zones(x: np.ndarray, lengths: np.ndarray, n_units: int, mode: str,
+                 x_lo: float, x_hi: float) -> tuple[np.ndarray, np.ndarray]:
+    """Zone of each course ``(C,)`` and zone boundaries ``(n_units + 1,)`` along the rail."""
+    if mode == "zones" or len(x) < n_units:
+        bounds = np.linspace(x_lo, x_hi, n_units + 1)
+    else:  # balanced: contiguous groups of about equal total length
+        order = np.argsort(x, kind="stable")
+        cum = np.cumsum(lengths[order])
+        bounds = [x_lo]
+        for k in range(1, n_units):
+            # the cut whose left share is nearest to k / n of the total
+            j = int(np.argmin(np.abs(cum[:-1] - cum[-1] * k / n_units)))
+            bounds.append(0.5 * (x[order[j]] + x[order[j + 1]]))
+        bounds.append(x_hi)
+        bounds = np.asarray(bounds)
+    zone = np.clip(np.searchsorted(bounds, x, side="right") - 1, 0, n_units - 1)
+    return zone, bounds
+
+
+def cut_courses(courses: list[Course], part: Part, cfg: JobConfig, origin: np.ndarray,
+                 direction: np.ndarray, inner_bounds) -> list[Course]:
+    """Course pieces inside the layup window (normal within ``max_tilt_deg`` of the part's
+    layup direction) and on one side of every zone boundary; pieces shorter than
+    ``min_course_length_m`` are dropped."""
+    axis = part.T_world_part[:3, 2]
+    cos_max = math.cos(math.radians(cfg.max_tilt_deg))
+    out = []
+    for c in courses:
+        ok = c.n @ axis >= cos_max
+        x = (c.p - origin) @ direction
+        side = np.searchsorted(np.asarray(inner_bounds, dtype=float), x)
+        label = np.where(ok, side, -1)
+        cuts = np.flatnonzero(np.diff(label) != 0) + 1
+        for run in np.split(np.arange(len(label)), cuts):
+            if label[run[0]] < 0 or len(run) < 2:
+                continue
+            piece = c.piece(int(run[0]), int(run[-1]))
+            if piece.length_m >= cfg.min_course_length_m:
+                out.append(piece)
+    return out
+
+
+def select_courses(courses: list[tuple[int, Course]], boundary_x: list[float], cfg: JobConfig,
+            x_of, rng) -> list[tuple[int, Course]]:
+    """Pick and order one unit's courses: ``[(job_id, course), ...]``."""
+    if not courses:
+        return []
+    def dist(c):
+        return min(abs(x_of(c[1]) - b) for b in boundary_x)
+    near_first = sorted(courses, key=lambda c: (dist(c), c[0]))
+    if not cfg.full_ply and cfg.courses_per_unit is not None:
+        if boundary_x:
+            near_first = [c for c in near_first if dist(c) >= cfg.boundary_margin_m] or near_first
+        away = [c for c in near_first if dist(c) >= cfg.boundary_gap_m]
+        near_first = (away or near_first)[::cfg.course_stride][:cfg.courses_per_unit]
+    if cfg.order == "outside_in":
+        chosen = near_first[::-1]
+    elif cfg.order == "inside_out":
+        chosen = near_first
+    else:
+        chosen = [near_first[i] for i in rng.permutation(len(near_first))]
+    # plies in book order: a later ply is laid only after the earlier one
+    return sorted(chosen, key=lambda c: cfg.plies.index(c[1].ply_index))

@@ -1,0 +1,127 @@
+"""How jobs are planned: :class:`JobConfig` (speeds, ramps, selection, order, ends)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+from robots.errors import ConfigError
+
+ASSIGNMENTS = ("zones", "balanced")
+ORDERS = ("outside_in", "inside_out", "shuffle")
+ENDS = ("park", "home", "stay")
+STARTS = ("first_course", "home")
+
+
+@dataclass(frozen=True)
+class JobConfig:
+    """How jobs are planned (speeds in m/s, accelerations in m/s^2, lengths in m).
+
+    ``plies``: indices into the ply book that are laid (in order). ``courses_per_unit``:
+    courses per unit when not ``full_ply`` (None: all), taken every ``course_stride``
+    courses from the zone boundary. ``assignment``: ``zones`` | ``balanced``; ``order``:
+    ``outside_in`` | ``inside_out`` | ``shuffle``. ``start``: ``first_course`` (the program
+    starts at the first approach point) | ``home``; ``end``: ``park`` (back off
+    ``park_lift_m``, then run the carriage ``park_shift_m`` away from the zone boundary) |
+    ``home`` | ``stay``.
+    ``rail_keepout_m``: gap kept between the carriages of one rail (each stays on its side
+    of the zone boundary; None: the carriage follows the head). ``keepout_fallback``: if a
+    rail's units cannot lay their courses that way (reach, IK branch, self-collision), plan
+    that rail with carriages following the heads (they then take turns in the middle).
+    ``max_tilt_deg``: courses are cut to where the surface normal is within this angle of
+    the part's layup direction (its frame's z; the side the units face), and at the zone
+    boundaries. ``accel_mps2`` (layup ramps) stays below the rail's 1 m/s^2 so the carriage
+    can follow spanwise courses.
+    ``jerk_per_acc``: transit jerk limit = acc limit x this [1/s]; ``transit_vel_scale`` /
+    ``transit_acc_scale`` use a fraction of the unit's limits. ``collision_stride``: static
+    and self collisions are checked every this many steps (and at both ends of each phase)
+    with ``clearance_m``.
+    """
+
+    speed_mps: float = 0.3
+    accel_mps2: float = 0.8
+    approach_height_m: float = 0.03
+    approach_speed_mps: float = 0.25
+    approach_accel_mps2: float = 1.5
+    plies: tuple[int, ...] = (0,)
+    courses_per_unit: int | None = 2
+    course_stride: int = 2
+    boundary_margin_m: float = 0.0
+    boundary_gap_m: float = 0.0
+    full_ply: bool = False
+    assignment: str = "zones"
+    order: str = "outside_in"
+    start: str = "first_course"
+    end: str = "park"
+    park_shift_m: float = 0.3
+    park_lift_m: float = 0.1
+    rail_keepout_m: float | None = 0.05
+    keepout_fallback: bool = True
+    rail_smoothing_s: float = 0.1
+    transit_vel_scale: float = 1.0
+    transit_acc_scale: float = 1.0
+    jerk_per_acc: float = 10.0
+    lin_speed_mps: float = 0.6
+    lin_accel_mps2: float = 1.0
+    min_course_length_m: float = 0.1
+    max_tilt_deg: float = 60.0
+    course_step_m: float = 0.005
+    validate: bool = True
+    check_collisions: bool = True
+    collision_stride: int = 5
+    clearance_m: float = 0.0
+
+    def __post_init__(self):
+        def bad(field_name, why):
+            raise ConfigError(f"JobConfig.{field_name} = {getattr(self, field_name)!r}: {why}")
+
+        for name in ("speed_mps", "accel_mps2", "approach_height_m", "approach_speed_mps",
+                     "approach_accel_mps2", "jerk_per_acc", "course_step_m"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                bad(name, "must be a positive number")
+        if self.speed_mps > 2.0:
+            bad("speed_mps", "layup speeds above 2 m/s are not plausible")
+        for name in ("transit_vel_scale", "transit_acc_scale"):
+            if not 0 < getattr(self, name) <= 1:
+                bad(name, "must be in (0, 1]")
+        if self.assignment not in ASSIGNMENTS:
+            bad("assignment", f"use one of {ASSIGNMENTS}")
+        if self.order not in ORDERS:
+            bad("order", f"use one of {ORDERS}")
+        if self.end not in ENDS:
+            bad("end", f"use one of {ENDS}")
+        if self.start not in STARTS:
+            bad("start", f"use one of {STARTS}")
+        if not self.plies or any(int(p) != p or p < 0 for p in self.plies):
+            bad("plies", "must be a non-empty tuple of ply indices")
+        object.__setattr__(self, "plies", tuple(int(p) for p in self.plies))
+        if self.courses_per_unit is not None and self.courses_per_unit < 1:
+            bad("courses_per_unit", "must be >= 1 or None")
+        if self.course_stride < 1:
+            bad("course_stride", "must be >= 1")
+        if self.collision_stride < 1:
+            bad("collision_stride", "must be >= 1")
+        for name in ("clearance_m", "park_shift_m", "max_tilt_deg", "rail_smoothing_s"):
+            if not getattr(self, name) >= 0:
+                bad(name, "must be >= 0")
+        if self.rail_keepout_m is not None and not self.rail_keepout_m >= 0:
+            bad("rail_keepout_m", "must be None (the carriage follows the head) or >= 0")
+
+    def to_dict(self) -> dict:
+        """Plain-JSON form (for manifests)."""
+        d = asdict(self)
+        d["plies"] = list(self.plies)
+        return d
+
+    @classmethod
+    def from_dict(cls, data: dict) -> JobConfig:
+        """Inverse of :meth:`to_dict`; unknown keys are a :class:`ConfigError`."""
+        known = set(cls.__dataclass_fields__)
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ConfigError(f"JobConfig: unknown field(s) {unknown}; known: {sorted(known)}")
+        values = dict(data)
+        if "plies" in values:
+            values["plies"] = tuple(values["plies"])
+        return cls(**values)

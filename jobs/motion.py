@@ -1,0 +1,233 @@
+"""Joint motions between and around jobs: jerk-limited transits (Ruckig), straight lifts
+along the tool axis, straight LIN moves of the head, smooth rail tracks, IK along poses, and
+the park move at the end of a program."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+
+from robots.errors import UnreachableError
+
+from .assignment import rail_axis
+from .config import JobConfig
+from .errors import ProgramError, UnreachableCourseError
+from .frames import rotation_angle
+from .obstacles import transit_collides
+from .phases import NO_JOB
+from .timing import DT_S, speed_profile
+
+
+def ruckig_transit(unit, q0: np.ndarray, q1: np.ndarray, cfg: JobConfig) -> np.ndarray:
+    """Time-optimal jerk-limited joint move ``q0 -> q1`` sampled at 4 ms, ``(N, 7)``,
+    starting and ending at rest; includes ``q0`` and ``q1``."""
+    import ruckig
+
+    dof = len(q0)
+    if np.allclose(q0, q1, atol=1e-12):
+        return np.array([q0, q1])
+    otg = ruckig.Ruckig(dof, DT_S)
+    inp = ruckig.InputParameter(dof)
+    inp.current_position = q0.tolist()
+    inp.current_velocity = [0.0] * dof
+    inp.current_acceleration = [0.0] * dof
+    inp.target_position = q1.tolist()
+    inp.target_velocity = [0.0] * dof
+    inp.target_acceleration = [0.0] * dof
+    vmax = unit.vel_limit * cfg.transit_vel_scale
+    amax = unit.acc_limit * cfg.transit_acc_scale
+    inp.max_velocity = vmax.tolist()
+    inp.max_acceleration = amax.tolist()
+    inp.max_jerk = (amax * cfg.jerk_per_acc).tolist()
+    inp.duration_discretization = ruckig.DurationDiscretization.Discrete
+    traj = ruckig.Trajectory(dof)
+    result = otg.calculate(inp, traj)
+    if result not in (ruckig.Result.Working, ruckig.Result.Finished):
+        raise ProgramError(f"Ruckig could not plan the transit ({result})", robot=unit.name)
+    n = int(round(traj.duration / DT_S))
+    out = np.empty((n + 1, dof))
+    for k in range(n + 1):
+        out[k] = traj.at_time(k * DT_S)[0]
+    out[0], out[-1] = q0, q1
+    return out
+
+
+def smooth(x: np.ndarray, sigma_steps: float) -> np.ndarray:
+    if sigma_steps <= 0 or len(x) < 3:
+        return x
+    from scipy.ndimage import gaussian_filter1d
+
+    return gaussian_filter1d(x, sigma_steps, mode="nearest")
+
+
+def rail_track(unit, poses: np.ndarray, lo: float, hi: float, cfg: JobConfig) -> np.ndarray:
+    """Smooth rail positions ``(N,)`` for Cartesian poses: square to the TCP, in the zone."""
+    origin, direction = rail_axis(unit)
+    s = (poses[:, :3, 3] - origin) @ direction + unit.config.rail_lead_m
+    target = np.clip(s, lo, hi)
+    return np.clip(smooth(target, cfg.rail_smoothing_s / DT_S), lo, hi)
+
+
+def ik_or_raise(unit, poses, q_seed, rail, job: int, step0: int) -> np.ndarray:
+    from robots.ik import solve_ik
+
+    try:
+        return solve_ik(unit, poses, q_seed, rail_m=rail)
+    except UnreachableError as exc:
+        m = re.search(r"at step (\d+) of", str(exc))
+        step = step0 + int(m.group(1)) if m else step0
+        raise UnreachableCourseError(
+            f"course pose not reachable ({exc}); move the part closer to the rail, assign the "
+            "course to another unit or drop it", robot=unit.name, job=job, step=step) from None
+
+
+def cartesian_lift(unit, q0: np.ndarray, height_m: float, cfg: JobConfig, job: int,
+                    step0: int) -> np.ndarray:
+    """Joint path ``(N, 7)`` that moves the TCP from ``q0`` straight back along its tool
+    axis by ``height_m`` (approach speed profile, rail fixed)."""
+    from robots.kinematics import fk_tcp
+
+    T0 = fk_tcp(unit, q0)
+    scale = 1.0
+    for _ in range(4):
+        h = speed_profile(height_m, cfg.approach_speed_mps * scale,
+                          cfg.approach_accel_mps2 * scale)
+        poses = np.repeat(T0[None], len(h), axis=0)
+        poses[:, :3, 3] = T0[:3, 3] - h[:, None] * T0[:3, 2]
+        q = ik_or_raise(unit, poses, q0, np.full(len(h), q0[0]), job, step0)
+        q[0] = q0
+        worst = acc_ratio(unit, q)
+        if worst <= 0.95 or scale <= 0.25:
+            break
+        scale = max(0.25, scale * 0.9 / worst)
+    return q
+
+
+def acc_ratio(unit, q: np.ndarray) -> float:
+    """Largest |joint acceleration| / limit along ``q (N, 7)`` (finite differences)."""
+    if len(q) < 3:
+        return 0.0
+    return float((np.abs(np.diff(q, 2, axis=0)) / DT_S**2 / unit.acc_limit).max())
+
+
+def plan_transit(unit, q0, q1, cfg: JobConfig, bodies, lift0: bool, lift1: bool, job: int,
+                  step0: int, direct: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
+    """Transit ``q0 -> q1`` (``(N, 7)``, both included) and whether it is collision-free.
+
+    First the direct Ruckig move; if that hits the cell, the part or the unit itself, the
+    head first backs off the surface in a straight line along its tool axis (``lift0``),
+    moves in joint space, and comes down in a straight line to ``q1`` (``lift1``), for
+    growing heights.
+    """
+    if direct is None:
+        direct = ruckig_transit(unit, q0, q1, cfg)
+    if not transit_collides(unit, direct, cfg, bodies):
+        return direct, True
+    if not (lift0 or lift1):
+        return direct, False
+    for height in (0.05, 0.1, 0.2, 0.35):
+        try:
+            up = cartesian_lift(unit, q0, height, cfg, job, step0) if lift0 else q0[None]
+            down = (cartesian_lift(unit, q1, height, cfg, job, step0)[::-1] if lift1
+                    else q1[None])
+        except UnreachableCourseError:
+            continue
+        # a straight line of the head between the lifted poses (an industrial LIN move)
+        line = linear_move(unit, up[-1], down[0], cfg, job, step0)
+        if line is not None:
+            path = np.concatenate([up, line[1:], down[1:]])
+            if not transit_collides(unit, path, cfg, bodies):
+                return path, True
+        middle = ruckig_transit(unit, up[-1], down[0], cfg)
+        path = np.concatenate([up, middle[1:], down[1:]])
+        if not transit_collides(unit, path, cfg, bodies):
+            return path, True
+        # over a convex part the joint-space move can still sag onto it: pass through a
+        # pose above the middle of the two lifted poses, backed off by the same height
+        via = via_pose(unit, up[-1], down[0], height)
+        try:
+            rail_mid = 0.5 * (up[-1][0] + down[0][0])
+            q_via = ik_or_raise(unit, via[None], up[-1], rail_mid, job, step0)[0]
+        except UnreachableCourseError:
+            continue
+        a = ruckig_transit(unit, up[-1], q_via, cfg)
+        c = ruckig_transit(unit, q_via, down[0], cfg)
+        path = np.concatenate([up, a[1:], c[1:], down[1:]])
+        if not transit_collides(unit, path, cfg, bodies):
+            return path, True
+    return direct, False  # validation names the collision
+
+
+def linear_move(unit, qa: np.ndarray, qb: np.ndarray, cfg: JobConfig, job: int,
+                 step0: int) -> np.ndarray | None:
+    """Joint path ``(N, 7)`` moving the TCP on a straight line from its pose at ``qa`` to
+    that at ``qb`` (orientation slerped, rail linear), ramped, slowed down until within the
+    joint limits; None if the IK lands on another branch than ``qb`` or limits stay broken.
+    """
+    from scipy.spatial.transform import Rotation, Slerp
+
+    from robots.kinematics import fk_tcp
+
+    Ta, Tb = fk_tcp(unit, qa), fk_tcp(unit, qb)
+    dist = float(np.linalg.norm(Tb[:3, 3] - Ta[:3, 3]))
+    angle = float(rotation_angle(Ta[None, :3, :3], Tb[None, :3, :3])[0])
+    length = max(dist, 0.3 * angle, 1e-6)  # 0.3 m of travel per radian of head turn
+    slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([Ta[:3, :3], Tb[:3, :3]])))
+    scale = 1.0
+    for _ in range(4):
+        lam = speed_profile(length, cfg.lin_speed_mps * scale, cfg.lin_accel_mps2 * scale)
+        lam = lam / length
+        poses = np.repeat(Ta[None], len(lam), axis=0)
+        poses[:, :3, 3] = Ta[:3, 3] + lam[:, None] * (Tb[:3, 3] - Ta[:3, 3])
+        poses[:, :3, :3] = slerp(lam).as_matrix()
+        rail = qa[0] + lam * (qb[0] - qa[0])
+        try:
+            q = ik_or_raise(unit, poses, qa, rail, job, step0)
+        except UnreachableCourseError:
+            return None
+        if np.abs(q[-1] - qb).max() > 1e-3:
+            return None  # ended on another IK branch than the target joints
+        q[0], q[-1] = qa, qb
+        vel = (np.abs(np.diff(q, axis=0)) / DT_S / unit.vel_limit).max()
+        worst = max(acc_ratio(unit, q), vel)
+        if worst <= 0.95:
+            return q
+        scale *= 0.9 / worst
+    return None
+
+
+def via_pose(unit, qa: np.ndarray, qb: np.ndarray, height_m: float) -> np.ndarray:
+    """TCP pose ``(4, 4)`` midway between the poses at ``qa`` and ``qb``, backed off along
+    their mean tool axis by ``height_m``, oriented as at ``qa``."""
+    from robots.kinematics import fk_tcp
+
+    Ta, Tb = fk_tcp(unit, qa), fk_tcp(unit, qb)
+    axis = Ta[:3, 2] + Tb[:3, 2]
+    axis /= max(np.linalg.norm(axis), 1e-9)
+    T = Ta.copy()
+    T[:3, 3] = 0.5 * (Ta[:3, 3] + Tb[:3, 3]) - height_m * axis
+    return T
+
+
+def park(unit, q_cur: np.ndarray, outward: float, cfg: JobConfig, bodies,
+          step0: int) -> np.ndarray:
+    """Leave the part: back the head off by ``park_lift_m`` in a straight line (or stay at
+    the retract height), then run the carriage ``park_shift_m`` away from the neighbours
+    with the arm still; if that is blocked, the arm's home pose at the shifted rail
+    position instead."""
+    rail = float(np.clip(q_cur[0] + outward * cfg.park_shift_m, unit.lower[0], unit.upper[0]))
+    for lift in (cfg.park_lift_m, 0.0):  # backed off, or at the retract height
+        try:
+            up = (cartesian_lift(unit, q_cur, lift, cfg, NO_JOB, step0) if lift > 0
+                  else q_cur[None])
+        except UnreachableCourseError:
+            continue
+        q_end = up[-1].copy()
+        q_end[0] = rail
+        path = np.concatenate([up, ruckig_transit(unit, up[-1], q_end, cfg)[1:]])
+        if not transit_collides(unit, path, cfg, bodies):
+            return path
+    q_end = unit.home_q.copy()
+    q_end[0] = rail
+    return plan_transit(unit, q_cur, q_end, cfg, bodies, True, False, NO_JOB, step0)[0]

@@ -1,0 +1,155 @@
+"""``plan_programs``: the part's courses -> one validated :class:`Program` per unit.
+
+Robot programs are joint trajectories sampled every 4 ms, each step labelled.
+
+``plan_programs(cell_model, part, plybook, config, seed)`` turns a part and a ply book into
+one :class:`Program` per unit of the cell:
+
+1. Courses of the selected plies (:mod:`jobs.courses`). On a double-sided mould, units on
+   the other rail lay the same part mirrored onto their face.
+2. Assignment of courses to units: units on one rail share the part's span in zones that
+   meet in the middle (``assignment="zones"``: equal spanwise widths; ``"balanced"``:
+   contiguous spanwise groups of about equal course length). That middle is where the units
+   can collide. Courses are cut at the zone boundaries. Each unit's carriage is kept on its
+   side of the boundary (half a carriage plus ``rail_keepout_m``, so carriages on one rail
+   never touch or pass), the arm reaches across; ``rail_keepout_m=None`` lets the carriage
+   follow the head (then carriages overlap in the middle and the units must take turns).
+3. Selection and order: by default ``courses_per_unit`` courses per unit, taken every
+   ``course_stride`` courses from the zone boundary outwards, laid outside-in so that the
+   units arrive at the shared boundary together (a real scheduling problem: left alone they
+   would collide there). ``full_ply=True`` takes every course of the selected plies.
+4. Each course is a job: approach (lower along the surface normal by
+   ``approach_height_m``), layup (the course at ``speed_mps`` with ramps), retract (lift
+   off). Between jobs a time-optimal jerk-limited joint-space transit computed with Ruckig
+   under the unit's velocity / acceleration limits; where that would touch the part, the
+   mould or the unit itself, the head backs off in a straight line, crosses in a straight
+   line (or via a pose above the middle) and comes down again. The program starts at the
+   first approach point and ends by backing off and running the carriage ``park_shift_m``
+   away from the zone boundary. Each course is laid in the direction (and with the tool
+   roll, one turn either way) that gives the quickest collision-free transit.
+5. IK along every Cartesian step with ``robots.solve_ik`` seeded step to step (the rail is
+   the redundant axis; jobs chooses its smooth trajectory inside the unit's zone).
+6. Validation (:func:`jobs.validation.validate_program`): FK reproduces the planned
+   TCP pose, joint limits, joint jumps, velocity and acceleration limits between steps,
+   self-collision and collision with the static cell and the part (the roller may touch
+   the part and the mould during approach, layup and retract). Errors name robot, job and step.
+
+``seed`` only matters for ``order="shuffle"``; the same inputs give bit-identical programs.
+
+Modules: :mod:`jobs.config` (JobConfig), :mod:`jobs.program` (Program and its npz),
+:mod:`jobs.assignment` (steps 2-3), :mod:`jobs.unit_plan` and :mod:`jobs.motion` (steps
+4-5), :mod:`jobs.obstacles` (what moves are checked against), :mod:`jobs.validation` (6).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from robots.errors import ConfigError
+
+from .assignment import (
+    RailGroup,
+    cut_courses,
+    rail_axis,
+    rail_groups,
+    select_courses,
+    split_zones,
+)
+from .config import JobConfig
+from .courses import Course, plan_ply_courses
+from .errors import CourseError, ProgramError
+from .obstacles import collision_bodies
+from .parts import Part
+from .plies import PlyBook
+from .program import Program
+from .unit_plan import plan_unit
+from .validation import validate_program
+
+
+def plan_group(cell_model, group: RailGroup, units, courses, zone, bounds, x_of,
+                cfg: JobConfig, rng, bodies) -> dict[int, Program]:
+    """Programs of the units of one rail: ``{unit index: Program}``."""
+    out = {}
+    for k, (ui, unit) in enumerate(zip(group.unit_indices, units, strict=True)):
+        # courses nearest the neighbours' zones first; a unit alone on its rail works
+        # near its home position
+        inner = [float(bounds[j]) for j in (k, k + 1) if 0 < j < len(units)]
+        if not inner:
+            inner = [float(unit.home_q[0])]
+        mine = [courses[i] for i in np.flatnonzero(zone == k)]
+        jobs = select_courses(mine, inner, cfg, x_of, rng)
+        lo, hi = float(unit.lower[0]), float(unit.upper[0])
+        if cfg.rail_keepout_m is not None:
+            half = unit.config.carriage_size_m[0] / 2 + cfg.rail_keepout_m
+            lo = lo if k == 0 else max(lo, bounds[k] + half)
+            hi = hi if k == len(units) - 1 else min(hi, bounds[k + 1] - half)
+        if lo > hi:
+            raise ConfigError(f"unit {unit.name!r}: its rail zone [{bounds[k]:.2f}, "
+                              f"{bounds[k + 1]:.2f}] m is shorter than its carriage")
+        outward = 0.0
+        if len(units) > 1:
+            outward = -1.0 if k == 0 else (1.0 if k == len(units) - 1 else 0.0)
+        program = plan_unit(unit, jobs, lo, hi, outward, cfg, bodies)
+        if cfg.validate:
+            validate_program(unit, program, cell_model, group.part, cfg)
+        out[ui] = program
+    return out
+
+
+def plan_programs(cell_model, part: Part, plybook: PlyBook, config: JobConfig | None = None,
+                  seed: int = 0) -> tuple[Program, ...]:
+    """One validated :class:`Program` per unit of ``cell_model`` (robot order).
+
+    Raises :class:`~jobs.errors.ProgramError` subclasses naming robot, job and step.
+    """
+    cfg = JobConfig() if config is None else config
+    if not isinstance(plybook, PlyBook):
+        raise ConfigError(f"plybook must be a PlyBook, got {type(plybook).__name__}")
+    for p in cfg.plies:
+        if p >= len(plybook):
+            raise ConfigError(f"JobConfig.plies: ply index {p} is not in the ply book "
+                              f"({len(plybook)} plies)")
+    rng = np.random.default_rng(seed)
+    programs: dict[int, Program] = {}
+    next_job = 0
+    for group in rail_groups(cell_model, part):
+        units = [cell_model.units[i] for i in group.unit_indices]
+        bodies = collision_bodies(cell_model, group.part)
+        origin, direction = rail_axis(units[0])
+        def x_of(course, origin=origin, direction=direction):
+            return float((course.centroid - origin) @ direction)
+        planned: list[Course] = []
+        for ply_index in cfg.plies:
+            planned.extend(plan_ply_courses(group.part, plybook[ply_index],
+                                            ply_index=ply_index, step_m=cfg.course_step_m,
+                                            min_length_m=cfg.min_course_length_m))
+        xs = np.array([x_of(c) for c in planned])
+        lengths = np.array([c.length_m for c in planned])
+        v = group.part.vertices_world
+        span = (v - origin) @ direction
+        _, bounds = split_zones(xs, lengths, len(units), cfg.assignment,
+                                 float(span.min()), float(span.max()))
+        # cut courses where they leave the layup window and at the zone boundaries
+        pieces = cut_courses(planned, group.part, cfg, origin, direction, bounds[1:-1])
+        if not pieces:
+            raise CourseError(f"part {group.part.name!r}: no course piece of at least "
+                              f"{cfg.min_course_length_m} m lies within "
+                              f"{cfg.max_tilt_deg} deg of the part's layup direction")
+        courses = [(next_job + i, c) for i, c in enumerate(pieces)]
+        next_job += len(pieces)
+        xs = np.array([x_of(c) for _, c in courses])
+        zone = np.clip(np.searchsorted(bounds, xs, side="right") - 1, 0, len(units) - 1)
+        state = rng.bit_generator.state  # a fallback replans with the same draws
+        try:
+            programs.update(plan_group(cell_model, group, units, courses, zone, bounds,
+                                        x_of, cfg, rng, bodies))
+        except ProgramError:
+            if cfg.rail_keepout_m is None or not cfg.keepout_fallback:
+                raise
+            rng.bit_generator.state = state
+            follow = dataclasses.replace(cfg, rail_keepout_m=None)
+            programs.update(plan_group(cell_model, group, units, courses, zone, bounds,
+                                        x_of, follow, rng, bodies))
+    return tuple(programs[i] for i in range(len(cell_model.units)))

@@ -1,0 +1,203 @@
+"""One unit's program from its ordered jobs: approach, layup and retract poses solved by IK,
+the quickest collision-free transit between them, and the end move."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .config import JobConfig
+from .courses import Course
+from .errors import UnreachableCourseError
+from .frames import tcp_frames
+from .motion import ik_or_raise, park, plan_transit, rail_track, ruckig_transit
+from .obstacles import job_collides, transit_collides
+from .phases import APPROACH, IDLE, LAYUP, NO_JOB, RETRACT, TRANSIT
+from .program import Program
+from .timing import DT_S, speed_profile
+
+
+def job_poses(course: Course, cfg: JobConfig, approach_scale: float = 1.0,
+               ramp_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Cartesian TCP poses of approach + layup + retract ``(N, 4, 4)`` and phase codes.
+
+    ``approach_scale`` (<= 1) slows the approach and retract (speed and acceleration),
+    ``ramp_scale`` (<= 1) softens the layup's start and stop ramps (the cruise speed stays).
+    """
+    s = speed_profile(course.length_m, cfg.speed_mps, cfg.accel_mps2 * ramp_scale)
+    p, n, t = course.frames_at(s)
+    layup = tcp_frames(p, n, t)
+    h = speed_profile(cfg.approach_height_m, cfg.approach_speed_mps * approach_scale,
+                      cfg.approach_accel_mps2 * approach_scale)
+    down = np.repeat(layup[:1], len(h), axis=0)
+    down[:, :3, 3] = p[0] + (cfg.approach_height_m - h)[:, None] * n[0]
+    up = np.repeat(layup[-1:], len(h), axis=0)
+    up[:, :3, 3] = p[-1] + h[:, None] * n[-1]
+    # contact samples are shared: approach ends where layup starts, layup ends where retract
+    # starts; keep each pose once
+    poses = np.concatenate([down[:-1], layup, up[1:]], axis=0)
+    phase = np.concatenate([np.full(len(h) - 1, APPROACH), np.full(len(layup), LAYUP),
+                            np.full(len(h) - 1, RETRACT)]).astype(np.int8)
+    return poses, phase
+
+
+class ProgramBuilder:
+    """Accumulates one unit's program segments."""
+
+    def __init__(self, unit):
+        self.unit = unit
+        self.q: list[np.ndarray] = []
+        self.T: list[np.ndarray | None] = []
+        self.job: list[np.ndarray] = []
+        self.phase: list[np.ndarray] = []
+        self.n = 0
+
+    def add(self, q, T, job, phase, drop_first: bool):
+        if drop_first and self.n:
+            q = q[1:]
+            T = None if T is None else T[1:]
+            phase = phase[1:] if np.ndim(phase) else phase
+        k = len(q)
+        if k == 0:
+            return
+        self.q.append(q)
+        self.T.append(T)
+        self.job.append(np.full(k, job, dtype=np.int32))
+        self.phase.append(np.broadcast_to(np.asarray(phase, dtype=np.int8), (k,)).copy())
+        self.n += k
+
+    @property
+    def last_q(self) -> np.ndarray:
+        return self.q[-1][-1]
+
+    def program(self, jobs) -> Program:
+        from robots.kinematics import fk_tcp
+
+        q = np.concatenate(self.q)
+        Ts = [fk_tcp(self.unit, qq) if T is None else T for qq, T in zip(self.q, self.T,
+                                                                           strict=True)]
+        phase = np.concatenate(self.phase)
+        return Program(self.unit.name, np.arange(len(q)) * DT_S, q, np.concatenate(Ts),
+                       np.concatenate(self.job), phase, phase != LAYUP,
+                       tuple(self.unit.joint_names), np.asarray(jobs, np.int32).reshape(-1, 3))
+
+
+def solve_job(unit, course: Course, q_seed, rail_lo, rail_hi, cfg: JobConfig, job_id: int,
+               step0: int):
+    """Poses, phases and IK joints of one job. Where a joint would exceed its acceleration
+    limit, the approach / retract are slowed and the layup ramps softened (the layup cruise
+    speed is kept), up to 4 times; what remains is left for validation to name."""
+    # Seed the tool roll near the middle of its range: the solution then has a turn of
+    # margin either way (the caller may add a full turn for a shorter transit).
+    q_seed = np.array(q_seed, dtype=float)
+    q_seed[-1] = (q_seed[-1] + np.pi) % (2 * np.pi) - np.pi
+    lift_scale = ramp_scale = 1.0
+    for _ in range(5):
+        poses, phase = job_poses(course, cfg, lift_scale, ramp_scale)
+        rail = rail_track(unit, poses, rail_lo, rail_hi, cfg)
+        q = ik_or_raise(unit, poses, q_seed, rail, job_id, step0)
+        jump = np.abs(np.diff(q, axis=0)) > 5.0 * unit.vel_limit * DT_S
+        if jump.any() or np.abs(q[:, 0] - rail).max() > 1e-6:
+            step = int(np.argwhere(jump)[0, 0]) + 1 if jump.any() else 0
+            raise UnreachableCourseError(
+                "the course is reachable only by switching IK branch (or moving the carriage "
+                "out of its zone) on the way", robot=unit.name, job=job_id, step=step0 + step)
+        acc = (np.abs(np.diff(q, 2, axis=0)) / DT_S**2 / unit.acc_limit).max(axis=1)
+        mid = phase[1:-1]
+        lift = (mid == APPROACH) | (mid == RETRACT)
+        worst_lift = float(acc[lift].max()) if lift.any() else 0.0
+        worst_lay = float(acc[mid == LAYUP].max()) if (mid == LAYUP).any() else 0.0
+        done = True
+        if worst_lift > 0.95 and lift_scale > 0.25:
+            lift_scale = max(0.25, lift_scale * 0.9 / worst_lift)
+            done = False
+        if worst_lay > 0.95 and ramp_scale > 0.25:
+            ramp_scale = max(0.25, ramp_scale * 0.9 / worst_lay)
+            done = False
+        if done:
+            break
+    return poses, phase, q
+
+
+def plan_unit(unit, jobs: list[tuple[int, Course]], rail_lo: float, rail_hi: float,
+               outward: float, cfg: JobConfig, bodies) -> Program:
+    from robots.kinematics import fk_tcp
+
+    b = ProgramBuilder(unit)
+    q_cur = unit.home_q.copy()
+    q_cur[0] = float(np.clip(q_cur[0], rail_lo, rail_hi))
+    on_part = False  # the head is just above the part (after a retract)
+    if cfg.start == "home":
+        b.add(q_cur[None], None, NO_JOB, IDLE, drop_first=False)
+    tcp_now = fk_tcp(unit, q_cur)[:3, 3]
+    for job_id, planned in jobs:
+        # Lay the course in the direction with the quicker collision-free transit from the
+        # current pose (reversing a course turns the head half a turn about its axis). The
+        # tool roll (last joint) may also reach the same pose one turn either way, which
+        # changes the way the head turns (and whether its creel sweeps past the forearm).
+        first = b.n == 0 and cfg.start == "first_course"
+        candidates = []  # (transit steps, poses, phase, q_job, transit or None)
+        seeds = [q_cur, unit.home_q.copy()]  # continue, or restart from the home branch
+        seeds[1][0] = q_cur[0]
+        solutions, error = [], None
+        for course in (planned, planned.reversed()):
+            for seed in seeds:
+                try:
+                    solutions.append((course, *solve_job(unit, course, seed, rail_lo, rail_hi,
+                                                          cfg, job_id, b.n)))
+                except UnreachableCourseError as exc:
+                    error = error or exc
+        if not solutions:
+            raise error
+        for course, poses, phase, q_ik in solutions:
+            if first:
+                candidates.append((float(np.linalg.norm(course.p[0] - tcp_now)), poses, phase,
+                                   q_ik, None))
+                continue
+            for turn in (0.0, 2 * np.pi, -2 * np.pi):
+                q_job = q_ik.copy()
+                q_job[:, -1] += turn
+                if turn and (q_job[:, -1].min() < unit.lower[-1]
+                             or q_job[:, -1].max() > unit.upper[-1]):
+                    continue
+                direct = ruckig_transit(unit, q_cur, q_job[0], cfg)
+                candidates.append((len(direct), poses, phase, q_job, direct))
+        candidates.sort(key=lambda c: c[0])
+        # quickest candidate whose job is free of self / static collisions (roller contact
+        # allowed) and whose direct transit is free; checked lazily, in that order
+        chosen, blocked = None, []
+        for cand in candidates:
+            if job_collides(unit, cand[3], cand[2], cfg, bodies):
+                continue
+            if first or not transit_collides(unit, cand[4], cfg, bodies):
+                chosen = cand
+                break
+            blocked.append(cand)
+        if chosen is None and not first:
+            # lift off the surface on the way, for each job-clean candidate in turn
+            for cand in blocked or candidates[:1]:
+                transit, ok = plan_transit(unit, q_cur, cand[3][0], cfg, bodies, on_part,
+                                            True, job_id, b.n, direct=cand[4])
+                if ok or chosen is None:
+                    chosen = (*cand[:4], transit)
+                if ok:
+                    break
+        if chosen is None:
+            chosen = candidates[0]
+        _, poses, phase, q_job, transit = chosen
+        if transit is not None:
+            b.add(transit, None, job_id, TRANSIT, drop_first=True)
+        b.add(q_job, poses, job_id, phase, drop_first=b.n > 0)
+        q_cur = q_job[-1].copy()
+        tcp_now = poses[-1, :3, 3]
+        on_part = True
+    if b.n == 0:
+        b.add(q_cur[None], None, NO_JOB, IDLE, drop_first=False)
+    if cfg.end == "park" and jobs:
+        transit = park(unit, q_cur, outward, cfg, bodies, b.n)
+        b.add(transit, None, NO_JOB, TRANSIT, drop_first=True)
+    elif cfg.end == "home" and jobs:
+        q_end = unit.home_q.copy()
+        transit, _ = plan_transit(unit, q_cur, q_end, cfg, bodies, on_part, False, NO_JOB,
+                                   b.n)
+        b.add(transit, None, NO_JOB, TRANSIT, drop_first=True)
+    return b.program([[j, c.ply_index, c.index] for j, c in jobs])
