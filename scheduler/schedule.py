@@ -24,7 +24,8 @@ class Schedule:
     cells of the table (dp) or states played (learned policies). ``sequential_steps``:
     makespan of running the robots one after the other; ``sequential_free`` whether that is
     collision-free. ``diagonal_free``: whether all robots running from the start without
-    waiting is collision-free. ``feasible`` False (with
+    waiting is collision-free. ``groups``: the independent robot groups solved one by one
+    (``scheduler.groups``; one group of all robots when nothing split). ``feasible`` False (with
     an empty path, makespan -1 and ``farthest_state``) only when asked not to raise.
     """
 
@@ -41,6 +42,7 @@ class Schedule:
     feasible: bool
     representation: str = ""
     farthest_state: tuple[int, ...] | None = None
+    groups: tuple[tuple[int, ...], ...] = ()
 
     def to_json(self) -> dict:
         """Plain JSON-able dict (the keys of ``sim schedule --json``)."""
@@ -57,6 +59,7 @@ class Schedule:
             "sequential_free": self.sequential_free,
             "diagonal_free": self.diagonal_free,
             "farthest_state": None if self.farthest_state is None else list(self.farthest_state),
+            "groups": [list(g) for g in self.groups],
             "path": self.path.tolist(),
         }
 
@@ -158,7 +161,8 @@ def check_path(space: CoordinationSpace, path: np.ndarray) -> None:
 
 def make_schedule(space: CoordinationSpace, path: np.ndarray | None, *, algo: str,
                   solve_seconds: float, visited: int, representation: str = "",
-                  farthest_state: tuple[int, ...] | None = None) -> Schedule:
+                  farthest_state: tuple[int, ...] | None = None,
+                  groups: tuple[tuple[int, ...], ...] | None = None) -> Schedule:
     """Assemble a ``Schedule`` with costs and baselines (``path`` None = infeasible)."""
     common = dict(
         solve_seconds=float(solve_seconds), visited=int(visited), algo=algo,
@@ -166,6 +170,7 @@ def make_schedule(space: CoordinationSpace, path: np.ndarray | None, *, algo: st
         sequential_free=sequential_free(space),
         diagonal_free=diagonal_free(space),
         representation=representation,
+        groups=(tuple(range(space.n_robots)),) if groups is None else tuple(groups),
     )
     if path is None:
         return Schedule(path=np.zeros((0, space.n_robots), dtype=np.int64), makespan_steps=-1,

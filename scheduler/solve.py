@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from .errors import NoScheduleError, ScheduleInputError, UnsupportedOptionError
+from .groups import interaction_groups, solve_groups
 from .schedule import Schedule, make_schedule, path_problem
 from .space import CoordinationSpace
 
@@ -67,7 +68,10 @@ def solve(
     dense adjacency matrix, small only), or the learned ``dqn`` / ``dqn-local`` (from
     ``scheduler.rl``; not exact). ``band`` (the source's c) and ``drop_collision_vertices``
     choose the graph representation of the 2-D graph solvers. ``can_wait``: per-robot wait
-    masks (honoured by every exact solver). When no schedule exists, raises
+    masks (honoured by every exact solver). For 3 or more robots the space is first split
+    into independent groups (``scheduler.groups``: robots linked by pairs with reachable
+    collision cells), each solved alone and merged (makespan = the largest group's); the
+    schedule's ``groups`` lists them. When no schedule exists, raises
     ``NoScheduleError`` (exit status 3) naming the farthest reachable state, or returns a
     ``Schedule`` with ``feasible=False`` when ``allow_infeasible``.
     """
@@ -86,22 +90,64 @@ def solve(
     if band is not None and int(band) < 0:
         raise ScheduleInputError(f"band c must be >= 0, got {band}")
     representation = ""
+    if k > 2 and algo not in ("dp", "astar", "dijkstra"):
+        raise UnsupportedOptionError(
+            f"{algo} is a 2-D graph solver; for {k} robots use dp, astar or dijkstra"
+        )
     _load_kernels(algo, k == 2)
     t0 = time.perf_counter()
+    groups = interaction_groups(space) if k > 2 else ((tuple(range(k))),)
+    if len(groups) > 1:
+        def solve_group(sub: CoordinationSpace):
+            return _solve_exact(sub, algo, band, drop_collision_vertices, max_bytes)[:3]
+
+        path, visited, far = solve_groups(space, groups, solve_group)
+    else:
+        path, visited, far, representation = _solve_exact(space, algo, band,
+                                                           drop_collision_vertices, max_bytes)
+    elapsed = time.perf_counter() - t0
+    if path is not None and len(groups) > 1:
+        # the merge is optimal by construction (see scheduler.groups); check it anyway
+        problem = path_problem(space, path)
+        if problem is not None:  # pragma: no cover - would be a solver bug
+            raise RuntimeError(f"{algo}: merged schedule of groups {groups} is invalid: "
+                               f"{problem}")
+    if path is None:
+        if not allow_infeasible:
+            raise _infeasible(space, algo, far)
+        return make_schedule(space, None, algo=algo, solve_seconds=elapsed, visited=visited,
+                             representation=representation, farthest_state=far,
+                             groups=groups)
+    return make_schedule(space, path, algo=algo, solve_seconds=elapsed, visited=visited,
+                         representation=representation, groups=groups)
+
+
+def _solve_exact(space: CoordinationSpace, algo: str, band, drop_collision_vertices: bool,
+                 max_bytes: int):
+    """One group: ``(path or None, visited, farthest state or None, representation)``.
+
+    For 3 or more robots ``dp`` uses the dense n-D table when it fits ``max_bytes`` and the
+    (equally exact) implicit A* otherwise, so that no product of step counts bars a run.
+    """
+    k = space.n_robots
+    representation = ""
     if algo == "dp":
-        from .dp import dp_2d, dp_nd
+        from .dp import dp_2d, dp_nd, dp_nd_table_bytes
 
         if k == 2:
             path, _, far = dp_2d(space.matrix, *space.can_wait)
-        else:
+            visited = space.n_cells
+        elif dp_nd_table_bytes(space.step_counts) <= max_bytes:
             path, _, far = dp_nd(space.step_counts, space.pair_matrices, space.can_wait,
                                  max_bytes=max_bytes)
-        visited = space.n_cells
+            visited = space.n_cells
+        else:
+            from .astar_nd import astar_nd
+
+            path, visited, far = astar_nd(space.step_counts, space.pair_matrices,
+                                          space.can_wait, use_heuristic=True,
+                                          max_bytes=max_bytes)
     elif k != 2:
-        if algo not in ("astar", "dijkstra"):
-            raise UnsupportedOptionError(
-                f"{algo} is a 2-D graph solver; for {k} robots use dp, astar or dijkstra"
-            )
         from .astar_nd import astar_nd
 
         path, visited, far = astar_nd(space.step_counts, space.pair_matrices, space.can_wait,
@@ -111,14 +157,7 @@ def solve(
 
         representation = representation_name(band, drop_collision_vertices)
         path, visited, far = _solve_graph(space, algo, representation, band, max_bytes)
-    elapsed = time.perf_counter() - t0
-    if path is None:
-        if not allow_infeasible:
-            raise _infeasible(space, algo, far)
-        return make_schedule(space, None, algo=algo, solve_seconds=elapsed, visited=visited,
-                             representation=representation, farthest_state=far)
-    return make_schedule(space, path, algo=algo, solve_seconds=elapsed, visited=visited,
-                         representation=representation)
+    return path, visited, far, representation
 
 
 _LOADED: set[tuple[str, bool]] = set()
@@ -136,7 +175,10 @@ def _load_kernels(algo: str, two_d: bool) -> None:
         if algo in GRAPH_ALGOS:
             solve(tiny, algo, band=1, drop_collision_vertices=True)
     else:
-        solve(CoordinationSpace((2, 3, 2), {(0, 1): np.zeros((2, 3), bool)}), algo)
+        # one group of three robots (each pair has a reachable collision cell)
+        c01, c12 = np.zeros((2, 3), bool), np.zeros((3, 2), bool)
+        c01[1, 1] = c12[1, 1] = True
+        solve(CoordinationSpace((2, 3, 2), {(0, 1): c01, (1, 2): c12}), algo)
 
 
 def _solve_graph(space: CoordinationSpace, algo: str, representation: str, band, max_bytes):

@@ -92,8 +92,9 @@ def test_nd_infeasible_and_unsupported():
 
 def test_astar_memory_limit_is_a_clear_error():
     """An A* that would touch more states than max_bytes allows stops with SpaceTooLargeError."""
-    pairs = {(0, 1): np.zeros((60, 60), bool)}
-    space = CoordinationSpace((60, 60, 60), pairs)
+    c = np.zeros((60, 60), bool)
+    c[30, 30] = True  # one reachable collision cell per pair: one group of three robots
+    space = CoordinationSpace((60, 60, 60), {(0, 1): c, (1, 2): c})
     with pytest.raises(SpaceTooLargeError, match="GiB"):
         solve(space, "dijkstra", max_bytes=1 << 20)
-    assert solve(space, "astar", max_bytes=1 << 20).makespan_steps == 59
+    assert solve(space, "astar", max_bytes=1 << 20).makespan_steps == 60  # waits once
