@@ -1,11 +1,13 @@
 """Build a cell: compose each layup unit into one URDF (yourdfpy) and read it back as arrays.
 
-Each unit's URDF ``<workdir>/<unit>.urdf`` is self-contained and placed in the world: root link
-``world``, a prismatic joint ``rail`` along world ``x`` (``q[0]`` = world x of the carriage
-centre), the carriage (box platform + riser column, box collisions), the arm from
-example-robot-data with its link and joint names as they are (absolute mesh paths into the
-installed package; its ``ee_link``/``base``/``world`` helpers dropped), the AFP head parts as
-STL files in ``<workdir>/meshes`` and a ``tcp`` link. PyBullet, yourdfpy, FCL (through
+Unit ``k``'s URDF ``<workdir>/robot{k}.urdf`` (whatever the unit's name) is self-contained and
+placed in the world: root link ``world``, a prismatic joint ``rail`` along world ``x``
+(``q[0]`` = world x of the carriage centre), the carriage (box platform + riser column, box
+collisions), the arm from example-robot-data with its link and joint names as they are (its
+``ee_link``/``base``/``world`` helpers dropped), the AFP head parts as STL files and a ``tcp``
+link. Every mesh lives under ``<workdir>/meshes`` (the arm's meshes are copied there) and is
+referenced by a path relative to the URDF, so a copied run directory still loads and nothing
+outside it is read. PyBullet, yourdfpy, FCL (through
 :class:`MeshBody`) and Rerun's URDF importer all read this same file. The kinematics
 (:class:`KinematicChain`) and the collision meshes are read back from the written file, so
 what every engine sees is what our own FK computes.
@@ -28,6 +30,35 @@ from .urdf_io import read_urdf_robot, write_urdf_robot
 
 RAIL_JOINT = "rail"
 _ACTUATED = ("revolute", "continuous", "prismatic")
+# Mesh formats a URDF may reference (anything else is refused by name, e.g. /etc/passwd).
+MESH_SUFFIXES = (".stl", ".dae", ".obj", ".ply", ".glb", ".gltf", ".off")
+
+
+def unit_file_stem(index: int) -> str:
+    """File stem of unit ``index``'s URDF and meshes: ``robot{index}`` (the run layout)."""
+    return f"robot{int(index)}"
+
+
+def _copy_arm_mesh(uri: str, arm_path: Path, workdir: Path, where: str) -> str:
+    """Copy an arm mesh into ``workdir/meshes`` and return its URDF-relative path."""
+    import hashlib
+
+    from .sources import example_robot_data_dir
+
+    source = resolve_mesh_uri(uri, arm_path)
+    if source.suffix.lower() not in MESH_SUFFIXES:
+        raise RobotModelError(f"{where}: mesh {uri!r} (resolved to {source}) is not a mesh "
+                              f"file ({', '.join(MESH_SUFFIXES)}); refused")
+    data = source.read_bytes()
+    erd = example_robot_data_dir()
+    if erd in source.parents:
+        rel = Path("meshes") / "example-robot-data" / source.relative_to(erd)
+    else:
+        rel = Path("meshes") / "arm" / hashlib.sha256(data).hexdigest()[:16] / source.name
+    target = workdir / rel
+    if not (target.is_file() and not target.is_symlink() and target.read_bytes() == data):
+        atomic_write_bytes(target, data)
+    return rel.as_posix()
 
 
 def _origin(xyz=(0.0, 0.0, 0.0), yaw: float = 0.0) -> np.ndarray:
@@ -106,14 +137,14 @@ def compose_unit_urdf(cell: CellConfig, index: int, workdir: str | os.PathLike) 
     joints.append(yd.Joint(
         name="arm_mount", type="fixed", parent="carriage", child=unit.arm_base_link,
         origin=_origin((0.0, 0.0, gap + cz + rz), unit.facing_rad)))
-    # The arm, with mesh paths made absolute.
+    # The arm, its meshes copied beside the URDF and referenced relatively.
     arm_mat = material("arm_blue", (0.30, 0.50, 0.80, 1.0))
     for name in link_names:
         link = copy.deepcopy(arm_links[name])
         for elem in (*link.visuals, *link.collisions):
             if elem.geometry is not None and elem.geometry.mesh is not None:
-                elem.geometry.mesh.filename = str(resolve_mesh_uri(elem.geometry.mesh.filename,
-                                                                   arm_path))
+                elem.geometry.mesh.filename = _copy_arm_mesh(
+                    elem.geometry.mesh.filename, arm_path, workdir, f"{where}, link {name!r}")
         for vis in link.visuals:
             vis.material = arm_mat
         if name == unit.arm_flange_link:
@@ -122,11 +153,12 @@ def compose_unit_urdf(cell: CellConfig, index: int, workdir: str | os.PathLike) 
         links.append(link)
     joints.extend(copy.deepcopy(j) for j in arm_joints)
     # The AFP head, one link per part, meshes as STL files beside the URDF.
-    mesh_dir = workdir / "meshes"
+    stem = unit_file_stem(index)
     head_mass = unit.head.mass_kg
     for part in head_parts(unit.head):
-        stl = _write_mesh_stl(part.mesh, mesh_dir / f"{unit.name}_{part.name}.stl")
-        geom = yd.Geometry(mesh=yd.Mesh(filename=str(stl)))
+        rel = f"meshes/{stem}_{part.name}.stl"
+        _write_mesh_stl(part.mesh, workdir / rel)
+        geom = yd.Geometry(mesh=yd.Mesh(filename=rel))
         centre = part.mesh.center_mass if part.mesh.is_volume else part.mesh.centroid
         links.append(yd.Link(
             name=part.name,
@@ -142,7 +174,7 @@ def compose_unit_urdf(cell: CellConfig, index: int, workdir: str | os.PathLike) 
     joints.append(yd.Joint(name="tcp_mount", type="fixed", parent=unit.arm_flange_link,
                            child="tcp", origin=T_flange_tcp(unit.head)))
     robot = yd.Robot(name=unit.name, links=links, joints=joints)
-    return write_urdf_robot(robot, workdir / f"{unit.name}.urdf")
+    return write_urdf_robot(robot, workdir / f"{stem}.urdf")
 
 
 def _geometry_mesh(geometry, urdf_path: Path, where: str):

@@ -28,6 +28,7 @@ wrist_3]`` (rail in metres, the rest in radians).
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -35,6 +36,18 @@ import numpy as np
 from .errors import ConfigError
 
 DEFAULT_ARM_URDF = "ur_description/urdf/ur10_robot.urdf"
+
+# Unit, rail and cell names become parts of file names, entity paths and frame names: a
+# letter, then letters, digits, ``_`` or ``-`` (at most 64 characters).
+SAFE_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_-]{0,63}")
+
+
+def check_name(name: object, where: str) -> str:
+    """``name`` if it matches :data:`SAFE_NAME`, else :class:`ConfigError` naming ``where``."""
+    if not isinstance(name, str) or SAFE_NAME.fullmatch(name) is None:
+        raise ConfigError(f"{where}: name {name!r} is not allowed; use a letter followed by "
+                          "letters, digits, '_' or '-' (at most 64 characters), e.g. 'left'")
+    return name
 
 
 @dataclass(frozen=True)
@@ -160,6 +173,11 @@ def _check_positive(where: str, values) -> None:
 def validate_cell(cell: CellConfig) -> None:
     """Raise :class:`ConfigError` naming the field if the cell is inconsistent."""
     where = f"cell {cell.name!r}"
+    check_name(cell.name, "cell")
+    for rail in cell.rails:
+        check_name(rail.name, f"{where}, rail")
+    for unit in cell.units:
+        check_name(unit.name, f"{where}, unit")
     if not cell.units:
         raise ConfigError(f"{where}: needs at least one unit")
     names = [r.name for r in cell.rails]

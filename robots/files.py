@@ -8,11 +8,13 @@ no paths escaping the run directory).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import io
 import json
 import os
 import tempfile
+import threading
 import zipfile
 from collections.abc import Mapping
 from pathlib import Path
@@ -20,15 +22,52 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InputFileError
+from .errors import FibreSimError, InputFileError
+
+# The largest array an untrusted .npy / .npz member may declare before we allocate it [bytes];
+# FIBRESIM_MAX_ARRAY_BYTES raises it for a machine that has the memory.
+DEFAULT_MAX_ARRAY_BYTES = 4 << 30
+_UMASK_LOCK = threading.Lock()
+
+
+def max_array_bytes() -> int:
+    """The size limit for untrusted arrays (``FIBRESIM_MAX_ARRAY_BYTES``, default 4 GiB)."""
+    raw = os.environ.get("FIBRESIM_MAX_ARRAY_BYTES")
+    try:
+        return int(raw) if raw else DEFAULT_MAX_ARRAY_BYTES
+    except ValueError:
+        return DEFAULT_MAX_ARRAY_BYTES
+
+
+def current_umask() -> int:
+    """The process umask (read without changing it where /proc allows)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    with _UMASK_LOCK:
+        mask = os.umask(0o022)
+        os.umask(mask)
+    return mask
+
+
+def file_mode() -> int:
+    """Permission bits of a new regular file under the current umask (``0o666 & ~umask``)."""
+    return 0o666 & ~current_umask()
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
-    """Write ``data`` to ``path`` atomically (temp file in the same folder, fsync, rename)."""
+    """Write ``data`` to ``path`` atomically (temp file in the same folder, fsync, rename).
+
+    The file gets the permissions of an ordinary new file under the umask (``mkstemp`` alone
+    would leave it 0600)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.fchmod(fd, file_mode())
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
@@ -80,15 +119,84 @@ def atomic_save_npz(path: str | os.PathLike, arrays: Mapping[str, np.ndarray]) -
     return atomic_write_bytes(path, npz_bytes(arrays))
 
 
-def load_npz(path: str | os.PathLike, required: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
-    """Load an untrusted ``.npz`` (no pickle) into a dict; clear error if missing or corrupt."""
+def _read_npy_header(f, where: str) -> tuple[tuple[int, ...], np.dtype, int]:
+    """``(shape, dtype, data bytes)`` declared by the ``.npy`` header at ``f``'s position."""
+    fmt = np.lib.format
+    try:
+        version = fmt.read_magic(f)
+        if version == (1, 0):
+            shape, _, dtype = fmt.read_array_header_1_0(f)
+        elif version == (2, 0):
+            shape, _, dtype = fmt.read_array_header_2_0(f)
+        else:
+            shape, _, dtype = fmt._read_array_header(f, version)  # noqa: SLF001 - v3 header
+    except (ValueError, EOFError, OSError, SyntaxError, TypeError) as exc:
+        raise InputFileError(f"{where}: not a readable .npy header ({exc})") from None
+    if dtype.hasobject:
+        raise InputFileError(f"{where}: object arrays (pickle) are not accepted")
+    count = 1
+    for n in shape:
+        count *= int(n)
+    return tuple(int(n) for n in shape), dtype, count * dtype.itemsize
+
+
+def _check_declared_size(where: str, shape, dtype, nbytes: int, limit: int | None) -> None:
+    limit = max_array_bytes() if limit is None else limit
+    if nbytes > limit:
+        raise InputFileError(
+            f"{where}: declares a {dtype} array of shape {shape} ({nbytes / 2**30:.2f} GiB), "
+            f"over the limit of {limit / 2**30:.2f} GiB; refused before reading (set "
+            "FIBRESIM_MAX_ARRAY_BYTES to raise the limit)")
+
+
+def check_npy_file(path: str | os.PathLike, max_bytes: int | None = None
+                   ) -> tuple[tuple[int, ...], np.dtype]:
+    """Check an untrusted ``.npy`` before reading it: header readable, no objects, declared
+    size within the limit and backed by the file (not truncated). Returns (shape, dtype)."""
+    path = Path(path)
+    with open(path, "rb") as f:
+        shape, dtype, nbytes = _read_npy_header(f, str(path))
+        data_start = f.tell()
+    _check_declared_size(str(path), shape, dtype, nbytes, max_bytes)
+    size = path.stat().st_size
+    if size < data_start + nbytes:
+        raise InputFileError(f"{path}: truncated: the header declares {dtype} {shape} "
+                             f"({nbytes} bytes) but only {size - data_start} follow it")
+    return shape, dtype
+
+
+def check_npz_file(path: str | os.PathLike, max_bytes: int | None = None) -> None:
+    """Check every member of an untrusted ``.npz`` like :func:`check_npy_file` (declared sizes
+    from the members' headers, summed against the limit) before decompressing any data."""
+    path = Path(path)
+    limit = max_array_bytes() if max_bytes is None else max_bytes
+    total = 0
+    try:
+        with zipfile.ZipFile(path) as zf:
+            for info in zf.infolist():
+                where = f"{path}: member {info.filename!r}"
+                with zf.open(info) as member:
+                    shape, dtype, nbytes = _read_npy_header(member, where)
+                _check_declared_size(where, shape, dtype, nbytes, limit)
+                total += nbytes
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, EOFError, ValueError,
+            NotImplementedError) as exc:
+        raise InputFileError(f"{path}: not a readable .npz file ({exc})") from None
+    _check_declared_size(str(path), "(all members)", "mixed", total, limit)
+
+
+def load_npz(path: str | os.PathLike, required: tuple[str, ...] = (),
+             max_bytes: int | None = None) -> dict[str, np.ndarray]:
+    """Load an untrusted ``.npz`` (no pickle, sizes checked first) into a dict; clear error if
+    missing, corrupt or too large."""
     path = Path(path)
     if not path.is_file():
         raise InputFileError(f"{path}: file not found")
+    check_npz_file(path, max_bytes)
     try:
         with np.load(path, allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError, MemoryError) as exc:
         raise InputFileError(f"{path}: not a readable .npz file ({exc})") from None
     missing = [k for k in required if k not in arrays]
     if missing:
@@ -96,14 +204,17 @@ def load_npz(path: str | os.PathLike, required: tuple[str, ...] = ()) -> dict[st
     return arrays
 
 
-def load_npy(path: str | os.PathLike) -> np.ndarray:
-    """Load an untrusted ``.npy`` (no pickle); clear error if missing or corrupt."""
+def load_npy(path: str | os.PathLike, max_bytes: int | None = None) -> np.ndarray:
+    """Load an untrusted ``.npy`` (no pickle); its header is checked first (declared size
+    within ``max_bytes``, data present), so a lying or huge file is refused before any
+    allocation; clear error if missing or corrupt."""
     path = Path(path)
     if not path.is_file():
         raise InputFileError(f"{path}: file not found")
+    check_npy_file(path, max_bytes)
     try:
         return np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError) as exc:
+    except (OSError, ValueError, EOFError, MemoryError) as exc:
         raise InputFileError(f"{path}: not a readable .npy file ({exc})") from None
 
 
@@ -123,6 +234,87 @@ def safe_join(root: str | os.PathLike, relative: str | os.PathLike) -> Path:
     if candidate != root_resolved and root_resolved not in candidate.parents:
         raise InputFileError(f"{relative}: path escapes the run directory {root_resolved}")
     return candidate
+
+
+def refuse_symlinks(root: str | os.PathLike, relative: str | os.PathLike) -> Path:
+    """``root / relative`` when neither it nor a folder between it and ``root`` is a symlink
+    (a reused artefact must be the file the run wrote, not a link to another); else
+    :class:`InputFileError`."""
+    root = Path(root)
+    path = root
+    for part in Path(relative).parts:
+        path = path / part
+        if path.is_symlink():
+            raise InputFileError(f"{path}: is a symbolic link; a run directory's files must be "
+                                 "regular files (replace the link by the file or recompute)")
+    return safe_join(root, relative)
+
+
+class TamperedFilesError(InputFileError):
+    """Files of a run directory differ from the sha256 recorded in its manifest."""
+
+
+def verify_files_sha256(root: str | os.PathLike, files_sha256: Mapping[str, str],
+                        only: tuple[str, ...] | None = None) -> None:
+    """Check a run directory's files against the manifest's ``files_sha256``.
+
+    ``only``: the relative paths to check (default every recorded file that is present).
+    Raises :class:`TamperedFilesError` naming every file whose bytes differ, that became a
+    symlink, or whose recorded path escapes ``root``; files absent from the record are not
+    checked (a reader reports missing files itself)."""
+    root = Path(root)
+    if not isinstance(files_sha256, Mapping):
+        raise InputFileError(f"{root}/manifest.json: files_sha256 must be an object")
+    bad = []
+    for rel, digest in sorted(files_sha256.items()):
+        if only is not None and rel not in only:
+            continue
+        if not isinstance(rel, str) or not isinstance(digest, str):
+            raise InputFileError(f"{root}/manifest.json: files_sha256 entry {rel!r} is not a "
+                                 "path -> hex digest pair")
+        try:
+            path = refuse_symlinks(root, rel)
+        except InputFileError:
+            bad.append(rel)
+            continue
+        if path.is_file() and sha256_file(path) != digest:
+            bad.append(rel)
+    if bad:
+        raise TamperedFilesError(
+            f"{root}: {len(bad)} file(s) differ from the sha256 in manifest.json: "
+            f"{', '.join(bad)}; they were changed after the run was written; regenerate the "
+            "run (`sim generate` into a fresh --out) or restore the files")
+
+
+class RunDirBusyError(FibreSimError):
+    """Another process holds the run directory's lock."""
+
+
+@contextlib.contextmanager
+def run_dir_lock(run_dir: str | os.PathLike, what: str = "sim"):
+    """Hold an exclusive, non-blocking lock on ``run_dir/.lock`` for the block.
+
+    A second writer into the same run directory is refused at once with
+    :class:`RunDirBusyError` naming the holder's pid (the lock is released by the kernel
+    when its holder exits, even by SIGKILL, so no stale lock can remain)."""
+    import fcntl
+
+    run_dir = Path(run_dir)
+    lock_path = run_dir / ".lock"
+    fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, file_mode())
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "unknown"
+            raise RunDirBusyError(
+                f"{run_dir}: another process (pid {holder}) is writing this run directory; "
+                "wait for it to finish, or choose another --out") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()} {what}\n".encode(), 0)
+        yield lock_path
+    finally:
+        os.close(fd)
 
 
 def package_versions(names: tuple[str, ...] = (

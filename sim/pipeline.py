@@ -2,8 +2,14 @@
 
 Every stage writes its outputs atomically into the run directory; the collision stage keeps
 per-tile checkpoints, so an interrupted run resumes where it stopped. A run directory records
-its config in ``manifest.json``; re-running the same config in it reuses finished work, and a
-different config in the same directory is refused (it would mix two runs).
+its config in ``manifest.json`` (with a sha256 of the cell's contents, not only its path);
+re-running the same config in it reuses finished work, and a different config in the same
+directory is refused (it would mix two runs). A finished pair matrix is reused only when the
+digest of everything it depends on (link meshes, poses from the programs, clearance, method,
+the versions of the packages that shape the bits) matches the one recorded beside its tiles
+(``checkpoints/pair_{a}_{b}/resume.json``, with the matrix file's sha256), never through a
+symlink; otherwise it is recomputed. One process at a time writes a run directory (an
+exclusive lock on ``.lock``); work above a limit is refused before it starts unless forced.
 
 Run directory layout (see ARCHITECTURE.md): ``manifest.json``, ``cell.toml``,
 ``robots/robot{k}.urdf``, ``programs/robot{k}.npz``, ``collision/pair_{a}_{b}.npy``,
@@ -21,18 +27,32 @@ from typing import NamedTuple
 
 import numpy as np
 
-from robots.errors import ConfigError, InputFileError
+from robots.errors import ConfigError, FibreSimError, InputFileError
 from robots.files import (
     atomic_save_npy,
     atomic_write_json,
     load_npy,
     package_versions,
+    refuse_symlinks,
+    run_dir_lock,
     sha256_file,
 )
 
 DT_S = 0.004
 MANIFEST = "manifest.json"
 TIMINGS = "timings.json"
+LOCK = ".lock"
+# Packages whose versions change a collision matrix's bits (part of each pair's resume key).
+BITS_PACKAGES = ("numpy", "numba", "pybullet", "python-fcl", "yourdfpy", "trimesh",
+                 "example-robot-data", "ruckig", "fibresim")
+# Work estimate: matrix cells per second on this 2-core machine (README figures), and the
+# most cells a run starts without --force (about an hour of the fast method).
+CELLS_PER_S = {"fast": 486e3, "brute": 471.0}
+MAX_SECONDS_WITHOUT_FORCE = 3600.0
+
+
+class WorkTooLargeError(FibreSimError):
+    """The estimated work exceeds the limit; ``--force`` runs it anyway."""
 
 
 
@@ -54,6 +74,7 @@ class GenerateConfig:
     record: bool = True
     # JobConfig overrides as (field, value) pairs, e.g. (("speed_mps", 0.5),).
     job_options: tuple[tuple[str, object], ...] = ()
+    force: bool = False  # start even when the work estimate is above the limit
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "job_options",
@@ -71,7 +92,7 @@ class GenerateConfig:
         """The fields that change the outputs (not where or how fast they are computed)."""
         d = dataclasses.asdict(self)
         d["job_options"] = {k: v for k, v in self.job_options}
-        for k in ("executor", "address", "workers", "record", "dense"):
+        for k in ("executor", "address", "workers", "record", "dense", "force"):
             d.pop(k)
         return d
 
@@ -90,7 +111,27 @@ def default_run_dir(config: GenerateConfig) -> Path:
     return Path("runs") / f"{Path(config.part).stem}-{config.robots}r"
 
 
-def _check_run_dir(run_dir: Path, config: GenerateConfig) -> None:
+def _sha256_json(obj) -> str:
+    import hashlib
+
+    return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()
+
+
+def run_key(config: GenerateConfig, cell) -> dict:
+    """``config.bits_key()`` with the cell file's path replaced by a sha256 of the cell's
+    contents (and a mesh part file's path by its bytes' sha256): what a resume compares."""
+    from robots.cell_toml import cell_to_dict
+
+    key = config.bits_key()
+    key.pop("cell_toml")
+    key["cell_sha256"] = _sha256_json(cell_to_dict(cell))
+    part = Path(config.part)
+    if part.suffix and part.is_file():
+        key["part_sha256"] = sha256_file(part)
+    return json.loads(json.dumps(key))
+
+
+def _check_run_dir(run_dir: Path, key: dict) -> None:
     manifest_path = run_dir / MANIFEST
     if not manifest_path.exists():
         return
@@ -101,11 +142,37 @@ def _check_run_dir(run_dir: Path, config: GenerateConfig) -> None:
         raise InputFileError(
             f"{manifest_path}: unreadable manifest; delete the run directory or choose --out"
         ) from None
-    if old_key != json.loads(json.dumps(config.bits_key())):
+    if old_key != key:
+        differ = sorted(k for k in set(old_key) | set(key)
+                        if not isinstance(old_key, dict) or old_key.get(k) != key.get(k))
         raise ConfigError(
-            f"{run_dir} holds a run with a different config ({old_key}); "
-            "choose another --out or delete that directory"
+            f"{run_dir} holds a run with a different config (differs in {differ}; the cell "
+            "counts by its contents); choose another --out or delete that directory"
         )
+
+
+def _same_file(a: str | Path, b: Path) -> bool:
+    try:
+        return b.exists() and Path(a).resolve().samefile(b)
+    except OSError:
+        return False
+
+
+def check_work(config: GenerateConfig, names, steps, todo_pairs) -> None:
+    """Refuse (unless ``config.force``) when the collision matrices still to compute would
+    take longer than :data:`MAX_SECONDS_WITHOUT_FORCE` at the measured rate."""
+    cells = sum(steps[a] * steps[b] for a, b in todo_pairs)
+    seconds = cells / CELLS_PER_S[config.method]
+    if seconds <= MAX_SECONDS_WITHOUT_FORCE or config.force:
+        return
+    biggest = max(todo_pairs, key=lambda ab: steps[ab[0]] * steps[ab[1]])
+    a, b = biggest
+    raise WorkTooLargeError(
+        f"collision matrices: {cells / 1e9:.2f} G cells to compute (largest {names[a]} x "
+        f"{names[b]}: {steps[a]} x {steps[b]} steps), about {seconds / 3600:.1f} h with method "
+        f"{config.method} at ~{CELLS_PER_S[config.method]:.0f} cells/s on two cores; shorten "
+        "the programs (e.g. faster rail_vel_m_s or --job speed_mps), or pass --force to run "
+        "it anyway")
 
 
 def _stage(progress: bool, text: str) -> float:
@@ -136,6 +203,41 @@ def _pair_key(a: int, b: int) -> str:
     return f"pair_{a}_{b}"
 
 
+def _pair_digest(config: GenerateConfig, links_a, T_a, links_b, T_b) -> str:
+    """sha256 of everything a pair matrix depends on: geometry and poses (the tile digest),
+    clearance, method and the versions of :data:`BITS_PACKAGES`."""
+    from sim.collision.tiles import PairProblem
+
+    problem = PairProblem(links_a, np.ascontiguousarray(T_a, dtype=np.float64), links_b,
+                          np.ascontiguousarray(T_b, dtype=np.float64),
+                          float(config.clearance_m), config.method)
+    return _sha256_json({"format": "fibresim-pair/1", "problem": problem.digest(),
+                         "clearance_m": float(config.clearance_m), "method": config.method,
+                         "versions": package_versions(BITS_PACKAGES)})
+
+
+def _resume_record(run_dir: Path, pair: str) -> dict | None:
+    """``checkpoints/<pair>/resume.json`` (``key``, ``matrix_sha256``), None if absent/bad."""
+    path = refuse_symlinks(run_dir, f"checkpoints/{pair}/resume.json")
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def _reusable_matrix(run_dir: Path, pair: str, digest: str, shape) -> np.ndarray | None:
+    """The finished matrix of ``pair`` when its record names ``digest`` and the file's bytes
+    (a regular file, no symlink) match the recorded sha256; else None."""
+    out = refuse_symlinks(run_dir, f"collision/{pair}.npy")
+    record = _resume_record(run_dir, pair)
+    if (record is None or record.get("key") != digest or not out.is_file()
+            or record.get("matrix_sha256") != sha256_file(out)):
+        return None
+    m = load_npy(out)
+    return m if m.dtype == bool and m.shape == tuple(shape) else None
+
+
 def _collision_stage(run_dir: Path, config: GenerateConfig, cell_model, programs,
                      progress: bool):
     """Every pairwise collision matrix (tile-checkpointed under ``checkpoints/``) and each
@@ -148,30 +250,44 @@ def _collision_stage(run_dir: Path, config: GenerateConfig, cell_model, programs
     n = len(programs)
     poses = [fk_links(unit, prog.q) for unit, prog in zip(cell_model.units, programs)]
     links = [prepare_links(unit.collision_links, unit.name) for unit in cell_model.units]
-    matrices = {}
+    steps = [len(p.t) for p in programs]
+    matrices, digests, todo = {}, {}, []
     for a in range(n):
         for b in range(a + 1, n):
-            out = run_dir / "collision" / f"{_pair_key(a, b)}.npy"
-            if out.exists():
-                m = load_npy(out)
-                if m.dtype == bool and m.shape == (len(programs[a].t), len(programs[b].t)):
-                    matrices[(a, b)] = m
-                    continue
-            with warnings.catch_warnings():
-                # The between-step report goes into the manifest and the summary instead.
-                warnings.simplefilter("ignore", BetweenStepsWarning)
-                m = collision_matrix(
-                    links[a], poses[a], links[b], poses[b], clearance_m=config.clearance_m,
-                    method=config.method, executor=config.executor,
-                    ray_address=config.address, workers=config.workers,
-                    checkpoint_dir=run_dir / "checkpoints" / _pair_key(a, b),
-                    progress=progress, names=(cell_model.units[a].name,
-                                              cell_model.units[b].name),
-                )
-            atomic_save_npy(out, m)
-            matrices[(a, b)] = m
+            digests[(a, b)] = _pair_digest(config, links[a], poses[a], links[b], poses[b])
+            m = _reusable_matrix(run_dir, _pair_key(a, b), digests[(a, b)],
+                                 (steps[a], steps[b]))
+            if m is not None:
+                matrices[(a, b)] = m
+            else:
+                todo.append((a, b))
+    check_work(config, [u.name for u in cell_model.units], steps, todo)
+    for a, b in todo:
+        out = refuse_symlinks(run_dir, f"collision/{_pair_key(a, b)}.npy")
+        ckpt = refuse_symlinks(run_dir, f"checkpoints/{_pair_key(a, b)}")
+        record = _resume_record(run_dir, _pair_key(a, b))
+        # Tiles made for other inputs (another clearance, cell or version) are forgotten.
+        restart = ckpt.exists() and (record is None
+                                     or record.get("key") != digests[(a, b)])
+        atomic_write_json(ckpt / "resume.json", {"key": digests[(a, b)],
+                                                 "matrix_sha256": None})
+        with warnings.catch_warnings():
+            # The between-step report goes into the manifest and the summary instead.
+            warnings.simplefilter("ignore", BetweenStepsWarning)
+            m = collision_matrix(
+                links[a], poses[a], links[b], poses[b], clearance_m=config.clearance_m,
+                method=config.method, executor=config.executor,
+                ray_address=config.address, workers=config.workers,
+                checkpoint_dir=ckpt, restart=restart,
+                progress=progress, names=(cell_model.units[a].name,
+                                          cell_model.units[b].name),
+            )
+        atomic_save_npy(out, m)
+        atomic_write_json(ckpt / "resume.json", {"key": digests[(a, b)],
+                                                 "matrix_sha256": sha256_file(out)})
+        matrices[(a, b)] = m
     bounds = [step_motion(links[k], poses[k]) for k in range(n)]
-    return matrices, bounds
+    return matrices, bounds, digests
 
 
 def _write_courses(run_dir: Path, programs) -> int:
@@ -193,23 +309,32 @@ def _write_courses(run_dir: Path, programs) -> int:
 
 def generate_run(config: GenerateConfig, out_dir: str | Path | None = None,
                  progress: bool = True) -> RunResult:
-    """Run the whole pipeline into ``out_dir`` (default ``runs/<part>-<N>r``)."""
+    """Run the whole pipeline into ``out_dir`` (default ``runs/<part>-<N>r``), holding the
+    run directory's lock (a second writer is refused with :class:`RunDirBusyError`)."""
+    run_dir = Path(out_dir) if out_dir is not None else default_run_dir(config)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    run_dir = run_dir.resolve()
+    with run_dir_lock(run_dir, "sim generate"):
+        return _generate_locked(config, run_dir, progress)
+
+
+def _generate_locked(config: GenerateConfig, run_dir: Path, progress: bool) -> RunResult:
     import jobs
     import robots
     import scheduler
 
-    run_dir = Path(out_dir) if out_dir is not None else default_run_dir(config)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    run_dir = run_dir.resolve()
-    _check_run_dir(run_dir, config)
     timings: dict[str, float] = {}
-
     t0 = _stage(progress, f"cell: {config.robots} units -> {run_dir}")
     if config.cell_toml is not None:
         cell = robots.load_cell_toml(config.cell_toml)
     else:
         cell = robots.preset_cell(config.robots)
-    robots.save_cell_toml(cell, run_dir / "cell.toml")
+    key = run_key(config, cell)
+    _check_run_dir(run_dir, key)
+    cell_copy = run_dir / "cell.toml"
+    # The user's own cell file may be the run's cell.toml: never rewrite a user's input.
+    if config.cell_toml is None or not _same_file(config.cell_toml, cell_copy):
+        robots.save_cell_toml(cell, cell_copy)
     cell_model = robots.build_cell(cell, run_dir / "robots")
     timings["cell_s"] = time.perf_counter() - t0
 
@@ -228,7 +353,8 @@ def generate_run(config: GenerateConfig, out_dir: str | Path | None = None,
     steps = tuple(len(p.t) for p in programs)
     t0 = _stage(progress, f"collision matrices: steps {steps}, clearance "
                 f"{config.clearance_m} m, method {config.method}, executor {config.executor}")
-    matrices, bounds = _collision_stage(run_dir, config, cell_model, programs, progress)
+    matrices, bounds, digests = _collision_stage(run_dir, config, cell_model, programs,
+                                                 progress)
     timings["collision_s"] = time.perf_counter() - t0
 
     if config.dense:
@@ -246,8 +372,8 @@ def generate_run(config: GenerateConfig, out_dir: str | Path | None = None,
     atomic_write_json(run_dir / "schedule.json", sched_json)
     timings["schedule_s"] = time.perf_counter() - t0
 
-    manifest = _manifest(run_dir, config, job_config, cell, steps, matrices, bounds,
-                         sched_json, static_names)
+    manifest = _manifest(run_dir, config, key, digests, job_config, cell, steps, matrices,
+                         bounds, sched_json, static_names)
     atomic_write_json(run_dir / MANIFEST, manifest)
     atomic_write_json(run_dir / TIMINGS, _rounded(timings))
 
@@ -260,8 +386,8 @@ def generate_run(config: GenerateConfig, out_dir: str | Path | None = None,
 
         record_run(run_dir, run_dir / "recordings" / f"{mode}.rrd", mode=mode)
         timings["record_s"] = time.perf_counter() - t0
-        manifest = _manifest(run_dir, config, job_config, cell, steps, matrices, bounds,
-                             sched_json, static_names)
+        manifest = _manifest(run_dir, config, key, digests, job_config, cell, steps,
+                             matrices, bounds, sched_json, static_names)
         atomic_write_json(run_dir / MANIFEST, manifest)
         atomic_write_json(run_dir / TIMINGS, _rounded(timings))
     if not sched_json["feasible"]:
@@ -280,8 +406,8 @@ def _rounded(timings: dict[str, float]) -> dict[str, float]:
     return {k: round(float(v), 4) for k, v in timings.items()}
 
 
-def _manifest(run_dir: Path, config: GenerateConfig, job_config, cell, steps, matrices,
-              bounds, sched: dict, static_names) -> dict:
+def _manifest(run_dir: Path, config: GenerateConfig, key: dict, digests: dict, job_config,
+              cell, steps, matrices, bounds, sched: dict, static_names) -> dict:
     pairs = {}
     for (a, b), m in sorted(matrices.items()):
         ma = float(bounds[a].max()) if len(bounds[a]) else 0.0
@@ -292,18 +418,19 @@ def _manifest(run_dir: Path, config: GenerateConfig, job_config, cell, steps, ma
             "collision_fraction": float(m.mean()),
             "max_step_motion_m": [ma, mb],
             "between_step_safe": bool(config.clearance_m >= combined),
+            "inputs_sha256": digests[(a, b)],
         }
     files = {}
     for path in sorted(run_dir.rglob("*")):
         rel = path.relative_to(run_dir).as_posix()
-        if (path.is_file() and rel not in (MANIFEST, TIMINGS)
+        if (path.is_file() and rel not in (MANIFEST, TIMINGS, LOCK)
                 and not rel.startswith("checkpoints/")):
             files[rel] = sha256_file(path)
     return {
         "format": "fibresim-run/1",
         "config": dataclasses.asdict(config),
         "job_config": job_config.to_dict(),
-        "bits_key": config.bits_key(),
+        "bits_key": key,
         "seed": config.seed,
         "cell_preset": cell.name,
         "versions": package_versions(),

@@ -39,16 +39,21 @@ def test_units_and_static_bodies(cell_model):
 
 
 def test_urdf_is_self_contained(cell_model):
-    """Every mesh path is absolute and exists; arm meshes are read in place from the package."""
+    """Every mesh path is relative and inside the workdir; arm meshes are byte copies."""
     data_dir = example_robot_data_dir()
-    for unit in cell_model.units:
+    for k, unit in enumerate(cell_model.units):
+        assert unit.urdf_path.name == f"robot{k}.urdf"
         robot = read_urdf_robot(unit.urdf_path)
         for link in robot.links:
             for elem in (*link.visuals, *link.collisions):
                 if elem.geometry.mesh is not None:
-                    path = Path(elem.geometry.mesh.filename)
-                    assert path.is_absolute() and path.is_file()
-                    assert data_dir in path.parents or cell_model.workdir in path.parents
+                    rel = Path(elem.geometry.mesh.filename)
+                    assert not rel.is_absolute()
+                    path = (unit.urdf_path.parent / rel).resolve()
+                    assert path.is_file() and cell_model.workdir in path.parents
+                    if "example-robot-data" in rel.parts:
+                        source = data_dir / Path(*rel.parts[2:])
+                        assert source.read_bytes() == path.read_bytes()
 
 
 def test_loads_in_pybullet(cell_model):
@@ -132,7 +137,7 @@ def test_missing_mesh(tmp_path, cell_model):
     """A URDF whose mesh file is gone fails with the mesh and the link named."""
     unit = cell_model.units[0]
     text = unit.urdf_path.read_text()
-    broken = tmp_path / "broken.urdf"
+    broken = unit.urdf_path.parent / "broken_missing.urdf"  # beside it: relative mesh paths
     broken.write_text(text.replace("afp_roller.stl", "afp_roller_missing.stl"))
     with pytest.raises(RobotModelError, match="afp_roller_missing.stl.*not found"):
         read_unit_model(broken, unit.config, unit.rail_name)
@@ -143,7 +148,7 @@ def test_corrupt_mesh(tmp_path, cell_model):
     unit = cell_model.units[0]
     bad_stl = tmp_path / "garbage.stl"
     bad_stl.write_bytes(b"\x00not an stl at all")
-    broken = tmp_path / "broken.urdf"
+    broken = unit.urdf_path.parent / "broken_corrupt.urdf"  # beside it: relative mesh paths
     roller = next(m for m in unit.urdf_path.read_text().split('"') if m.endswith("afp_roller.stl"))
     broken.write_text(unit.urdf_path.read_text().replace(roller, str(bad_stl)))
     with pytest.raises(RobotModelError, match="garbage.stl"):
@@ -159,11 +164,13 @@ def test_arm_with_wrong_joint_count(tmp_path):
 
 
 def test_build_is_deterministic(tmp_path):
-    """Building the same cell twice writes identical URDFs (up to the workdir) and meshes."""
+    """Building the same cell twice, anywhere, writes identical URDFs and meshes."""
     a = build_cell(preset_cell(2), tmp_path / "a")
     b = build_cell(preset_cell(2), tmp_path / "b")
     for ua, ub in zip(a.units, b.units):
-        text_a = ua.urdf_path.read_text().replace(str(a.workdir), "WORKDIR")
-        assert text_a == ub.urdf_path.read_text().replace(str(b.workdir), "WORKDIR")
-    for f in sorted((tmp_path / "a" / "meshes").iterdir()):
-        assert f.read_bytes() == (tmp_path / "b" / "meshes" / f.name).read_bytes()
+        assert ua.urdf_path.read_bytes() == ub.urdf_path.read_bytes()
+    files = sorted(f for f in (tmp_path / "a" / "meshes").rglob("*") if f.is_file())
+    assert files
+    for f in files:
+        rel = f.relative_to(tmp_path / "a")
+        assert f.read_bytes() == (tmp_path / "b" / rel).read_bytes()

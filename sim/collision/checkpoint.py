@@ -41,12 +41,12 @@ class TileCheckpoint:
                 old = json.loads(header_path.read_text())
             except (OSError, ValueError) as exc:
                 raise CheckpointError(f"{header_path}: unreadable checkpoint header ({exc}); "
-                                      "delete the folder or pass restart=True") from None
+                                      "delete the folder to recompute (restart=True from Python)") from None
             if old != self.header:
                 what = ("other inputs (geometry, poses or clearance changed)"
                         if old.get("digest") != digest else "another tile size or shape")
                 raise CheckpointError(f"{self.folder}: checkpoint belongs to {what}; delete "
-                                      "the folder or pass restart=True to recompute")
+                                      "the folder to recompute (restart=True from Python)")
             return
         atomic_write_json(header_path, self.header)
 
@@ -69,6 +69,9 @@ class TileCheckpoint:
         if not path.exists():
             return None
         hint = "delete this file to recompute the tile"
+        if path.is_symlink():
+            raise CheckpointError(f"{path}: is a symbolic link, not a tile this run wrote; "
+                                  f"{hint}")
         try:
             with np.load(path, allow_pickle=False) as data:
                 arrays = {k: data[k] for k in ("bits", "place", "digest", "sha256")}

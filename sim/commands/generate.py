@@ -29,6 +29,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--job", action="append", default=[], metavar="FIELD=VALUE",
                         help="override a jobs.JobConfig field, e.g. --job speed_mps=0.5 "
                         "(repeatable; values are JSON literals or plain strings)")
+    parser.add_argument("--force", action="store_true",
+                        help="start even when the work estimate is above the limit (1 h)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
@@ -61,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
         robots=args.robots, part=args.part, seed=args.seed, clearance_m=args.clearance_m,
         method=args.method, executor=args.executor, address=args.address, workers=args.workers,
         cell_toml=args.cell, full_ply=args.full_ply, dense=args.dense,
-        record=not args.no_record, job_options=parse_job_options(args.job),
+        record=not args.no_record, job_options=parse_job_options(args.job), force=args.force,
     )
     result = generate_run(config, out_dir=args.out, progress=not args.quiet)
     for line in summary_lines(result):
