@@ -42,7 +42,15 @@ def ruckig_transit(unit, q0: np.ndarray, q1: np.ndarray, cfg: JobConfig) -> np.n
     inp.max_jerk = (amax * cfg.jerk_per_acc).tolist()
     inp.duration_discretization = ruckig.DurationDiscretization.Discrete
     traj = ruckig.Trajectory(dof)
-    result = otg.calculate(inp, traj)
+    try:
+        result = otg.calculate(inp, traj)
+    except (ValueError, RuntimeError) as exc:
+        # Ruckig refuses limits it cannot work with (e.g. a tiny rail_vel_m_s) by raising.
+        raise ProgramError(
+            f"Ruckig cannot plan the transit {np.round(q0, 4).tolist()} -> "
+            f"{np.round(q1, 4).tolist()} with velocity limits {np.round(vmax, 6).tolist()} "
+            f"({exc}); raise the unit's rail_vel_m_s / joint limits or transit_vel_scale",
+            robot=unit.name) from None
     if result not in (ruckig.Result.Working, ruckig.Result.Finished):
         raise ProgramError(f"Ruckig could not plan the transit ({result})", robot=unit.name)
     n = int(round(traj.duration / DT_S))

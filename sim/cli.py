@@ -3,7 +3,8 @@
 `sim --help` must answer instantly, so this module imports nothing heavy. Each command module
 exposes ``HELP`` (one line), ``add_arguments(parser)`` (argparse only, no heavy imports) and
 ``run(args) -> int`` (the exit status). Errors derived from ``FibreSimError`` are printed as one
-clear message with the error's exit code, never as a traceback.
+clear message with the error's exit code, never as a traceback; so are operating-system
+errors (a permission denied, a full disk: status 2).
 """
 
 from __future__ import annotations
@@ -67,6 +68,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     except FibreSimError as exc:
         print(f"sim {args.command}: error: {exc}", file=sys.stderr)
         return exc.exit_code
+    except PermissionError as exc:
+        # An unreadable input or a read-only output folder: bad input, status 2.
+        print(f"sim {args.command}: error: permission denied: {exc.filename or exc}; check "
+              "the file's permissions or choose another --out", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        what = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        print(f"sim {args.command}: error: {what}{exc.strerror or exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print(
             f"sim {args.command}: interrupted; finished work is kept, run the same command "

@@ -40,8 +40,9 @@ class TileCheckpoint:
             try:
                 old = json.loads(header_path.read_text())
             except (OSError, ValueError) as exc:
-                raise CheckpointError(f"{header_path}: unreadable checkpoint header ({exc}); "
-                                      "delete the folder to recompute (restart=True from Python)") from None
+                raise CheckpointError(
+                    f"{header_path}: unreadable checkpoint header ({exc}); delete the folder "
+                    "to recompute (restart=True from Python)") from None
             if old != self.header:
                 what = ("other inputs (geometry, poses or clearance changed)"
                         if old.get("digest") != digest else "another tile size or shape")
