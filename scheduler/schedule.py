@@ -27,6 +27,8 @@ class Schedule:
     waiting is collision-free. ``groups``: the independent robot groups solved one by one
     (``scheduler.groups``; one group of all robots when nothing split). ``feasible`` False (with
     an empty path, makespan -1 and ``farthest_state``) only when asked not to raise.
+    ``waits_in_motion``, ``switches``: the tie-break's secondary costs (robot-steps waited at
+    moving steps; run/wait switches), set when the solver was given the ``moving`` masks.
     """
 
     path: np.ndarray
@@ -43,6 +45,8 @@ class Schedule:
     representation: str = ""
     farthest_state: tuple[int, ...] | None = None
     groups: tuple[tuple[int, ...], ...] = ()
+    waits_in_motion: int | None = None
+    switches: int | None = None
 
     def to_json(self) -> dict:
         """Plain JSON-able dict (the keys of ``sim schedule --json``)."""
@@ -60,6 +64,8 @@ class Schedule:
             "diagonal_free": self.diagonal_free,
             "farthest_state": None if self.farthest_state is None else list(self.farthest_state),
             "groups": [list(g) for g in self.groups],
+            "waits_in_motion": self.waits_in_motion,
+            "switches": self.switches,
             "path": self.path.tolist(),
         }
 

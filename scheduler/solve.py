@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from typing import Any
 
@@ -59,6 +60,7 @@ def solve(
     shield: bool = False,
     policy_path: str | None = None,
     max_bytes: int = 3 << 30,
+    moving=None,
 ) -> Schedule:
     """Fastest collision-free schedule of a coordination space or a 2-D ``bool`` matrix.
 
@@ -74,6 +76,11 @@ def solve(
     schedule's ``groups`` lists them. When no schedule exists, raises
     ``NoScheduleError`` (exit status 3) naming the farthest reachable state, or returns a
     ``Schedule`` with ``feasible=False`` when ``allow_infeasible``.
+
+    ``moving``: per-robot ``bool (n_r,)`` masks, True where the robot's program is in motion.
+    Given (``dp`` and ``astar`` only), the solver returns, among the schedules of optimal
+    makespan, one with the fewest waits at moving steps and then the fewest switches between
+    running and waiting (``scheduler.tiebreak``); the makespan is the same.
     """
     if algo not in ALGOS:
         raise ScheduleInputError(f"algo {algo!r}: expected one of {', '.join(ALGOS)}")
@@ -94,6 +101,8 @@ def solve(
         raise UnsupportedOptionError(
             f"{algo} is a 2-D graph solver; for {k} robots use dp, astar or dijkstra"
         )
+    if moving is not None:
+        return _solve_tie(space, algo, moving, allow_infeasible, max_bytes)
     _load_kernels(algo, k == 2)
     t0 = time.perf_counter()
     groups = interaction_groups(space) if k > 2 else ((tuple(range(k))),)
@@ -160,7 +169,48 @@ def _solve_exact(space: CoordinationSpace, algo: str, band, drop_collision_verti
     return path, visited, far, representation
 
 
-_LOADED: set[tuple[str, bool]] = set()
+def _solve_tie(space: CoordinationSpace, algo: str, moving, allow_infeasible: bool,
+               max_bytes: int) -> Schedule:
+    """``dp`` / ``astar`` with the tie-break among shortest schedules (``scheduler.tiebreak``)."""
+    from .tiebreak import astar_tie, dp_2d_tie, dp_nd_tie, dp_nd_tie_bytes, moving_masks
+
+    if algo not in ("dp", "astar"):
+        raise UnsupportedOptionError(
+            f"the tie-break (moving masks) is part of dp and astar, not of {algo}")
+    masks = moving_masks(moving, space.step_counts)
+    plain = solve(space, algo, allow_infeasible=True, max_bytes=max_bytes)
+    if not plain.feasible:
+        if not allow_infeasible:
+            raise _infeasible(space, algo, plain.farthest_state)
+        return plain
+    if (algo, "tie") not in _LOADED:
+        _LOADED.add((algo, "tie"))
+        tiny = CoordinationSpace((3, 3), {(0, 1): np.zeros((3, 3), bool)})
+        _solve_tie(tiny, algo, None, False, max_bytes)
+        if algo == "dp":
+            _solve_tie(CoordinationSpace((2, 3, 2), {(0, 1): np.zeros((2, 3), bool)}), algo,
+                       None, False, max_bytes)
+    t0 = time.perf_counter()
+    bound = plain.makespan_steps
+    if algo == "dp" and space.n_robots == 2:
+        path, cost = dp_2d_tie(space.matrix, *space.can_wait, *masks, bound)
+        visited = space.n_cells
+    elif algo == "dp" and dp_nd_tie_bytes(space.step_counts) <= max_bytes:
+        path, cost = dp_nd_tie(space.step_counts, space.pair_matrices, space.can_wait, masks,
+                               bound, max_bytes=max_bytes)
+        visited = space.n_cells
+    else:
+        path, visited, cost = astar_tie(space.step_counts, space.pair_matrices,
+                                        space.can_wait, masks, max_bytes=max_bytes)
+    elapsed = time.perf_counter() - t0 + plain.solve_seconds
+    if path is None or cost[0] != bound:  # pragma: no cover - would be a solver bug
+        raise RuntimeError(f"tie-break {algo} lost the optimum ({cost[0]} vs {bound})")
+    sched = make_schedule(space, path, algo=algo, solve_seconds=elapsed, visited=visited,
+                          groups=plain.groups)
+    return dataclasses.replace(sched, waits_in_motion=int(cost[1]), switches=int(cost[2]))
+
+
+_LOADED: set[tuple[str, object]] = set()
 
 
 def _load_kernels(algo: str, two_d: bool) -> None:
