@@ -14,6 +14,8 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from robots.errors import FibreSimError
+
 # name -> module; the order is the order in `sim --help`.
 COMMANDS: dict[str, str] = {
     "generate": "sim.commands.generate",
@@ -27,15 +29,23 @@ COMMANDS: dict[str, str] = {
 }
 
 
+class CommandImportError(FibreSimError):
+    """A command module of `sim` failed to import (a broken install or a missing dependency)."""
+
+    exit_code = 1
+
+
 def _available_commands() -> dict[str, object]:
-    """Import the (light) command modules that exist; a missing one is simply not offered."""
+    """Import every (light) command module; one that fails is an error, never silently dropped."""
     modules = {}
     for name, module_name in COMMANDS.items():
         try:
             modules[name] = importlib.import_module(module_name)
-        except ModuleNotFoundError as exc:
-            if exc.name != module_name:
-                raise
+        except Exception as exc:  # any failure: say which command and why
+            raise CommandImportError(
+                f"command {name!r}: module {module_name} failed to import "
+                f"({type(exc).__name__}: {exc}); reinstall fibresim with `pip install -e .` "
+                "or install the missing dependency") from exc
     return modules
 
 
@@ -50,15 +60,20 @@ def build_parser() -> argparse.ArgumentParser:
     for name, module in _available_commands().items():
         p = sub.add_parser(name, help=module.HELP, description=module.HELP)
         module.add_arguments(p)
+        # one switch for every command, so that scripts can silence any of them the same way
+        p.add_argument("--quiet", action="store_true",
+                       help="no progress bars or stage lines (results and errors still print)")
         p.set_defaults(_run=module.run)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of `sim`; returns the exit status (also used by tests through `main(argv)`)."""
-    from robots.errors import FibreSimError
-
-    parser = build_parser()
+    try:
+        parser = build_parser()
+    except CommandImportError as exc:
+        print(f"sim: error: {exc}", file=sys.stderr)
+        return exc.exit_code
     args = parser.parse_args(list(argv) if argv is not None else None)
     if getattr(args, "_run", None) is None:
         parser.print_help()

@@ -18,7 +18,7 @@ from sim.export.scenario_record import path_collides
 ARGS = ["export", "--count", "5", "--parts", "coupon", "--robots", "2", "--seed", "5",
         "--courses-per-robot", "1", "--starts", "home", "--ends", "home",
         "--rail-inset", "0.9,1.3", "--step-stride", "8", "--format", "both", "--shard-size", "2",
-        "--workers", "2", "--no-progress"]
+        "--workers", "2", "--quiet"]
 
 
 @pytest.fixture(scope="module")

@@ -16,7 +16,7 @@ from sim.cli import main
 TINY = ["--iterations", "200", "--initial-collect-steps", "50", "--eval-interval", "100",
         "--eval-episodes", "5", "--batch-size", "16", "--replay-capacity", "500",
         "--pretrain-steps", "20", "--pretrain-batch", "4", "--margin-weight", "1",
-        "--checkpoint-interval", "100", "--no-progress"]
+        "--checkpoint-interval", "100", "--quiet"]
 
 
 def test_tiny_training_run_end_to_end(tmp_path, capsys):

@@ -66,7 +66,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="collision checking method (same matrices, default fast)")
     parser.add_argument("--verify", default=None, metavar="DIR",
                         help="only check an existing export's shards against its manifest")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -115,7 +114,7 @@ def run(args: argparse.Namespace) -> int:
                           method=args.method, executor=args.executor, workers=args.workers,
                           address=args.address)
     out = Path(args.out) if args.out else Path("datasets") / "export"
-    result = export_dataset(config, out, progress=not args.no_progress)
+    result = export_dataset(config, out, progress=not args.quiet)
     print(format_stats(result.stats))
     rate = (f", {60 * result.computed / result.seconds:.1f} scenarios/min"
             if result.computed else "")

@@ -13,11 +13,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--part", default="wingcover",
                         help="wingcover | fuselage | coupon | path to a mesh file (STL/OBJ/PLY)")
     parser.add_argument("--out", default=None, help="run directory (default runs/<part>-<N>r)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0,
+                        help="the run's one seed: same seed and config, same bytes (default 0)")
     parser.add_argument("--clearance", type=float, default=0.01, dest="clearance_m",
                         help="clearance in metres below which two units count as colliding")
-    parser.add_argument("--method", default="fast", choices=["fast", "brute"])
-    parser.add_argument("--executor", default="local", choices=["local", "ray", "serial"])
+    parser.add_argument("--method", default="fast", choices=["fast", "brute"],
+                        help="collision engine: fast (numba tiles, default) or brute (FCL at "
+                        "every cell); both give the same matrices")
+    parser.add_argument("--executor", default="local", choices=["local", "ray", "serial"],
+                        help="where collision tiles run: local process pool (default), Ray, "
+                        "or one process")
     parser.add_argument("--address", default=None, help="Ray cluster address (with --executor ray)")
     parser.add_argument("--workers", type=int, default=None,
                         help="worker processes (default: all cores)")
@@ -31,7 +36,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "(repeatable; values are JSON literals or plain strings)")
     parser.add_argument("--force", action="store_true",
                         help="start even when the work estimate is above the limit (1 h)")
-    parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
 def parse_job_options(items: list[str]) -> tuple[tuple[str, object], ...]:

@@ -25,13 +25,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default=None,
                         help="run directory (default runs/train-ALGO-NETWORK-sSEED); an "
                         "existing run there is resumed")
-    parser.add_argument("--eval-interval", type=int, default=1000)
-    parser.add_argument("--eval-episodes", type=int, default=100)
-    parser.add_argument("--initial-collect-steps", type=int, default=5000)
-    parser.add_argument("--replay-capacity", type=int, default=100_000)
-    parser.add_argument("--batch-size", type=int, default=128)
-    parser.add_argument("--epsilon-start", type=float, default=1.0)
-    parser.add_argument("--epsilon-decay-steps", type=int, default=250_000)
+    parser.add_argument("--eval-interval", type=int, default=1000,
+                        help="training steps between evaluations (default 1000)")
+    parser.add_argument("--eval-episodes", type=int, default=100,
+                        help="held-out matrices per evaluation (default 100)")
+    parser.add_argument("--initial-collect-steps", type=int, default=5000,
+                        help="random-policy steps before learning starts (default 5000)")
+    parser.add_argument("--replay-capacity", type=int, default=100_000,
+                        help="transitions kept in the replay buffer (default 100000)")
+    parser.add_argument("--batch-size", type=int, default=128,
+                        help="transitions per gradient step (default 128)")
+    parser.add_argument("--epsilon-start", type=float, default=1.0,
+                        help="exploration rate at the start (default 1.0)")
+    parser.add_argument("--epsilon-decay-steps", type=int, default=250_000,
+                        help="steps over which exploration decays to its end value "
+                        "(default 250000)")
     parser.add_argument("--pretrain-batch", type=int, default=32,
                         help="matrices per pre-training step (default 32)")
     parser.add_argument("--dagger-interval", type=int, default=0,
@@ -44,9 +52,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="dqn-local: longest training matrix side (default 768)")
     parser.add_argument("--init-policy", default="",
                         help="warm start from this policy file (same network)")
-    parser.add_argument("--checkpoint-interval", type=int, default=5000)
+    parser.add_argument("--checkpoint-interval", type=int, default=5000,
+                        help="training steps between checkpoints (default 5000)")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -79,6 +87,6 @@ def run(args: argparse.Namespace) -> int:
     out = args.out or f"runs/train-{args.algo}-{network}-s{args.seed}"
     command = "sim " + " ".join(shlex.quote(a) for a in sys.argv[1:]) \
         if sys.argv and sys.argv[0].endswith(("sim", "__main__.py")) else None
-    summary = train(config, out, progress=not args.no_progress, command=command)
+    summary = train(config, out, progress=not args.quiet, command=command)
     print(json.dumps({"out": out, **summary}, indent=2, sort_keys=True))
     return 0
