@@ -39,8 +39,8 @@ def main() -> None:
     from sim.recording.clearance import _RobotBodies, pair_clearance
     from sim.recording.demo import JOINT_NAMES, write_demo_run
     from sim.recording.record import executed_states
-    from sim.recording.rundir import load_run_inputs
     from sim.recording.urdf_model import load_urdf_model
+    from sim.rundir import load_run_inputs
 
     root = Path(args.out or tempfile.mkdtemp(prefix="bench_recording_"))
     n = (args.steps, int(args.steps * 0.93))

@@ -11,9 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from robots.clock import DT_S
 from robots.errors import ConfigError
-
-DT_S = 0.004
 
 
 def _check(name: str, value: float, lo: float, hi: float) -> None:

@@ -7,6 +7,7 @@ this package is light (numpy only); trimesh, yourdfpy, PyBullet and FCL load on 
 from .build import build_cell as build_cell
 from .cell_toml import load_cell_toml as load_cell_toml
 from .cell_toml import save_cell_toml as save_cell_toml
+from .clock import DT_S as DT_S
 from .config import CellConfig as CellConfig
 from .config import HeadConfig as HeadConfig
 from .config import MouldConfig as MouldConfig

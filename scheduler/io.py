@@ -1,18 +1,15 @@
-"""Load and save coordination spaces: ``.npy`` (one 2-D matrix), ``.npz``, run directories.
+"""Load and save coordination spaces: ``.npy`` (one 2-D matrix) and ``.npz``.
 
 ``.npz`` layout (written by ``save_space``): ``step_counts`` ``int64 (k,)``, one
 ``pair_{a}_{b}`` ``bool (n_a, n_b)`` per colliding pair (a < b), optional ``can_wait_{r}``
 ``bool (n_r,)``. A ``.npz`` holding one 2-D array (any name) is read as a 2-robot matrix.
 
-Run directory (written by ``sim generate``): ``collision/pair_{a}_{b}.npy``, wait masks from
-``programs/robot{k}.npz`` (array ``can_wait``), step counts from ``manifest.json``
-(``step_counts``) when present, else from the matrices' shapes. Every file is untrusted: no
-pickle, no path outside the run directory.
+The scheduler knows nothing of run directories: ``sim.rundir.load_run_space`` reads one into
+a :class:`CoordinationSpace`. Every file is untrusted: no pickle.
 """
 
 from __future__ import annotations
 
-import json
 import os
 import re
 from pathlib import Path
@@ -20,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from robots.errors import InputFileError
-from robots.files import atomic_save_npz, load_npy, load_npz, safe_join
+from robots.files import atomic_save_npz, load_npy, load_npz
 
 from .errors import ScheduleInputError
 from .space import CoordinationSpace
@@ -40,10 +37,11 @@ def save_space(space: CoordinationSpace, path: str | os.PathLike) -> Path:
 
 
 def load_space(path: str | os.PathLike) -> CoordinationSpace:
-    """A coordination space from a ``.npy``, a ``.npz`` or a run directory (clear errors)."""
+    """A coordination space from a ``.npy`` or a ``.npz`` file (clear errors)."""
     p = Path(path)
     if p.is_dir():
-        return _load_run_dir(p)
+        raise InputFileError(f"{p}: a directory; expected a .npy matrix or a .npz space (read a "
+                             "run directory with `sim schedule` or sim.rundir.load_run_space)")
     if not p.exists():
         raise InputFileError(f"{p}: no such file or run directory")
     suffix = p.suffix.lower()
@@ -54,7 +52,7 @@ def load_space(path: str | os.PathLike) -> CoordinationSpace:
             return _from_npz(load_npz(p), p)
     except ScheduleInputError as exc:
         raise ScheduleInputError(f"{p}: {exc}") from None
-    raise InputFileError(f"{p}: expected a .npy matrix, a .npz space or a run directory")
+    raise InputFileError(f"{p}: expected a .npy matrix or a .npz space")
 
 
 def _matrix(arr: np.ndarray, where: Path) -> np.ndarray:
@@ -89,56 +87,3 @@ def _from_npz(arrays: dict[str, np.ndarray], where: Path) -> CoordinationSpace:
         raise ScheduleInputError(f"can_wait_{bad[0]}: no robot {bad[0]} in {len(counts)} robots")
     can_wait = [waits.get(r) for r in range(len(counts))]
     return CoordinationSpace(counts, pairs, can_wait)
-
-
-def _load_run_dir(run_dir: Path) -> CoordinationSpace:
-    run_dir = run_dir.resolve()
-    collision_dir = safe_join(run_dir, "collision")
-    if not collision_dir.is_dir():
-        raise InputFileError(f"{run_dir}: not a run directory (no collision/ folder); run "
-                             "`sim generate` first or pass a .npy/.npz file")
-    pairs = {}
-    for f in sorted(collision_dir.glob("pair_*_*.npy")):
-        m = _PAIR.match(f.stem)
-        if m is None:
-            continue
-        # a symlink pointing out of the run directory is refused
-        pairs[(int(m.group(1)), int(m.group(2)))] = load_npy(safe_join(run_dir,
-                                                                      f"collision/{f.name}"))
-    if not pairs:
-        raise InputFileError(f"{collision_dir}: no pair_a_b.npy collision matrices")
-    counts: tuple[int, ...] | None = None
-    manifest = run_dir / "manifest.json"
-    if manifest.is_file():
-        try:
-            meta = json.loads(manifest.read_text(encoding="utf-8"))
-        except (OSError, ValueError) as exc:
-            raise InputFileError(f"{manifest}: unreadable JSON ({exc})") from None
-        raw = meta.get("step_counts") if isinstance(meta, dict) else None
-        if raw is not None:
-            if not isinstance(raw, list) or not all(isinstance(n, int) for n in raw):
-                raise InputFileError(f"{manifest}: step_counts must be a list of integers")
-            counts = tuple(raw)
-    if counts is None:
-        k = 1 + max(max(a, b) for a, b in pairs)
-        found: dict[int, int] = {}
-        for (a, b), m in pairs.items():
-            if m.ndim == 2:
-                found.setdefault(a, m.shape[0])
-                found.setdefault(b, m.shape[1])
-        missing = [r for r in range(k) if r not in found]
-        if missing:
-            raise InputFileError(f"{run_dir}: step count of robot {missing[0]} unknown (no "
-                                 "manifest step_counts and no collision matrix of it)")
-        counts = tuple(found[r] for r in range(k))
-    can_wait = []
-    for r in range(len(counts)):
-        prog = safe_join(run_dir, f"programs/robot{r}.npz")
-        if prog.is_file():
-            can_wait.append(load_npz(prog, required=("can_wait",))["can_wait"])
-        else:
-            can_wait.append(None)
-    try:
-        return CoordinationSpace(counts, pairs, can_wait)
-    except ScheduleInputError as exc:
-        raise ScheduleInputError(f"{run_dir}: {exc}") from None

@@ -6,10 +6,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from robots.clock import DT_S
+
 from .errors import ScheduleInputError
 from .space import CoordinationSpace
-
-DT_S = 0.004  # one move = one 4 ms program step
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,8 @@ the versions of the packages that shape the bits) matches the one recorded besid
 symlink; otherwise it is recomputed. One process at a time writes a run directory (an
 exclusive lock on ``.lock``); work above a limit is refused before it starts unless forced.
 
+The run directory's layout is :mod:`sim.rundir`'s: every file is written through it.
+
 Run directory layout (see ARCHITECTURE.md): ``manifest.json``, ``cell.toml``,
 ``robots/robot{k}.urdf``, ``programs/robot{k}.npz``, ``collision/pair_{a}_{b}.npy``,
 ``schedule.json``, ``static/*.stl``, ``courses.npz``, ``recordings/*.rrd``.
@@ -27,21 +29,13 @@ from typing import NamedTuple
 
 import numpy as np
 
-from robots.errors import ConfigError, FibreSimError, InputFileError
-from robots.files import (
-    atomic_save_npy,
-    atomic_write_json,
-    load_npy,
-    package_versions,
-    refuse_symlinks,
-    run_dir_lock,
-    sha256_file,
-)
+from robots import DT_S
+from robots.errors import ConfigError, FibreSimError
+from robots.files import package_versions, run_dir_lock, sha256_file
 
-DT_S = 0.004
-MANIFEST = "manifest.json"
-TIMINGS = "timings.json"
-LOCK = ".lock"
+from . import rundir
+from .rundir import MANIFEST, SCHEDULE, TIMINGS, pair_key
+
 # Packages whose versions change a collision matrix's bits (part of each pair's resume key).
 BITS_PACKAGES = ("numpy", "numba", "pybullet", "python-fcl", "yourdfpy", "trimesh",
                  "example-robot-data", "ruckig", "fibresim")
@@ -132,17 +126,8 @@ def run_key(config: GenerateConfig, cell) -> dict:
 
 
 def _check_run_dir(run_dir: Path, key: dict) -> None:
-    manifest_path = run_dir / MANIFEST
-    if not manifest_path.exists():
-        return
-    try:
-        old = json.loads(manifest_path.read_text())
-        old_key = old["bits_key"]
-    except (OSError, ValueError, KeyError, TypeError):
-        raise InputFileError(
-            f"{manifest_path}: unreadable manifest; delete the run directory or choose --out"
-        ) from None
-    if old_key != key:
+    old_key = rundir.read_bits_key(run_dir)
+    if old_key is not None and old_key != key:
         differ = sorted(k for k in set(old_key) | set(key)
                         if not isinstance(old_key, dict) or old_key.get(k) != key.get(k))
         raise ConfigError(
@@ -186,7 +171,6 @@ def _write_static(run_dir: Path, cell_model, part) -> list[str]:
     import trimesh
 
     from jobs import cell_parts
-    from robots.files import atomic_write_bytes
 
     names = []
     bodies = [(b.name, b.vertices, b.faces) for b in cell_model.static_bodies]
@@ -194,13 +178,9 @@ def _write_static(run_dir: Path, cell_model, part) -> list[str]:
         bodies.append(("part" if k == 0 else f"part_{k}", placed.vertices_world, placed.faces))
     for name, vertices, faces in bodies:
         mesh = trimesh.Trimesh(np.asarray(vertices), np.asarray(faces), process=False)
-        atomic_write_bytes(run_dir / "static" / f"{name}.stl", mesh.export(file_type="stl"))
+        rundir.write_static(run_dir, name, mesh.export(file_type="stl"))
         names.append(name)
     return names
-
-
-def _pair_key(a: int, b: int) -> str:
-    return f"pair_{a}_{b}"
 
 
 def _pair_digest(config: GenerateConfig, links_a, T_a, links_b, T_b) -> str:
@@ -214,28 +194,6 @@ def _pair_digest(config: GenerateConfig, links_a, T_a, links_b, T_b) -> str:
     return _sha256_json({"format": "fibresim-pair/1", "problem": problem.digest(),
                          "clearance_m": float(config.clearance_m), "method": config.method,
                          "versions": package_versions(BITS_PACKAGES)})
-
-
-def _resume_record(run_dir: Path, pair: str) -> dict | None:
-    """``checkpoints/<pair>/resume.json`` (``key``, ``matrix_sha256``), None if absent/bad."""
-    path = refuse_symlinks(run_dir, f"checkpoints/{pair}/resume.json")
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return None
-    return data if isinstance(data, dict) else None
-
-
-def _reusable_matrix(run_dir: Path, pair: str, digest: str, shape) -> np.ndarray | None:
-    """The finished matrix of ``pair`` when its record names ``digest`` and the file's bytes
-    (a regular file, no symlink) match the recorded sha256; else None."""
-    out = refuse_symlinks(run_dir, f"collision/{pair}.npy")
-    record = _resume_record(run_dir, pair)
-    if (record is None or record.get("key") != digest or not out.is_file()
-            or record.get("matrix_sha256") != sha256_file(out)):
-        return None
-    m = load_npy(out)
-    return m if m.dtype == bool and m.shape == tuple(shape) else None
 
 
 def _collision_stage(run_dir: Path, config: GenerateConfig, cell_model, programs,
@@ -255,22 +213,20 @@ def _collision_stage(run_dir: Path, config: GenerateConfig, cell_model, programs
     for a in range(n):
         for b in range(a + 1, n):
             digests[(a, b)] = _pair_digest(config, links[a], poses[a], links[b], poses[b])
-            m = _reusable_matrix(run_dir, _pair_key(a, b), digests[(a, b)],
-                                 (steps[a], steps[b]))
+            m = rundir.reusable_pair_matrix(run_dir, a, b, digests[(a, b)],
+                                            (steps[a], steps[b]))
             if m is not None:
                 matrices[(a, b)] = m
             else:
                 todo.append((a, b))
     check_work(config, [u.name for u in cell_model.units], steps, todo)
     for a, b in todo:
-        out = refuse_symlinks(run_dir, f"collision/{_pair_key(a, b)}.npy")
-        ckpt = refuse_symlinks(run_dir, f"checkpoints/{_pair_key(a, b)}")
-        record = _resume_record(run_dir, _pair_key(a, b))
+        ckpt = rundir.checkpoint_dir(run_dir, a, b)
+        record = rundir.resume_record(run_dir, a, b)
         # Tiles made for other inputs (another clearance, cell or version) are forgotten.
         restart = ckpt.exists() and (record is None
                                      or record.get("key") != digests[(a, b)])
-        atomic_write_json(ckpt / "resume.json", {"key": digests[(a, b)],
-                                                 "matrix_sha256": None})
+        rundir.write_resume_record(run_dir, a, b, digests[(a, b)], None)
         with warnings.catch_warnings():
             # The between-step report goes into the manifest and the summary instead.
             warnings.simplefilter("ignore", BetweenStepsWarning)
@@ -282,9 +238,8 @@ def _collision_stage(run_dir: Path, config: GenerateConfig, cell_model, programs
                 progress=progress, names=(cell_model.units[a].name,
                                           cell_model.units[b].name),
             )
-        atomic_save_npy(out, m)
-        atomic_write_json(ckpt / "resume.json", {"key": digests[(a, b)],
-                                                 "matrix_sha256": sha256_file(out)})
+        out = rundir.write_pair_matrix(run_dir, a, b, m)
+        rundir.write_resume_record(run_dir, a, b, digests[(a, b)], sha256_file(out))
         matrices[(a, b)] = m
     bounds = [step_motion(links[k], poses[k]) for k in range(n)]
     return matrices, bounds, digests
@@ -293,7 +248,6 @@ def _collision_stage(run_dir: Path, config: GenerateConfig, cell_model, programs
 def _write_courses(run_dir: Path, programs) -> int:
     """The laid fibre paths (TCP positions during layup, per robot and job) as polylines."""
     from jobs import PHASES
-    from robots.files import atomic_save_npz
 
     layup = PHASES.index("layup")
     arrays = {}
@@ -303,7 +257,7 @@ def _write_courses(run_dir: Path, programs) -> int:
             pts = prog.T_world_tcp[on & (prog.job_id == job), :3, 3]
             arrays[f"course_{len(arrays)}"] = pts[:: 5] if len(pts) > 10 else pts
             arrays[f"robot_of_course_{len(arrays) - 1}"] = np.array(k)
-    atomic_save_npz(run_dir / "courses.npz", arrays)
+    rundir.write_courses(run_dir, arrays)
     return sum(1 for key in arrays if key.startswith("course_"))
 
 
@@ -331,11 +285,11 @@ def _generate_locked(config: GenerateConfig, run_dir: Path, progress: bool) -> R
         cell = robots.preset_cell(config.robots)
     key = run_key(config, cell)
     _check_run_dir(run_dir, key)
-    cell_copy = run_dir / "cell.toml"
+    cell_copy = run_dir / rundir.CELL_TOML
     # The user's own cell file may be the run's cell.toml: never rewrite a user's input.
     if config.cell_toml is None or not _same_file(config.cell_toml, cell_copy):
         robots.save_cell_toml(cell, cell_copy)
-    cell_model = robots.build_cell(cell, run_dir / "robots")
+    cell_model = robots.build_cell(cell, run_dir / rundir.ROBOTS_DIR)
     timings["cell_s"] = time.perf_counter() - t0
 
     t0 = _stage(progress, f"programs: part {config.part!r}")
@@ -345,7 +299,7 @@ def _generate_locked(config: GenerateConfig, run_dir: Path, progress: bool) -> R
     programs = jobs.plan_programs(cell_model, part, jobs.default_plybook(), job_config,
                                   seed=config.seed)
     for k, prog in enumerate(programs):
-        jobs.save_program(prog, run_dir / "programs" / f"robot{k}.npz")
+        rundir.write_program(run_dir, k, prog)
     static_names = _write_static(run_dir, cell_model, part)
     _write_courses(run_dir, programs)
     timings["programs_s"] = time.perf_counter() - t0
@@ -359,7 +313,7 @@ def _generate_locked(config: GenerateConfig, run_dir: Path, progress: bool) -> R
 
     if config.dense:
         space_dense = scheduler.CoordinationSpace(steps, matrices).dense()
-        atomic_save_npy(run_dir / "collision" / "dense.npy", space_dense)
+        rundir.write_dense(run_dir, space_dense)
 
     t0 = _stage(progress, "schedule")
     space = scheduler.CoordinationSpace(steps, matrices, tuple(p.can_wait for p in programs))
@@ -369,13 +323,13 @@ def _generate_locked(config: GenerateConfig, run_dir: Path, progress: bool) -> R
     timings["solve_s"] = sched_json["solve_seconds"]
     # Wall-clock figures live in timings.json, so that the same config gives the same bytes.
     sched_json["solve_seconds"] = None
-    atomic_write_json(run_dir / "schedule.json", sched_json)
+    rundir.write_json(run_dir, SCHEDULE, sched_json)
     timings["schedule_s"] = time.perf_counter() - t0
 
     manifest = _manifest(run_dir, config, key, digests, job_config, cell, steps, matrices,
                          bounds, sched_json, static_names)
-    atomic_write_json(run_dir / MANIFEST, manifest)
-    atomic_write_json(run_dir / TIMINGS, _rounded(timings))
+    rundir.write_json(run_dir, MANIFEST, manifest)
+    rundir.write_json(run_dir, TIMINGS, _rounded(timings))
 
     if config.record:
         # With no collision-free schedule, record the unscheduled motion: it shows the
@@ -384,12 +338,12 @@ def _generate_locked(config: GenerateConfig, run_dir: Path, progress: bool) -> R
         t0 = _stage(progress, f"recording ({mode})")
         from sim.recording import record_run
 
-        record_run(run_dir, run_dir / "recordings" / f"{mode}.rrd", mode=mode)
+        record_run(run_dir, rundir.recording_file(run_dir, mode), mode=mode)
         timings["record_s"] = time.perf_counter() - t0
         manifest = _manifest(run_dir, config, key, digests, job_config, cell, steps,
                              matrices, bounds, sched_json, static_names)
-        atomic_write_json(run_dir / MANIFEST, manifest)
-        atomic_write_json(run_dir / TIMINGS, _rounded(timings))
+        rundir.write_json(run_dir, MANIFEST, manifest)
+        rundir.write_json(run_dir, TIMINGS, _rounded(timings))
     if not sched_json["feasible"]:
         far = sched_json["farthest_state"]
         where = ("even the start state, every robot at its step 0, collides" if far is None
@@ -413,19 +367,14 @@ def _manifest(run_dir: Path, config: GenerateConfig, key: dict, digests: dict, j
         ma = float(bounds[a].max()) if len(bounds[a]) else 0.0
         mb = float(bounds[b].max()) if len(bounds[b]) else 0.0
         combined = ma + mb
-        pairs[_pair_key(a, b)] = {
+        pairs[pair_key(a, b)] = {
             "shape": list(m.shape),
             "collision_fraction": float(m.mean()),
             "max_step_motion_m": [ma, mb],
             "between_step_safe": bool(config.clearance_m >= combined),
             "inputs_sha256": digests[(a, b)],
         }
-    files = {}
-    for path in sorted(run_dir.rglob("*")):
-        rel = path.relative_to(run_dir).as_posix()
-        if (path.is_file() and rel not in (MANIFEST, TIMINGS, LOCK)
-                and not rel.startswith("checkpoints/")):
-            files[rel] = sha256_file(path)
+    files = {rel: sha256_file(path) for rel, path in rundir.output_files(run_dir)}
     return {
         "format": "fibresim-run/1",
         "config": dataclasses.asdict(config),

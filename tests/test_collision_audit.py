@@ -9,10 +9,12 @@ import warnings
 import numpy as np
 import pytest
 
-from robots.files import atomic_save_npy, atomic_save_npz, atomic_write_json
+from jobs import Program
+from robots.files import atomic_save_npy, atomic_write_json
 from sim.cli import main
 from sim.collision import BetweenStepsWarning, audit_pair, collision_matrix
 from sim.collision._ur10_scene import demo_pair, write_placed_urdf
+from sim.rundir import write_program
 
 
 @pytest.fixture(scope="module")
@@ -26,8 +28,11 @@ def run_dir(tmp_path_factory):
                                   executor="serial", progress=False)
     for k, (arm, q) in enumerate(((arm_a, q_a), (arm_b, q_b))):
         write_placed_urdf(arm, root / "robots" / f"robot{k}.urdf")
-        atomic_save_npz(root / "programs" / f"robot{k}.npz",
-                        {"q": q, "joint_names": np.asarray(arm.joint_names)})
+        n = len(q)
+        write_program(root, k, Program(f"robot{k}", np.arange(n) * 0.004, q,
+                                       np.tile(np.eye(4), (n, 1, 1)), np.zeros(n, np.int32),
+                                       np.zeros(n, np.int8), np.ones(n, bool),
+                                       tuple(arm.joint_names), np.zeros((0, 3), np.int32)))
     atomic_save_npy(root / "collision" / "pair_0_1.npy", matrix)
     atomic_write_json(root / "manifest.json", {"clearance_m": 0.01})
     return root, matrix, (arm_a, q_a, arm_b, q_b)

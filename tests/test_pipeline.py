@@ -46,6 +46,7 @@ def test_matrix_and_schedule_are_consistent(run_dir):
     """Matrix shape = step counts; the schedule is a valid collision-free path in it."""
     import scheduler
     from jobs import load_program
+    from sim.rundir import load_run_space
 
     manifest = json.loads((run_dir / "manifest.json").read_text())
     programs = [load_program(run_dir / f"programs/robot{k}.npz") for k in range(2)]
@@ -53,7 +54,7 @@ def test_matrix_and_schedule_are_consistent(run_dir):
     assert m.dtype == bool
     assert m.shape == tuple(manifest["step_counts"]) == tuple(p.n_steps for p in programs)
     sched = json.loads((run_dir / "schedule.json").read_text())
-    space = scheduler.load_space(run_dir)
+    space = load_run_space(run_dir)
     assert sched["feasible"]
     path = np.array(sched["path"])
     scheduler.check_path(space, path)

@@ -1,14 +1,12 @@
-"""Coordination-space validation and loading: .npy, .npz, run directories, untrusted files."""
+"""Coordination-space validation and loading: .npy and .npz files, untrusted input."""
 
 from __future__ import annotations
-
-import json
 
 import numpy as np
 import pytest
 
 from robots.errors import InputFileError
-from robots.files import atomic_save_npy, atomic_save_npz, atomic_write_json
+from robots.files import atomic_save_npy, atomic_save_npz
 from scheduler import CoordinationSpace, ScheduleInputError, solve
 from scheduler.io import load_space, save_space
 
@@ -54,33 +52,6 @@ def test_npy_and_npz_round_trip(tmp_path):
     assert np.array_equal(load_space(tmp_path / "one.npz").matrix, m)
 
 
-def test_run_directory(tmp_path, monkeypatch):
-    """collision/pair_a_b.npy + programs/robot{k}.npz (can_wait) + manifest step counts."""
-    run = tmp_path / "run"
-    c01 = np.zeros((5, 6), dtype=bool)
-    c01[2, 2] = True
-    atomic_save_npy(run / "collision" / "pair_0_1.npy", c01)
-    atomic_save_npz(run / "programs" / "robot0.npz", {"can_wait": np.ones(5, bool)})
-    atomic_save_npz(run / "programs" / "robot1.npz",
-                    {"can_wait": np.array([1, 1, 0, 0, 1, 1], dtype=bool)})
-    atomic_write_json(run / "manifest.json", {"step_counts": [5, 6]})
-    space = load_space(run)
-    assert space.step_counts == (5, 6)
-    assert not space.can_wait[1][2]
-    s = solve(space, "astar")
-    assert s.feasible
-    monkeypatch.chdir(tmp_path)
-    assert load_space("run").step_counts == (5, 6)  # a relative run directory
-    (run / "collision" / "pair_0_2.npy").symlink_to(tmp_path / "outside.npy")
-    atomic_save_npy(tmp_path / "outside.npy", np.zeros((5, 3), bool))
-    with pytest.raises(InputFileError, match="escapes"):
-        load_space(run)
-    (run / "collision" / "pair_0_2.npy").unlink()
-    atomic_write_json(run / "manifest.json", {"step_counts": [5, 7]})
-    with pytest.raises(ScheduleInputError, match="does not match"):
-        load_space(run)
-
-
 def test_untrusted_and_missing_files(tmp_path):
     """Pickled, corrupt, missing and wrong-kind files give InputFileError, never a traceback."""
     np.save(tmp_path / "obj.npy", np.array([{"a": 1}], dtype=object), allow_pickle=True)
@@ -94,13 +65,8 @@ def test_untrusted_and_missing_files(tmp_path):
     (tmp_path / "x.txt").write_text("1 0\n0 1\n")
     with pytest.raises(InputFileError, match="expected"):
         load_space(tmp_path / "x.txt")
-    with pytest.raises(InputFileError, match="run directory"):
-        load_space(tmp_path)
+    with pytest.raises(InputFileError, match="a directory.*sim schedule"):
+        load_space(tmp_path)  # run directories are sim's: sim.rundir.load_run_space
     atomic_save_npz(tmp_path / "bad.npz", {"step_counts": np.array([3.0, 4.0])})
     with pytest.raises(ScheduleInputError, match="step_counts"):
         load_space(tmp_path / "bad.npz")
-    (tmp_path / "r" / "collision").mkdir(parents=True)
-    atomic_save_npy(tmp_path / "r" / "collision" / "pair_0_1.npy", np.zeros((3, 3), bool))
-    (tmp_path / "r" / "manifest.json").write_text(json.dumps({"step_counts": "3,3"}))
-    with pytest.raises(InputFileError, match="step_counts"):
-        load_space(tmp_path / "r")

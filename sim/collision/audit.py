@@ -12,7 +12,6 @@ are tolerated only when PyBullet's distance is within ``tolerance_m`` of the cle
 from __future__ import annotations
 
 import itertools
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -236,42 +235,22 @@ def audit_pair(urdf_a: str | Path, q_a: np.ndarray, joint_names_a, urdf_b: str |
 def audit_run(run_dir: str | Path, samples: int = 100, seed: int = 0,
               clearance_m: float | None = None,
               tolerance_m: float = DEFAULT_TOLERANCE_M) -> list[AuditReport]:
-    """Audit every ``collision/pair_{a}_{b}.npy`` of a run directory (ARCHITECTURE.md layout);
-    the clearance comes from ``manifest.json`` unless given."""
-    from robots.files import load_npy, load_npz, safe_join
+    """Audit every ``collision/pair_{a}_{b}.npy`` of a run directory (:mod:`sim.rundir`); the
+    clearance comes from ``manifest.json`` unless given."""
+    from sim import rundir
 
     run = Path(run_dir)
     if not run.is_dir():
         raise InputFileError(f"{run}: run directory not found")
     if clearance_m is None:
-        manifest = safe_join(run, "manifest.json")
-        try:
-            clearance_m = float(json.loads(manifest.read_text())["clearance_m"])
-        except FileNotFoundError:
-            raise InputFileError(f"{manifest}: missing; pass the clearance explicitly") from None
-        except (ValueError, KeyError, TypeError) as exc:
-            raise InputFileError(f"{manifest}: no readable clearance_m ({exc})") from None
-    pairs = sorted(safe_join(run, "collision").glob("pair_*_*.npy"))
-    if not pairs:
-        raise InputFileError(f"{run / 'collision'}: no pair_{{a}}_{{b}}.npy matrices to audit")
+        clearance_m = rundir.read_clearance_m(run)
     reports = []
-    for path in pairs:
-        try:
-            a, b = (int(x) for x in path.stem.split("_")[1:3])
-        except ValueError:
-            raise InputFileError(f"{path}: expected a name pair_{{a}}_{{b}}.npy") from None
+    for a, b in rundir.pair_indices(run):
         programs = []
         for k in (a, b):
-            prog = load_npz(safe_join(run, f"programs/robot{k}.npz"), required=("q",
-                                                                              "joint_names"))
-            urdf = safe_join(run, f"robots/robot{k}.urdf")
-            if not urdf.is_file():
-                raise InputFileError(f"{urdf}: file not found")
-            programs.append((urdf, prog["q"], [str(n) for n in prog["joint_names"]]))
-        matrix = load_npy(path)
-        if matrix.dtype != np.bool_ or matrix.ndim != 2:
-            raise InputFileError(f"{path}: expected a 2-D bool matrix, got {matrix.dtype} "
-                                 f"{matrix.shape}")
+            prog = rundir.load_run_program(run, k)
+            programs.append((rundir.urdf_path(run, k), prog.q, list(prog.joint_names)))
+        matrix = rundir.load_pair_matrix(run, a, b)
         (ua, qa, na), (ub, qb, nbn) = programs
         reports.append(audit_pair(ua, qa, na, ub, qb, nbn, matrix, clearance_m, samples, seed,
                                   tolerance_m, (a, b)))

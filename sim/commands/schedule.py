@@ -34,11 +34,13 @@ def run(args: argparse.Namespace) -> int:
     """Solve and print a summary (or JSON); exit status 3 when no schedule exists."""
     import json
     import sys
+    from pathlib import Path
 
     from scheduler import NoScheduleError, solve
     from scheduler.io import load_space
+    from sim.rundir import load_run_space
 
-    space = load_space(args.path)
+    space = load_run_space(args.path) if Path(args.path).is_dir() else load_space(args.path)
     try:
         schedule = solve(space, args.algo, band=args.band,
                          drop_collision_vertices=args.drop_collision_vertices,

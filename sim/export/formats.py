@@ -20,6 +20,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from robots.clock import DT_S
 from robots.errors import InputFileError
 from robots.files import atomic_write_bytes, atomic_write_json, safe_join, sha256_file
 
@@ -124,7 +125,7 @@ def _row(record: ScenarioRecord) -> dict:
         "part": _part_of(record),
         "n_robots": record.n_robots,
         "config_json": record.config_json,
-        "dt_s": 0.004 * int(record.config.get("step_stride", 1)),
+        "dt_s": DT_S * int(record.config.get("step_stride", 1)),
         "step_counts": list(record.step_counts),
         "pair_a": [a for a, _ in record.pairs],
         "pair_b": [b for _, b in record.pairs],

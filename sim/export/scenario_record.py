@@ -22,7 +22,6 @@ from robots.files import atomic_write_bytes, npz_bytes
 
 from .errors import DatasetFileError
 
-DT_S = 0.004
 RECORD_VERSION = 1
 
 

@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from robots.clock import DT_S
+
 from .errors import ExportConfigError
 
 PARTS = ("wingcover", "fuselage", "coupon")
@@ -155,7 +157,7 @@ class Scenario:
     @property
     def dt_s(self) -> float:
         """Time between two steps of the exported matrices [s]."""
-        return 0.004 * self.step_stride
+        return DT_S * self.step_stride
 
     def to_json(self) -> dict:
         """Canonical JSON form (the hash input and the ``config_json`` column)."""

@@ -11,7 +11,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .scenario_record import DT_S, ScenarioRecord
+from robots.clock import DT_S
+
+from .scenario_record import ScenarioRecord
 
 
 def _summary(values: Sequence[float]) -> dict:

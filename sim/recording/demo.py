@@ -18,10 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
+from jobs import PHASES
 from robots.files import atomic_save_npy, atomic_save_npz, atomic_write_json, atomic_write_text
 
 from .clearance import _RobotBodies, motion_bound
-from .rundir import PHASES
 from .urdf_model import UrdfModel, load_urdf_model
 
 ARM_JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint",

@@ -43,9 +43,10 @@ from pathlib import Path
 
 import numpy as np
 
+from jobs import PHASES
 from robots.errors import ConfigError, InputFileError
+from sim.rundir import RunInputs, load_run_inputs
 
-from .rundir import PHASES, RunInputs, load_run_inputs
 from .timewarp import sequential_states, unscheduled_states, wait_mask, waits_per_robot
 
 FORMAT = "fibresim-recording/1"
