@@ -280,6 +280,19 @@ def reusable_pair_matrix(run_dir: Path, a: int, b: int, key: str,
     return m if m.dtype == bool and m.shape == tuple(shape) else None
 
 
+def read_bits_key(run_dir: Path) -> dict | None:
+    """The ``bits_key`` of an earlier run in ``run_dir`` (None when there is no manifest)."""
+    path = Path(run_dir) / MANIFEST
+    if not path.exists():
+        return None
+    try:
+        return json.loads(path.read_text())["bits_key"]
+    except (OSError, ValueError, KeyError, TypeError):
+        raise InputFileError(
+            f"{path}: unreadable manifest; delete the run directory or choose --out"
+        ) from None
+
+
 def read_clearance_m(run_dir: str | Path) -> float:
     """The manifest's ``clearance_m``."""
     manifest = read_json(run_dir, MANIFEST)
