@@ -18,6 +18,7 @@ from scheduler import reallike_matrix, source_random_matrix
 from scheduler.rl.config import DDQNConfig
 from scheduler.rl.ddqn import DoubleDQN
 from scheduler.rl.env import CollisionControlEnv
+from scheduler.rl.families import TrainingFamilies
 from scheduler.rl.networks import build_network, count_parameters
 from scheduler.rl.policy import Policy, default_policy_path, load_policy
 from scheduler.rl.replay import ReplayBuffer
@@ -54,6 +55,58 @@ def train_step_times(repeats: int) -> list[tuple[str, int, float]]:
                          max(3, repeats // (4 if network != "lean" else 1)))
         rows.append((network, count_parameters(agent.online), t))
     return rows
+
+
+def qmap_iteration_split(iterations: int, per_grid: int) -> dict[str, float]:
+    """Seconds per part of one Q-map Double DQN iteration at batch 128 (the training loop's
+    own calls): epsilon-greedy action, environment step + replay add, replay sampling, loss
+    forward, backward, optimiser step. ``per_grid = 0`` is the per-transition baseline (the
+    observation replay and three full-grid passes per transition, as before the fix)."""
+    from scheduler.rl.replay import GridReplay
+
+    cfg = DDQNConfig(network="qmap", margin_weight=1.0, matrix_family="families",
+                     transitions_per_grid=max(per_grid, 1))
+    env = CollisionControlEnv(matrices=TrainingFamilies(), expert_labels=True)
+    obs, info = env.reset(seed=0)
+    torch.manual_seed(0)
+    agent = DoubleDQN(cfg, build_network(cfg))
+    grid = per_grid > 0
+    buf = GridReplay(5000, 40) if grid else ReplayBuffer(5000, obs, packed=True)
+    rng = np.random.default_rng(0)
+    parts = dict.fromkeys(("act", "env step + replay add", "replay sample", "loss forward",
+                           "backward", "optimiser"), 0.0)
+
+    def step(action: int) -> None:
+        nonlocal obs, info
+        pos = env._pos[0].copy()
+        o2, r, term, trunc, i2 = env.step(action)
+        if grid:
+            buf.add(env._grid[0], pos, action, r, env._pos[0], term, info["optimal_actions"])
+        else:
+            buf.add(obs, action, r, o2, term, info["optimal_actions"])
+        obs, info = env.reset() if term or trunc else (o2, i2)
+
+    for _ in range(1000):
+        step(int(rng.integers(3)))
+    for it in range(iterations + 1):
+        t = [time.perf_counter()]
+        a = int(agent.act(obs[None], 0.1, rng)[0])
+        t.append(time.perf_counter())
+        step(a)
+        t.append(time.perf_counter())
+        batch = buf.sample_grouped(rng, 128, per_grid) if grid else buf.sample(rng, 128)
+        t.append(time.perf_counter())
+        loss, _ = agent.loss_grouped(batch) if grid else agent.loss(batch)
+        t.append(time.perf_counter())
+        agent.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        t.append(time.perf_counter())
+        agent.optimizer.step()
+        t.append(time.perf_counter())
+        if it:  # the first iteration warms up
+            for k, name in enumerate(parts):
+                parts[name] += (t[k + 1] - t[k]) / iterations
+    return parts
 
 
 def inference_times(repeats: int) -> list[tuple[str, float, int]]:
@@ -121,9 +174,25 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--repeats", type=int, default=20)
+    ap.add_argument("--split-only", action="store_true",
+                    help="only the Q-map iteration split (baseline vs grouped)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     print(f"torch {torch.__version__}, {args.threads} thread(s)\n")
+    splits = [("per transition (before)", qmap_iteration_split(3, 0)),
+              ("grouped, 1 per grid (uniform)", qmap_iteration_split(3, 1)),
+              ("grouped, 32 per grid (default)", qmap_iteration_split(20, 32))]
+    names = list(splits[0][1])
+    print("Q-map Double DQN iteration, batch 128, ms   " + "  ".join(f"{n[:9]:>9s}" for n in names)
+          + "      total   vs before")
+    base = sum(splits[0][1].values())
+    for label, parts in splits:
+        total = sum(parts.values())
+        print(f"  {label:40s} " + "  ".join(f"{1e3 * parts[n]:9.1f}" for n in names)
+              + f"  {1e3 * total:9.1f}   {total / base:7.3f}x")
+    print()
+    if args.split_only:
+        return
     rows = train_step_times(args.repeats)
     base = rows[0][2]
     print("Double DQN train step, batch 128         params     ms/step   vs source")

@@ -113,3 +113,62 @@ def test_source_network_and_defaults_match_the_source():
         DDQNConfig.from_dict({"learning_rate": 1})
     with pytest.raises(RLConfigError, match="network"):
         DDQNConfig(network="resnet")
+
+
+def _grid_replay(rng: np.random.Generator, transitions: int = 300):
+    from scheduler.rl.env import CollisionControlEnv
+    from scheduler.rl.replay import GridReplay
+
+    env = CollisionControlEnv(expert_labels=True)
+    obs, info = env.reset(seed=1)
+    buf = GridReplay(1000, 40)
+    obs_list = []
+    for _ in range(transitions):
+        a = int(rng.integers(3))
+        pos = env._pos[0].copy()
+        o2, r, term, trunc, i2 = env.step(a)
+        buf.add(env._grid[0], pos, a, r, env._pos[0], term, info["optimal_actions"])
+        obs_list.append((obs, o2))
+        obs, info = env.reset() if term or trunc else (o2, i2)
+    return buf, obs_list
+
+
+def test_grouped_qmap_loss_equals_per_transition_loss():
+    """The grid-grouped Q-map loss equals the per-transition Double DQN + margin loss."""
+    from scheduler.rl.env import source_observation
+
+    rng = np.random.default_rng(0)
+    buf, _ = _grid_replay(rng)
+    cfg = DDQNConfig(network="qmap", margin_weight=0.5, gamma=0.9)
+    torch.manual_seed(0)
+    agent = DoubleDQN(cfg, build_network(cfg))
+    with torch.no_grad():  # a target different from the online net
+        for p in agent.target.parameters():
+            p.add_(0.05 * torch.randn_like(p))
+    for per_grid in (1, 16):
+        batch = buf.sample_grouped(rng, 64, per_grid)
+        grids = batch["grids"][batch["group"]]
+        flat = dict(batch, obs=source_observation(grids, batch["pos"]),
+                    next_obs=source_observation(grids, batch["next_pos"]))
+        grouped, _ = agent.loss_grouped(batch)
+        plain, _ = agent.loss(flat)
+        assert torch.allclose(grouped, plain, rtol=1e-5, atol=1e-6)
+        assert len(batch["grids"]) <= 64 // per_grid or per_grid == 1
+
+
+def test_grid_replay_groups_by_grid_and_resumes(tmp_path):
+    """Grouped batches share a grid per group; save/load gives the same batches."""
+    from scheduler.rl.replay import GridReplay
+
+    rng = np.random.default_rng(2)
+    buf, _ = _grid_replay(rng)
+    batch = buf.sample_grouped(np.random.default_rng(5), 128, 32)
+    assert batch["grids"].shape == (4, 40, 40) and batch["pos"].shape == (128, 2)
+    for g in range(4):  # every transition of a group lies on its grid's free cells or a hit
+        sel = batch["group"] == g
+        assert (np.abs(batch["next_pos"][sel] - batch["pos"][sel]) <= 1).all()
+    buf.save(tmp_path / "replay.npz")
+    other = GridReplay(1000, 40)
+    other.load(tmp_path / "replay.npz")
+    again = other.sample_grouped(np.random.default_rng(5), 128, 32)
+    assert all(np.array_equal(batch[k], again[k]) for k in batch)

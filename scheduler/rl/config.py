@@ -11,6 +11,13 @@ The config is saved beside every checkpoint and policy (``to_dict``) and read ba
   from ``scheduler.cost_to_go_2d``) before Double DQN.
 * ``margin_weight``/``margin``: DQfD's large-margin loss on those labels, kept during Double
   DQN fine-tuning (0 = the source's plain Double DQN).
+* ``matrix_family``: ``source`` (the source's generator) or ``families``
+  (:class:`scheduler.rl.families.TrainingFamilies`: shapes, densities up to 50 %, blocked or
+  free diagonal) for the 40 x 40 environment and its pre-training.
+* ``transitions_per_grid``: Q-map networks read a replay batch grouped by grid (one pass per
+  grid, see :class:`scheduler.rl.replay.GridReplay`); 1 = the source's uniform sampling.
+* ``pretrain_pool``: pre-training keeps this many labelled matrices and replaces
+  ``pretrain_batch / 8`` per step (0 = fresh matrices every step).
 """
 
 from __future__ import annotations
@@ -22,6 +29,7 @@ from typing import Any
 from .errors import RLConfigError
 
 NETWORKS = ("source", "lean", "qmap", "local")
+MATRIX_FAMILIES = ("source", "families")
 ENVS = ("source", "local")
 
 
@@ -40,6 +48,7 @@ class DDQNConfig:
     exact_reach: float = 1 / 8
     local_n_min: int = 64
     local_n_max: int = 768
+    matrix_family: str = "source"
     # network
     network: str = "source"
     # the source's Double DQN (thesis Table 3.1 and section 3.7.2)
@@ -66,6 +75,8 @@ class DDQNConfig:
     margin: float = 0.1
     margin_weight: float = 0.0
     dagger_interval: int = 0
+    transitions_per_grid: int = 32
+    pretrain_pool: int = 0
     init_policy: str = ""
     checkpoint_interval: int = 5000
     seed: int = 0
@@ -82,12 +93,15 @@ class DDQNConfig:
                 f"DDQNConfig: network {self.network!r} does not read env {self.env!r} "
                 "(use network='local' with env='local')"
             )
-        for name in ("iterations", "initial_collect_steps", "pretrain_steps"):
+        if self.matrix_family not in MATRIX_FAMILIES:
+            raise RLConfigError(f"DDQNConfig.matrix_family: {self.matrix_family!r} not in "
+                                f"{MATRIX_FAMILIES}")
+        for name in ("iterations", "initial_collect_steps", "pretrain_steps", "pretrain_pool"):
             if getattr(self, name) < 0:
                 raise RLConfigError(f"DDQNConfig.{name} must be >= 0, got {getattr(self, name)}")
         for name in ("replay_capacity", "batch_size", "target_update_period", "eval_interval",
                      "eval_episodes", "epsilon_decay_steps", "checkpoint_interval",
-                     "pretrain_batch", "torch_threads"):
+                     "pretrain_batch", "torch_threads", "transitions_per_grid"):
             if getattr(self, name) < 1:
                 raise RLConfigError(f"DDQNConfig.{name} must be >= 1, got {getattr(self, name)}")
         if not 0.0 <= self.gamma <= 1.0:

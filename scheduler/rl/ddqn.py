@@ -79,9 +79,43 @@ class DoubleDQN:
         info["loss"] = float(total.detach())
         return total, info
 
+    def loss_grouped(self, batch: dict[str, np.ndarray]) -> tuple[torch.Tensor, dict[str, float]]:
+        """The same Double DQN (+ margin) loss on a grid-grouped batch of a Q-map network.
+
+        ``batch`` from :meth:`GridReplay.sample_grouped`: one online pass per grid gives
+        ``Q(s, .)`` and the online argmax at ``s'`` (state and next state share the grid), one
+        target pass per grid gives ``Q_target(s', .)``: 2 passes per grid instead of 3 per
+        transition.
+        """
+        cfg = self.config
+        grids = torch.from_numpy(batch["grids"])
+        g = torch.from_numpy(batch["group"])
+        i, j = torch.from_numpy(batch["pos"]).unbind(1)
+        i2, j2 = torch.from_numpy(batch["next_pos"]).unbind(1)
+        action = torch.from_numpy(batch["action"])
+        reward = torch.from_numpy(batch["reward"])
+        done = torch.from_numpy(batch["done"])
+        qmap = self.online.q_map(grids)  # (G, 3, P, P)
+        q = qmap.permute(0, 2, 3, 1)[g, i, j]  # (B, 3)
+        q_sa = q.gather(1, action[:, None])[:, 0]
+        with torch.no_grad():
+            a_next = qmap.detach().permute(0, 2, 3, 1)[g, i2, j2].argmax(dim=1, keepdim=True)
+            tmap = self.target.q_map(grids).permute(0, 2, 3, 1)
+            q_next = tmap[g, i2, j2].gather(1, a_next)[:, 0]
+            y = reward + cfg.gamma * (1.0 - done) * q_next
+        td = F.huber_loss(q_sa, y, delta=cfg.huber_delta)
+        total = td
+        info = {"td_loss": float(td.detach())}
+        if cfg.margin_weight > 0:
+            m = margin_loss(q, torch.from_numpy(batch["optimal"]), cfg.margin).mean()
+            total = total + cfg.margin_weight * m
+            info["margin_loss"] = float(m.detach())
+        info["loss"] = float(total.detach())
+        return total, info
+
     def update(self, batch: dict[str, object]) -> dict[str, float]:
         """One train step; syncs the target network every ``target_update_period`` steps."""
-        loss, info = self.loss(batch)
+        loss, info = self.loss_grouped(batch) if "grids" in batch else self.loss(batch)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.optimizer.step()

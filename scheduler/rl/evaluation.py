@@ -135,3 +135,96 @@ def format_report(result: dict[str, Any]) -> str:
             f"    {s['inference_s_per_episode']} s",
         ]
     return "\n".join(lines)
+
+
+#: the issue's floors for ``dqn`` on every held-out family (unshielded)
+FAMILY_FLOORS = {"success_rate": 0.99, "mean_gap": 0.01}
+
+
+class RandomPolicy:
+    """A deliberately bad 40 x 40 policy: uniform random Q-values (random actions).
+
+    It plays through the same harness as a trained policy, so a harness that scores it well is
+    broken.
+    """
+
+    is_local = False
+
+    def __init__(self, seed: int = 0, n_max: int = 40) -> None:
+        from .config import DDQNConfig
+
+        self.config = DDQNConfig(network="qmap", n_max=n_max)
+        self.path = "<random actions>"
+        self._rng = np.random.default_rng(seed)
+
+    def q_maps(self, grids: np.ndarray) -> None:
+        return None
+
+    def q_batch(self, obs: np.ndarray) -> np.ndarray:
+        return self._rng.random((len(obs), 3)).astype(np.float32)
+
+
+def dp_seconds(matrices: list[np.ndarray]) -> float:
+    """Mean wall seconds of ``scheduler.solve(m, "dp")`` (the exact optimum) per matrix."""
+    from scheduler import solve
+
+    solve(matrices[0], "dp")  # compiled kernels loaded
+    t0 = time.perf_counter()
+    for m in matrices:
+        solve(m, "dp")
+    return (time.perf_counter() - t0) / len(matrices)
+
+
+def score_matrices(policy, mats: list[np.ndarray], *, shield: bool = False,
+                   latency_episodes: int = 20) -> dict[str, Any]:
+    """Success, mean/max step gap, outcomes and ms per episode of a policy on fixed matrices."""
+    from scheduler import cost_to_go_2d
+
+    optimal = np.array([cost_to_go_2d(m)[0, 0] for m in mats], dtype=np.float64)
+    eps = play(policy, mats, shield=shield)
+    m = episode_metrics(eps, optimal)
+    return {
+        "episodes": len(mats), "shield": shield,
+        "success_rate": m["accuracy"], "mean_gap": m["mean_gap"], "max_gap": m["max_gap"],
+        "collisions": int(sum(e.outcome == "collision" for e in eps)),
+        "time_limits": int(sum(e.outcome == "time limit" for e in eps)),
+        "shield_interventions": int(sum(e.interventions for e in eps)),
+        "ms_per_episode": 1e3 * latency(policy, mats[:latency_episodes], shield),
+    }
+
+
+def evaluate_families(policy, *, episodes: int = 200, seed: int | None = None,
+                      shield: bool = False, families: tuple[str, ...] | None = None,
+                      latency_episodes: int = 20) -> dict[str, Any]:
+    """Score a 40 x 40 policy on every held-out family (fixed seeds), beside the dp time.
+
+    Returns ``{family: {success_rate, mean_gap, max_gap, collisions, time_limits,
+    shield_interventions, ms_per_episode, dp_ms, meets_floors}}``.
+    """
+    from .families import HELDOUT_FAMILIES, HELDOUT_SEED, heldout_family
+
+    if not isinstance(policy, (Policy, RandomPolicy)):
+        policy = load_policy(policy)
+    fams = [heldout_family(n) for n in families] if families else list(HELDOUT_FAMILIES)
+    out: dict[str, Any] = {}
+    for fam in fams:
+        mats = fam.matrices(episodes, HELDOUT_SEED if seed is None else seed)
+        row = score_matrices(policy, mats, shield=shield, latency_episodes=latency_episodes)
+        row["dp_ms"] = 1e3 * dp_seconds(mats[:latency_episodes])
+        row["meets_floors"] = bool(row["success_rate"] >= FAMILY_FLOORS["success_rate"] and
+                                   row["mean_gap"] <= FAMILY_FLOORS["mean_gap"])
+        out[fam.name] = row
+    return out
+
+
+def format_family_report(result: dict[str, Any], label: str = "") -> str:
+    """One line per held-out family (the ``sim evaluate --families`` output)."""
+    lines = [f"{label}held-out family       episodes  success    mean gap   max gap   "
+             "ms/episode  dp ms   floors"]
+    for name, r in result.items():
+        lines.append(
+            f"  {name:20s} {r['episodes']:8d}  {100 * r['success_rate']:6.2f} %  "
+            f"{100 * r['mean_gap']:7.3f} %  {100 * r['max_gap']:6.2f} %  "
+            f"{r['ms_per_episode']:9.2f}  {r['dp_ms']:6.3f}  "
+            f"{'met' if r['meets_floors'] else 'NOT met'}")
+    return "\n".join(lines)

@@ -105,3 +105,109 @@ class ReplayBuffer:
                 raise PolicyFileError(f"{path}: replay array {name!r} does not match the config")
             self.data[name][:size] = value
         self.size, self.cursor = size, cursor
+
+
+class GridReplay:
+    """Replay for Q-map networks: each episode's grid stored once, transitions as cells.
+
+    A Q-map network gives the Q-values of every cell of a grid in one pass, and a transition's
+    state and next state lie on the same grid, so a batch is best read from few grids:
+    :meth:`sample_grouped` draws ``batch_size / per_grid`` anchor transitions uniformly, then
+    ``per_grid`` transitions uniformly among those on each anchor's grid. ``per_grid = 1`` is
+    the source's uniform sampling (with replacement). Grids ``bool (P, P)`` are bit-packed; there
+    are never more grids than transitions, so the grid ring (``capacity``) never drops a grid
+    that a stored transition still uses.
+    """
+
+    def __init__(self, capacity: int, n_pad: int) -> None:
+        self.capacity = int(capacity)
+        self.n_pad = int(n_pad)
+        nbytes = (self.n_pad * self.n_pad + 7) // 8
+        self.data: dict[str, np.ndarray] = {
+            "grid_bits": np.zeros((self.capacity, nbytes), np.uint8),
+            "grid_id": np.zeros(self.capacity, np.int64),
+            "pos": np.zeros((self.capacity, 2), np.int64),
+            "next_pos": np.zeros((self.capacity, 2), np.int64),
+            "action": np.zeros(self.capacity, np.int64),
+            "reward": np.zeros(self.capacity, np.float32),
+            "done": np.zeros(self.capacity, np.float32),
+            "optimal": np.zeros((self.capacity, 3), np.bool_),
+        }
+        self.size = 0
+        self.cursor = 0
+        self.grid_cursor = 0
+        self._last_grid: np.ndarray | None = None
+
+    def add(self, grid: np.ndarray, pos, action: int, reward: float, next_pos, done: bool,
+            optimal: np.ndarray | None = None) -> None:
+        """One transition on ``grid bool (P, P)`` from cell ``pos`` to ``next_pos``."""
+        grid = np.asarray(grid, dtype=np.bool_)
+        d = self.data
+        if self._last_grid is None or not np.array_equal(grid, self._last_grid):
+            self.grid_cursor = (self.grid_cursor + 1) % self.capacity
+            d["grid_bits"][self.grid_cursor] = np.packbits(grid.reshape(-1))
+            self._last_grid = grid.copy()
+        c = self.cursor
+        d["grid_id"][c] = self.grid_cursor
+        d["pos"][c] = pos
+        d["next_pos"][c] = next_pos
+        d["action"][c] = action
+        d["reward"][c] = reward
+        d["done"][c] = float(done)
+        d["optimal"][c] = False if optimal is None else optimal
+        self.cursor = (c + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+
+    def _grids(self, ids: np.ndarray) -> np.ndarray:
+        n = self.n_pad * self.n_pad
+        bits = np.unpackbits(self.data["grid_bits"][ids], axis=1, count=n)
+        return bits.reshape(len(ids), self.n_pad, self.n_pad).astype(np.bool_)
+
+    def sample_grouped(self, rng: np.random.Generator, batch_size: int,
+                       per_grid: int) -> dict[str, np.ndarray]:
+        """``grids bool (G, P, P)``, ``group int64 (B,)`` and the transitions' fields."""
+        per_grid = max(1, min(int(per_grid), batch_size))
+        n_groups = max(1, batch_size // per_grid)
+        gid = self.data["grid_id"][: self.size]
+        anchors = rng.integers(self.size, size=n_groups)
+        if per_grid == 1:
+            idx = anchors
+            groups, group = np.unique(gid[idx], return_inverse=True)
+        else:
+            groups = gid[anchors]
+            parts = []
+            for g in groups:
+                cand = np.flatnonzero(gid == g)
+                parts.append(cand[rng.integers(len(cand), size=per_grid)])
+            idx = np.concatenate(parts)
+            group = np.repeat(np.arange(n_groups), per_grid)
+        d = self.data
+        return {
+            "grids": self._grids(groups), "group": group.astype(np.int64),
+            "pos": d["pos"][idx], "next_pos": d["next_pos"][idx], "action": d["action"][idx],
+            "reward": d["reward"][idx], "done": d["done"][idx], "optimal": d["optimal"][idx],
+        }
+
+    def save(self, path: str | Path) -> None:
+        arrays = {k: v for k, v in self.data.items()}
+        arrays["_meta"] = np.array([self.size, self.cursor, self.capacity, self.grid_cursor],
+                                   dtype=np.int64)
+        atomic_save_npz(path, arrays)
+
+    def load(self, path: str | Path) -> None:
+        try:
+            arrays = load_npz(path, required=("_meta", *self.data))
+        except Exception as exc:
+            raise PolicyFileError(f"{path}: replay buffer unreadable ({exc}); delete it and "
+                                  "the checkpoint to restart the run") from None
+        size, cursor, capacity, grid_cursor = (int(v) for v in arrays.pop("_meta"))
+        if capacity != self.capacity:
+            raise PolicyFileError(
+                f"{path}: replay capacity {capacity} differs from the config's {self.capacity}"
+            )
+        for key, value in arrays.items():
+            if key not in self.data or value.shape != self.data[key].shape:
+                raise PolicyFileError(f"{path}: replay array {key!r} does not match the config")
+            self.data[key][:] = value
+        self.size, self.cursor, self.grid_cursor = size, cursor, grid_cursor
+        self._last_grid = self._grids(np.array([grid_cursor]))[0] if size else None

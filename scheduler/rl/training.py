@@ -34,13 +34,14 @@ from .config import DDQNConfig
 from .ddqn import DoubleDQN, margin_loss
 from .env import CollisionControlEnv
 from .errors import PolicyFileError, RLConfigError
-from .expert import LocalExpertPool, grid_batch, states_from_grids
+from .expert import GridBatch, LocalExpertPool, grid_batch, states_from_grids
+from .families import TrainingFamilies
 from .local_env import EgocentricCollisionEnv
 from .local_view import ViewSpec
 from .matrices import RealLikeMatrices, SourceRandomMatrices
 from .networks import QMapNet, build_network, obs_to_torch
 from .policy import Policy, save_policy, torch_load_untrusted
-from .replay import ReplayBuffer
+from .replay import GridReplay, ReplayBuffer
 from .rollout import run_grid_episodes, run_local_episodes
 
 CHECKPOINT_FORMAT = "fibresim-rl-checkpoint"
@@ -51,6 +52,8 @@ CSV_FIELDS = ("phase", "step", "train_steps", "epsilon", "accuracy", "avg_return
 def _matrix_source(config: DDQNConfig):
     if config.env == "local":
         return RealLikeMatrices(config.local_n_min, config.local_n_max)
+    if config.matrix_family == "families":
+        return TrainingFamilies(config.n_min, config.n_max)
     return SourceRandomMatrices(config.n_min, config.n_max)
 
 
@@ -110,10 +113,15 @@ class _Run:
                                               exact_reach=config.exact_reach)
         else:
             self.env = CollisionControlEnv(config.n_max, config.n_min, max_steps=config.max_steps,
+                                           matrices=_matrix_source(config),
                                            expert_labels=labels)
         self.obs, self.info = self.env.reset(seed=config.seed)
-        self.replay = ReplayBuffer(config.replay_capacity, self.obs,
-                                   packed=config.env == "source")
+        self.grid_replay = config.network == "qmap"
+        self.replay: ReplayBuffer | GridReplay = (
+            GridReplay(config.replay_capacity, config.n_max) if self.grid_replay
+            else ReplayBuffer(config.replay_capacity, self.obs, packed=config.env == "source"))
+        self.grid_pool: GridBatch | None = None  # pre-training pool (rebuilt on resume)
+        self.grid_pool_cursor = 0
         self.pool: LocalExpertPool | None = None  # rebuilt on resume (its rng state is saved)
         self.pretrain_done = 0
         self.collect_done = 0
@@ -242,9 +250,7 @@ class _Run:
             q = net(obs_to_torch({"window": window, "goal": goal}))
             loss = margin_loss(q, torch.from_numpy(optimal), cfg.margin).mean()
         else:
-            src = _matrix_source(cfg)
-            batch = grid_batch([np.asarray(src.draw(self.rng)) for _ in range(cfg.pretrain_batch)],
-                               cfg.n_max)
+            batch = self.pretrain_grids()
             if isinstance(net, QMapNet):
                 q = net.q_map(torch.from_numpy(batch.collision))
                 live = torch.from_numpy(batch.live)
@@ -260,6 +266,26 @@ class _Run:
         self.pre_opt.step()
         return float(loss.detach())
 
+    def pretrain_grids(self) -> GridBatch:
+        """``pretrain_batch`` labelled grids: fresh ones, or from the rolling pool."""
+        cfg = self.config
+        src = _matrix_source(cfg)
+        if cfg.pretrain_pool <= 0:
+            return grid_batch([np.asarray(src.draw(self.rng)) for _ in range(cfg.pretrain_batch)],
+                              cfg.n_max)
+        if self.grid_pool is None:
+            self.grid_pool = grid_batch([np.asarray(src.draw(self.rng))
+                                         for _ in range(cfg.pretrain_pool)], cfg.n_max)
+        refresh = max(1, cfg.pretrain_batch // 8)
+        fresh = grid_batch([np.asarray(src.draw(self.rng)) for _ in range(refresh)], cfg.n_max)
+        for k in range(refresh):
+            c = (self.grid_pool_cursor + k) % cfg.pretrain_pool
+            for arr, new in zip(self.grid_pool, fresh, strict=True):
+                arr[c] = new[k]
+        self.grid_pool_cursor = (self.grid_pool_cursor + refresh) % cfg.pretrain_pool
+        pick = self.rng.integers(cfg.pretrain_pool, size=cfg.pretrain_batch)
+        return GridBatch(*(arr[pick] for arr in self.grid_pool))
+
     def dagger_round(self, count: int = 4) -> None:
         """Play the learner greedily on pool matrices; its states join the training mix."""
         picks = [int(k) for k in self.rng.integers(self.pool.size, size=count)]
@@ -271,9 +297,15 @@ class _Run:
             self.pool.add_visited(k, ep.path)
 
     def env_step(self, action: int) -> None:
+        pos = self.env._pos.reshape(-1)[:2].copy()
         obs2, reward, terminated, truncated, info2 = self.env.step(int(action))
-        self.replay.add(self.obs, int(action), reward, obs2, terminated,
-                        self.info.get("optimal_actions"))
+        if self.grid_replay:
+            self.replay.add(self.env._grid[0], pos, int(action), reward,
+                            self.env._pos.reshape(-1)[:2], terminated,
+                            self.info.get("optimal_actions"))
+        else:
+            self.replay.add(self.obs, int(action), reward, obs2, terminated,
+                            self.info.get("optimal_actions"))
         if terminated or truncated:
             self.obs, self.info = self.env.reset()
         else:
@@ -350,7 +382,10 @@ def train(config: DDQNConfig, out_dir: str | Path, *, resume: bool = True,
                 eps = config.epsilon(run.agent.train_steps)
                 run.env_step(run.greedy_action(eps))
                 if run.replay.size >= 1:
-                    info = run.agent.update(run.replay.sample(run.rng, config.batch_size))
+                    batch = (run.replay.sample_grouped(run.rng, config.batch_size,
+                                                       config.transitions_per_grid)
+                             if run.grid_replay else run.replay.sample(run.rng, config.batch_size))
+                    info = run.agent.update(batch)
                     last_loss = info["loss"]
                 run.iteration += 1
                 bar.update(1)

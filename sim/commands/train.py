@@ -50,6 +50,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "matrix's longer side (default 1/8, at least 64 cells)")
     parser.add_argument("--local-n-max", type=int, default=768,
                         help="dqn-local: longest training matrix side (default 768)")
+    parser.add_argument("--matrix-family", choices=("source", "families"), default="source",
+                        help="dqn training matrices: the source's generator, or the training "
+                        "families (cluster shapes, densities up to 50 %%, blocked or free "
+                        "diagonal; scheduler.rl.families)")
+    parser.add_argument("--pretrain-pool", type=int, default=0,
+                        help="pre-training keeps this many labelled matrices and refreshes "
+                        "1/8 of a batch per step (0: fresh matrices every step)")
+    parser.add_argument("--transitions-per-grid", type=int, default=32,
+                        help="qmap: replay transitions read per grid in a batch (one network "
+                        "pass per grid; 1 = the source's uniform sampling; default 32)")
     parser.add_argument("--init-policy", default="",
                         help="warm start from this policy file (same network)")
     parser.add_argument("--checkpoint-interval", type=int, default=5000,
@@ -79,6 +89,8 @@ def run(args: argparse.Namespace) -> int:
         pretrain_batch=args.pretrain_batch, checkpoint_interval=args.checkpoint_interval,
         dagger_interval=args.dagger_interval, exact_reach=args.exact_reach,
         local_n_max=args.local_n_max, init_policy=args.init_policy,
+        matrix_family=args.matrix_family, pretrain_pool=args.pretrain_pool,
+        transitions_per_grid=args.transitions_per_grid,
         torch_threads=args.threads,
     )
     if args.iterations is not None:
