@@ -286,6 +286,33 @@ def verify_files_sha256(root: str | os.PathLike, files_sha256: Mapping[str, str]
             "run (`sim generate` into a fresh --out) or restore the files")
 
 
+def verify_run_dir(run_dir: str | os.PathLike,
+                   skip_prefixes: tuple[str, ...] = ("recordings/",)) -> None:
+    """Verify a run directory's files against its ``manifest.json`` ``files_sha256`` (the
+    call every run-directory reader makes before using the files).
+
+    A missing manifest or a manifest without ``files_sha256`` verifies nothing (the reader
+    reports what it lacks); ``skip_prefixes``: outputs that later commands rewrite (a new
+    recording). Raises :class:`TamperedFilesError` naming every changed file."""
+    root = Path(run_dir)
+    manifest = root / "manifest.json"
+    if manifest.is_symlink():
+        raise InputFileError(f"{manifest}: is a symbolic link; refused")
+    if not manifest.is_file():
+        return
+    try:
+        data = json.loads(manifest.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise InputFileError(f"{manifest}: not valid JSON ({exc})") from None
+    files = data.get("files_sha256") if isinstance(data, dict) else None
+    if files is None:
+        return
+    if not isinstance(files, Mapping):
+        raise InputFileError(f"{manifest}: files_sha256 must be an object")
+    verify_files_sha256(root, {k: v for k, v in files.items()
+                               if not str(k).startswith(skip_prefixes)})
+
+
 class RunDirBusyError(FibreSimError):
     """Another process holds the run directory's lock."""
 

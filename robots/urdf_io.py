@@ -59,7 +59,10 @@ def write_urdf_robot(robot, path: str | Path) -> Path:
 
     from .files import atomic_write_bytes
 
-    urdf = yourdfpy.URDF(robot=robot, build_scene_graph=False, load_meshes=False)
+    # The null handler writes mesh filenames exactly as given (relative to the URDF); the
+    # default one would try to resolve them against the current directory.
+    urdf = yourdfpy.URDF(robot=robot, build_scene_graph=False, load_meshes=False,
+                         filename_handler=yourdfpy.filename_handler_null)
     data = etree.tostring(urdf.write_xml(), xml_declaration=True, pretty_print=True,
                           encoding="utf-8")
     return atomic_write_bytes(path, data)

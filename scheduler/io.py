@@ -82,6 +82,17 @@ def _from_npz(arrays: dict[str, np.ndarray], where: Path) -> CoordinationSpace:
         raise ScheduleInputError(f"step_counts: expected int (k,), got {counts_arr.dtype} "
                                  f"{counts_arr.shape}")
     counts = tuple(int(n) for n in counts_arr)
+    # Declared counts must be backed by arrays in the file: a tiny file declaring 3e9 steps
+    # would otherwise allocate gigabytes of wait masks before anything fails.
+    for r, n in enumerate(counts):
+        backed = [m.shape[0] for (a, _), m in pairs.items() if a == r and m.ndim == 2]
+        backed += [m.shape[1] for (_, b), m in pairs.items() if b == r and m.ndim == 2]
+        if r in waits and waits[r].ndim == 1:
+            backed.append(waits[r].shape[0])
+        if n not in backed:
+            raise ScheduleInputError(
+                f"step_counts[{r}] = {n} is not backed by any array of robot {r} in the file "
+                f"(its pair matrices / can_wait_{r} have lengths {sorted(set(backed))})")
     bad = [r for r in waits if not 0 <= r < len(counts)]
     if bad:
         raise ScheduleInputError(f"can_wait_{bad[0]}: no robot {bad[0]} in {len(counts)} robots")

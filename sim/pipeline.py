@@ -40,9 +40,19 @@ from .rundir import MANIFEST, SCHEDULE, TIMINGS, pair_key
 BITS_PACKAGES = ("numpy", "numba", "pybullet", "python-fcl", "yourdfpy", "trimesh",
                  "example-robot-data", "ruckig", "fibresim")
 # Work estimate: matrix cells per second on this 2-core machine (README figures), and the
-# most cells a run starts without --force (about an hour of the fast method).
+# longest estimated collision stage a run starts without --force (FIBRESIM_MAX_WORK_S).
 CELLS_PER_S = {"fast": 486e3, "brute": 471.0}
 MAX_SECONDS_WITHOUT_FORCE = 3600.0
+
+
+def max_work_s() -> float:
+    """The work limit [s] (``FIBRESIM_MAX_WORK_S``, default :data:`MAX_SECONDS_WITHOUT_FORCE`)."""
+    import os
+
+    try:
+        return float(os.environ.get("FIBRESIM_MAX_WORK_S") or MAX_SECONDS_WITHOUT_FORCE)
+    except ValueError:
+        return MAX_SECONDS_WITHOUT_FORCE
 
 
 class WorkTooLargeError(FibreSimError):
@@ -145,17 +155,18 @@ def _same_file(a: str | Path, b: Path) -> bool:
 
 def check_work(config: GenerateConfig, names, steps, todo_pairs) -> None:
     """Refuse (unless ``config.force``) when the collision matrices still to compute would
-    take longer than :data:`MAX_SECONDS_WITHOUT_FORCE` at the measured rate."""
+    take longer than :func:`max_work_s` at the measured rate."""
     cells = sum(steps[a] * steps[b] for a, b in todo_pairs)
     seconds = cells / CELLS_PER_S[config.method]
-    if seconds <= MAX_SECONDS_WITHOUT_FORCE or config.force:
+    if seconds <= max_work_s() or config.force or not todo_pairs:
         return
     biggest = max(todo_pairs, key=lambda ab: steps[ab[0]] * steps[ab[1]])
     a, b = biggest
     raise WorkTooLargeError(
         f"collision matrices: {cells / 1e9:.2f} G cells to compute (largest {names[a]} x "
         f"{names[b]}: {steps[a]} x {steps[b]} steps), about {seconds / 3600:.1f} h with method "
-        f"{config.method} at ~{CELLS_PER_S[config.method]:.0f} cells/s on two cores; shorten "
+        f"{config.method} at ~{CELLS_PER_S[config.method]:.0f} cells/s on two cores (limit "
+        f"{max_work_s():.0f} s); shorten "
         "the programs (e.g. faster rail_vel_m_s or --job speed_mps), or pass --force to run "
         "it anyway")
 

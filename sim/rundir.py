@@ -40,6 +40,7 @@ from robots.files import (
     refuse_symlinks,
     safe_join,
     sha256_file,
+    verify_run_dir,
 )
 
 MANIFEST = "manifest.json"
@@ -211,11 +212,22 @@ def load_run_program(run_dir: str | Path, k: int):
 
 
 def urdf_path(run_dir: str | Path, k: int) -> Path:
-    """Robot ``k``'s placed URDF (checked to exist)."""
+    """Robot ``k``'s placed URDF, checked to exist and validated before any engine reads it:
+    one tree (PyBullet crashes on some malformed ones), every mesh inside the run directory
+    or a known robot-description package (a recording never embeds another file)."""
+    from robots.urdf_io import check_urdf_file
+
     path = run_file(run_dir, urdf_file(k))
     if not path.is_file():
         raise InputFileError(f"{path}: robot URDF not found")
+    check_urdf_file(path, allowed_roots=(Path(run_dir).resolve(),))
     return path
+
+
+def verify(run_dir: str | Path) -> None:
+    """Check the files against the manifest's ``files_sha256`` (recordings excluded: later
+    commands rewrite them); :class:`robots.files.TamperedFilesError` names changed files."""
+    verify_run_dir(run_dir)
 
 
 def pair_indices(run_dir: str | Path) -> list[tuple[int, int]]:
@@ -311,6 +323,7 @@ class RunArrays:
 def load_run_arrays(run_dir: str | Path) -> RunArrays:
     """Step counts and wait masks from the programs, and every pair matrix (shapes checked)."""
     run_dir = Path(run_dir).resolve()
+    verify(run_dir)
     pairs = pair_indices(run_dir)
     indices = robot_indices(run_dir)
     programs = [load_run_program(run_dir, k) for k in indices]
@@ -363,6 +376,7 @@ def load_run_inputs(run_dir: str | Path, need_schedule: bool = True) -> RunInput
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise InputFileError(f"{run_dir}: run directory not found")
+    verify(run_dir)
     manifest_path = run_file(run_dir, MANIFEST)
     manifest = read_json(run_dir, MANIFEST)
     dt_s = manifest_number(manifest, "dt_s", manifest_path, 0.004)

@@ -20,6 +20,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -28,7 +29,13 @@ from typing import Any
 import numpy as np
 import torch
 
-from robots.files import atomic_write_bytes, atomic_write_json, atomic_write_text, package_versions
+from robots.files import (
+    atomic_write_bytes,
+    atomic_write_json,
+    atomic_write_text,
+    package_versions,
+    sha256_file,
+)
 
 from .config import DDQNConfig
 from .ddqn import DoubleDQN, margin_loss
@@ -145,9 +152,15 @@ class _Run:
         else:
             env_state["pos"] = torch.from_numpy(self.env._pos.copy())
         env_state["steps"] = int(self.env._steps)
+        # The pair (ckpt_last.pt, replay.npz) changes as one: the new replay goes to
+        # replay.next.npz, the checkpoint names its sha256, and only then is it renamed into
+        # place; whenever the process dies, load() finds a replay matching the checkpoint.
+        replay_next = self.out / "replay.next.npz"
+        self.replay.save(replay_next)
         buf = io.BytesIO()
         torch.save({
             "format": CHECKPOINT_FORMAT,
+            "replay_sha256": sha256_file(replay_next),
             "config": json.dumps(self.config.to_dict(), sort_keys=True),
             "agent": self.agent.state_dict(),
             "pre_opt": self.pre_opt.state_dict(),
@@ -159,8 +172,8 @@ class _Run:
             "best": json.dumps(self.best),
             "wall_s": self.wall_s,
         }, buf)
-        self.replay.save(self.out / "replay.npz")
         atomic_write_bytes(self.out / "ckpt_last.pt", buf.getvalue())
+        os.replace(replay_next, self.out / "replay.npz")
 
     def load(self, path: Path) -> None:
         data = torch_load_untrusted(path, "checkpoint")
@@ -202,7 +215,15 @@ class _Run:
         except (KeyError, TypeError, ValueError, RuntimeError) as exc:
             raise PolicyFileError(f"{path}: checkpoint inconsistent ({exc}); delete it to "
                                   "restart the run") from None
-        self.replay.load(self.out / "replay.npz")
+        replay, replay_next = self.out / "replay.npz", self.out / "replay.next.npz"
+        want = data.get("replay_sha256")
+        if want is not None and not (replay.is_file() and sha256_file(replay) == want):
+            if replay_next.is_file() and sha256_file(replay_next) == want:
+                os.replace(replay_next, replay)  # the save was cut short after the checkpoint
+            else:
+                raise PolicyFileError(f"{replay}: does not belong to {path} (sha256 differs); "
+                                      "delete both to restart the run")
+        self.replay.load(replay)
 
     # -- evaluation --------------------------------------------------------------------------
     def evaluate(self, phase: str, step: int, loss: float) -> dict[str, Any]:

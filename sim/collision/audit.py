@@ -242,6 +242,7 @@ def audit_run(run_dir: str | Path, samples: int = 100, seed: int = 0,
     run = Path(run_dir)
     if not run.is_dir():
         raise InputFileError(f"{run}: run directory not found")
+    rundir.verify(run)
     if clearance_m is None:
         clearance_m = rundir.read_clearance_m(run)
     reports = []

@@ -88,14 +88,29 @@ class _RayTileActor:
         return tile, self.worker.compute(Tile(*tile))
 
 
+def ray_loopback_only() -> None:
+    """Make the next local Ray instance listen on the loopback interface only.
+
+    Ray replaces ``_node_ip_address="127.0.0.1"`` by the machine's routable address (and then
+    the GCS, raylet, workers and agents listen on all interfaces) unless its "cluster" mode
+    is off; that switch is read from ``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER`` by this process
+    (its constant) and by every process Ray starts (the environment they inherit)."""
+    from ray._private import ray_constants
+
+    os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    ray_constants.ENABLE_RAY_CLUSTER = False
+
+
 def start_local_ray(num_cpus: int | None = None) -> None:
-    """Start a private local Ray instance bound to 127.0.0.1, without the dashboard."""
+    """Start a private local Ray instance listening on 127.0.0.1 only, without the dashboard."""
     import ray
 
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     path = os.environ.get("PYTHONPATH", "")
     if root not in path.split(os.pathsep):  # workers must import `sim` like the driver
         os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (root, path) if p)
+    ray_loopback_only()
     ray.init(address="local", num_cpus=num_cpus or default_workers(), include_dashboard=False,
              log_to_driver=False, configure_logging=False, _node_ip_address="127.0.0.1")
 

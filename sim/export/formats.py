@@ -323,7 +323,39 @@ def load_manifest(out_dir: str | Path) -> dict:
     if manifest.get("format_version") != FORMAT_VERSION:
         raise DatasetFileError(f"{path}: format version {manifest.get('format_version')} "
                                f"is not {FORMAT_VERSION}")
+    _check_manifest_shape(manifest, path)
     return manifest
+
+
+def _check_manifest_shape(manifest: dict, path: Path) -> None:
+    """The fields readers index, with their types: a malformed manifest is one clear error,
+    not a KeyError or TypeError deep inside a reader."""
+    def bad(what: str) -> DatasetFileError:
+        return DatasetFileError(f"{path}: malformed manifest: {what}; re-run `sim export` "
+                                "to rewrite it")
+
+    formats = manifest.get("formats")
+    if not isinstance(formats, list) or not formats or not all(isinstance(f, str)
+                                                              for f in formats):
+        raise bad("'formats' must be a non-empty list of format names")
+    counts = manifest.get("counts")
+    if not isinstance(counts, dict) or not isinstance(counts.get("scenarios"), int):
+        raise bad("'counts.scenarios' must be an integer")
+    shards = manifest.get("shards")
+    if not isinstance(shards, list):
+        raise bad("'shards' must be a list")
+    for k, entry in enumerate(shards):
+        if not (isinstance(entry, dict) and isinstance(entry.get("path"), str)
+                and isinstance(entry.get("format"), str)
+                and isinstance(entry.get("sha256"), str)
+                and isinstance(entry.get("bytes"), int)
+                and not isinstance(entry.get("bytes"), bool)):
+            raise bad(f"shards[{k}] needs 'path', 'format', 'sha256' (strings) and 'bytes' "
+                      "(an integer)")
+    minari = manifest.get("minari")
+    if minari is not None and not (isinstance(minari, dict)
+                                   and isinstance(minari.get("datasets", {}), dict)):
+        raise bad("'minari.datasets' must be an object")
 
 
 def verify_dataset(out_dir: str | Path) -> dict:

@@ -24,6 +24,7 @@ import contextlib
 import math
 import os
 import shutil
+import tempfile
 import warnings
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -197,30 +198,52 @@ def write_minari(records: Sequence[ScenarioRecord], root: str | os.PathLike,
     if not kinds:
         return info
     root.mkdir(parents=True, exist_ok=True)
-    with minari_datasets_path(root):
-        for kind in kinds:
-            dataset_id = MINARI_DATASET_IDS[kind]
-            target = root / dataset_id
+    for kind in kinds:
+        dataset_id = MINARI_DATASET_IDS[kind]
+        target = root / dataset_id
+        env, buffers = _episodes(kind, records, seed)
+        if not buffers:
             if target.exists():
                 shutil.rmtree(target)
-            env, buffers = _episodes(kind, records, seed)
-            if not buffers:
-                info["datasets"][dataset_id] = {"kind": kind, "episodes": 0, "steps": 0}
-                continue
-            from scheduler.rl import ENV_ID, LOCAL_ENV_ID
+            info["datasets"][dataset_id] = {"kind": kind, "episodes": 0, "steps": 0}
+            continue
+        from scheduler.rl import ENV_ID, LOCAL_ENV_ID
 
-            env_id = ENV_ID if kind == "source40" else LOCAL_ENV_ID
-            with warnings.catch_warnings():
+        env_id = ENV_ID if kind == "source40" else LOCAL_ENV_ID
+        # Built in a staging folder beside it, then renamed into place: a reader never sees
+        # a half-written dataset, and an interruption leaves the old one intact.
+        staging = Path(tempfile.mkdtemp(prefix=".minari-staging-", dir=root))
+        try:
+            with minari_datasets_path(staging), warnings.catch_warnings():
                 # minari warns about unset optional metadata (permalink, author email, ...)
                 warnings.simplefilter("ignore")
                 dataset = _create(minari, dataset_id, buffers, env, env_id, kind)
-            info["datasets"][dataset_id] = {
-                "kind": kind,
-                "env_id": env_id,
-                "episodes": int(dataset.total_episodes),
-                "steps": int(dataset.total_steps),
-            }
+                episodes, steps = int(dataset.total_episodes), int(dataset.total_steps)
+            _replace_dir(staging / dataset_id, target)
+        finally:
+            shutil.rmtree(staging, ignore_errors=True)
+        info["datasets"][dataset_id] = {
+            "kind": kind,
+            "env_id": env_id,
+            "episodes": episodes,
+            "steps": steps,
+        }
     return info
+
+
+def _replace_dir(built: Path, target: Path) -> None:
+    """Move the finished folder ``built`` to ``target`` (renames only; an older ``target`` is
+    moved aside first and deleted after)."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    old = None
+    if target.exists():
+        old = target.with_name(f".{target.name}.old-{os.getpid()}")
+        if old.exists():
+            shutil.rmtree(old)
+        os.replace(target, old)
+    os.replace(built, target)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
 
 
 def _create(minari, dataset_id: str, buffers: list, env, env_id: str, kind: str):

@@ -1,4 +1,5 @@
-"""Connecting to Ray: an existing cluster by address, or a private local instance on 127.0.0.1."""
+"""Connecting to Ray: an existing cluster by address, or a private local instance that listens
+on 127.0.0.1 only (:func:`sim.collision.executors.ray_loopback_only`)."""
 
 from __future__ import annotations
 
@@ -28,6 +29,9 @@ def ensure_ray(address: str | None, workers: int) -> bool:
         return True
     pythonpath = os.pathsep.join(p for p in (_project_root(), os.environ.get("PYTHONPATH"))
                                  if p)
+    from sim.collision.executors import ray_loopback_only
+
+    ray_loopback_only()
     ray.init(
         num_cpus=workers,
         include_dashboard=False,

@@ -227,19 +227,9 @@ def render_screenshot(path: str | Path, out_png: str | Path, frame: int,
             "Mesa's software driver (Debian/Ubuntu: `apt-get install mesa-vulkan-drivers`) or "
             "run on a machine with a GPU; the recording itself is fine: open it with "
             f"`rerun {path}`")
-    import socket
     import time
 
-    from rerun.experimental import ViewerClient
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    try:
-        viewer = ViewerClient.spawn(headless=True, port=port, hide_welcome_screen=True)
-    except Exception as exc:  # the viewer reports a missing adapter in many ways
-        raise ScreenshotUnavailableError(f"rerun's headless viewer did not start ({exc})") \
-            from None
+    process, viewer = _spawn_loopback_viewer(timeout_s)
     try:
         viewer.open(path.as_uri())
         deadline = time.monotonic() + timeout_s
@@ -262,9 +252,79 @@ def render_screenshot(path: str | Path, out_png: str | Path, frame: int,
             viewer.quit()
         except Exception:  # already gone
             pass
+        _stop(process)
     if not out_png.is_file():
         raise ScreenshotUnavailableError(f"the headless viewer wrote no screenshot to {out_png}")
     return out_png
+
+
+def _spawn_loopback_viewer(timeout_s: float):
+    """Start rerun's headless viewer listening on 127.0.0.1 only (``--bind``; the SDK's own
+    spawn listens on every interface) and connect to it: ``(process, ViewerClient)``."""
+    import os
+    import shutil
+    import socket
+    import subprocess
+    import sys
+    import tempfile
+    import time
+
+    from rerun.experimental import ViewerClient
+
+    exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    cmd = [exe, "--headless", "--hide-welcome-screen", "--bind", "127.0.0.1", "--port",
+           str(port), "--memory-limit", "75%", "--server-memory-limit", "1GiB"]
+    log = tempfile.TemporaryFile()  # a pipe could fill up and stall the viewer
+    try:
+        process = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                   stderr=log, env={**os.environ, "RERUN_APP_ONLY": "true"})
+        process.log = log
+    except OSError as exc:
+        log.close()
+        raise ScreenshotUnavailableError(f"rerun's viewer ({exe}) did not start ({exc})") \
+            from None
+    deadline = time.monotonic() + timeout_s
+    while True:
+        if process.poll() is not None:
+            log.seek(0)
+            err = log.read().decode(errors="replace").strip()
+            log.close()
+            last = err.splitlines()[-1] if err else f"exit status {process.returncode}"
+            raise ScreenshotUnavailableError(f"rerun's headless viewer did not start ({last})")
+        try:
+            with socket.create_connection(("127.0.0.1", port), timeout=0.5):
+                break
+        except OSError:
+            if time.monotonic() > deadline:
+                _stop(process)
+                raise ScreenshotUnavailableError(
+                    f"rerun's headless viewer did not listen on 127.0.0.1:{port} within "
+                    f"{timeout_s:g} s") from None
+            time.sleep(0.2)
+    try:
+        return process, ViewerClient(f"rerun+http://127.0.0.1:{port}/proxy")
+    except Exception as exc:  # the viewer reports a missing adapter in many ways
+        _stop(process)
+        raise ScreenshotUnavailableError(f"rerun's headless viewer did not start ({exc})") \
+            from None
+
+
+def _stop(process) -> None:
+    """End the viewer process this module started (it may have quit already)."""
+    import subprocess
+
+    if process.poll() is None:
+        process.terminate()
+        try:
+            process.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+    if not process.log.closed:
+        process.log.close()
 
 
 def vulkan_icd_files() -> list[Path]:
