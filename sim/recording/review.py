@@ -248,11 +248,7 @@ def render_screenshot(path: str | Path, out_png: str | Path, frame: int,
         raise ScreenshotUnavailableError(f"the headless viewer failed to render ({exc})") \
             from None
     finally:
-        try:
-            viewer.quit()
-        except Exception:  # already gone
-            pass
-        _stop(process)
+        _stop(process)  # our own viewer process: ended here, by its pid
     if not out_png.is_file():
         raise ScreenshotUnavailableError(f"the headless viewer wrote no screenshot to {out_png}")
     return out_png
@@ -271,7 +267,14 @@ def _spawn_loopback_viewer(timeout_s: float):
 
     from rerun.experimental import ViewerClient
 
-    exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
+    try:  # the viewer binary itself (the `rerun` script would run it as a grandchild)
+        import rerun_cli
+
+        exe = str(Path(rerun_cli.__file__).with_name("rerun"))
+    except ImportError:
+        exe = ""
+    if not Path(exe).is_file():
+        exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
