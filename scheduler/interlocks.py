@@ -1,0 +1,192 @@
+"""Interlocks: a schedule compiled into a few synchronisation points a cell controller runs.
+
+``Interlock(waiter=a, enter_step=s, signaller=b, passed_step=t)`` reads "robot a may not
+enter its step s (it holds at s - 1) until robot b has passed its step t (b is at t + 1 or
+later)". This is how multi-robot controllers coordinate (ABB MultiMove ``WaitSyncTask``, KUKA
+workspace semaphores, Fanuc interference zones): each robot runs its own program and waits
+for its partner's signal at a few points.
+
+Derivation (the temporal plan graph of the path, compressed). For each robot pair (a, b) and
+each collision cell (i, j) of their matrix, the schedule passes the cell on one side: either
+b had already passed j when a entered i (``j < first_b(i)``, b's step when a first reaches
+i) or a had left i before b reached j. The first case needs "a enters i only after b passed
+j", the second "b enters j only after a passed i". Every execution in which each robot moves
+monotonically along its own program and all these constraints hold avoids every collision
+cell, whatever the robots' speeds, delays and pauses: the order in which the robots pass each
+collision region, i.e. the schedule's homotopy class, is all that matters.
+
+Robots advance monotonically, so "a enters i after b passed t" implies the same for every
+later step of a; per pair and waiter the requirements form a staircase, and one interlock
+covers all requirements up to its ``passed_step``. The compiler walks the staircase greedily
+and makes each interlock as strong as the schedule allows at its step (``passed_step =
+first_b(s) - 1``), so a crossing of one collision region gives one interlock when the waiter
+waits for the whole region, and a few when the robots pass it side by side. The hold step
+``s - 1`` is moved back to the nearest standstill step of the waiter when the schedule allows
+it, so that a robot that must wait under a disturbance waits where it is at rest.
+
+Execution semantics for continuous progress ``sigma`` (steps, fractional while moving):
+robot r occupies step ``floor(sigma_r)``; the interlocked execution keeps every pair's
+``(floor sigma_a, floor sigma_b)`` off the collision cells. With a matrix computed at a
+clearance that covers both robots' per-step motion, the configurations in between are clear.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import NamedTuple
+
+import numba
+import numpy as np
+
+from .errors import ScheduleInputError
+
+
+class Interlock(NamedTuple):
+    """Robot ``waiter`` may not enter its step ``enter_step`` (holds at ``enter_step - 1``)
+    until robot ``signaller`` has passed its step ``passed_step``."""
+
+    waiter: int
+    enter_step: int
+    signaller: int
+    passed_step: int
+
+    def to_json(self) -> dict:
+        return {"waiter": self.waiter, "hold_step": self.enter_step - 1,
+                "enter_step": self.enter_step, "signaller": self.signaller,
+                "passed_step": self.passed_step}
+
+
+def first_steps(path: np.ndarray, a: int, b: int, n_a: int) -> np.ndarray:
+    """``int64 (n_a,)``: robot b's step when robot a first reaches each of its steps."""
+    p = np.asarray(path, dtype=np.int64)
+    pa = p[:, a]
+    first = np.searchsorted(pa, np.arange(n_a), side="left")
+    return p[np.minimum(first, len(p) - 1), b]
+
+
+@numba.njit(cache=True, nogil=True)
+def _requirements(collision, first_b):  # pragma: no cover - compiled
+    """``int64 (n_a,)``: per step i of the waiter, the largest collision column j < first_b(i)
+    (-1 when none): the waiter may enter i only once the signaller has passed it."""
+    n_a = collision.shape[0]
+    req = np.full(n_a, -1, dtype=np.int64)
+    for i in range(n_a):
+        for j in range(first_b[i] - 1, -1, -1):
+            if collision[i, j]:
+                req[i] = j
+                break
+    return req
+
+
+def _compress(req: np.ndarray, first_b: np.ndarray, standstill: np.ndarray | None,
+              search: int) -> list[tuple[int, int]]:
+    """Greedy staircase cover: ``[(enter_step, passed_step)]``."""
+    out: list[tuple[int, int]] = []
+    cov = -1
+    last_enter = 0
+    for i in np.flatnonzero(req > np.maximum.accumulate(np.concatenate([[-1], req[:-1]]))):
+        i = int(i)
+        if req[i] <= cov:
+            continue
+        s = i
+        if standstill is not None and not standstill[i - 1]:
+            lo = max(last_enter + 1, i - search, 1)
+            for cand in range(i - 1, lo - 1, -1):
+                if standstill[cand - 1] and first_b[cand] - 1 >= req[i]:
+                    s = cand
+                    break
+        t = int(first_b[s]) - 1
+        if t < req[i]:  # pragma: no cover - the path itself would collide
+            raise ScheduleInputError(f"interlocks: the schedule collides at step {i}")
+        out.append((s, t))
+        cov = t
+        last_enter = s
+    return out
+
+
+def compile_interlocks(path: np.ndarray, pair_matrices: Mapping[tuple[int, int], np.ndarray],
+                       standstill: Sequence[np.ndarray] | None = None,
+                       search_steps: int = 2000, keep_waits: bool = True) -> list[Interlock]:
+    """The interlocks of a collision-free schedule ``path int (S, k)`` (see the module text).
+
+    ``pair_matrices[(a, b)]``: ``bool (n_a, n_b)``, True = collision. ``standstill[r]``:
+    optional ``bool (n_r,)``, True where robot r's program is at rest; hold steps move back
+    to such steps (at most ``search_steps`` back) when the schedule satisfies the stronger
+    interlock there. ``keep_waits``: also turn every wait of the schedule into an interlock
+    (robot a leaves its wait step when its partners have reached the steps they had reached
+    in the schedule, plus one for the signal's latency), unless one already implies it; without them a robot would start as
+    soon as it may and meet its partners at other, possibly moving, steps. Sorted by
+    (waiter, enter_step, signaller).
+    """
+    p = np.asarray(path, dtype=np.int64)
+    if p.ndim != 2 or len(p) < 1:
+        raise ScheduleInputError(f"interlocks: path must be (S, k), got shape {p.shape}")
+    out: list[Interlock] = []
+    for (a, b), m in sorted(pair_matrices.items()):
+        m = np.asarray(m, dtype=bool)
+        n_a, n_b = m.shape
+        if not m.any():
+            continue
+        for waiter, signaller, mat, n_w in ((a, b, m, n_a), (b, a, m.T, n_b)):
+            fb = first_steps(p, waiter, signaller, n_w)
+            req = _requirements(np.ascontiguousarray(mat), fb)
+            still = None if standstill is None else np.asarray(standstill[waiter], bool)
+            for s, t in _compress(req, fb, still, search_steps):
+                out.append(Interlock(int(waiter), int(s), int(signaller), int(t)))
+    if keep_waits and len(p) > 1:
+        partners: dict[int, set[int]] = {}
+        for (a, b), m in pair_matrices.items():
+            if np.asarray(m).any():
+                partners.setdefault(a, set()).add(b)
+                partners.setdefault(b, set()).add(a)
+        d = np.diff(p, axis=0)
+        counts = p[-1]
+        for a, others in sorted(partners.items()):
+            # moves where robot a starts again after waiting (not after its last step)
+            restart = np.flatnonzero((d[1:, a] == 1) & (d[:-1, a] == 0)) + 1
+            for e in restart.tolist():
+                enter = int(p[e + 1, a])
+                if enter > counts[a]:
+                    continue
+                for b in sorted(others):
+                    # one tick of signal latency: b must be one step further than in the
+                    # schedule, so that the tightly timed interlocks after the wait keep a
+                    # tick of slack ("passed its last step" never comes: at most the one before)
+                    t = min(int(p[e, b]), int(counts[b]) - 2)
+                    if t < 0:
+                        continue
+                    if any(x.waiter == a and x.signaller == b and x.enter_step <= enter
+                           and x.passed_step >= t for x in out):
+                        continue
+                    out.append(Interlock(int(a), enter, int(b), t))
+    out.sort(key=lambda x: (x.waiter, x.enter_step, x.signaller, x.passed_step))
+    return out
+
+
+def violations(progress: np.ndarray, interlocks: Sequence[Interlock]) -> list[tuple[int, int]]:
+    """``[(sample, interlock index)]`` where ``progress float (T, k)`` (steps) breaks an
+    interlock: the waiter is at or past ``enter_step`` while the signaller has not reached
+    ``passed_step + 1``."""
+    sig = np.asarray(progress, dtype=np.float64)
+    out = []
+    for n, il in enumerate(interlocks):
+        bad = (sig[:, il.waiter] >= il.enter_step) & (sig[:, il.signaller] < il.passed_step + 1)
+        for t in np.flatnonzero(bad)[:1]:
+            out.append((int(t), n))
+    return out
+
+
+def collisions(progress: np.ndarray, pair_matrices: Mapping[tuple[int, int], np.ndarray]
+               ) -> list[tuple[int, int, int, int, int]]:
+    """``[(sample, a, b, step_a, step_b)]``: samples of ``progress float (T, k)`` whose
+    occupied steps ``floor(progress)`` collide (the first one per pair)."""
+    sig = np.floor(np.asarray(progress, dtype=np.float64) + 1e-9).astype(np.int64)
+    out = []
+    for (a, b), m in sorted(pair_matrices.items()):
+        ia = np.clip(sig[:, a], 0, m.shape[0] - 1)
+        ib = np.clip(sig[:, b], 0, m.shape[1] - 1)
+        hit = np.flatnonzero(m[ia, ib])
+        if hit.size:
+            t = int(hit[0])
+            out.append((t, a, b, int(ia[t]), int(ib[t])))
+    return out

@@ -1,0 +1,441 @@
+"""From a schedule to one timed trajectory per robot at 4 ms, run the way a cell runs it.
+
+Each robot gets a *plan*: its own program as a monotone path parameter ``sigma(tau)`` (program
+steps, fractional between samples) over plan ticks ``tau`` of 4 ms. By default ``sigma = tau``
+(the program at its planned speed); two things change that:
+
+- rest-to-rest segments outside layup whose own samples exceed a joint limit (finite
+  differences at 4 ms) are slowed by one constant factor (velocity scales by c, acceleration
+  by c^2, jerk by c^3), so that they come within the limits; layup keeps its planned speed;
+- where the schedule makes a robot yield in the middle of a motion, the plan brakes to rest
+  at the hold step and restarts: a jerk-limited profile of the path parameter (Ruckig),
+  with the parameter's limits taken from the joints' limits over the braking window.
+
+The executed motion is then the interlocked execution of the plans (``simulate``): every
+robot advances along its plan as fast as it may and holds where an interlock
+(``scheduler.interlocks``) is not yet released. A robot holding at a step where its plan is
+not at rest is a yield mid-motion: the plan gets a brake-and-restart there and the execution
+is simulated again, until no robot holds in motion. Joint positions are the program's
+samples at integer ``sigma`` and a C2 cubic spline of them in between.
+
+Because the interlocks keep every pair's occupied steps (``floor(sigma)``) off the collision
+cells under any timing, the executed trajectories are collision-free by construction; they
+are re-checked against the matrices at every 4 ms tick and at 1 ms in between.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import NamedTuple
+
+import numba
+import numpy as np
+
+from .limits import DT_S, JointLimits, derivatives, limit_fractions, moving_mask
+
+LAYUP = 2  # jobs.PHASES.index("layup")
+
+
+class RobotPlan(NamedTuple):
+    """``sigma (L,)``: program step reached at each plan tick (non-decreasing, from 0 to
+    ``n - 1``); ``at_rest (L,)``: the plan may hold at that tick (the program is at rest or
+    the plan has braked there); ``slowed`` segments ``[(first_step, last_step, factor)]``;
+    ``brakes``: hold steps where the plan brakes to rest."""
+
+    sigma: np.ndarray
+    at_rest: np.ndarray
+    slowed: tuple
+    brakes: tuple
+
+
+class Executed(NamedTuple):
+    """The interlocked execution: ``sigma (T, k)`` program steps per tick (4 ms), the
+    ticks each robot held, and per-robot plans."""
+
+    sigma: np.ndarray
+    plans: tuple
+    held_in_motion: int
+    iterations: int
+
+
+# ------------------------------------------------------------------------------ plans
+def rest_segments(standstill: np.ndarray) -> list[tuple[int, int]]:
+    """Maximal ``[first, last]`` step ranges between standstill steps (both ends included)."""
+    still = np.flatnonzero(standstill)
+    n = len(standstill)
+    ends = sorted(set([0, n - 1, *still.tolist()]))
+    return [(a, b) for a, b in zip(ends[:-1], ends[1:], strict=True) if b > a + 1
+            or (b == a + 1 and not (standstill[a] and standstill[b]))]
+
+
+def _segment_scale(q: np.ndarray, limits: JointLimits, a: int, b: int) -> float:
+    """Constant time scale c <= 1 that brings the segment's samples within the limits."""
+    lo, hi = max(0, a - 3), min(len(q), b + 4)
+    fr = limit_fractions(q[lo:hi], limits)
+    c = min(1.0, 1.0 / max(fr["vel"]["fraction"], 1e-12),
+            1.0 / np.sqrt(max(fr["acc"]["fraction"], 1e-12)),
+            1.0 / np.cbrt(max(fr["jerk"]["fraction"], 1e-12)))
+    return float(c)
+
+
+def base_plan(q: np.ndarray, phase: np.ndarray, limits: JointLimits, margin: float = 0.995,
+              slow_over_limit: bool = False) -> RobotPlan:
+    """The program at its planned speed; with ``slow_over_limit``, rest-to-rest segments
+    outside layup whose own samples exceed a limit are slowed by one factor each (``margin``
+    below the factor that just fits). Off by default: slowing one robot changes the relative
+    timing the schedule was made for, so its partners then meet it elsewhere."""
+    n = len(q)
+    standstill = ~moving_mask(q, limits)
+    rate = np.ones(max(n - 1, 0))
+    slowed = []
+    for a, b in rest_segments(standstill) if slow_over_limit else []:
+        if (phase[a:b + 1] == LAYUP).any():
+            continue
+        c = _segment_scale(q, limits, a, b)
+        if c < 1.0:
+            c *= margin
+            rate[a:b] = c
+            slowed.append((a, b, round(c, 4)))
+    sigma = _integrate(rate, n)
+    at_rest = standstill[np.clip(np.round(sigma).astype(np.int64), 0, n - 1)] & (
+        np.abs(sigma - np.round(sigma)) < 1e-9)
+    return RobotPlan(sigma, at_rest, tuple(slowed), ())
+
+
+def _integrate(rate: np.ndarray, n: int) -> np.ndarray:
+    """Plan ticks from per-step rates (steps per tick): sigma at every tick, ending at n-1."""
+    if n <= 1:
+        return np.zeros(1)
+    # time at each integer step, then sigma at integer ticks by interpolation
+    t_step = np.concatenate([[0.0], np.cumsum(1.0 / rate)])
+    ticks = np.arange(int(np.ceil(t_step[-1] - 1e-9)) + 1, dtype=np.float64)
+    sigma = np.interp(ticks, t_step, np.arange(n, dtype=np.float64))
+    sigma[-1] = n - 1
+    return sigma
+
+
+def _sigma_limits(q: np.ndarray, limits: JointLimits, lo: int, hi: int) -> tuple[float, float]:
+    """Acceleration [steps/s^2] and jerk [steps/s^3] limits of the path parameter over
+    steps ``lo..hi``, leaving half of each joint's budget to the path's own curvature."""
+    seg = q[max(lo, 0):min(hi + 2, len(q))]
+    dq = np.abs(np.diff(seg, axis=0)).max(axis=0) + 1e-12  # rad (m) per step
+    acc = 0.5 * float(np.min(limits.acc / dq))
+    jerk = 0.3 * float(np.min(limits.jerk / dq))
+    return acc, jerk
+
+
+def _brake_profile(v0: float, acc: float, jerk: float) -> np.ndarray:
+    """Ruckig velocity-control braking from ``v0`` steps/tick to rest: positions [steps]
+    at every tick (starting at 0, ending at rest)."""
+    import ruckig
+
+    otg = ruckig.Ruckig(1, DT_S)
+    inp = ruckig.InputParameter(1)
+    inp.control_interface = ruckig.ControlInterface.Velocity
+    inp.current_position = [0.0]
+    inp.current_velocity = [v0 / DT_S]
+    inp.current_acceleration = [0.0]
+    inp.target_velocity = [0.0]
+    inp.target_acceleration = [0.0]
+    inp.max_velocity = [max(v0 / DT_S, 1e-9) * 1.0001]
+    inp.max_acceleration = [acc]
+    inp.max_jerk = [jerk]
+    traj = ruckig.Trajectory(1)
+    otg.calculate(inp, traj)
+    n = int(np.ceil(traj.duration / DT_S)) + 1
+    pos = np.array([traj.at_time(min(i * DT_S, traj.duration))[0][0] for i in range(n)])
+    return pos
+
+
+def _brake(v0: float, acc: float, jerk: float):
+    """Ruckig velocity-control braking from ``v0`` steps/tick to rest: ``(position(t) in
+    steps for t in seconds, duration s, distance steps)``."""
+    import ruckig
+
+    otg = ruckig.Ruckig(1)
+    inp = ruckig.InputParameter(1)
+    inp.control_interface = ruckig.ControlInterface.Velocity
+    inp.current_position = [0.0]
+    inp.current_velocity = [v0 / DT_S]
+    inp.current_acceleration = [0.0]
+    inp.target_velocity = [0.0]
+    inp.target_acceleration = [0.0]
+    inp.max_velocity = [v0 / DT_S * 1.0001 + 1e-9]
+    inp.max_acceleration = [acc]
+    inp.max_jerk = [jerk]
+    traj = ruckig.Trajectory(1)
+    otg.calculate(inp, traj)
+    dur = float(traj.duration)
+    dist = float(traj.at_time(dur)[0][0])
+
+    def pos(t: float) -> float:
+        return float(traj.at_time(min(max(t, 0.0), dur))[0][0])
+
+    return pos, dur, dist
+
+
+def _sigma_at(sig: np.ndarray, tau: float) -> float:
+    """The plan's progress at fractional plan time ``tau`` (linear between ticks)."""
+    return float(np.interp(tau, np.arange(len(sig), dtype=np.float64), sig))
+
+
+def _tau_at(sig: np.ndarray, value: float) -> float:
+    """The first fractional plan time at which the plan reaches ``value``."""
+    i = int(np.searchsorted(sig, value, side="left"))
+    if i <= 0:
+        return 0.0
+    if i >= len(sig):
+        return float(len(sig) - 1)
+    a, b = sig[i - 1], sig[i]
+    return float(i - 1 + (value - a) / (b - a)) if b > a else float(i)
+
+
+def add_brake(plan: RobotPlan, q: np.ndarray, limits: JointLimits, hold: int) -> RobotPlan:
+    """The plan with a jerk-limited brake to rest exactly at step ``hold`` and a restart
+    from it (the braking profile reversed in time), both on the path parameter, then the
+    rest of the plan shifted in time."""
+    sig = plan.sigma
+    n = len(q)
+    tau_h = _tau_at(sig, hold)
+    v0 = max(_sigma_at(sig, tau_h) - _sigma_at(sig, tau_h - 1.0), 1e-3)
+    acc, jerk = _sigma_limits(q, limits, hold - int(80 * v0) - 2, hold + int(80 * v0) + 2)
+    pos, dur, dist = _brake(v0, acc, jerk)
+    dist = min(dist, float(hold))
+    scale = dist / max(pos(dur), 1e-12)
+    dur_t = dur / DT_S
+    tau_s = _tau_at(sig, hold - dist)  # the brake starts here (fractional plan time)
+    tau_e = _tau_at(sig, min(hold + dist, n - 1.0))
+    new = list(sig[:int(np.floor(tau_s)) + 1])
+    k = int(np.floor(tau_s)) + 1
+    while k - tau_s < dur_t:
+        new.append(hold - dist + scale * pos((k - tau_s) * DT_S))
+        k += 1
+    new.append(float(hold))
+    rest_tick = len(new) - 1
+    j = 1
+    while True:
+        if j < dur_t:
+            new.append(hold + dist - scale * pos(dur - j * DT_S))
+        else:
+            tau = tau_e + (j - dur_t)
+            if tau >= len(sig) - 1:
+                new.append(float(sig[-1]))
+                break
+            new.append(_sigma_at(sig, tau))
+        j += 1
+    out = np.minimum(np.maximum.accumulate(np.array(new)), n - 1.0)
+    standstill = ~moving_mask(q, limits)
+    ints = np.abs(out - np.round(out)) < 1e-9
+    at_rest = np.zeros(len(out), dtype=bool)
+    at_rest[ints] = standstill[np.round(out[ints]).astype(np.int64)]
+    at_rest[rest_tick] = True
+    return RobotPlan(out, at_rest, plan.slowed, (*plan.brakes, int(hold)))
+
+
+# ------------------------------------------------------------------------------ execution
+@numba.njit(cache=True, nogil=True)
+def _simulate(plans, plan_off, plan_len, at_rest, il_waiter, il_enter, il_sig, il_passed,
+              start_delay, slow_seg, slow_len, pause_prob, pause_ticks, seed,
+              max_ticks):  # pragma: no cover - compiled
+    """Interlocked execution, tick by tick. Returns (sigma (T, k), held-in-motion ticks).
+
+    Robot r advances its plan time by ``1 - slowdown`` per tick (the slowdown of the current
+    segment of ``slow_len`` plan ticks); it may not cross an interlock's enter step while the
+    signaller's progress at the start of the tick is below ``passed + 1``; it then holds at
+    ``enter - 1``. At a tick where its plan is at rest it pauses with ``pause_prob`` for
+    ``pause_ticks`` ticks. Progress is clamped to each robot's plan.
+    """
+    k = plan_len.shape[0]
+    np.random.seed(seed)
+    out = np.zeros((max_ticks, k))
+    tau = np.zeros(k)
+    sig = np.zeros(k)
+    pause_left = np.zeros(k, dtype=np.int64)
+    done = np.zeros(k, dtype=np.bool_)
+    held_moving = 0
+    T = 0
+    for n in range(max_ticks):
+        start = sig.copy()
+        all_done = True
+        for r in range(k):
+            L = plan_len[r]
+            base = plan_off[r]
+            if tau[r] >= L - 1:
+                done[r] = True
+            if not done[r]:
+                all_done = False
+            if done[r] or n < start_delay[r]:
+                continue
+            if pause_left[r] > 0:
+                pause_left[r] -= 1
+                continue
+            ti = int(tau[r])
+            if pause_prob > 0 and at_rest[base + ti] and tau[r] == ti:
+                if np.random.random() < pause_prob:
+                    pause_left[r] = np.random.randint(1, pause_ticks + 1)
+                    continue
+            seg = int(tau[r]) // slow_len
+            rate = 1.0 - slow_seg[r, min(seg, slow_seg.shape[1] - 1)]
+            nt = min(tau[r] + rate, L - 1.0)
+            i0 = int(nt)
+            f = nt - i0
+            ns = plans[base + i0] if i0 + 1 >= L else (
+                (1.0 - f) * plans[base + i0] + f * plans[base + i0 + 1])
+            # interlocks of this robot whose enter step is crossed by this move
+            limit = 1e18
+            for q in range(il_waiter.shape[0]):
+                if il_waiter[q] != r:
+                    continue
+                e = il_enter[q]
+                if sig[r] < e <= ns + 1e-9 and start[il_sig[q]] < il_passed[q] + 1:
+                    if e - 1.0 < limit:
+                        limit = e - 1.0
+            if limit < 1e17:
+                # hold at enter - 1: the plan time where sigma first reaches it
+                lo = int(tau[r])
+                while lo + 1 < L and plans[base + lo + 1] <= limit + 1e-12:
+                    lo += 1
+                if plans[base + lo] < limit and lo + 1 < L:
+                    a = plans[base + lo]
+                    b = plans[base + lo + 1]
+                    nt = lo + (limit - a) / (b - a)
+                else:
+                    nt = lo
+                ns = limit
+                if nt < tau[r]:
+                    nt = tau[r]
+                    ns = sig[r]
+                if not (nt == int(nt) and at_rest[base + int(nt)]):
+                    held_moving += 1
+            tau[r] = nt
+            sig[r] = ns
+        out[n] = sig
+        T = n + 1
+        if all_done:
+            break
+    return out[:T], held_moving
+
+
+def _pack_plans(plans: Sequence[RobotPlan]):
+    lens = np.array([len(p.sigma) for p in plans], dtype=np.int64)
+    off = np.concatenate([[0], np.cumsum(lens)[:-1]]).astype(np.int64)
+    sig = np.concatenate([p.sigma for p in plans]).astype(np.float64)
+    rest = np.concatenate([p.at_rest for p in plans]).astype(np.bool_)
+    return sig, off, lens, rest
+
+
+def _pack_interlocks(interlocks):
+    il = np.array([[x.waiter, x.enter_step, x.signaller, x.passed_step] for x in interlocks],
+                  dtype=np.int64).reshape(-1, 4)
+    return il[:, 0].copy(), il[:, 1].copy(), il[:, 2].copy(), il[:, 3].copy()
+
+
+def simulate(plans: Sequence[RobotPlan], interlocks, *, start_delay_ticks=None,
+             slowdowns=None, slow_len: int = 250, pause_prob: float = 0.0,
+             pause_ticks: int = 1, seed: int = 0) -> tuple[np.ndarray, int]:
+    """Interlocked execution of ``plans``: ``(sigma float (T, k), ticks held in motion)``.
+
+    Disturbances (all optional): ``start_delay_ticks (k,)``, ``slowdowns (k, S)`` fractions of
+    plan speed lost per segment of ``slow_len`` plan ticks, and pauses at the plan's rest
+    ticks (probability per rest tick, up to ``pause_ticks`` ticks each).
+    """
+    k = len(plans)
+    sig, off, lens, rest = _pack_plans(plans)
+    w, e, s, p = _pack_interlocks(interlocks)
+    delay = np.zeros(k, np.int64) if start_delay_ticks is None else np.asarray(
+        start_delay_ticks, np.int64)
+    slow = np.zeros((k, 1)) if slowdowns is None else np.asarray(slowdowns, np.float64)
+    max_ticks = int((lens.sum() + delay.max()) / max(1e-3, 1.0 - float(slow.max()))
+                    ) + 10 + int(lens.sum() * pause_ticks * pause_prob * 4) + pause_ticks * 50
+    out, held = _simulate(sig, off, lens, rest, w, e, s, p, delay, slow, int(slow_len),
+                          float(pause_prob), int(pause_ticks), int(seed), max_ticks)
+    return out, int(held)
+
+
+def _held_in_motion(sigma: np.ndarray, plans: Sequence[RobotPlan]) -> list[tuple[int, int]]:
+    """``[(robot, step)]`` where the execution holds (progress unchanged over a tick) at a
+    step where the plan is not at rest (the first tick of each such hold)."""
+    out = []
+    for r, plan in enumerate(plans):
+        s = sigma[:, r]
+        n_end = plan.sigma[-1]
+        hold = (np.diff(s) == 0) & (s[1:] < n_end)
+        # at rest where sigma is an integer standstill step of the plan
+        rest_steps = set(np.round(plan.sigma[plan.at_rest]).astype(np.int64).tolist())
+        starts = np.flatnonzero(hold & ~np.concatenate([[False], hold[:-1]]))
+        for t in starts:
+            v = float(s[t + 1])
+            if not (abs(v - round(v)) < 1e-9 and int(round(v)) in rest_steps):
+                out.append((r, int(np.floor(v + 1e-9))))
+    return out
+
+
+def execute(programs_q: Sequence[np.ndarray], phases: Sequence[np.ndarray],
+            limits: Sequence[JointLimits], interlocks, max_iterations: int = 20) -> Executed:
+    """The nominal interlocked execution with brakes inserted where a robot yields in motion."""
+    plans = [base_plan(q, ph, lim) for q, ph, lim in zip(programs_q, phases, limits,
+                                                          strict=True)]
+    it = 0
+    while True:
+        sigma, _ = simulate(plans, interlocks)
+        bad = _held_in_motion(sigma, plans)
+        it += 1
+        if not bad or it >= max_iterations:
+            break
+        done_any = False
+        for r, step in bad:
+            if step + 1 in plans[r].brakes or step in plans[r].brakes:
+                continue
+            plans[r] = add_brake(plans[r], programs_q[r], limits[r], step)
+            done_any = True
+        if not done_any:
+            break
+    return Executed(sigma, tuple(plans), len(_held_in_motion(sigma, plans)), it)
+
+
+# ------------------------------------------------------------------------------ sampling
+def joint_positions(q: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+    """``q (T, 7)`` at fractional program steps ``sigma (T,)``: the samples themselves at
+    integer steps, a C2 cubic spline through them in between."""
+    from scipy.interpolate import CubicSpline
+
+    q = np.asarray(q, dtype=np.float64)
+    s = np.asarray(sigma, dtype=np.float64)
+    out = np.empty((len(s), q.shape[1]))
+    ints = np.abs(s - np.round(s)) < 1e-9
+    out[ints] = q[np.round(s[ints]).astype(np.int64)]
+    if (~ints).any():
+        if len(q) < 2:
+            out[~ints] = q[0]
+        else:
+            spline = CubicSpline(np.arange(len(q), dtype=np.float64), q, axis=0)
+            out[~ints] = spline(s[~ints])
+    return out
+
+
+def check_collisions(sigma: np.ndarray, pair_matrices: Mapping[tuple[int, int], np.ndarray],
+                     substeps: int = 4) -> list[tuple[float, int, int, int, int]]:
+    """``[(time_s, a, b, step_a, step_b)]``: the executed progress ``sigma (T, k)`` checked at
+    every tick and ``substeps`` times in between (1 ms for 4 ms ticks), occupied steps
+    ``floor(sigma)`` against the matrices (the first hit per pair)."""
+    from scheduler.interlocks import collisions
+
+    s = np.asarray(sigma, dtype=np.float64)
+    if len(s) > 1 and substeps > 1:
+        frac = np.arange(substeps, dtype=np.float64) / substeps
+        fine = (s[:-1, None, :] * (1 - frac[None, :, None]) + s[1:, None, :] * frac[None, :, None])
+        fine = np.concatenate([fine.reshape(-1, s.shape[1]), s[-1:]], axis=0)
+    else:
+        fine, substeps = s, 1
+    dt = DT_S / substeps
+    return [(t * dt, a, b, ia, ib) for t, a, b, ia, ib in collisions(fine, pair_matrices)]
+
+
+def derivative_fractions(q: np.ndarray, limits: JointLimits) -> dict:
+    """Limit fractions of an executed trajectory (finite differences at 4 ms)."""
+    return limit_fractions(q, limits)
+
+
+__all__ = ["Executed", "RobotPlan", "add_brake", "base_plan", "check_collisions",
+           "derivative_fractions", "derivatives", "execute", "joint_positions",
+           "rest_segments", "simulate"]
