@@ -84,8 +84,8 @@ def _compress(req: np.ndarray, first_b: np.ndarray, standstill: np.ndarray | Non
     out: list[tuple[int, int]] = []
     cov = -1
     last_enter = 0
-    for i in np.flatnonzero(req > np.maximum.accumulate(np.concatenate([[-1], req[:-1]]))):
-        i = int(i)
+    for i_ in np.flatnonzero(req > np.maximum.accumulate(np.concatenate([[-1], req[:-1]]))):
+        i = int(i_)
         if req[i] <= cov:
             continue
         s = i
@@ -114,16 +114,17 @@ def compile_interlocks(path: np.ndarray, pair_matrices: Mapping[tuple[int, int],
     to such steps (at most ``search_steps`` back) when the schedule satisfies the stronger
     interlock there. ``keep_waits``: also turn every wait of the schedule into an interlock
     (robot a leaves its wait step when its partners have reached the steps they had reached
-    in the schedule, plus one for the signal's latency), unless one already implies it; without them a robot would start as
-    soon as it may and meet its partners at other, possibly moving, steps. Sorted by
+    in the schedule), unless one already implies it; without them a robot would start as
+    soon as it may and meet its partners at other, possibly moving, steps (with
+    ``standstill`` given, only the waits at standstill steps are kept). Sorted by
     (waiter, enter_step, signaller).
     """
     p = np.asarray(path, dtype=np.int64)
     if p.ndim != 2 or len(p) < 1:
         raise ScheduleInputError(f"interlocks: path must be (S, k), got shape {p.shape}")
     out: list[Interlock] = []
-    for (a, b), m in sorted(pair_matrices.items()):
-        m = np.asarray(m, dtype=bool)
+    for (a, b), given in sorted(pair_matrices.items()):
+        m = np.asarray(given, dtype=bool)
         n_a, n_b = m.shape
         if not m.any():
             continue
@@ -148,11 +149,10 @@ def compile_interlocks(path: np.ndarray, pair_matrices: Mapping[tuple[int, int],
                 enter = int(p[e + 1, a])
                 if enter > counts[a]:
                     continue
+                if standstill is not None and not standstill[a][enter - 1]:
+                    continue  # a wait in motion: its collision interlock holds it anyway
                 for b in sorted(others):
-                    # one tick of signal latency: b must be one step further than in the
-                    # schedule, so that the tightly timed interlocks after the wait keep a
-                    # tick of slack ("passed its last step" never comes: at most the one before)
-                    t = min(int(p[e, b]), int(counts[b]) - 2)
+                    t = int(p[e + 1, b]) - 1  # b where it is when a arrives
                     if t < 0:
                         continue
                     if any(x.waiter == a and x.signaller == b and x.enter_step <= enter

@@ -329,11 +329,19 @@ def _generate_locked(config: GenerateConfig, run_dir: Path, progress: bool) -> R
     t0 = _stage(progress, "schedule")
     space = scheduler.CoordinationSpace(steps, matrices, tuple(p.can_wait for p in programs))
     algo = "dp" if len(steps) == 2 else "astar"
-    schedule = scheduler.solve(space, algo=algo, allow_infeasible=True)
+    from sim.execution.run import executable_stage, limits_of, solve_tie_broken
+
+    limits = limits_of(cell_model.units, job_config.jerk_per_acc)
+    schedule = solve_tie_broken(space, programs, limits, algo)
     sched_json = schedule.to_json()
     timings["solve_s"] = sched_json["solve_seconds"]
     # Wall-clock figures live in timings.json, so that the same config gives the same bytes.
     sched_json["solve_seconds"] = None
+    if schedule.feasible:  # timed trajectories, interlocks, controller CSVs (sim.execution)
+        fields, timings["executable_s"] = executable_stage(
+            run_dir, programs, cell_model.units, limits, matrices, schedule.path,
+            schedule.makespan_steps)
+        sched_json.update(fields)
     rundir.write_json(run_dir, SCHEDULE, sched_json)
     timings["schedule_s"] = time.perf_counter() - t0
 

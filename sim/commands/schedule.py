@@ -26,6 +26,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="also write the JSON result to FILE (atomically)")
     parser.add_argument("--shield", action="store_true",
                         help="dqn: mask actions that lead into collision or dead ends")
+    parser.add_argument("--executable", action="store_true",
+                        help="RUN_DIR only: re-solve with the tie-break (waits at standstill) "
+                        "and write the timed trajectories (executed/), interlocks.json, "
+                        "controller/ CSVs and the executable figures into schedule.json")
     parser.add_argument("--policy", default=None, metavar="PATH",
                         help="dqn: policy checkpoint (default: the packaged one)")
 
@@ -40,6 +44,8 @@ def run(args: argparse.Namespace) -> int:
     from scheduler.io import load_space
     from sim.rundir import load_run_space
 
+    if args.executable:
+        return _run_executable(args)
     space = load_run_space(args.path) if Path(args.path).is_dir() else load_space(args.path)
     try:
         schedule = solve(space, args.algo, band=args.band,
@@ -86,3 +92,37 @@ def _emit(result: dict, args: argparse.Namespace) -> None:
         atomic_write_json(args.out, result)
     if args.json:
         print(json.dumps(result))
+
+
+def _run_executable(args: argparse.Namespace) -> int:
+    """``--executable``: the executable coordination of an existing run directory."""
+    import json
+    from pathlib import Path
+
+    from robots.errors import ConfigError
+    from sim.execution.run import run_executable
+
+    if not Path(args.path).is_dir():
+        raise ConfigError(f"{args.path}: --executable needs a run directory written by "
+                          "`sim generate`")
+    if args.algo not in ("dp", "astar"):
+        raise ConfigError(f"--executable uses the tie-break of dp or astar, not {args.algo}")
+    result = run_executable(args.path, algo=args.algo)
+    if not result["feasible"]:
+        print(f"{args.path}: no collision-free schedule; nothing to execute")
+        return 3
+    if args.json:
+        print(json.dumps({k: v for k, v in result.items() if k != "path"}))
+    else:
+        lim = result["limit_fractions"]
+        print(f"{args.path}: executable makespan {result['executable_makespan_s']:.3f} s "
+              f"({result['executable_makespan_steps']} ticks; grid optimum "
+              f"{result['makespan_steps']}, {100 * result['executable_over_grid']:+.2f} %), "
+              f"{result['interlocks']} interlocks, limit fractions vel {lim['vel']:.3f} "
+              f"acc {lim['acc']:.3f} jerk {lim['jerk']:.3f}, "
+              f"{result['executed_collisions']} collisions at 1 ms")
+        for v in result["limit_violations"]:
+            src = "inherited from the program" if v["inherited"] else "added by the timing"
+            print(f"  robot {v['robot']} {v['kind']} {v['fraction']:.3f} x limit at joint "
+                  f"{v['joint']}, tick {v['tick']} ({src})")
+    return 0

@@ -31,9 +31,15 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
+from robots.errors import FibreSimError
+
 from .limits import DT_S, JointLimits, derivatives, limit_fractions, moving_mask
 
 LAYUP = 2  # jobs.PHASES.index("layup")
+
+
+class ExecutionError(FibreSimError):
+    """The interlocked execution cannot be completed (exit status 2)."""
 
 
 class RobotPlan(NamedTuple):
@@ -233,86 +239,115 @@ def add_brake(plan: RobotPlan, q: np.ndarray, limits: JointLimits, hold: int) ->
 
 
 # ------------------------------------------------------------------------------ execution
+@numba.njit(cache=True, nogil=True, inline="always")
+def _plan_sigma(plans, base, L, tau):  # pragma: no cover - compiled
+    i0 = int(tau)
+    if i0 + 1 >= L:
+        return plans[base + L - 1]
+    f = tau - i0
+    return (1.0 - f) * plans[base + i0] + f * plans[base + i0 + 1]
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _tau_of(plans, base, L, tau0, value):  # pragma: no cover - compiled
+    """First plan time >= tau0 where the plan reaches ``value`` (it never passes it)."""
+    lo = int(tau0)
+    while lo + 1 < L and plans[base + lo + 1] <= value + 1e-12:
+        lo += 1
+    if plans[base + lo] < value - 1e-12 and lo + 1 < L:
+        a = plans[base + lo]
+        b = plans[base + lo + 1]
+        return lo + (value - a) / (b - a)
+    return float(lo)
+
+
 @numba.njit(cache=True, nogil=True)
 def _simulate(plans, plan_off, plan_len, at_rest, il_waiter, il_enter, il_sig, il_passed,
               start_delay, slow_seg, slow_len, pause_prob, pause_ticks, seed,
               max_ticks):  # pragma: no cover - compiled
     """Interlocked execution, tick by tick. Returns (sigma (T, k), held-in-motion ticks).
 
-    Robot r advances its plan time by ``1 - slowdown`` per tick (the slowdown of the current
-    segment of ``slow_len`` plan ticks); it may not cross an interlock's enter step while the
-    signaller's progress at the start of the tick is below ``passed + 1``; it then holds at
-    ``enter - 1``. At a tick where its plan is at rest it pauses with ``pause_prob`` for
-    ``pause_ticks`` ticks. Progress is clamped to each robot's plan.
+    Each tick every robot proposes to advance its plan time by ``1 - slowdown`` (the
+    slowdown of its current segment of ``slow_len`` plan ticks); a proposal that crosses an
+    interlock's enter step while the signaller's position at the end of the tick stays below
+    ``passed + 1`` is cut back to ``enter - 1``. The cuts are repeated until no robot changes
+    (positions only decrease, so this ends; it lets robots that the schedule moves together
+    move together). At a tick where its plan is at rest a robot pauses with ``pause_prob``
+    for up to ``pause_ticks`` ticks.
     """
     k = plan_len.shape[0]
     np.random.seed(seed)
     out = np.zeros((max_ticks, k))
     tau = np.zeros(k)
     sig = np.zeros(k)
+    ntau = np.zeros(k)
+    nsig = np.zeros(k)
     pause_left = np.zeros(k, dtype=np.int64)
-    done = np.zeros(k, dtype=np.bool_)
     held_moving = 0
     T = 0
     for n in range(max_ticks):
-        start = sig.copy()
         all_done = True
         for r in range(k):
             L = plan_len[r]
             base = plan_off[r]
-            if tau[r] >= L - 1:
-                done[r] = True
-            if not done[r]:
+            ntau[r] = tau[r]
+            nsig[r] = sig[r]
+            if tau[r] < L - 1:
                 all_done = False
-            if done[r] or n < start_delay[r]:
+            else:
+                continue
+            if n < start_delay[r]:
                 continue
             if pause_left[r] > 0:
                 pause_left[r] -= 1
                 continue
             ti = int(tau[r])
-            if pause_prob > 0 and at_rest[base + ti] and tau[r] == ti:
+            if pause_prob > 0 and tau[r] == ti and at_rest[base + ti]:
                 if np.random.random() < pause_prob:
                     pause_left[r] = np.random.randint(1, pause_ticks + 1)
                     continue
             seg = int(tau[r]) // slow_len
             rate = 1.0 - slow_seg[r, min(seg, slow_seg.shape[1] - 1)]
-            nt = min(tau[r] + rate, L - 1.0)
-            i0 = int(nt)
-            f = nt - i0
-            ns = plans[base + i0] if i0 + 1 >= L else (
-                (1.0 - f) * plans[base + i0] + f * plans[base + i0 + 1])
-            # interlocks of this robot whose enter step is crossed by this move
-            limit = 1e18
-            for q in range(il_waiter.shape[0]):
-                if il_waiter[q] != r:
-                    continue
-                e = il_enter[q]
-                if sig[r] < e <= ns + 1e-9 and start[il_sig[q]] < il_passed[q] + 1:
-                    if e - 1.0 < limit:
-                        limit = e - 1.0
-            if limit < 1e17:
-                # hold at enter - 1: the plan time where sigma first reaches it
-                lo = int(tau[r])
-                while lo + 1 < L and plans[base + lo + 1] <= limit + 1e-12:
-                    lo += 1
-                if plans[base + lo] < limit and lo + 1 < L:
-                    a = plans[base + lo]
-                    b = plans[base + lo + 1]
-                    nt = lo + (limit - a) / (b - a)
-                else:
-                    nt = lo
-                ns = limit
-                if nt < tau[r]:
-                    nt = tau[r]
-                    ns = sig[r]
-                if not (nt == int(nt) and at_rest[base + int(nt)]):
-                    held_moving += 1
-            tau[r] = nt
-            sig[r] = ns
-        out[n] = sig
-        T = n + 1
+            ntau[r] = min(tau[r] + rate, L - 1.0)
+            nsig[r] = _plan_sigma(plans, base, L, ntau[r])
         if all_done:
             break
+        changed = True
+        while changed:
+            changed = False
+            for q in range(il_waiter.shape[0]):
+                r = il_waiter[q]
+                e = il_enter[q]
+                if not (sig[r] < e <= nsig[r] + 1e-9):
+                    continue
+                b = il_sig[q]
+                need = il_passed[q] + 1.0
+                if nsig[b] < need:  # no signal this tick: hold at enter - 1
+                    limit = max(e - 1.0, sig[r])
+                elif sig[b] < need:
+                    # the signal comes within the tick, at fraction lb of it (both move
+                    # linearly): cross the enter step no earlier than that
+                    lb = (need - sig[b]) / (nsig[b] - sig[b])
+                    la = (e - sig[r]) / (nsig[r] - sig[r])
+                    if la >= lb - 1e-12:
+                        continue
+                    limit = sig[r] + (e - sig[r]) / lb
+                else:
+                    continue
+                if limit < nsig[r] - 1e-12:
+                    ntau[r] = max(tau[r], _tau_of(plans, plan_off[r], plan_len[r], tau[r],
+                                                  limit))
+                    nsig[r] = limit
+                    changed = True
+        for r in range(k):
+            if ntau[r] == tau[r] and tau[r] < plan_len[r] - 1 and n >= start_delay[r]:
+                ti = int(tau[r])
+                if not (tau[r] == ti and at_rest[plan_off[r] + ti]) and pause_left[r] == 0:
+                    held_moving += 1
+            tau[r] = ntau[r]
+            sig[r] = nsig[r]
+        out[n] = sig
+        T = n + 1
     return out[:T], held_moving
 
 
@@ -347,9 +382,16 @@ def simulate(plans: Sequence[RobotPlan], interlocks, *, start_delay_ticks=None,
     slow = np.zeros((k, 1)) if slowdowns is None else np.asarray(slowdowns, np.float64)
     max_ticks = int((lens.sum() + delay.max()) / max(1e-3, 1.0 - float(slow.max()))
                     ) + 10 + int(lens.sum() * pause_ticks * pause_prob * 4) + pause_ticks * 50
-    out, held = _simulate(sig, off, lens, rest, w, e, s, p, delay, slow, int(slow_len),
-                          float(pause_prob), int(pause_ticks), int(seed), max_ticks)
-    return out, int(held)
+    ends = np.array([pl.sigma[-1] for pl in plans])
+    for _ in range(8):
+        out, held = _simulate(sig, off, lens, rest, w, e, s, p, delay, slow, int(slow_len),
+                              float(pause_prob), int(pause_ticks), int(seed), max_ticks)
+        if (out[-1] >= ends - 1e-9).all():
+            return np.vstack([np.zeros((1, k)), out]), int(held)  # row 0: the start, t = 0
+        max_ticks *= 4
+    raise ExecutionError(  # pragma: no cover - interlocks of a valid schedule cannot deadlock
+        f"interlocked execution did not finish in {max_ticks // 4} ticks: robots stopped at "
+        f"steps {out[-1].tolist()} of {ends.tolist()} (deadlocked interlocks?)")
 
 
 def _held_in_motion(sigma: np.ndarray, plans: Sequence[RobotPlan]) -> list[tuple[int, int]]:

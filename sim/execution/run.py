@@ -1,0 +1,194 @@
+"""Executable coordination of a run: interlocks, timed trajectories, checks and files.
+
+``make_executable`` takes the programs, the units' limits, the pair matrices and a schedule
+(ideally the tie-broken one: waits where the robots stand still), compiles the interlocks,
+runs the interlocked execution (``sim.execution.timing``), re-checks it against the matrices
+at 1 ms and measures every limit fraction by finite differences. ``write_executable`` puts
+``executed/robot{k}.npz``, ``interlocks.json`` and the controller CSVs into the run directory
+and returns the figures that ``schedule.json`` gains.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from .limits import DT_S, JointLimits, limit_fractions, moving_mask, unit_limits
+from .timing import check_collisions, execute, joint_positions
+
+EXECUTED_DIR = "executed"
+INTERLOCKS = "interlocks.json"
+CONTROLLER_DIR = "controller"
+KINDS = ("vel", "acc", "jerk")
+_TOL = 1e-6  # rounding of limits met exactly (Ruckig plans at the limit)
+
+
+class ExecutableResult(NamedTuple):
+    """``sigma (T, k)`` program steps per tick; ``q`` per robot ``(T, 7)``; interlocks;
+    limit fractions per robot (executed and the program's own); collisions found at 1 ms."""
+
+    sigma: np.ndarray
+    q: tuple
+    interlocks: tuple
+    fractions: tuple
+    program_fractions: tuple
+    collisions: tuple
+    held_in_motion: int
+    brakes: tuple
+    seconds: float
+
+
+def moving_masks(programs, limits: Sequence[JointLimits]) -> tuple[np.ndarray, ...]:
+    """The tie-break's masks: True where each robot's program is in motion."""
+    return tuple(moving_mask(p.q, lim) for p, lim in zip(programs, limits, strict=True))
+
+
+def make_executable(programs, limits: Sequence[JointLimits],
+                    pair_matrices: Mapping[tuple[int, int], np.ndarray],
+                    path: np.ndarray) -> ExecutableResult:
+    """Interlocks, executed trajectories and their checks for schedule ``path (S, k)``."""
+    from scheduler.interlocks import compile_interlocks
+
+    t0 = time.perf_counter()
+    still = [~m for m in moving_masks(programs, limits)]
+    interlocks = compile_interlocks(path, pair_matrices, still)
+    ex = execute([p.q for p in programs], [p.phase for p in programs], limits, interlocks)
+    qs = tuple(joint_positions(p.q, ex.sigma[:, r]) for r, p in enumerate(programs))
+    seconds = time.perf_counter() - t0
+    fr = tuple(limit_fractions(q, lim) for q, lim in zip(qs, limits, strict=True))
+    pf = tuple(limit_fractions(p.q, lim) for p, lim in zip(programs, limits, strict=True))
+    hits = tuple(check_collisions(ex.sigma, pair_matrices))
+    return ExecutableResult(ex.sigma, qs, tuple(interlocks), fr, pf, hits, ex.held_in_motion,
+                            tuple(p.brakes for p in ex.plans), seconds)
+
+
+def violations(result: ExecutableResult) -> list[dict]:
+    """Limit fractions above 1 in the executed motion, each marked ``inherited`` when the
+    program itself already exceeds that limit as much (the execution did not add it)."""
+    out = []
+    for r, (fr, pf) in enumerate(zip(result.fractions, result.program_fractions, strict=True)):
+        for kind in KINDS:
+            f = fr[kind]["fraction"]
+            if f > 1.0 + _TOL:
+                out.append({"robot": r, "kind": kind, "fraction": f,
+                            "joint": fr[kind]["joint"], "tick": fr[kind]["step"],
+                            "inherited": bool(f <= pf[kind]["fraction"] * (1 + 1e-3) + _TOL)})
+    return out
+
+
+def summary(result: ExecutableResult, grid_steps: int) -> dict:
+    """The figures ``schedule.json`` gains (all deterministic: no wall-clock values)."""
+    ticks = len(result.sigma) - 1
+    largest = {kind: max(f[kind]["fraction"] for f in result.fractions) for kind in KINDS}
+    return {
+        "executable_makespan_s": round(ticks * DT_S, 6),
+        "executable_makespan_steps": ticks,
+        "executable_over_grid": round(ticks / max(grid_steps, 1) - 1.0, 6),
+        "interlocks": len(result.interlocks),
+        "limit_fractions": {kind: round(v, 6) for kind, v in largest.items()},
+        "limit_fractions_per_robot": [
+            {kind: round(f[kind]["fraction"], 6) for kind in KINDS} for f in result.fractions],
+        "program_limit_fractions_per_robot": [
+            {kind: round(f[kind]["fraction"], 6) for kind in KINDS}
+            for f in result.program_fractions],
+        "limit_violations": violations(result),
+        "executed_collisions": len(result.collisions),
+        "held_in_motion_ticks": int(result.held_in_motion),
+        "brakes": [list(b) for b in result.brakes],
+    }
+
+
+def write_executable(run_dir: str | Path, programs, units, result: ExecutableResult) -> None:
+    """``executed/robot{k}.npz``, ``interlocks.json``, ``controller/robot{k}.csv``."""
+    from robots import fk_tcp
+    from robots.files import atomic_save_npz, atomic_write_json
+
+    from .export import write_controller_csv
+
+    run_dir = Path(run_dir)
+    t = np.arange(len(result.sigma), dtype=np.float64) * DT_S
+    for r, (prog, unit) in enumerate(zip(programs, units, strict=True)):
+        step = result.sigma[:, r].astype(np.float64)
+        occupied = np.clip(np.floor(step + 1e-9).astype(np.int64), 0, len(prog.phase) - 1)
+        q = result.q[r]
+        atomic_save_npz(run_dir / EXECUTED_DIR / f"robot{r}.npz", {
+            "t": t, "q": q, "T_world_tcp": fk_tcp(unit, q),
+            "phase": np.asarray(prog.phase, dtype=np.int8)[occupied], "step": step,
+            "joint_names": np.array(prog.joint_names, dtype=np.str_),
+        })
+        write_controller_csv(run_dir / CONTROLLER_DIR / f"robot{r}.csv", r, t, step, q,
+                             tuple(prog.joint_names), result.interlocks)
+    atomic_write_json(run_dir / INTERLOCKS, {
+        "format": 1,
+        "semantics": "robot `waiter` may not enter its step `enter_step` (it holds at "
+                     "`hold_step`) until robot `signaller` has passed its step `passed_step`",
+        "count": len(result.interlocks),
+        "interlocks": [il.to_json() for il in result.interlocks],
+    })
+
+
+def limits_of(units, jerk_per_acc: float) -> tuple[JointLimits, ...]:
+    """Every unit's velocity, acceleration and (transit) jerk limits."""
+    return tuple(unit_limits(u, jerk_per_acc) for u in units)
+
+
+def executable_stage(run_dir: str | Path, programs, units, limits, pair_matrices,
+                     path: np.ndarray, grid_steps: int) -> tuple[dict, float]:
+    """Compute, check and write the executable coordination of a run: ``(fields for
+    schedule.json, wall seconds of the timing)``."""
+    result = make_executable(programs, limits, pair_matrices, path)
+    write_executable(run_dir, programs, units, result)
+    return summary(result, grid_steps), result.seconds
+
+
+def solve_tie_broken(space, programs, limits, algo: str):
+    """The schedule with the tie-break (waits at standstill, fewest switches); the plain
+    optimum when the tie-break's tables would not fit."""
+    import scheduler
+    from scheduler import SpaceTooLargeError
+
+    try:
+        return scheduler.solve(space, algo=algo, allow_infeasible=True,
+                               moving=moving_masks(programs, limits))
+    except SpaceTooLargeError:
+        return scheduler.solve(space, algo=algo, allow_infeasible=True)
+
+
+def run_executable(run_dir: str | Path, algo: str | None = None) -> dict:
+    """``sim schedule RUN_DIR --executable``: re-solve an existing run with the tie-break,
+    write ``schedule.json`` (with the executable figures), ``executed/``, ``interlocks.json``
+    and ``controller/``; returns the new ``schedule.json`` object."""
+    import tempfile
+
+    import jobs
+    import robots
+    import scheduler
+    from sim import rundir
+
+    run_dir = Path(run_dir).resolve()
+    arrays = rundir.load_run_arrays(run_dir)
+    programs = [rundir.load_run_program(run_dir, k) for k in rundir.robot_indices(run_dir)]
+    manifest = rundir.read_json(run_dir, rundir.MANIFEST)
+    job = manifest.get("job_config") or manifest.get("config", {}).get("job_config") or {}
+    jerk_per_acc = float(job.get("jerk_per_acc", jobs.JobConfig().jerk_per_acc))
+    cell = robots.load_cell_toml(rundir.run_file(run_dir, rundir.CELL_TOML))
+    with tempfile.TemporaryDirectory(prefix="fibresim-exec-") as tmp:
+        units = robots.build_cell(cell, Path(tmp)).units
+        limits = limits_of(units, jerk_per_acc)
+        space = scheduler.CoordinationSpace(arrays.step_counts, arrays.pair_matrices,
+                                            arrays.can_wait)
+        algo = algo or ("dp" if space.n_robots == 2 else "astar")
+        schedule = solve_tie_broken(space, programs, limits, algo)
+        sched_json = schedule.to_json()
+        sched_json["solve_seconds"] = None
+        if schedule.feasible:
+            fields, _ = executable_stage(run_dir, programs, units, limits,
+                                         arrays.pair_matrices, schedule.path,
+                                         schedule.makespan_steps)
+            sched_json.update(fields)
+    rundir.write_json(run_dir, rundir.SCHEDULE, sched_json)
+    return sched_json

@@ -1,0 +1,152 @@
+"""Executable coordination: interlocks, interlocked timing, limits, disturbances, export."""
+
+from __future__ import annotations
+
+import types
+
+import numpy as np
+import pytest
+
+from jobs.timing import speed_profile
+from scheduler import CoordinationSpace, reallike_matrix, solve
+from scheduler.interlocks import collisions, compile_interlocks, violations
+from sim.execution.export import read_controller_csv, write_controller_csv
+from sim.execution.limits import JointLimits, limit_fractions, moving_mask
+from sim.execution.run import make_executable, moving_masks
+from sim.execution.timing import base_plan, check_collisions, simulate
+
+LIM = JointLimits(np.full(7, 1.0), np.full(7, 1.0), np.full(7, 10.0))
+
+
+def _program(n_rest_front: int, length_m: float, n_rest_back: int, speed=0.25, accel=0.8):
+    """A rest-to-rest rail move (raised-cosine ramps), other joints still; phase transit."""
+    s = speed_profile(length_m, speed, accel)
+    x = np.concatenate([np.zeros(n_rest_front), s, np.full(n_rest_back, s[-1])])
+    q = np.zeros((len(x), 7))
+    q[:, 0] = x
+    return types.SimpleNamespace(q=q, phase=np.full(len(x), 4, dtype=np.int8),
+                                 joint_names=tuple(f"j{i}" for i in range(7)))
+
+
+def test_limit_fractions_by_finite_differences():
+    """Known answer: x = a t^2 / 2 at 4 ms has acceleration a, jerk 0 inside."""
+    t = np.arange(100) * 0.004
+    q = np.zeros((100, 7))
+    q[:, 3] = 0.5 * 0.5 * t**2
+    fr = limit_fractions(q, LIM)
+    assert fr["acc"]["fraction"] == pytest.approx(0.5)
+    assert fr["acc"]["joint"] == 3
+    assert fr["jerk"]["fraction"] == pytest.approx(0.0, abs=1e-6)
+    assert fr["vel"]["fraction"] == pytest.approx(0.5 * 0.004 * 98.5)  # the last mean speed
+
+
+def test_two_crossings_give_a_handful_of_interlocks():
+    """Two collision regions crossed: a few interlocks, not one per collision cell, and the
+    schedule itself satisfies them."""
+    c = np.zeros((200, 180), dtype=bool)
+    c[40:70, 0:60] = True    # robot 0 waits for robot 1 here
+    c[120:150, 150:180] = True  # robot 1 waits for robot 0 here
+    s = solve(c)
+    ils = compile_interlocks(s.path, {(0, 1): c})
+    assert 1 <= len(ils) <= 6, ils
+    assert c.sum() > 1000
+    assert violations(s.path.astype(float), ils) == []
+    assert {il.waiter for il in ils} == {0, 1}
+
+
+def test_interlocks_keep_random_disturbed_executions_collision_free():
+    """Real-like matrices: 200 random disturbances (slowdowns, start delays, pauses) of the
+    interlocked execution never put two robots on a collision cell."""
+    rng = np.random.default_rng(7)
+    for trial in range(3):
+        c = reallike_matrix(rng, 400, 380, 0.4)
+        s = solve(c)
+        ils = compile_interlocks(s.path, {(0, 1): c})
+        progs = [_program(0, 0.0, n - 1) for n in c.shape]  # standing still: may pause anywhere
+        plans = [base_plan(p.q, p.phase, LIM) for p in progs]
+        nominal, _ = simulate(plans, ils)
+        assert collisions(nominal, {(0, 1): c}) == []
+        for i in range(70):
+            sig, _ = simulate(plans, ils, start_delay_ticks=rng.integers(0, 500, 2),
+                              slowdowns=rng.uniform(0, 0.3, (2, 10)), slow_len=50,
+                              pause_prob=0.05, pause_ticks=40, seed=1000 * trial + i)
+            assert check_collisions(sig, {(0, 1): c}) == [], (trial, i)
+            assert (sig[-1] == np.array(c.shape) - 1).all()
+
+
+def test_interlocks_in_three_robots():
+    """Three robots: the interlocks of every pair keep disturbed executions collision-free."""
+    rng = np.random.default_rng(3)
+    from scheduler import reallike_pairs
+
+    pairs = reallike_pairs(rng, (120, 110, 100), {(0, 1): 0.3, (1, 2): 0.3, (0, 2): 0.2})
+    space = CoordinationSpace((120, 110, 100), pairs)
+    s = solve(space, "astar")
+    ils = compile_interlocks(s.path, space.pair_matrices)
+    progs = [_program(0, 0.0, n - 1) for n in space.step_counts]
+    plans = [base_plan(p.q, p.phase, LIM) for p in progs]
+    for i in range(40):
+        sig, _ = simulate(plans, ils, start_delay_ticks=rng.integers(0, 200, 3),
+                          slowdowns=rng.uniform(0, 0.3, (3, 6)), slow_len=30,
+                          pause_prob=0.05, pause_ticks=20, seed=i)
+        assert check_collisions(sig, space.pair_matrices) == []
+
+
+def _yield_case():
+    """Robot 1 may leave its start only once robot 0 passed step 100; robot 0 may enter steps
+    150..199 only once robot 1 passed 149: robot 0 must yield in the middle of its move."""
+    p0 = _program(0, 0.4, 0)
+    p1 = _program(0, 0.3, 0)
+    n0, n1 = len(p0.q), len(p1.q)
+    c = np.zeros((n0, n1), dtype=bool)
+    c[0:101, 1:3] = True
+    c[150:200, 0:150] = True
+    return [p0, p1], c
+
+
+def test_unavoidable_mid_motion_yield_brakes_within_limits():
+    """The tie-break cannot move robot 0's wait to a standstill step; the timing brakes it
+    to rest at the hold step and restarts it within the limits, collision-free at 1 ms."""
+    progs, c = _yield_case()
+    lims = [LIM, LIM]
+    masks = moving_masks(progs, lims)
+    s = solve(c, moving=masks)
+    assert s.waits_in_motion > 0  # unavoidable
+    res = make_executable(progs, lims, {(0, 1): c}, s.path)
+    assert res.brakes[0], "robot 0 should brake"
+    assert res.collisions == ()
+    assert res.held_in_motion <= 1  # at most a tick where the brake lands between samples
+    for fr in res.fractions:
+        for kind in ("vel", "acc", "jerk"):
+            assert fr[kind]["fraction"] <= 1.0, (kind, fr)
+    # it really brakes mid-course (to rest, or nearly when the partner clears in time)
+    v = np.abs(np.diff(res.q[0][:, 0]))
+    mid = (res.sigma[1:, 0] > 60) & (res.sigma[1:, 0] < len(progs[0].q) - 60)
+    assert v[mid].min() < 0.2 * v.max()
+    assert len(res.sigma) - 1 >= s.makespan_steps
+
+
+def test_moving_mask_marks_rest():
+    """Standstill at both ends of a rest-to-rest move, motion in between."""
+    p = _program(5, 0.2, 5)
+    m = moving_mask(p.q, LIM)
+    assert not m[:4].any() and not m[-4:].any() and m[len(m) // 2]
+
+
+def test_controller_csv_round_trip(tmp_path):
+    """The CSV reads back to the same timed trajectory (bit for bit) with its events."""
+    progs, c = _yield_case()
+    s = solve(c, moving=moving_masks(progs, [LIM, LIM]))
+    res = make_executable(progs, [LIM, LIM], {(0, 1): c}, s.path)
+    t = np.arange(len(res.sigma)) * 0.004
+    for r in range(2):
+        path = write_controller_csv(tmp_path / f"robot{r}.csv", r, t, res.sigma[:, r],
+                                    res.q[r], progs[r].joint_names, res.interlocks)
+        back = read_controller_csv(path)
+        assert np.array_equal(back.t, t)
+        assert np.array_equal(back.q, res.q[r])
+        assert np.array_equal(back.step, res.sigma[:, r])
+        assert back.joint_names == progs[r].joint_names
+        kinds = [e.split()[0] for ev in back.events for e in ev]
+        mine = [il for il in res.interlocks if r in (il.waiter, il.signaller)]
+        assert len(kinds) == len(mine)
