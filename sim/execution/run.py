@@ -192,3 +192,40 @@ def run_executable(run_dir: str | Path, algo: str | None = None) -> dict:
             sched_json.update(fields)
     rundir.write_json(run_dir, rundir.SCHEDULE, sched_json)
     return sched_json
+
+
+def load_executed_steps(run_dir: str | Path, step_counts) -> np.ndarray | None:
+    """``int64 (F, k)``: the occupied program step ``floor(step)`` of every robot at every
+    4 ms tick of ``executed/robot{k}.npz``, or None when the run has no executed motion."""
+    from robots.errors import InputFileError
+    from robots.files import load_npz
+    from sim import rundir
+
+    files = [rundir.run_file(run_dir, f"{EXECUTED_DIR}/robot{k}.npz")
+             for k in range(len(step_counts))]
+    if not all(f.is_file() for f in files):
+        return None
+    cols = []
+    for f, n in zip(files, step_counts, strict=True):
+        step = np.asarray(load_npz(f, required=("step",))["step"], dtype=np.float64)
+        if step.ndim != 1 or not np.isfinite(step).all() or step.min() < 0 or step.max() > n - 1:
+            raise InputFileError(f"{f}: 'step' must be finite program steps in [0, {n - 1}]")
+        cols.append(step)
+    if len({len(c) for c in cols}) != 1:
+        raise InputFileError(f"{files[0].parent}: executed files of different lengths")
+    return np.floor(np.stack(cols, axis=1) + 1e-9).astype(np.int64)
+
+
+def executable_meta(run_dir: str | Path) -> dict:
+    """The executable figures of ``schedule.json`` for the recording's ``/meta/run``."""
+    from sim import rundir
+
+    try:
+        sched = rundir.read_json(run_dir, rundir.SCHEDULE)
+    except Exception:  # noqa: BLE001 - no schedule: nothing to add
+        return {}
+    if "executable_makespan_s" not in sched:
+        return {}
+    keys = ("executable_makespan_s", "executable_makespan_steps", "interlocks",
+            "limit_fractions", "limit_violations", "executed_collisions")
+    return {"executable": {k: sched[k] for k in keys if k in sched}}

@@ -69,6 +69,11 @@ def recording_id(seed: int, mode: str, name: str) -> str:
 def executed_states(run: RunInputs, mode: str) -> np.ndarray:
     """``int64 (F, k)``: each robot's program step at every frame of the recording."""
     if mode == "scheduled":
+        from sim.execution.run import load_executed_steps
+
+        executed = load_executed_steps(run.run_dir, run.step_counts)
+        if executed is not None:  # the timed, interlocked execution (sim.execution)
+            return executed
         if run.schedule_path is None:
             raise InputFileError(f"{run.run_dir}: schedule.json is missing; record with "
                                  "--unscheduled or run `sim generate` again")
@@ -325,6 +330,9 @@ def record_run(run_dir: str | Path, out_path: str | Path | None = None,
             "pairs": [f"{a}_{b}" for a, b in run.pair_matrices],
             "frames_in_collision": in_collision, "clearance": clearance,
         }
+        from sim.execution.run import executable_meta
+
+        meta.update(executable_meta(run.run_dir))
         rec.log("meta/run", rr.TextDocument(json.dumps(meta, sort_keys=True)), static=True)
         rec.log("meta/readme", rr.TextDocument(_readme(meta), media_type="text/markdown"),
                 static=True)

@@ -162,6 +162,12 @@ def review_recording(path: str | Path) -> dict:
                 "first_frame": int(union.min()), "last_frame": int(union.max()),
                 "min_distance_m": entry["distance_m"], "min_frame": entry["frame"],
                 "distance_below_clearance_frames": int(below.size)})
+    executable = meta.get("executable")
+    if executable:  # limit fractions of the executed motion (finite differences at 4 ms)
+        for v in executable.get("limit_violations", []):
+            if not v.get("inherited"):
+                violations.append({"pair": None, "limit": v, "frames_in_collision": 0,
+                                   "first_frame": int(v["tick"]), "last_frame": int(v["tick"])})
     frames = int(meta["frames"])
     makespan, sequential = meta.get("makespan_steps"), meta.get("sequential_steps")
     return {
@@ -174,6 +180,7 @@ def review_recording(path: str | Path) -> dict:
         "waits_steps": dict(zip(meta["robots"], meta["waits_steps"], strict=True)),
         "makespan_steps": makespan, "sequential_steps": sequential,
         "speedup_vs_sequential": (sequential / makespan) if makespan else None,
+        "executable": executable,
         "content_sha256": data.content_sha256,
     }
 
@@ -197,8 +204,23 @@ def format_review(summary: dict) -> str:
         else:
             lines.append(f"  pair {pair}: minimum distance {c['distance_m'] * 1e3:.1f} mm at "
                          f"frame {c['frame']} (clearance {summary['clearance_m'] * 1e3:g} mm)")
+    ex = summary.get("executable")
+    if ex:
+        lim = ex["limit_fractions"]
+        lines.append(f"  executed motion: {ex['executable_makespan_s']:.3f} s, "
+                     f"{ex['interlocks']} interlocks; largest limit fractions vel "
+                     f"{lim['vel']:.3f}, acc {lim['acc']:.3f}, jerk {lim['jerk']:.3f}")
+        for v in ex.get("limit_violations", []):
+            src = "inherited from the program" if v["inherited"] else "added by the timing"
+            lines.append(f"  limit: robot {v['robot']} {v['kind']} {v['fraction']:.3f} x at "
+                         f"joint {v['joint']}, tick {v['tick']} ({src})")
     if summary["violations"]:
         for v in summary["violations"]:
+            if v.get("limit"):
+                lines.append(f"  VIOLATION robot {v['limit']['robot']}: {v['limit']['kind']} "
+                             f"{v['limit']['fraction']:.3f} x its limit at tick "
+                             f"{v['first_frame']}")
+                continue
             lines.append(f"  VIOLATION pair {v['pair']}: {v['frames_in_collision']} frames in "
                          f"collision, frames {v['first_frame']}..{v['last_frame']}")
     else:
