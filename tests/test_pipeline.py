@@ -68,12 +68,63 @@ def test_same_config_gives_identical_bits(run_dir, tmp_path):
     out = tmp_path / "again"
     assert main(["generate", "--robots", "2", "--out", str(out), "--no-record", *SMALL]) == 0
     for rel in ("programs/robot0.npz", "programs/robot1.npz", "collision/pair_0_1.npy",
-                "schedule.json", "robots/robot0.urdf", "courses.npz", "cell.toml"):
+                "schedule.json", "robots/robot0.urdf", "courses.npz", "cell.toml",
+                "executed/robot0.npz", "interlocks.json", "controller/robot1.csv"):
         a, b = (run_dir / rel).read_bytes(), (out / rel).read_bytes()
         if rel.endswith(".urdf"):  # absolute mesh paths name the run directory
             a = a.replace(str(run_dir.resolve()).encode(), b"RUN")
             b = b.replace(str(out.resolve()).encode(), b"RUN")
         assert a == b, rel
+
+
+def test_executed_motion_interlocks_and_controller_files(run_dir, tmp_path, capsys):
+    """executed/, interlocks.json and controller/ agree with schedule.json's figures; the
+    limit fractions re-measured by finite differences match; `sim schedule --executable`
+    and `sim review` report the same."""
+    import shutil
+
+    from robots.files import load_npz
+    from sim.execution.export import read_controller_csv
+
+    sched = json.loads((run_dir / "schedule.json").read_text())
+    interlocks = json.loads((run_dir / "interlocks.json").read_text())
+    assert interlocks["count"] == sched["interlocks"] == len(interlocks["interlocks"])
+    assert sched["executed_collisions"] == 0
+    assert sched["waits_in_motion"] == 0
+    assert sched["executable_makespan_steps"] <= 1.02 * sched["makespan_steps"]
+    assert not [v for v in sched["limit_violations"] if not v["inherited"]]
+    ticks = sched["executable_makespan_steps"] + 1
+    import robots
+
+    units = robots.build_cell(robots.load_cell_toml(run_dir / "cell.toml"), tmp_path / "c").units
+    for k in range(2):
+        ex = load_npz(run_dir / f"executed/robot{k}.npz",
+                      required=("t", "q", "T_world_tcp", "phase", "step"))
+        assert ex["q"].shape == (ticks, 7) and ex["T_world_tcp"].shape == (ticks, 4, 4)
+        assert ex["t"][1] - ex["t"][0] == pytest.approx(0.004)
+        assert np.all(np.diff(ex["step"]) >= 0)
+        v = np.diff(ex["q"], axis=0) / 0.004  # finite differences at 4 ms
+        a = np.diff(v, axis=0) / 0.004
+        j = np.diff(a, axis=0) / 0.004
+        lim = sched["limit_fractions_per_robot"][k]
+        unit = units[k]
+        jerk = unit.acc_limit * json.loads((run_dir / "manifest.json").read_text())[
+            "job_config"]["jerk_per_acc"]
+        for d, limit, kind in ((v, unit.vel_limit, "vel"), (a, unit.acc_limit, "acc"),
+                               (j, jerk, "jerk")):
+            assert (np.abs(d) / limit).max() == pytest.approx(lim[kind], abs=1e-5), kind
+        csv = read_controller_csv(run_dir / f"controller/robot{k}.csv")
+        assert np.array_equal(csv.q, ex["q"]) and np.array_equal(csv.step, ex["step"])
+    copy = tmp_path / "again"
+    shutil.copytree(run_dir, copy)
+    assert main(["schedule", str(copy), "--executable", "--json"]) == 0
+    again = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    for key in ("executable_makespan_s", "interlocks", "limit_fractions", "makespan_steps"):
+        assert again[key] == sched[key], key
+    assert main(["review", str(run_dir / "recordings" / "scheduled.rrd"), "--json"]) == 0
+    review = json.loads(capsys.readouterr().out)
+    assert review["frames"] == ticks
+    assert review["executable"]["interlocks"] == sched["interlocks"]
 
 
 def test_rerun_in_place_resumes_and_other_config_is_refused(run_dir, capsys):
