@@ -323,3 +323,44 @@ def test_unwritable_output_is_one_line(tmp_path, capsys):
     assert main(["generate", "--out", str(out), "--quiet", "--no-record"]) == 2
     line = _error_line(capsys)
     assert "permission denied" in line or "not permitted" in line, line
+
+
+def test_training_checkpoint_pair_stays_consistent(tmp_path, capsys):
+    """A replay buffer that is not the checkpoint's is refused; a save cut between the
+    checkpoint and the replay's rename is recovered on resume."""
+    tiny = ["train", "--network", "lean", "--initial-collect-steps", "50", "--eval-interval",
+            "50", "--eval-episodes", "3", "--batch-size", "16", "--replay-capacity", "300",
+            "--pretrain-steps", "10", "--pretrain-batch", "4", "--checkpoint-interval", "50",
+            "--quiet"]
+    runs = {}
+    for seed in ("1", "2"):
+        runs[seed] = tmp_path / f"seed{seed}"
+        assert main([*tiny, "--seed", seed, "--iterations", "100", "--out",
+                     str(runs[seed])]) == 0
+    capsys.readouterr()
+    out = runs["1"]
+    assert not (out / "replay.next.npz").exists()
+    # interrupted after ckpt_last.pt was written, before replay.next.npz was renamed
+    (out / "replay.npz").rename(out / "replay.next.npz")
+    shutil.copy(runs["2"] / "replay.npz", out / "replay.npz")  # a stale, foreign replay
+    assert main([*tiny, "--seed", "1", "--iterations", "150", "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert not (out / "replay.next.npz").exists()
+    shutil.copy(runs["2"] / "replay.npz", out / "replay.npz")
+    assert main([*tiny, "--seed", "1", "--iterations", "200", "--out", str(out)]) == 2
+    assert "does not belong" in _error_line(capsys)
+
+
+def test_minari_datasets_are_built_aside_and_renamed(tmp_path):
+    """Writing Minari datasets leaves no staging folder and replaces an older dataset whole."""
+    from sim.export.minari_export import _replace_dir
+
+    target = tmp_path / "minari" / "ns" / "ds-v0"
+    target.mkdir(parents=True)
+    (target / "old.txt").write_text("old")
+    built = tmp_path / "minari" / ".minari-staging-x" / "ns" / "ds-v0"
+    built.mkdir(parents=True)
+    (built / "new.txt").write_text("new")
+    _replace_dir(built, target)
+    assert sorted(p.name for p in target.iterdir()) == ["new.txt"]
+    assert not list(target.parent.glob(".ds-v0.old-*"))
