@@ -20,6 +20,8 @@ Light to import (numpy only); scipy, trimesh, ruckig, numba IK and FCL load on f
 """
 
 from .assignment import cell_parts as cell_parts
+from .clearance import ClearanceConflict as ClearanceConflict
+from .clearance import clearance_conflicts as clearance_conflicts
 from .config import JobConfig as JobConfig
 from .courses import Course as Course
 from .courses import plan_courses as plan_courses

@@ -22,7 +22,9 @@ class JobConfig:
     courses from the zone boundary. ``assignment``: ``zones`` | ``balanced``; ``order``:
     ``outside_in`` | ``inside_out`` | ``shuffle``. ``start``: ``first_course`` (the program
     starts at the first approach point) | ``home``; ``end``: ``park`` (back off
-    ``park_lift_m``, then run the carriage ``park_shift_m`` away from the zone boundary) |
+    ``park_lift_m``, then run the carriage ``park_shift_m`` away from the zone boundary;
+    ``park_shift_m=None``, the default: to the outer end of its rail travel, out of the
+    neighbours' way, see :func:`jobs.clearance_conflicts`) |
     ``home`` | ``stay``.
     ``rail_keepout_m``: gap kept between the carriages of one rail (each stays on its side
     of the zone boundary; None: the carriage follows the head). ``keepout_fallback``: if a
@@ -53,7 +55,7 @@ class JobConfig:
     order: str = "outside_in"
     start: str = "first_course"
     end: str = "park"
-    park_shift_m: float = 0.3
+    park_shift_m: float | None = None
     park_lift_m: float = 0.1
     rail_keepout_m: float | None = 0.05
     keepout_fallback: bool = True
@@ -102,7 +104,9 @@ class JobConfig:
             bad("course_stride", "must be >= 1")
         if self.collision_stride < 1:
             bad("collision_stride", "must be >= 1")
-        for name in ("clearance_m", "park_shift_m", "max_tilt_deg", "rail_smoothing_s"):
+        if self.park_shift_m is not None and not self.park_shift_m >= 0:
+            bad("park_shift_m", "must be None (to the end of the rail travel) or >= 0")
+        for name in ("clearance_m", "max_tilt_deg", "rail_smoothing_s"):
             if not getattr(self, name) >= 0:
                 bad(name, "must be >= 0")
         if self.rail_keepout_m is not None and not self.rail_keepout_m >= 0:

@@ -164,6 +164,16 @@ def plan_transit(unit, q0, q1, cfg: JobConfig, bodies, lift0: bool, lift1: bool,
         path = np.concatenate([up, a[1:], c[1:], down[1:]])
         if not transit_collides(unit, path, cfg, bodies):
             return path, True
+        # a head turn (tool roll) that would sweep the creel past the forearm: fold the arm
+        # into its home pose on the way (rail where it is), where the head turns freely
+        for rail in (up[-1][0], down[0][0]):
+            q_home = unit.home_q.copy()
+            q_home[0] = rail
+            a = ruckig_transit(unit, up[-1], q_home, cfg)
+            c = ruckig_transit(unit, q_home, down[0], cfg)
+            path = np.concatenate([up, a[1:], c[1:], down[1:]])
+            if not transit_collides(unit, path, cfg, bodies):
+                return path, True
     return direct, False  # validation names the collision
 
 
@@ -222,9 +232,15 @@ def park(unit, q_cur: np.ndarray, outward: float, cfg: JobConfig, bodies,
           step0: int) -> np.ndarray:
     """Leave the part: back the head off by ``park_lift_m`` in a straight line (or stay at
     the retract height), then run the carriage ``park_shift_m`` away from the neighbours
-    with the arm still; if that is blocked, the arm's home pose at the shifted rail
+    (None: to the outer end of its rail travel; a unit between two others stays) with the
+    arm still; if that is blocked, the arm's home pose at the shifted rail
     position instead."""
-    rail = float(np.clip(q_cur[0] + outward * cfg.park_shift_m, unit.lower[0], unit.upper[0]))
+    if cfg.park_shift_m is None:  # out of the neighbours' way: the outer end of the rail
+        end = unit.lower[0] if outward < 0 else unit.upper[0]
+        rail = float(end) if outward else float(q_cur[0])
+    else:
+        rail = float(np.clip(q_cur[0] + outward * cfg.park_shift_m, unit.lower[0],
+                             unit.upper[0]))
     for lift in (cfg.park_lift_m, 0.0):  # backed off, or at the retract height
         try:
             up = (cartesian_lift(unit, q_cur, lift, cfg, NO_JOB, step0) if lift > 0

@@ -59,7 +59,7 @@ from .assignment import (
 )
 from .config import JobConfig
 from .courses import Course, plan_ply_courses
-from .errors import CourseError, ProgramError
+from .errors import CourseError, ProgramError, UnreachableCourseError
 from .obstacles import collision_bodies
 from .parts import Part
 from .plies import PlyBook
@@ -69,10 +69,17 @@ from .validation import validate_program
 
 
 def plan_group(cell_model, group: RailGroup, units, courses, zone, bounds, x_of,
-                cfg: JobConfig, rng, bodies) -> dict[int, Program]:
-    """Programs of the units of one rail: ``{unit index: Program}``."""
-    out = {}
-    for k, (ui, unit) in enumerate(zip(group.unit_indices, units, strict=True)):
+                cfg: JobConfig, rng, bodies, unreachable=None) -> dict[int, Program]:
+    """Programs of the units of one rail: ``{unit index: Program}``.
+
+    A course that its zone's unit cannot reach (no IK branch within its rail zone) is
+    handed to a neighbour on the rail (laid last by it, next to the shared boundary). What
+    no unit of the rail reaches is recorded in ``unreachable`` as ``(robot, ply index,
+    course index, job id, reason)``, or, without that list, raises the first unit's
+    :class:`UnreachableCourseError`.
+    """
+    plans = []  # per unit on the rail: (jobs, rail lo, rail hi, outward)
+    for k, unit in enumerate(units):
         # courses nearest the neighbours' zones first; a unit alone on its rail works
         # near its home position
         inner = [float(bounds[j]) for j in (k, k + 1) if 0 < j < len(units)]
@@ -91,7 +98,40 @@ def plan_group(cell_model, group: RailGroup, units, courses, zone, bounds, x_of,
         outward = 0.0
         if len(units) > 1:
             outward = -1.0 if k == 0 else (1.0 if k == len(units) - 1 else 0.0)
-        program = plan_unit(unit, jobs, lo, hi, outward, cfg, bodies)
+        plans.append((jobs, lo, hi, outward))
+    programs, missed = [], []
+    for k, unit in enumerate(units):
+        jobs, lo, hi, outward = plans[k]
+        local: list = []
+        programs.append(plan_unit(unit, jobs, lo, hi, outward, cfg, bodies, local))
+        missed.append(local)
+    course_of = dict(courses)
+    left = []
+    for k, local in enumerate(missed):
+        for item in local:
+            job_id = item[3]
+            for nb in (k - 1, k + 1):
+                if not 0 <= nb < len(units):
+                    continue
+                jobs, lo, hi, outward = plans[nb]
+                extra = [*jobs, (job_id, course_of[job_id])]
+                trial: list = []
+                program = plan_unit(units[nb], extra, lo, hi, outward, cfg, bodies, trial)
+                if not any(t[3] == job_id for t in trial):
+                    plans[nb] = (extra, lo, hi, outward)
+                    programs[nb] = program
+                    break
+            else:
+                left.append(item)
+    if left and unreachable is None:
+        robot, ply, course, job, reason = left[0]
+        raise UnreachableCourseError(
+            f"ply {ply} course {course} is out of reach of every unit on the rail "
+            f"({reason})", robot=robot, job=job)
+    if unreachable is not None:
+        unreachable.extend(left)
+    out = {}
+    for ui, unit, program in zip(group.unit_indices, units, programs, strict=True):
         if cfg.validate:
             validate_program(unit, program, cell_model, group.part, cfg)
         out[ui] = program
@@ -99,10 +139,12 @@ def plan_group(cell_model, group: RailGroup, units, courses, zone, bounds, x_of,
 
 
 def plan_programs(cell_model, part: Part, plybook: PlyBook, config: JobConfig | None = None,
-                  seed: int = 0) -> tuple[Program, ...]:
+                  seed: int = 0, unreachable: list | None = None) -> tuple[Program, ...]:
     """One validated :class:`Program` per unit of ``cell_model`` (robot order).
 
-    Raises :class:`~jobs.errors.ProgramError` subclasses naming robot, job and step.
+    Raises :class:`~jobs.errors.ProgramError` subclasses naming robot, job and step. Given
+    a list ``unreachable``, a course that its unit cannot reach is left out instead and
+    recorded there as ``(robot, ply index, course index, job id, reason)``.
     """
     cfg = JobConfig() if config is None else config
     if not isinstance(plybook, PlyBook):
@@ -143,13 +185,19 @@ def plan_programs(cell_model, part: Part, plybook: PlyBook, config: JobConfig | 
         zone = np.clip(np.searchsorted(bounds, xs, side="right") - 1, 0, len(units) - 1)
         state = rng.bit_generator.state  # a fallback replans with the same draws
         try:
+            found: list = []
             programs.update(plan_group(cell_model, group, units, courses, zone, bounds,
-                                        x_of, cfg, rng, bodies))
+                                        x_of, cfg, rng, bodies,
+                                        None if unreachable is None else found))
         except ProgramError:
             if cfg.rail_keepout_m is None or not cfg.keepout_fallback:
                 raise
             rng.bit_generator.state = state
             follow = dataclasses.replace(cfg, rail_keepout_m=None)
+            found = []
             programs.update(plan_group(cell_model, group, units, courses, zone, bounds,
-                                        x_of, follow, rng, bodies))
+                                        x_of, follow, rng, bodies,
+                                        None if unreachable is None else found))
+        if unreachable is not None:
+            unreachable.extend(found)
     return tuple(programs[i] for i in range(len(cell_model.units)))

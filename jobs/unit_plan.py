@@ -119,8 +119,14 @@ def solve_job(unit, course: Course, q_seed, rail_lo, rail_hi, cfg: JobConfig, jo
 
 
 def plan_unit(unit, jobs: list[tuple[int, Course]], rail_lo: float, rail_hi: float,
-               outward: float, cfg: JobConfig, bodies) -> Program:
+               outward: float, cfg: JobConfig, bodies,
+               unreachable: list | None = None) -> Program:
+    """``unit``'s program for its ordered ``jobs``. A course that no IK branch of the unit
+    reaches raises :class:`UnreachableCourseError`, or, given the list ``unreachable``, is
+    left out and recorded there as ``(robot, ply index, course index, job id, reason)``."""
     from robots.kinematics import fk_tcp
+
+    laid = []
 
     b = ProgramBuilder(unit)
     q_cur = unit.home_q.copy()
@@ -147,7 +153,12 @@ def plan_unit(unit, jobs: list[tuple[int, Course]], rail_lo: float, rail_hi: flo
                 except UnreachableCourseError as exc:
                     error = error or exc
         if not solutions:
-            raise error
+            if unreachable is None:
+                raise error
+            unreachable.append((unit.name, planned.ply_index, planned.index, job_id,
+                                str(error)))
+            continue
+        laid.append((job_id, planned))
         for course, poses, phase, q_ik in solutions:
             if first:
                 candidates.append((float(np.linalg.norm(course.p[0] - tcp_now)), poses, phase,
@@ -192,6 +203,7 @@ def plan_unit(unit, jobs: list[tuple[int, Course]], rail_lo: float, rail_hi: flo
         on_part = True
     if b.n == 0:
         b.add(q_cur[None], None, NO_JOB, IDLE, drop_first=False)
+    jobs = laid
     if cfg.end == "park" and jobs:
         transit = park(unit, q_cur, outward, cfg, bodies, b.n)
         b.add(transit, None, NO_JOB, TRANSIT, drop_first=True)

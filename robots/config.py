@@ -272,6 +272,13 @@ def T_world_mould_face(mould: MouldConfig, side: int) -> np.ndarray:
 # face's mid-height (z = 1.6 m), head horizontal, x along the rail. The branch reaches the
 # whole 2 m chord (z 0.6-2.6 m) at every ply angle by continuation.
 _HOME_ARM_Q = (-0.6061, -1.1101, 2.7430, 1.5087, -0.9647, 0.0)
+# The same TCP pose on the other shoulder branch (pan + pi - 2 x 0.6061, lift -pi - lift,
+# elbow negated, wrist 1 pi - wrist 1, wrist 2 negated): the upper arm lies on the other side
+# of the base, so a unit whose neighbour's zone is on its base +y side (robot1 on rail_0,
+# robot3 on rail_1) reaches across the zone boundary without folding its forearm onto the
+# head's creel. With the first branch that unit's boundary courses were out of reach.
+_HOME_ARM_Q_OTHER_SHOULDER = (0.6061 - math.pi, -math.pi + 1.1101, -2.7430,
+                              math.pi - 1.5087, 0.9647, 0.0)
 
 
 def preset_cell(n_robots: int) -> CellConfig:
@@ -291,14 +298,17 @@ def preset_cell(n_robots: int) -> CellConfig:
     travel = (-4.5, 4.5)
     left = dict(home_rail_m=-2.0, rail_travel_m=travel)
     right = dict(home_rail_m=2.0, rail_travel_m=travel)
-    face_pos_y = dict(rail="rail_0", facing_rad=math.pi / 2, home_arm_q_rad=_HOME_ARM_Q)
-    face_neg_y = dict(rail="rail_1", facing_rad=-math.pi / 2, home_arm_q_rad=_HOME_ARM_Q)
-    units = [UnitConfig(name="robot0", **left, **face_pos_y),
-             UnitConfig(name="robot1", **right, **face_pos_y)]
+    face_pos_y = dict(rail="rail_0", facing_rad=math.pi / 2)
+    face_neg_y = dict(rail="rail_1", facing_rad=-math.pi / 2)
+    # the neighbour on the base's -y side: first shoulder branch; on its +y side: the other
+    base_minus_y = dict(home_arm_q_rad=_HOME_ARM_Q)
+    base_plus_y = dict(home_arm_q_rad=_HOME_ARM_Q_OTHER_SHOULDER)
+    units = [UnitConfig(name="robot0", **left, **face_pos_y, **base_minus_y),
+             UnitConfig(name="robot1", **right, **face_pos_y, **base_plus_y)]
     if n_robots >= 3:
-        units.append(UnitConfig(name="robot2", **right, **face_neg_y))
+        units.append(UnitConfig(name="robot2", **right, **face_neg_y, **base_minus_y))
     if n_robots == 4:
-        units.append(UnitConfig(name="robot3", **left, **face_neg_y))
+        units.append(UnitConfig(name="robot3", **left, **face_neg_y, **base_plus_y))
     return CellConfig(name=f"preset_{n_robots}", rails=tuple(rails), units=tuple(units))
 
 

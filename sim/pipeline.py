@@ -307,8 +307,20 @@ def _generate_locked(config: GenerateConfig, run_dir: Path, progress: bool) -> R
     part = jobs.make_part(config.part)
     job_config = jobs.JobConfig.from_dict({"full_ply": config.full_ply,
                                            **dict(config.job_options)})
-    programs = jobs.plan_programs(cell_model, part, jobs.default_plybook(), job_config,
-                                  seed=config.seed)
+    plybook = jobs.default_plybook()
+    unreachable: list = []
+    programs = jobs.plan_programs(cell_model, part, plybook, job_config, seed=config.seed,
+                                  unreachable=unreachable)
+    for robot, ply, course, job, reason in unreachable:
+        if progress:
+            print(f"[sim generate] warning: {robot} cannot reach ply {ply} course {course} "
+                  f"(job {job}); left out: {reason}", flush=True)
+    conflicts = jobs.clearance_conflicts(cell_model, programs,
+                                         clearance_m=max(0.02, 2 * config.clearance_m))
+    for conflict in conflicts:
+        if progress:
+            print(f"[sim generate] warning: {conflict.sentence()}; a schedule may not exist",
+                  flush=True)
     for k, prog in enumerate(programs):
         rundir.write_program(run_dir, k, prog)
     static_names = _write_static(run_dir, cell_model, part)
@@ -345,8 +357,10 @@ def _generate_locked(config: GenerateConfig, run_dir: Path, progress: bool) -> R
     rundir.write_json(run_dir, SCHEDULE, sched_json)
     timings["schedule_s"] = time.perf_counter() - t0
 
+    layup = _layup_report(cell, cell_model, part, plybook, job_config, programs, sched_json,
+                          unreachable, conflicts)
     manifest = _manifest(run_dir, config, key, digests, job_config, cell, steps, matrices,
-                         bounds, sched_json, static_names)
+                         bounds, sched_json, static_names, layup)
     rundir.write_json(run_dir, MANIFEST, manifest)
     rundir.write_json(run_dir, TIMINGS, _rounded(timings))
 
@@ -360,13 +374,14 @@ def _generate_locked(config: GenerateConfig, run_dir: Path, progress: bool) -> R
         record_run(run_dir, rundir.recording_file(run_dir, mode), mode=mode)
         timings["record_s"] = time.perf_counter() - t0
         manifest = _manifest(run_dir, config, key, digests, job_config, cell, steps,
-                             matrices, bounds, sched_json, static_names)
+                             matrices, bounds, sched_json, static_names, layup)
         rundir.write_json(run_dir, MANIFEST, manifest)
         rundir.write_json(run_dir, TIMINGS, _rounded(timings))
     if not sched_json["feasible"]:
         far = sched_json["farthest_state"]
         where = ("even the start state, every robot at its step 0, collides" if far is None
                  else f"the farthest reachable state is {far} of step counts {list(steps)}")
+        where += _blocking_contacts(cell_model, programs, matrices, far)
         raise scheduler.NoScheduleError(
             f"{run_dir}: the programs admit no collision-free schedule ({where}); "
             "the matrices, programs and manifest are kept: inspect them with `sim schedule "
@@ -375,12 +390,93 @@ def _generate_locked(config: GenerateConfig, run_dir: Path, progress: bool) -> R
     return RunResult(run_dir, manifest, sched_json, _rounded(timings))
 
 
+def _blocking_contacts(cell_model, programs, matrices, far) -> str:
+    """At the blocking state ``far``: which units, at which steps, with which links in
+    contact block every move onward (FCL distances at those steps)."""
+    from robots.collision import unit_pair_distance
+
+    state = [0] * len(programs) if far is None else list(far)
+    moves = ((0, 0),) if far is None else ((1, 0), (0, 1), (1, 1))  # the start, or onward
+    blocks = []
+    for (a, b), m in sorted(matrices.items()):
+        for da, db in moves:
+            i = min(state[a] + da, m.shape[0] - 1)
+            j = min(state[b] + db, m.shape[1] - 1)
+            if m[i, j]:
+                d = unit_pair_distance(cell_model.units[a], programs[a].q[i],
+                                       cell_model.units[b], programs[b].q[j])
+                blocks.append(f"{cell_model.units[a].name} at its step {i} and "
+                              f"{cell_model.units[b].name} at its step {j} "
+                              f"({d.body_a} and {d.body_b}, {d.distance_m * 1e3:.1f} mm apart)")
+                break
+    return ("; in contact there: " + "; ".join(blocks)) if blocks else ""
+
+
+def _layup_report(cell, cell_model, part, plybook, job_config, programs, sched: dict,
+                  unreachable, conflicts) -> dict:
+    """Per ply and in total: courses laid vs planned, area covered vs the ply's area, layup
+    time (summed over units) vs the schedule's time span of the ply. Plies are laid in ply
+    order by each unit (its jobs are sorted by ply)."""
+    import jobs
+
+    layup = jobs.PHASES.index("layup")
+    n_sides = len(jobs.cell_parts(cell_model, part))
+    path = np.asarray(sched["path"], dtype=np.int64) if sched["feasible"] else None
+    plies = []
+    for p in job_config.plies:
+        ply = plybook[p]
+        planned = jobs.plan_ply_courses(part, ply, ply_index=p, step_m=job_config.course_step_m,
+                                        min_length_m=job_config.min_course_length_m)
+        laid = set()
+        length_m = 0.0
+        layup_steps = 0
+        first, last = None, None
+        for k, prog in enumerate(programs):
+            ids = prog.jobs[prog.jobs[:, 1] == p]
+            side = cell.unit_side(k)
+            laid.update((side, int(c)) for c in ids[:, 2])
+            on = (prog.phase == layup) & np.isin(prog.job_id, ids[:, 0])
+            layup_steps += int(on.sum())
+            for job in ids[:, 0]:
+                pts = prog.T_world_tcp[(prog.phase == layup) & (prog.job_id == job), :3, 3]
+                length_m += float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+            busy = np.flatnonzero(np.isin(prog.job_id, ids[:, 0]))
+            if path is not None and busy.size:
+                at = np.flatnonzero((path[:, k] >= busy[0]) & (path[:, k] <= busy[-1]))
+                if at.size:
+                    first = at[0] if first is None else min(first, at[0])
+                    last = at[-1] if last is None else max(last, at[-1])
+        tri = np.asarray(part.vertices)[np.asarray(part.faces)]
+        area = 0.5 * float(np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0],
+                                                    tri[:, 2] - tri[:, 0]), axis=1).sum())
+        area *= n_sides
+        plies.append({
+            "ply": p, "angle_deg": ply.angle_deg,
+            "courses_planned": len(planned) * n_sides, "courses_laid": len(laid),
+            "area_covered_m2": length_m * ply.band_width_m,
+            "ply_area_m2": area,
+            "layup_time_s": layup_steps * DT_S,
+            "makespan_s": None if first is None else (last - first) * DT_S,
+        })
+    total = {key: sum(x[key] for x in plies)
+             for key in ("courses_planned", "courses_laid", "area_covered_m2", "layup_time_s")}
+    total["ply_area_m2"] = sum(x["ply_area_m2"] for x in plies)
+    total["makespan_s"] = sched["seconds"] if sched["feasible"] else None
+    return {
+        "ply_order": "each unit lays its courses ply by ply in ply-book order",
+        "plies": plies, "total": total,
+        "unreachable_courses": [{"robot": r, "ply": p, "course": c, "job": j, "reason": why}
+                                for r, p, c, j, why in unreachable],
+        "clearance_conflicts": [c.sentence() for c in conflicts],
+    }
+
+
 def _rounded(timings: dict[str, float]) -> dict[str, float]:
     return {k: round(float(v), 4) for k, v in timings.items()}
 
 
 def _manifest(run_dir: Path, config: GenerateConfig, key: dict, digests: dict, job_config,
-              cell, steps, matrices, bounds, sched: dict, static_names) -> dict:
+              cell, steps, matrices, bounds, sched: dict, static_names, layup: dict) -> dict:
     pairs = {}
     for (a, b), m in sorted(matrices.items()):
         ma = float(bounds[a].max()) if len(bounds[a]) else 0.0
@@ -417,6 +513,7 @@ def _manifest(run_dir: Path, config: GenerateConfig, key: dict, digests: dict, j
                 else 1.0 - sched["makespan_steps"] / max(1, sched["sequential_steps"])
             ),
         },
+        "layup": layup,
         "static": list(static_names),
         "files_sha256": files,
     }
@@ -445,6 +542,18 @@ def summary_lines(result: RunResult) -> list[str]:
     else:
         lines.append(f"no collision-free schedule; farthest state "
                      f"{result.schedule['farthest_state']}")
+    layup = m.get("layup", {})
+    for ply in layup.get("plies", []):
+        span = "-" if ply["makespan_s"] is None else f"{ply['makespan_s']:.1f} s"
+        lines.append(f"ply {ply['ply']} ({ply['angle_deg']:g} deg): {ply['courses_laid']} of "
+                     f"{ply['courses_planned']} courses, {ply['area_covered_m2']:.2f} of "
+                     f"{ply['ply_area_m2']:.2f} m^2, layup {ply['layup_time_s']:.1f} s "
+                     f"(all units), spans {span} of the schedule")
+    for course in layup.get("unreachable_courses", []):
+        lines.append(f"unreachable: ply {course['ply']} course {course['course']} for "
+                     f"{course['robot']}: {course['reason']}")
+    for sentence in layup.get("clearance_conflicts", []):
+        lines.append(f"clearance: {sentence}")
     lines.append("timings [s]: "
                  + ", ".join(f"{k} {v:.2f}" for k, v in result.timings_s.items()))
     return lines

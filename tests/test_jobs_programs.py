@@ -49,10 +49,11 @@ def programs(cell, wing):
 
 
 def test_default_programs_size_and_labels(programs):
-    """Default wing cover: 2 courses per robot, ~13 s at 4 ms, every phase labelled."""
+    """Default wing cover: 2 courses per robot, ~18 s at 4 ms (with the park run to the
+    rail's end), every phase labelled."""
     assert len(programs) == 2
     for p in programs:
-        assert 1500 <= p.n_steps <= 3500
+        assert 1500 <= p.n_steps <= 5500
         np.testing.assert_array_equal(p.t, np.arange(p.n_steps) * 0.004)
         assert len(p.jobs) == 2
         assert set(np.unique(p.phase)) == {1, 2, 3, 4}  # approach, layup, retract, transit

@@ -148,6 +148,8 @@ def test_infeasible_run_keeps_its_work_and_exits_3(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 3, err
     assert "no collision-free schedule" in err and "Traceback" not in err
+    # the blocking state names both units, their steps and the links in contact
+    assert "in contact there: robot0 at its step" in err and "mm apart" in err
     sched = json.loads((out / "schedule.json").read_text())
     assert sched["feasible"] is False
     assert ("start state" in err) == (sched["farthest_state"] is None)

@@ -27,7 +27,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", type=int, default=None,
                         help="worker processes (default: all cores)")
     parser.add_argument("--cell", default=None, help="TOML cell description instead of the preset")
-    parser.add_argument("--full-ply", action="store_true", help="lay whole plies (long programs)")
+    parser.add_argument("--full-ply", action="store_true",
+                        help="lay every course of the selected plies (long programs)")
+    parser.add_argument("--plies", default=None, metavar="all|I,J,...",
+                        help="plies of the ply book to lay, in order: 'all' (the whole part) "
+                        "or indices such as 0,1 (default 0)")
+    parser.add_argument("--courses", type=int, default=None, metavar="N",
+                        help="quick demo: N courses per unit instead of whole plies")
     parser.add_argument("--dense", action="store_true",
                         help="also write the dense n-D collision tensor (refused when too large)")
     parser.add_argument("--no-record", action="store_true", help="skip the Rerun recording")
@@ -59,15 +65,36 @@ def parse_job_options(items: list[str]) -> tuple[tuple[str, object], ...]:
     return tuple(out)
 
 
+def parse_plies(text: str) -> tuple[int, ...]:
+    """``"all"`` -> every ply of the default ply book; ``"0,2"`` -> ``(0, 2)``."""
+    from jobs import default_plybook
+    from robots.errors import ConfigError
+
+    if text.strip().lower() == "all":
+        return tuple(range(len(default_plybook())))
+    try:
+        plies = tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise ConfigError(f"--plies {text!r}: expected 'all' or indices such as 0,1") from None
+    if not plies:
+        raise ConfigError(f"--plies {text!r}: expected 'all' or indices such as 0,1")
+    return plies
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the pipeline and print a short summary."""
     from sim.pipeline import GenerateConfig, generate_run, summary_lines
 
+    options = parse_job_options(args.job)
+    if args.plies is not None:
+        options += (("plies", parse_plies(args.plies)),)
+    if args.courses is not None:
+        options += (("courses_per_unit", args.courses),)
     config = GenerateConfig(
         robots=args.robots, part=args.part, seed=args.seed, clearance_m=args.clearance_m,
         method=args.method, executor=args.executor, address=args.address, workers=args.workers,
         cell_toml=args.cell, full_ply=args.full_ply, dense=args.dense,
-        record=not args.no_record, job_options=parse_job_options(args.job), force=args.force,
+        record=not args.no_record, job_options=options, force=args.force,
     )
     result = generate_run(config, out_dir=args.out, progress=not args.quiet)
     for line in summary_lines(result):

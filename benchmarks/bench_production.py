@@ -1,0 +1,104 @@
+"""Production layups end to end (`sim generate ... --no-record`), each in a fresh process:
+wall time, stage times, peak memory, collision fraction, makespan against sequential.
+
+Usage: python benchmarks/bench_production.py [--only NAME ...] [--fresh-numba]
+
+Cases: ``ply0-2r`` (whole ply 0 of the wing cover, 2 units), ``part-2r`` (all 4 plies),
+``wing-4r`` and ``fuselage-4r`` (the default jobs on 4 units), ``demo-2r`` (the quick demo,
+2 courses per unit: the baseline every row is compared with, run in the same session).
+``--fresh-numba`` also runs the demo with an empty numba cache (NUMBA_CACHE_DIR in a new
+temporary folder), i.e. compiling every kernel, against the warm cache.
+Floors (issue 11): ply0-2r <= 60 s warm (120 s fresh), part-2r <= 6 min and 6 GB,
+4 units <= 3 min each.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+CASES = {
+    "demo-2r": ["--robots", "2", "--part", "wingcover", "--courses", "2"],
+    "ply0-2r": ["--robots", "2", "--part", "wingcover", "--full-ply"],
+    "part-2r": ["--robots", "2", "--part", "wingcover", "--full-ply", "--plies", "all"],
+    "wing-4r": ["--robots", "4", "--part", "wingcover", "--courses", "2"],
+    "fuselage-4r": ["--robots", "4", "--part", "fuselage", "--courses", "2"],
+}
+
+# run the CLI in a child and report its own peak RSS (ru_maxrss, KiB on Linux)
+_CHILD = ("import resource, sys; from sim.cli import main; code = main(sys.argv[1:]); "
+          "print('MAXRSS', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss); "
+          "sys.exit(code)")
+
+
+def run_case(name: str, args: list[str], env: dict | None = None) -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / name
+        t0 = time.perf_counter()
+        proc = subprocess.run([sys.executable, "-c", _CHILD, "generate", *args, "--no-record",
+                               "--quiet", "--out", str(out)], capture_output=True, text=True,
+                              env=env, check=False)
+        wall = time.perf_counter() - t0
+        row = {"case": name, "exit": proc.returncode, "wall_s": wall}
+        for line in proc.stdout.splitlines():
+            if line.startswith("MAXRSS"):
+                row["peak_gb"] = int(line.split()[1]) / 2**20
+        if (out / "manifest.json").is_file():
+            m = json.loads((out / "manifest.json").read_text())
+            t = json.loads((out / "timings.json").read_text())
+            row.update(steps=m["step_counts"], timings=t,
+                       fractions=[round(p["collision_fraction"], 3) for p in m["pairs"].values()],
+                       makespan=m["makespans"]["optimal_steps"],
+                       sequential=m["makespans"]["sequential_steps"],
+                       saving=m["makespans"]["saving_vs_sequential"],
+                       laid=m["layup"]["total"]["courses_laid"],
+                       planned=m["layup"]["total"]["courses_planned"])
+        if proc.returncode:
+            row["error"] = proc.stderr.strip().splitlines()[-1:] if proc.stderr else []
+        return row
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--only", nargs="*", default=None, choices=sorted(CASES))
+    parser.add_argument("--fresh-numba", action="store_true")
+    args = parser.parse_args()
+    names = args.only or list(CASES)
+    rows = []
+    if "demo-2r" not in names:
+        names = ["demo-2r", *names]
+    if args.fresh_numba:
+        with tempfile.TemporaryDirectory() as cache:
+            env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+            row = run_case("demo-2r", CASES["demo-2r"], env)
+            row["case"] = "demo-2r (empty numba cache)"
+            rows.append(row)
+    for name in names:
+        rows.append(run_case(name, CASES[name]))
+        print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
+    base = next(r["wall_s"] for r in rows if r["case"] == "demo-2r")
+    print("\n| case | exit | wall s | x demo | peak GB | steps | collision fraction | "
+          "makespan / sequential (cut) | courses laid / planned | programs / collision / "
+          "solve s |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for r in rows:
+        t = r.get("timings", {})
+        cut = "-" if r.get("saving") is None else f"{100 * r['saving']:.1f} %"
+        print(f"| {r['case']} | {r['exit']} | {r['wall_s']:.1f} | {r['wall_s'] / base:.2f} | "
+              f"{r.get('peak_gb', float('nan')):.2f} | {r.get('steps', '-')} | "
+              f"{r.get('fractions', '-')} | {r.get('makespan', '-')} / "
+              f"{r.get('sequential', '-')} ({cut}) | {r.get('laid', '-')} / "
+              f"{r.get('planned', '-')} | {t.get('programs_s', 0):.1f} / "
+              f"{t.get('collision_s', 0):.1f} / {t.get('solve_s', 0):.2f} |")
+        if r.get("error"):
+            print(f"|  | error: {r['error']} |")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,101 @@
+"""Production layups end to end at small scale: a whole ply, 3 and 4 units, parks out of the
+way; every schedule checked against every pair matrix, matrices audited with PyBullet."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import TEST_SCALE
+
+from scheduler import check_path
+from sim.cli import main
+from sim.rundir import load_run_space as load_space
+
+# brisk motions keep the programs short; the coupon's ply 0 has 5 courses
+BRISK = ["--quiet", "--executor", "serial",
+         "--job", "speed_mps=1.5", "--job", "approach_speed_mps=1.0",
+         "--job", "accel_mps2=3.0", "--job", "approach_accel_mps2=3.0",
+         "--job", "approach_height_m=0.01"]
+
+
+def _check_run(out: Path, n_robots: int) -> dict:
+    """Feasible schedule, path valid for every pair matrix, no pair all True, start and
+    goal free; returns the manifest."""
+    manifest = json.loads((out / "manifest.json").read_text())
+    sched = json.loads((out / "schedule.json").read_text())
+    assert sched["feasible"]
+    space = load_space(out)
+    assert space.n_robots == n_robots
+    path = np.asarray(sched["path"], dtype=np.int64)
+    assert path.shape == (sched["makespan_steps"] + 1, n_robots)
+    check_path(space, path)
+    for (a, b), m in space.pair_matrices.items():
+        assert not m.all(), (a, b)
+        assert not m[np.arange(min(m.shape)), np.arange(min(m.shape))].all(), (a, b)
+    assert not space.collides(space.origin) and not space.collides(space.goal)
+    assert sorted(r for g in sched["groups"] for r in g) == list(range(n_robots))
+    assert manifest["layup"]["clearance_conflicts"] == []
+    return manifest
+
+
+@pytest.fixture(scope="module")
+def full_ply_run(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("prod") / "coupon-full"
+    assert main(["generate", "--robots", "2", "--part", "coupon", "--full-ply",
+                 "--out", str(out), *BRISK]) == 0
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(TEST_SCALE != "full", reason="minutes of collision checks; the small "
+                    "form is test_whole_ply_programs_park_out_of_the_way")
+def test_whole_ply_is_laid_scheduled_audited_and_recorded(full_ply_run, capsys):
+    """Every course of the coupon's ply 0 is laid and scheduled; the manifest reports it
+    per ply; sampled cells agree with PyBullet; the recording shows no violation."""
+    manifest = _check_run(full_ply_run, 2)
+    (ply,) = manifest["layup"]["plies"]
+    assert ply["ply"] == 0 and ply["courses_laid"] == ply["courses_planned"] == 5
+    assert 0.5 * ply["ply_area_m2"] < ply["area_covered_m2"] <= 1.2 * ply["ply_area_m2"]
+    assert 0 < ply["layup_time_s"] and 0 < ply["makespan_s"] <= manifest["makespans"][
+        "optimal_seconds"]
+    assert manifest["layup"]["unreachable_courses"] == []
+    assert main(["audit", str(full_ply_run), "--samples", "40"]) == 0
+    capsys.readouterr()
+    assert main(["review", str(full_ply_run / "recordings" / "scheduled.rrd"), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert not summary["violations"]
+
+
+def test_whole_ply_programs_park_out_of_the_way(tmp_path):
+    """A whole ply of the coupon: every course laid, each unit parks at the outer end of
+    its rail, and FCL finds no finished or waiting unit in another's way."""
+    import robots
+    from jobs import JobConfig, clearance_conflicts, default_plybook, make_part, plan_programs
+
+    cell = robots.build_cell(robots.preset_cell(2), tmp_path / "cell")
+    part = make_part("coupon")
+    cfg = JobConfig(full_ply=True, speed_mps=1.5, approach_speed_mps=1.0, accel_mps2=3.0,
+                    approach_accel_mps2=3.0, approach_height_m=0.01, keepout_fallback=False)
+    unreachable: list = []
+    programs = plan_programs(cell, part, default_plybook(), cfg, unreachable=unreachable)
+    assert unreachable == []
+    laid = sorted(int(c) for p in programs for c in p.jobs[:, 2])
+    assert sorted(set(laid)) == list(range(5))
+    assert programs[0].q[-1, 0] == pytest.approx(cell.units[0].lower[0])
+    assert programs[1].q[-1, 0] == pytest.approx(cell.units[1].upper[0])
+    assert clearance_conflicts(cell, programs) == ()
+
+
+@pytest.mark.parametrize("n_robots", [3, 4])
+def test_three_and_four_units(tmp_path, n_robots):
+    """3 and 4 units (two rails) on the wing cover: feasible, groups solved and merged,
+    sampled cells agree with PyBullet."""
+    out = tmp_path / f"wingcover-{n_robots}r"
+    assert main(["generate", "--robots", str(n_robots), "--part", "wingcover", "--courses",
+                 "1", "--job", "boundary_margin_m=0.3", "--no-record", "--out", str(out),
+                 *BRISK]) == 0
+    _check_run(out, n_robots)
+    assert main(["audit", str(out), "--samples", "20"]) == 0
