@@ -271,6 +271,30 @@ def dp_bounded_vs_unbounded(real_matrix):
         print(f"  {name:<30}{b * 1e3:>8.2f}ms{u * 1e3:>9.2f}ms{b / u:>7.2f}")
 
 
+def tiebreak_rows(real_matrix):
+    """The tie-break (waits at standstill, fewest switches) against the plain dp and A*,
+    same process, medians of 7: cost of the second, lexicographic pass."""
+    from scheduler.tiebreak import path_cost
+
+    rng = np.random.default_rng(5)
+    moving = tuple(rng.random(n) < 0.7 for n in real_matrix.shape)
+    print(f"  {'tie-break, 1761 x 1649':<30}{'plain':>10}{'tie-break':>11}{'ratio':>7}"
+          f"{'W plain -> tie':>18}{'S plain -> tie':>17}")
+    for algo in ("dp", "astar"):
+        solve(real_matrix, algo)
+        solve(real_matrix, algo, moving=moving)
+        tp, tt = [], []
+        for _ in range(7):
+            a, t1 = timed(lambda algo=algo: solve(real_matrix, algo))
+            b, t2 = timed(lambda algo=algo: solve(real_matrix, algo, moving=moving))
+            tp.append(t1)
+            tt.append(t2)
+        _, wa, sa = path_cost(a.path, real_matrix.shape, moving)
+        p, t = float(np.median(tp)), float(np.median(tt))
+        print(f"  {algo:<30}{p * 1e3:>8.2f}ms{t * 1e3:>9.2f}ms{t / p:>7.1f}"
+              f"{f'{wa} -> {b.waits_in_motion}':>18}{f'{sa} -> {b.switches}':>17}")
+
+
 def floors(real_matrix):
     print("\n(5) floors")
     ts = []
@@ -288,6 +312,7 @@ def floors(real_matrix):
     ks = [timed(lambda: dp_2d(real_matrix, *w))[1] for _ in range(30)]
     print(f"  dp kernel alone: median {np.median(ks) * 1e3:.2f} ms, best {min(ks) * 1e3:.2f} ms")
     dp_bounded_vs_unbounded(real_matrix)
+    tiebreak_rows(real_matrix)
     res = subprocess.run([sys.executable, "-c", CHILD, "15000"], capture_output=True, text=True,
                          check=True)
     r = json.loads(res.stdout.strip().splitlines()[-1])
