@@ -201,7 +201,8 @@ def _solve_tie(space: CoordinationSpace, algo: str, moving, allow_infeasible: bo
         visited = space.n_cells
     else:
         path, visited, cost = astar_tie(space.step_counts, space.pair_matrices,
-                                        space.can_wait, masks, max_bytes=max_bytes)
+                                        space.can_wait, masks, max_bytes=max_bytes,
+                                        bound=bound)
     elapsed = time.perf_counter() - t0 + plain.solve_seconds
     if path is None or cost[0] != bound:  # pragma: no cover - would be a solver bug
         raise RuntimeError(f"tie-break {algo} lost the optimum ({cost[0]} vs {bound})")

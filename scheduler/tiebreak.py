@@ -513,7 +513,7 @@ def _heap_pop(hk, hv, size):  # pragma: no cover - compiled
 
 @numba.njit(cache=True, nogil=True)
 def _astar_tie_kernel(counts, pa, pb, offsets, flat, ctg, waits, wait_off, moving,
-                      max_slots):  # pragma: no cover - compiled
+                      max_slots, bound):  # pragma: no cover - compiled
     """Returns ``(path (S, k) or empty, expanded, best packed cost)``; expanded -2 = the
     table would outgrow ``max_slots``. Node id = flat state << k | last move."""
     k = counts.shape[0]
@@ -586,6 +586,8 @@ def _astar_tie_kernel(counts, pa, pb, offsets, flat, ctg, waits, wait_off, movin
             if h < 0 or collides_(nstate, counts, pa, pb, offsets, flat):
                 continue
             ng = g + _step_cost(m, p, state, counts, moving, wait_off, k)
+            if (ng >> 42) + h > bound:  # on no schedule of the optimal makespan
+                continue
             nflat = 0
             for r in range(k):
                 nflat += nstate[r] * strides[r]
@@ -635,9 +637,11 @@ def _astar_tie_kernel(counts, pa, pb, offsets, flat, ctg, waits, wait_off, movin
     return path, expanded, best
 
 
-def astar_tie(step_counts, pair_matrices, waits, moving, max_bytes: int = 3 << 30):
+def astar_tie(step_counts, pair_matrices, waits, moving, max_bytes: int = 3 << 30,
+              bound: int | None = None):
     """Lexicographically best schedule by A* over (state, last move):
-    ``(path or None, expanded, (T, W, S))``."""
+    ``(path or None, expanded, (T, W, S))``. ``bound``: the optimal makespan when known
+    (states whose makespan lower bound exceeds it are not generated)."""
     from .astar_nd import pairwise_cost_to_go
     from .errors import SpaceTooLargeError
 
@@ -653,7 +657,8 @@ def astar_tie(step_counts, pair_matrices, waits, moving, max_bytes: int = 3 << 3
     mflat = np.concatenate([np.asarray(w, dtype=np.bool_) for w in moving])
     max_slots = max(1 << 16, 1 << int(np.log2(max(max_bytes // 40, 1))))
     path, expanded, best = _astar_tie_kernel(counts, pa, pb, offsets, flat, ctg, wflat,
-                                             wait_off, mflat, max_slots)
+                                             wait_off, mflat, max_slots,
+                                             int(bound) if bound is not None else 1 << 40)
     if expanded == -2:
         raise SpaceTooLargeError(
             f"tie-break astar over {'x'.join(map(str, step_counts))}: the touched (state, "

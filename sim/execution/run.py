@@ -145,12 +145,18 @@ def executable_stage(run_dir: str | Path, programs, units, limits, pair_matrices
     return summary(result, grid_steps), result.seconds
 
 
+TIE_BREAK_MAX_CELLS_ND = 2e7  # the n-robot tie-break (lexicographic A*) is exact but slow
+
+
 def solve_tie_broken(space, programs, limits, algo: str):
     """The schedule with the tie-break (waits at standstill, fewest switches); the plain
-    optimum when the tie-break's tables would not fit."""
+    optimum when the tie-break's tables would not fit, or for 3 or more robots in spaces
+    above ``TIE_BREAK_MAX_CELLS_ND`` cells (3 x 1000 robots: minutes instead of seconds)."""
     import scheduler
     from scheduler import SpaceTooLargeError
 
+    if space.n_robots > 2 and space.n_cells > TIE_BREAK_MAX_CELLS_ND:
+        return scheduler.solve(space, algo=algo, allow_infeasible=True)
     try:
         return scheduler.solve(space, algo=algo, allow_infeasible=True,
                                moving=moving_masks(programs, limits))
