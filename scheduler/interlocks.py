@@ -65,17 +65,23 @@ def first_steps(path: np.ndarray, a: int, b: int, n_a: int) -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True)
-def _requirements(collision, first_b):  # pragma: no cover - compiled
-    """``int64 (n_a,)``: per step i of the waiter, the largest collision column j < first_b(i)
-    (-1 when none): the waiter may enter i only once the signaller has passed it."""
-    n_a = collision.shape[0]
-    req = np.full(n_a, -1, dtype=np.int64)
+def _requirements(collision, first_b, first_a):  # pragma: no cover - compiled
+    """One row-major pass: ``req_a (n_a,)``, per step i of robot a the largest collision
+    column j < first_b(i) (a may enter i only once b has passed it), and ``req_b (n_b,)``,
+    per step j of robot b the largest collision row i < first_a(j); -1 when none."""
+    n_a, n_b = collision.shape
+    req_a = np.full(n_a, -1, dtype=np.int64)
+    req_b = np.full(n_b, -1, dtype=np.int64)
     for i in range(n_a):
-        for j in range(first_b[i] - 1, -1, -1):
-            if collision[i, j]:
-                req[i] = j
-                break
-    return req
+        fb = first_b[i]
+        row = collision[i]
+        for j in range(n_b):
+            if row[j]:
+                if j < fb:
+                    req_a[i] = j
+                if i < first_a[j]:
+                    req_b[j] = i
+    return req_a, req_b
 
 
 def _compress(req: np.ndarray, first_b: np.ndarray, standstill: np.ndarray | None,
@@ -123,23 +129,22 @@ def compile_interlocks(path: np.ndarray, pair_matrices: Mapping[tuple[int, int],
     if p.ndim != 2 or len(p) < 1:
         raise ScheduleInputError(f"interlocks: path must be (S, k), got shape {p.shape}")
     out: list[Interlock] = []
+    partners: dict[int, set[int]] = {}
     for (a, b), given in sorted(pair_matrices.items()):
         m = np.asarray(given, dtype=bool)
         n_a, n_b = m.shape
-        if not m.any():
+        fb = first_steps(p, a, b, n_a)
+        fa = first_steps(p, b, a, n_b)
+        req_a, req_b = _requirements(np.ascontiguousarray(m), fb, fa)
+        if req_a.max() < 0 and req_b.max() < 0:  # every collision cell sorts into one
             continue
-        for waiter, signaller, mat, n_w in ((a, b, m, n_a), (b, a, m.T, n_b)):
-            fb = first_steps(p, waiter, signaller, n_w)
-            req = _requirements(np.ascontiguousarray(mat), fb)
+        partners.setdefault(a, set()).add(b)
+        partners.setdefault(b, set()).add(a)
+        for waiter, signaller, req, first in ((a, b, req_a, fb), (b, a, req_b, fa)):
             still = None if standstill is None else np.asarray(standstill[waiter], bool)
-            for s, t in _compress(req, fb, still, search_steps):
+            for s, t in _compress(req, first, still, search_steps):
                 out.append(Interlock(int(waiter), int(s), int(signaller), int(t)))
     if keep_waits and len(p) > 1:
-        partners: dict[int, set[int]] = {}
-        for (a, b), m in pair_matrices.items():
-            if np.asarray(m).any():
-                partners.setdefault(a, set()).add(b)
-                partners.setdefault(b, set()).add(a)
         d = np.diff(p, axis=0)
         counts = p[-1]
         for a, others in sorted(partners.items()):
