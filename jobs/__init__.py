@@ -16,6 +16,10 @@ Pipeline (each step a pure function on frozen dataclasses and plain arrays):
   in :data:`PHASES`), ``can_wait``, ``joint_names``, ``jobs``; validated by
   :func:`validate_program`; :func:`save_program` / :func:`load_program` as ``.npz``.
 
+- :mod:`jobs.pieces`: program pieces for job-level planning (:func:`course_tasks`,
+  :func:`job_piece`, :func:`start_piece`, :func:`transit_piece`, :func:`park_piece`,
+  :func:`compose_program`).
+
 Light to import (numpy only); scipy, trimesh, ruckig, numba IK and FCL load on first use.
 """
 
@@ -44,6 +48,14 @@ from .parts import load_part_mesh as load_part_mesh
 from .parts import make_part as make_part
 from .parts import place_on_mould as place_on_mould
 from .phases import PHASES as PHASES
+from .pieces import CourseTasks as CourseTasks
+from .pieces import Piece as Piece
+from .pieces import compose_program as compose_program
+from .pieces import course_tasks as course_tasks
+from .pieces import job_piece as job_piece
+from .pieces import park_piece as park_piece
+from .pieces import start_piece as start_piece
+from .pieces import transit_piece as transit_piece
 from .planner import plan_programs as plan_programs
 from .plies import Ply as Ply
 from .plies import PlyBook as PlyBook

@@ -26,6 +26,7 @@ COMMANDS: dict[str, str] = {
     "train": "sim.commands.train",
     "evaluate": "sim.commands.evaluate",
     "export": "sim.commands.export",
+    "plan": "sim.commands.plan",
 }
 
 

@@ -1,0 +1,238 @@
+"""The evaluator: a plan (which unit lays which course, in what order) -> its programs, its
+collision matrix composed from the stored piece-pair blocks, and its exact ``dp`` makespan.
+
+A plan's program for unit k is the piece sequence ``s c1, j c1, t c1-c2, j c2, ..., j cm,
+p cm`` (start from home, jobs and transits, park)
+(:func:`piece_keys`). Consecutive pieces share one sample, so piece ``s > 0`` contributes its
+rows ``1:``; the composed matrix is the block matrix of the stored blocks cut that way, which is
+exactly the matrix of the composed programs (every cell depends only on the two poses).
+
+:func:`surrogate_makespan` is the optimiser's quick estimate: every block OR-pooled over
+``factor x factor`` cells, the wait masks ANDed over the same runs, solved with ``dp`` and
+scaled back. Only :func:`evaluate` (exact) is ever reported.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from robots.errors import ConfigError
+
+from .store import PieceStore, job_key, park_key, start_key, transit_key
+
+INFEASIBLE = 1 << 40  # surrogate makespan of a plan without a collision-free schedule
+
+
+@dataclass(frozen=True)
+class Plan:
+    """``orders[k]``: the job ids unit k lays, in lay order (unit k = position in the rail
+    group, 0 nearer the rail's start)."""
+
+    orders: tuple[tuple[int, ...], tuple[int, ...]]
+
+    def __post_init__(self):
+        orders = tuple(tuple(int(j) for j in o) for o in self.orders)
+        if len(orders) != 2:
+            raise ConfigError(f"a plan has one order per unit (2), got {len(orders)}")
+        object.__setattr__(self, "orders", orders)
+
+    def to_json(self) -> dict:
+        return {"orders": [list(o) for o in self.orders]}
+
+
+def piece_keys(order) -> list[str]:
+    """Piece keys of one unit's program: start, jobs and the transits between them, park."""
+    if not order:
+        raise ConfigError("every unit of a plan needs at least one course")
+    keys = [start_key(order[0])]
+    for n, job in enumerate(order):
+        if n:
+            keys.append(transit_key(order[n - 1], job))
+        keys.append(job_key(job))
+    keys.append(park_key(order[-1]))
+    return keys
+
+
+def _layout(store: PieceStore, k: int, keys) -> tuple[np.ndarray, np.ndarray]:
+    """Start row of each piece in the composed program ``(S,)`` and the first row used of
+    each piece ``(S,)`` (0 for the first piece, 1 after)."""
+    lengths = np.array([store.piece(k, key).n_steps for key in keys])
+    skip = np.ones(len(keys), dtype=np.int64)
+    skip[0] = 0
+    starts = np.concatenate([[0], np.cumsum(lengths - skip)[:-1]])
+    return starts, skip
+
+
+def check_plan(store: PieceStore, plan: Plan, jobs=None) -> None:
+    """Raise :class:`ConfigError` unless every course (of ``jobs``, default all of the store's)
+    is laid exactly once, by a unit that reaches it."""
+    wanted = sorted(store.courses if jobs is None else jobs)
+    laid = sorted(j for o in plan.orders for j in o)
+    if laid != wanted:
+        missing = sorted(set(wanted) - set(laid))
+        twice = sorted({j for j in laid if laid.count(j) > 1})
+        extra = sorted(set(laid) - set(wanted))
+        raise ConfigError(f"plan does not lay every course exactly once: missing {missing}, "
+                          f"twice {twice}, unknown {extra}")
+    for k, order in enumerate(plan.orders):
+        for j in order:
+            if not store.reachable(k, j):
+                raise ConfigError(f"plan gives job {j} to unit {store.units[k].name!r}, "
+                                  "which cannot reach it")
+
+
+def pair_list(plan: Plan) -> list[tuple[str, str]]:
+    """Every (unit-0 piece, unit-1 piece) pair the plan's matrix is made of."""
+    ka, kb = piece_keys(plan.orders[0]), piece_keys(plan.orders[1])
+    return [(a, b) for a in ka for b in kb]
+
+
+class Composed(NamedTuple):
+    """A plan's coordination problem: ``matrix bool (n0, n1)``, wait masks, piece keys."""
+
+    matrix: np.ndarray
+    can_wait: tuple[np.ndarray, np.ndarray]
+    keys: tuple[list[str], list[str]]
+
+
+def compose(store: PieceStore, plan: Plan) -> Composed:
+    """The collision matrix and wait masks of ``plan`` from the stored blocks (blocks not
+    stored yet are computed first; nothing stored is recomputed)."""
+    from jobs.phases import LAYUP
+
+    keys = (piece_keys(plan.orders[0]), piece_keys(plan.orders[1]))
+    store.ensure([(a, b) for a in keys[0] for b in keys[1]])
+    layouts = [_layout(store, k, keys[k]) for k in range(2)]
+    n = [int(layouts[k][0][-1] + store.piece(k, keys[k][-1]).n_steps - layouts[k][1][-1])
+         for k in range(2)]
+    matrix = np.zeros((n[0], n[1]), dtype=bool)
+    (sa, ra), (sb, rb) = layouts
+    for i, a in enumerate(keys[0]):
+        for j, b in enumerate(keys[1]):
+            block = store.unpacked(a, b)
+            if block is None:
+                continue
+            part = block[ra[i]:, rb[j]:]
+            matrix[sa[i]:sa[i] + part.shape[0], sb[j]:sb[j] + part.shape[1]] = part
+    waits = []
+    for k in range(2):
+        phase = np.concatenate([store.piece(k, key).phase[layouts[k][1][s]:]
+                                for s, key in enumerate(keys[k])])
+        waits.append(phase != LAYUP)
+    return Composed(matrix, (waits[0], waits[1]), keys)
+
+
+class Evaluation(NamedTuple):
+    """Exact result of one plan (makespans in 4 ms steps; -1 when infeasible)."""
+
+    plan: Plan
+    makespan_steps: int
+    feasible: bool
+    step_counts: tuple[int, int]
+    sequential_steps: int
+    clean: bool
+    schedule: object
+
+
+def evaluate(store: PieceStore, plan: Plan) -> Evaluation:
+    """Compose ``plan`` and solve it exactly with ``dp``."""
+    import scheduler
+
+    c = compose(store, plan)
+    space = scheduler.CoordinationSpace(c.matrix.shape, {(0, 1): c.matrix}, c.can_wait)
+    sched = scheduler.solve(space, algo="dp", allow_infeasible=True)
+    clean = all(store.piece(k, key).clean for k in range(2) for key in c.keys[k])
+    return Evaluation(plan, int(sched.makespan_steps), bool(sched.feasible),
+                      tuple(int(x) for x in c.matrix.shape), int(sched.sequential_steps), clean,
+                      sched)
+
+
+def programs(store: PieceStore, plan: Plan):
+    """The two :class:`jobs.Program` of ``plan`` (robot order of the rail group)."""
+    from jobs.pieces import compose_program
+
+    out = []
+    for k in range(2):
+        keys = piece_keys(plan.orders[k])
+        jobs = [(j, store.courses[j].ply_index, store.courses[j].index)
+                for j in plan.orders[k]]
+        out.append(compose_program(store.units[k], [store.piece(k, key) for key in keys],
+                                   jobs))
+    return tuple(out)
+
+
+def work_steps(store: PieceStore, plan: Plan) -> tuple[int, int]:
+    """Steps of each unit's composed program minus one (its makespan alone)."""
+    out = []
+    for k in range(2):
+        keys = piece_keys(plan.orders[k])
+        out.append(sum(store.piece(k, key).n_steps - 1 for key in keys))
+    return out[0], out[1]
+
+
+class Pooled:
+    """OR-pooled blocks for :func:`surrogate_makespan` (cached per piece pair)."""
+
+    def __init__(self, store: PieceStore, factor: int = 8):
+        if factor < 1:
+            raise ConfigError(f"pool factor must be >= 1, got {factor}")
+        self.store = store
+        self.factor = int(factor)
+        self._blocks: dict[tuple[str, str], np.ndarray | None] = {}
+        self._waits: list[dict[str, np.ndarray]] = [{}, {}]
+
+    def length(self, k: int, key: str) -> int:
+        return -(-(self.store.piece(k, key).n_steps - 1) // self.factor)
+
+    def wait(self, k: int, key: str) -> np.ndarray:
+        from jobs.phases import LAYUP
+
+        if key not in self._waits[k]:
+            w = self.store.piece(k, key).phase[1:] != LAYUP
+            pad = self.length(k, key) * self.factor - len(w)
+            w = np.concatenate([w, np.ones(pad, dtype=bool)])
+            self._waits[k][key] = w.reshape(-1, self.factor).all(axis=1)
+        return self._waits[k][key]
+
+    def block(self, a: str, b: str) -> np.ndarray | None:
+        if (a, b) not in self._blocks:
+            full = self.store.unpacked(a, b)
+            if full is None:
+                self._blocks[(a, b)] = None
+            else:
+                f = self.factor
+                m = full[1:, 1:]
+                ia, ib = self.length(0, a), self.length(1, b)
+                padded = np.zeros((ia * f, ib * f), dtype=bool)
+                padded[:m.shape[0], :m.shape[1]] = m
+                self._blocks[(a, b)] = padded.reshape(ia, f, ib, f).any(axis=(1, 3))
+        return self._blocks[(a, b)]
+
+
+def surrogate_makespan(pooled: Pooled, plan: Plan) -> int:
+    """Estimated makespan [steps] of ``plan`` from the pooled blocks (infeasible: a large
+    number). Not exact; the optimiser re-solves every plan it reports with :func:`evaluate`."""
+    import scheduler
+
+    store = pooled.store
+    keys = (piece_keys(plan.orders[0]), piece_keys(plan.orders[1]))
+    store.ensure([(a, b) for a in keys[0] for b in keys[1]])
+    lens = [[pooled.length(k, key) for key in keys[k]] for k in range(2)]
+    starts = [np.concatenate([[0], np.cumsum(x)[:-1]]) for x in lens]
+    n = [int(sum(x)) for x in lens]
+    m = np.zeros((n[0], n[1]), dtype=bool)
+    for i, a in enumerate(keys[0]):
+        for j, b in enumerate(keys[1]):
+            blk = pooled.block(a, b)
+            if blk is not None:
+                m[starts[0][i]:starts[0][i] + lens[0][i], starts[1][j]:starts[1][j] + lens[1][j]] \
+                    = blk
+    w = [np.concatenate([pooled.wait(k, key) for key in keys[k]]) for k in range(2)]
+    sched = scheduler.solve(scheduler.CoordinationSpace(m.shape, {(0, 1): m}, w), algo="dp",
+                            allow_infeasible=True)
+    if not sched.feasible:
+        return INFEASIBLE
+    return int(sched.makespan_steps) * pooled.factor

@@ -1,0 +1,294 @@
+"""The optimiser: assignments (within reach) and orders per unit that minimise the coordinated
+makespan, with the ply rules kept (every course laid once; each unit lays a later ply only
+after its courses of the earlier one).
+
+- :func:`default_plan`: the rule-based plan (``zones`` assignment, ``outside_in`` order).
+- :func:`lower_bound`: collisions relaxed, the best split of the work over the units (CP-SAT)
+  with every job's own steps plus the shortest any transit into it can take under the
+  unit's velocity and acceleration limits; never above the makespan of any plan.
+- :func:`branch_and_bound`: exact for small instances: all plans in increasing order of the
+  longer unit's work (a bound on their makespan), each solved exactly, until the bound
+  reaches the best makespan found.
+- :func:`anneal`: simulated annealing over whole plies on the pooled surrogate; every plan
+  it reports is re-solved exactly (:func:`~sim.planning.evaluate.evaluate`) and checked.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from typing import NamedTuple
+
+import numpy as np
+
+from robots.errors import ConfigError
+
+from .evaluate import INFEASIBLE, Plan, Pooled, check_plan, evaluate, surrogate_makespan
+from .store import PieceStore
+
+
+def _ply_sorted(store: PieceStore, order) -> tuple[int, ...]:
+    plies = list(store.cfg.plies)
+    return tuple(sorted(order, key=lambda j: plies.index(store.courses[j].ply_index)))
+
+
+def default_plan(store: PieceStore, jobs=None) -> Plan:
+    """Zones (each course to the unit of its default zone) and outside-in (farthest from the
+    shared zone boundary first) for the courses ``jobs`` (default all)."""
+    wanted = sorted(store.courses if jobs is None else jobs)
+    t = store.tasks
+    x = dict(zip([j for j, _ in t.courses], t.x_m, strict=True))
+    zone = dict(zip([j for j, _ in t.courses], t.zone, strict=True))
+    inner = float(t.bounds_m[1])
+    orders = []
+    for k in range(2):
+        mine = [j for j in wanted if zone[j] == k]
+        mine.sort(key=lambda j: (-abs(x[j] - inner), j))
+        orders.append(_ply_sorted(store, mine))
+    return Plan(tuple(orders))
+
+
+def transit_bound_steps(unit, q0: np.ndarray, q1: np.ndarray) -> int:
+    """Fewest 4 ms steps of any rest-to-rest move ``q0 -> q1`` within the unit's velocity and
+    acceleration limits (per joint: triangle or trapezoid profile; the slowest joint)."""
+    from jobs.timing import DT_S
+
+    d = np.abs(np.asarray(q1, float) - np.asarray(q0, float))
+    v, a = unit.vel_limit, unit.acc_limit
+    tri = d <= v * v / a
+    t = np.where(tri, 2.0 * np.sqrt(d / a), d / v + v / a)
+    return int(math.floor(float(t.max()) / DT_S * (1 - 1e-9)))
+
+
+class Bound(NamedTuple):
+    """The lower bound [steps] and its parts."""
+
+    steps: int
+    relaxation_steps: int
+    forced_work_steps: int
+    status: str
+
+
+def lower_bound(store: PieceStore, jobs=None, time_limit_s: float = 10.0) -> Bound:
+    """A makespan no plan of the courses ``jobs`` can beat (collisions relaxed).
+
+    Unit k laying course c costs ``w[k, c]`` = the job's steps + the fewest steps of any
+    transit into it from another course unit k reaches; its first job has no transit, so
+    each unit's work is at least ``sum w - max tau``. The relaxation is the best split of
+    these costs over the units (CP-SAT, optimal or its proven bound); ``forced_work`` is the
+    larger unit work of the courses only one unit reaches.
+    """
+    from ortools.sat.python import cp_model
+
+    wanted = sorted(store.courses if jobs is None else jobs)
+    reach = {(k, j): store.reachable(k, j) for k in range(2) for j in wanted}
+    for j in wanted:
+        if not (reach[(0, j)] or reach[(1, j)]):
+            raise ConfigError(f"job {j} is out of reach of both units")
+    w, tau_max = {}, [0, 0]
+    for k in range(2):
+        unit = store.units[k]
+        mine = [j for j in wanted if reach[(k, j)]]
+        for j in mine:
+            start = store.job_piece(k, j).q[0]
+            others = [transit_bound_steps(unit, store.job_piece(k, i).q[-1], start)
+                      for i in mine if i != j]
+            tau = min(others) if others else 0
+            tau_max[k] = max(tau_max[k], tau)
+            w[(k, j)] = store.job_piece(k, j).n_steps - 1 + tau
+    forced = [sum(w[(k, j)] for j in wanted if reach[(k, j)] and not reach[(1 - k, j)])
+              - tau_max[k] for k in range(2)]
+    model = cp_model.CpModel()
+    x = {key: model.NewBoolVar(f"x{key[0]}_{key[1]}") for key in w}
+    horizon = int(sum(w.values()))
+    T = model.NewIntVar(0, horizon, "T")
+    for j in wanted:
+        model.AddExactlyOne([x[(k, j)] for k in range(2) if (k, j) in x])
+    for k in range(2):
+        terms = [w[(k, j)] * x[(k, j)] for j in wanted if (k, j) in x]
+        if terms:
+            model.Add(sum(terms) - tau_max[k] <= T)
+    model.Minimize(T)
+    solver = cp_model.CpSolver()
+    solver.parameters.max_time_in_seconds = float(time_limit_s)
+    solver.parameters.num_workers = 1
+    solver.parameters.random_seed = 0
+    status = solver.Solve(model)
+    relax = int(math.floor(solver.BestObjectiveBound())) if status in (
+        cp_model.OPTIMAL, cp_model.FEASIBLE) else 0
+    relax = max(relax, 0)
+    steps = max(relax, *forced, 0)
+    return Bound(steps, relax, max(*forced, 0), solver.StatusName(status))
+
+
+class Result(NamedTuple):
+    """The best plan found, solved exactly, and how the search went."""
+
+    plan: Plan
+    makespan_steps: int
+    evaluations: int
+    exact_evaluations: int
+    seconds_to_best: float
+    seconds: float
+    history: list  # [(seconds, best exact makespan)]
+
+
+def _feasible_makespan(ev) -> int:
+    return ev.makespan_steps if (ev.feasible and ev.clean) else INFEASIBLE
+
+
+def all_plans(store: PieceStore, jobs=None):
+    """Every plan of the courses ``jobs``: each course to a unit that reaches it, every order
+    per unit (ply order kept), both units with at least one course."""
+    wanted = sorted(store.courses if jobs is None else jobs)
+    options = [[k for k in range(2) if store.reachable(k, j)] for j in wanted]
+    seen = set()
+    for assign in itertools.product(*options):
+        groups = [[j for j, k in zip(wanted, assign, strict=True) if k == u] for u in range(2)]
+        if not groups[0] or not groups[1]:
+            continue
+        for o0 in itertools.permutations(groups[0]):
+            if _ply_sorted(store, o0) != o0:
+                continue
+            for o1 in itertools.permutations(groups[1]):
+                if _ply_sorted(store, o1) != o1:
+                    continue
+                plan = Plan((o0, o1))
+                if plan not in seen:
+                    seen.add(plan)
+                    yield plan
+
+
+def plan_work_bound(store: PieceStore, plan: Plan) -> int:
+    """``max(n_0, n_1) - 1`` of the plan's composed programs: no schedule is shorter."""
+    from .evaluate import work_steps
+
+    return max(work_steps(store, plan))
+
+
+def branch_and_bound(store: PieceStore, jobs=None, progress: bool = False) -> Result:
+    """Exact optimum over :func:`all_plans` (for small instances: it plans every transit)."""
+    from tqdm import tqdm
+
+    t0 = time.perf_counter()
+    plans = list(all_plans(store, jobs))
+    if not plans:
+        raise ConfigError("no plan exists: some course is out of reach, or only one unit "
+                          "reaches any course")
+    bounds = sorted((plan_work_bound(store, p), n, p) for n, p in enumerate(plans))
+    best, best_mk, t_best, n_eval, history = None, INFEASIBLE, 0.0, 0, []
+    bar = tqdm(total=len(bounds), desc="plan b&b", disable=not progress, dynamic_ncols=True)
+    try:
+        for bound, _, plan in bounds:
+            if bound >= best_mk:
+                break
+            mk = _feasible_makespan(evaluate(store, plan))
+            n_eval += 1
+            bar.update(1)
+            if mk < best_mk:
+                best, best_mk, t_best = plan, mk, time.perf_counter() - t0
+                history.append((t_best, mk))
+                bar.set_postfix(best=mk)
+    finally:
+        bar.close()
+    if best is None:
+        raise ConfigError(f"none of the {len(plans)} plans has a collision-free schedule")
+    return Result(best, best_mk, n_eval, n_eval, t_best, time.perf_counter() - t0, history)
+
+
+def _x_rank(store: PieceStore) -> dict[int, int]:
+    t = store.tasks
+    order = np.argsort(t.x_m, kind="stable")
+    jobs = [j for j, _ in t.courses]
+    return {jobs[i]: r for r, i in enumerate(order)}
+
+
+def _neighbour(store, plan: Plan, rng, rank, max_jump, jobs_reach) -> Plan | None:
+    orders = [list(plan.orders[0]), list(plan.orders[1])]
+    move = rng.integers(4)
+    k = int(rng.integers(2))
+    o = orders[k]
+    if move == 0 and len(o) >= 2:  # swap two courses
+        i, j = rng.choice(len(o), 2, replace=False)
+        o[i], o[j] = o[j], o[i]
+    elif move == 1 and len(o) >= 2:  # move one course elsewhere
+        i, j = rng.choice(len(o), 2, replace=False)
+        o.insert(int(j), o.pop(int(i)))
+    elif move == 2 and len(o) >= 3:  # reverse a segment
+        i, j = sorted(rng.choice(len(o) + 1, 2, replace=False))
+        o[i:j] = o[i:j][::-1]
+    else:  # give a course to the other unit
+        movable = [c for c in o if jobs_reach[(1 - k, c)]]
+        if not movable or len(o) < 2:
+            return None
+        c = movable[int(rng.integers(len(movable)))]
+        o.remove(c)
+        other = orders[1 - k]
+        other.insert(int(rng.integers(len(other) + 1)), c)
+    new = Plan((_ply_sorted(store, orders[0]), _ply_sorted(store, orders[1])))
+    if new == plan:
+        return None
+    for order in new.orders:
+        for a, b in itertools.pairwise(order):
+            if abs(rank[a] - rank[b]) > max_jump:
+                return None
+    return new
+
+
+def anneal(store: PieceStore, start: Plan | None = None, jobs=None, budget_s: float = 300.0,
+           seed: int = 0, max_jump: int = 4, pool_factor: int = 8, exact_every: int = 50,
+           progress: bool = True) -> Result:
+    """Simulated annealing from ``start`` (default :func:`default_plan`) on the pooled
+    surrogate for ``budget_s`` seconds; moves: swap, move, reverse a segment, give a course to
+    the other unit (within reach); consecutive courses of a unit at most ``max_jump`` apart
+    in rail order (that bounds the transits to plan). Every new surrogate best and every
+    ``exact_every``-th accepted plan is solved exactly; the best exact plan is returned."""
+    from tqdm import tqdm
+
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    plan = start if start is not None else default_plan(store, jobs)
+    check_plan(store, plan, jobs)
+    rank = _x_rank(store)
+    reach = {(k, j): store.reachable(k, j) for k in range(2) for j in store.courses}
+    pooled = Pooled(store, pool_factor)
+    cur = surrogate_makespan(pooled, plan)
+    best_exact_plan, best_exact = plan, _feasible_makespan(evaluate(store, plan))
+    exact_done = {plan: best_exact}
+    best_sur = cur
+    history = [(time.perf_counter() - t0, best_exact)]
+    t_best = history[0][0]
+    n_eval, n_exact, accepted = 1, 1, 0
+    temp0 = max(1.0, 0.02 * min(cur, INFEASIBLE - 1))
+    bar = tqdm(total=None, desc="plan anneal", disable=not progress, dynamic_ncols=True,
+               unit="plans")
+    bar.set_postfix(best=best_exact)
+    try:
+        while time.perf_counter() - t0 < budget_s:
+            cand = _neighbour(store, plan, rng, rank, max_jump, reach)
+            if cand is None:
+                continue
+            val = surrogate_makespan(pooled, cand)
+            n_eval += 1
+            bar.update(1)
+            frac = min(1.0, (time.perf_counter() - t0) / max(budget_s, 1e-9))
+            temp = temp0 * (1.0 - frac) + 1e-6
+            if val <= cur or rng.random() < math.exp(-(val - cur) / temp):
+                plan, cur = cand, val
+                accepted += 1
+                if (val < best_sur or accepted % exact_every == 0) and plan not in exact_done:
+                    best_sur = min(best_sur, val)
+                    mk = _feasible_makespan(evaluate(store, plan))
+                    exact_done[plan] = mk
+                    n_exact += 1
+                    if mk < best_exact:
+                        best_exact, best_exact_plan = mk, plan
+                        t_best = time.perf_counter() - t0
+                        history.append((t_best, mk))
+                        bar.set_postfix(best=mk)
+    finally:
+        bar.close()
+    check_plan(store, best_exact_plan, jobs)
+    return Result(best_exact_plan, best_exact, n_eval, n_exact, t_best,
+                  time.perf_counter() - t0, history)

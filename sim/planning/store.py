@@ -1,0 +1,358 @@
+"""Job pieces of two units and the collision blocks of their pairs, computed once and stored.
+
+A :class:`PieceStore` holds, for the two units of one rail group, every job piece (one per
+course within reach), the transit and park pieces an order has asked for (planned on first
+use), and the collision block of every pair of pieces of the two units that has been needed:
+``block[i, j]`` = unit a at row i of its piece and unit b at row j of its piece are closer
+than the clearance. Blocks come from the exact fast method of :mod:`sim.collision` (one
+:class:`~sim.collision.tiles.PairProblem` over the concatenated pieces, one tile per piece
+pair, so any executor gives the same bits). A pair whose swept volumes never come within the
+clearance (the axis-aligned boxes of every link's oriented box over all steps of both
+pieces are farther apart than the clearance) stores nothing: it is free.
+
+Keys: ``s{a}`` start (home to job a), ``j{job}`` job, ``t{a}-{b}`` transit from job a to job
+b, ``p{a}`` park after job a.
+On disk (``planning/`` in a run directory): ``pieces_u{k}.npz`` (``{key}.q``,
+``{key}.T_world_tcp``, ``{key}.phase``, ``{key}.clean``), ``blocks.npz`` (bit-packed rows,
+``np.packbits(axis=1)``, one array per stored block) and ``store.json`` (keys, shapes, free
+pairs, unreachable jobs, cell counts, a digest of what determines the bits).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from robots.errors import ConfigError, InputFileError
+from robots.files import atomic_save_npz, atomic_write_json, load_npz
+
+AABB_EPS_M = 1e-7
+
+
+def job_key(job: int) -> str:
+    return f"j{int(job)}"
+
+
+def transit_key(a: int, b: int) -> str:
+    return f"t{int(a)}-{int(b)}"
+
+
+def start_key(a: int) -> str:
+    return f"s{int(a)}"
+
+
+def park_key(a: int) -> str:
+    return f"p{int(a)}"
+
+
+@dataclass
+class StoreStats:
+    """Counters of the block computations (cells are piece-pair matrix cells)."""
+
+    pairs_checked: int = 0
+    pairs_free_aabb: int = 0
+    pairs_same_course: int = 0
+    cells_checked: int = 0
+    cells_free_aabb: int = 0
+    seconds: float = 0.0
+
+    def to_json(self) -> dict:
+        return {k: (round(v, 4) if isinstance(v, float) else v) for k, v in vars(self).items()}
+
+
+class PieceStore:
+    """Pieces and piece-pair collision blocks of the two units of one rail group.
+
+    ``cell_model``, ``tasks`` (:class:`jobs.pieces.CourseTasks` with two units), the job
+    config ``cfg`` and ``clearance_m``; ``executor`` / ``workers`` as in
+    :func:`sim.collision.collision_matrix` for the large batches (small ones run in this
+    process).
+    """
+
+    def __init__(self, cell_model, tasks, cfg, clearance_m: float, executor: str = "local",
+                 workers: int | None = 2, progress: bool = True):
+        from jobs.obstacles import collision_bodies
+        from sim.collision import prepare_links
+
+        if len(tasks.unit_indices) != 2:
+            raise ConfigError(f"job-level planning handles two units on one rail, this rail "
+                              f"group has {len(tasks.unit_indices)}")
+        self.cell_model = cell_model
+        self.tasks = tasks
+        self.cfg = cfg
+        self.clearance_m = float(clearance_m)
+        self.executor = executor
+        self.workers = workers
+        self.progress = progress
+        self.units = [cell_model.units[i] for i in tasks.unit_indices]
+        self.links = [prepare_links(u.collision_links, u.name) for u in self.units]
+        self.bodies = collision_bodies(cell_model, tasks.part)
+        self.courses = dict(tasks.courses)
+        self.pieces: list[dict[str, object]] = [{}, {}]
+        self.unreachable: list[set[int]] = [set(), set()]
+        self.blocks: dict[tuple[str, str], np.ndarray | None] = {}
+        self._poses: list[dict[str, np.ndarray]] = [{}, {}]
+        self._aabb: list[dict[str, np.ndarray]] = [{}, {}]
+        self.stats = StoreStats()
+
+    # ---------------------------------------------------------------- pieces
+    def digest(self) -> str:
+        """sha256 of what determines the pieces and blocks (geometry, config, clearance)."""
+        h = hashlib.sha256()
+        for links in self.links:
+            h.update(hashlib.sha256(links.fingerprint()).digest())
+        h.update(json.dumps(self.cfg.to_dict(), sort_keys=True).encode())
+        h.update(repr(self.clearance_m).encode())
+        for job, course in self.tasks.courses:
+            h.update(f"{job}:{course.ply_index}:{course.index}".encode())
+            h.update(np.ascontiguousarray(course.p).tobytes())
+        return h.hexdigest()
+
+    def reachable(self, k: int, job: int) -> bool:
+        """Whether unit k (0 or 1) can lay ``job`` (plans its job piece on first use)."""
+        return self.job_piece(k, job) is not None
+
+    def job_piece(self, k: int, job: int):
+        """Job piece of unit k, or None when the course is out of its reach."""
+        from jobs import UnreachableCourseError
+        from jobs.pieces import job_piece
+
+        key = job_key(job)
+        if key in self.pieces[k]:
+            return self.pieces[k][key]
+        if job in self.unreachable[k]:
+            return None
+        try:
+            piece = job_piece(self.units[k], self.courses[job], job, self.cfg, self.bodies,
+                              self.tasks.rail_windows[k])
+        except UnreachableCourseError:
+            self.unreachable[k].add(job)
+            return None
+        self.pieces[k][key] = piece
+        return piece
+
+    def piece(self, k: int, key: str):
+        """Piece ``key`` of unit k (transit and park pieces planned on first use)."""
+        from jobs.pieces import park_piece, start_piece, transit_piece
+
+        if key in self.pieces[k]:
+            return self.pieces[k][key]
+        if key.startswith("j"):
+            p = self.job_piece(k, int(key[1:]))
+            if p is None:
+                raise ConfigError(f"unit {self.units[k].name!r} cannot reach job {key[1:]}")
+            return p
+        if key.startswith("t"):
+            a, b = (int(x) for x in key[1:].split("-"))
+            p = transit_piece(self.units[k], self.piece(k, job_key(a)),
+                              self.piece(k, job_key(b)), self.cfg, self.bodies)
+        elif key.startswith("s"):
+            p = start_piece(self.units[k], self.piece(k, job_key(int(key[1:]))),
+                            self.tasks.rail_windows[k], self.cfg, self.bodies)
+        elif key.startswith("p"):
+            p = park_piece(self.units[k], self.piece(k, job_key(int(key[1:]))),
+                           self.tasks.outward[k], self.cfg, self.bodies)
+        else:
+            raise ConfigError(f"unknown piece key {key!r}")
+        self.pieces[k][key] = p
+        return p
+
+    def poses(self, k: int, key: str) -> np.ndarray:
+        """``T_world_link (T, L, 4, 4)`` of piece ``key`` of unit k."""
+        from robots import fk_links
+
+        if key not in self._poses[k]:
+            self._poses[k][key] = fk_links(self.units[k], self.piece(k, key).q)
+        return self._poses[k][key]
+
+    def aabb(self, k: int, key: str) -> np.ndarray:
+        """``(L, 2, 3)`` world axis-aligned box of every link's oriented box over the piece."""
+        from sim.collision.geometry import obb_corners
+
+        if key not in self._aabb[k]:
+            T = self.poses(k, key)
+            corners = (np.einsum("tlij,lkj->tlki", T[..., :3, :3], obb_corners(self.links[k]))
+                       + T[:, :, None, :3, 3])
+            self._aabb[k][key] = np.stack([corners.min(axis=(0, 2)), corners.max(axis=(0, 2))],
+                                          axis=1)
+        return self._aabb[k][key]
+
+    def swept_free(self, key_a: str, key_b: str) -> bool:
+        """True when no link box of piece a comes within the clearance of one of piece b."""
+        A, B = self.aabb(0, key_a), self.aabb(1, key_b)
+        gap = np.maximum(A[:, None, 0, :] - B[None, :, 1, :], B[None, :, 0, :] - A[:, None, 1, :])
+        dist = np.sqrt((np.maximum(gap, 0.0) ** 2).sum(axis=-1))
+        return bool(dist.min() > self.clearance_m + AABB_EPS_M)
+
+    # ---------------------------------------------------------------- blocks
+    def block(self, key_a: str, key_b: str) -> np.ndarray | None:
+        """Packed block ``uint8 (n_a, ceil(n_b / 8))`` or None (free); computed if missing."""
+        pair = (key_a, key_b)
+        if pair not in self.blocks:
+            self.ensure([pair])
+        return self.blocks[pair]
+
+    def ensure(self, pairs) -> None:
+        """Compute the blocks of the ``(key_a, key_b)`` pairs not stored yet."""
+        from sim.collision import BetweenStepsWarning
+        from sim.collision.geometry import check_poses
+        from sim.collision.matrix import _check_options
+        from sim.collision.tiles import PairProblem, Tile
+
+        todo = sorted({p for p in pairs if p not in self.blocks})
+        if not todo:
+            return
+        t0 = time.perf_counter()
+        real = []
+        for ka, kb in todo:
+            na, nb = self.piece(0, ka).n_steps, self.piece(1, kb).n_steps
+            self.stats.pairs_checked += 1
+            if ka[0] == "j" and kb[0] == "j" and ka == kb:
+                # the same course is never laid by both units: no plan uses this pair
+                self.stats.pairs_same_course += 1
+                self.blocks[(ka, kb)] = None
+                continue
+            if self.swept_free(ka, kb):
+                self.stats.pairs_free_aabb += 1
+                self.stats.cells_free_aabb += na * nb
+                self.blocks[(ka, kb)] = None
+                continue
+            real.append((ka, kb))
+        if real:
+            keys_a = sorted({ka for ka, _ in real})
+            keys_b = sorted({kb for _, kb in real})
+            off_a = np.cumsum([0] + [self.piece(0, k).n_steps for k in keys_a])
+            off_b = np.cumsum([0] + [self.piece(1, k).n_steps for k in keys_b])
+            TA = np.concatenate([self.poses(0, k) for k in keys_a])
+            TB = np.concatenate([self.poses(1, k) for k in keys_b])
+            ia = {k: i for i, k in enumerate(keys_a)}
+            ib = {k: i for i, k in enumerate(keys_b)}
+            tiles = []
+            for n, (ka, kb) in enumerate(real):
+                tiles.append(Tile(n, int(off_a[ia[ka]]), int(off_a[ia[ka] + 1]),
+                                  int(off_b[ib[kb]]), int(off_b[ib[kb] + 1])))
+            _check_options(self.clearance_m, "fast", None, 512)
+            problem = PairProblem(self.links[0], check_poses(TA, self.links[0].n_links, "a"),
+                                  self.links[1], check_poses(TB, self.links[1].n_links, "b"),
+                                  self.clearance_m, "fast")
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", BetweenStepsWarning)
+                bits = _run_tiles(problem, tiles, self.executor if len(tiles) > 8 else None,
+                                  self.workers, self.progress and len(tiles) > 8)
+            for (ka, kb), t in zip(real, tiles, strict=True):
+                m = bits[t.index]
+                self.stats.cells_checked += m.shape[0] * m.shape[1]
+                self.blocks[(ka, kb)] = np.packbits(m, axis=1) if m.any() else None
+        self.stats.seconds += time.perf_counter() - t0
+
+    def unpacked(self, key_a: str, key_b: str) -> np.ndarray | None:
+        """The block as ``bool (n_a, n_b)`` (None: free)."""
+        bits = self.block(key_a, key_b)
+        if bits is None:
+            return None
+        nb = self.piece(1, key_b).n_steps
+        return np.unpackbits(bits, axis=1, count=nb).view(bool)
+
+    # ---------------------------------------------------------------- files
+    def save(self, directory: str | Path) -> dict[str, str]:
+        """Write ``pieces_u{k}.npz``, ``blocks.npz`` and ``store.json`` into ``directory``;
+        returns ``{file name: sha256}``."""
+        from robots.files import sha256_file
+
+        d = Path(directory)
+        d.mkdir(parents=True, exist_ok=True)
+        for k in range(2):
+            arrays = {}
+            for key in sorted(self.pieces[k]):
+                p = self.pieces[k][key]
+                arrays[f"{key}.q"] = p.q
+                arrays[f"{key}.T_world_tcp"] = p.T_world_tcp
+                arrays[f"{key}.phase"] = p.phase
+                arrays[f"{key}.clean"] = np.array(p.clean)
+            atomic_save_npz(d / f"pieces_u{k}.npz", arrays)
+        stored = sorted(p for p, b in self.blocks.items() if b is not None)
+        atomic_save_npz(d / "blocks.npz", {f"b{i}": self.blocks[p] for i, p in enumerate(stored)})
+        index = {
+            "format": "fibresim-planning-store/1",
+            "digest": self.digest(),
+            "clearance_m": self.clearance_m,
+            "units": [u.name for u in self.units],
+            "unreachable": [sorted(int(j) for j in s) for s in self.unreachable],
+            "stored_blocks": [[a, b] for a, b in stored],
+            "free_pairs": sorted([a, b] for (a, b), v in self.blocks.items() if v is None),
+            "stats": self.stats.to_json(),
+        }
+        atomic_write_json(d / "store.json", index)
+        return {name: sha256_file(d / name)
+                for name in ("pieces_u0.npz", "pieces_u1.npz", "blocks.npz", "store.json")}
+
+    def load(self, directory: str | Path) -> bool:
+        """Read what :meth:`save` wrote, if it was written for the same inputs; returns
+        whether anything was loaded (a store of other inputs is ignored)."""
+        from jobs.pieces import Piece
+
+        d = Path(directory)
+        if not (d / "store.json").exists():
+            return False
+        try:
+            index = json.loads((d / "store.json").read_text())
+        except (OSError, ValueError) as exc:
+            raise InputFileError(f"{d / 'store.json'}: unreadable ({exc}); delete it") from None
+        if index.get("digest") != self.digest():
+            return False
+        for k in range(2):
+            data = load_npz(d / f"pieces_u{k}.npz")
+            keys = sorted({name.rsplit(".", 1)[0] for name in data})
+            for key in keys:
+                kind = {"j": "job", "t": "transit", "p": "park", "s": "start"}[key[0]]
+                p = Piece(self.units[k].name, kind,
+                          -1 if key[0] == "p" else int(key[1:].split("-")[-1]),
+                          data[f"{key}.q"], data[f"{key}.T_world_tcp"],
+                          data[f"{key}.phase"].astype(np.int8), bool(data[f"{key}.clean"]))
+                self.pieces[k][key] = p
+            self.unreachable[k] = set(index["unreachable"][k])
+        blocks = load_npz(d / "blocks.npz")
+        for i, (a, b) in enumerate(index["stored_blocks"]):
+            bits = blocks[f"b{i}"]
+            na, nb = self.pieces[0][a].n_steps, self.pieces[1][b].n_steps
+            if bits.dtype != np.uint8 or bits.shape != (na, (nb + 7) // 8):
+                raise InputFileError(f"{d / 'blocks.npz'}: block {a} x {b} has shape "
+                                     f"{bits.shape}, expected {(na, (nb + 7) // 8)}")
+            self.blocks[(a, b)] = bits
+        for a, b in index["free_pairs"]:
+            self.blocks[(a, b)] = None
+        for name, value in index.get("stats", {}).items():
+            setattr(self.stats, name, value)
+        return True
+
+
+def _run_tiles(problem, tiles, executor, workers, progress) -> dict[int, np.ndarray]:
+    """``{tile index: bool block}`` of ``tiles`` of ``problem`` on ``executor``."""
+    from tqdm import tqdm
+
+    from sim.collision.executors import run_local, run_serial
+    from sim.collision.tiles import unpack_tile
+
+    out: dict[int, np.ndarray] = {}
+    bar = tqdm(total=sum(t.shape[0] * t.shape[1] for t in tiles), unit="cells",
+               unit_scale=True, desc="job-pair blocks", disable=not progress, smoothing=0.1,
+               dynamic_ncols=True)
+
+    def on_done(t, packed):
+        out[t.index] = unpack_tile(packed, t.shape)
+        bar.update(t.shape[0] * t.shape[1])
+
+    try:
+        if executor == "local":
+            run_local(problem, tiles, on_done, workers)
+        else:
+            run_serial(problem, tiles, on_done)
+    finally:
+        bar.close()
+    return out

@@ -1,0 +1,262 @@
+"""Job-level planning: composed matrices, the evaluator and the optimiser (``sim.planning``)."""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+import scheduler
+from jobs.phases import APPROACH, LAYUP, RETRACT, TRANSIT
+from jobs.pieces import Piece
+from sim.planning.evaluate import (
+    Plan,
+    check_plan,
+    compose,
+    evaluate,
+    piece_keys,
+)
+from sim.planning.optimise import (
+    all_plans,
+    anneal,
+    branch_and_bound,
+    default_plan,
+    lower_bound,
+)
+from tests._scheduler_brute import bfs_makespan
+
+
+class ArrayStore:
+    """A store of synthetic pieces and blocks (arrays only, no geometry): courses on a line,
+    pieces of a few dozen steps, blocks with collision blobs where two pieces are near."""
+
+    def __init__(self, n_courses: int, seed: int = 0, overlap: int = 2):
+        rng = np.random.default_rng(seed)
+        self.seed = seed
+        self.x = {j: 0.1 * (j - n_courses / 2 + 0.5) for j in range(n_courses)}
+        self.length = {j: int(rng.integers(20, 40)) for j in range(n_courses)}
+        half = n_courses // 2
+        self.reach = {(0, j): j < half + overlap // 2 for j in range(n_courses)}
+        self.reach.update({(1, j): j >= half - (overlap - overlap // 2)
+                           for j in range(n_courses)})
+        self.courses = {j: SimpleNamespace(ply_index=0, index=j) for j in range(n_courses)}
+        unit = SimpleNamespace(vel_limit=np.full(7, 1e3), acc_limit=np.full(7, 1e5))
+        self.units = [SimpleNamespace(name="robot0", **vars(unit)),
+                      SimpleNamespace(name="robot1", **vars(unit))]
+        self.cfg = SimpleNamespace(plies=(0,))
+        xs = np.array([self.x[j] for j in range(n_courses)])
+        self.tasks = SimpleNamespace(courses=[(j, self.courses[j]) for j in range(n_courses)],
+                                     x_m=xs, zone=(np.arange(n_courses) >= half).astype(int),
+                                     bounds_m=np.array([xs[0] - 0.05, 0.0, xs[-1] + 0.05]))
+        self._pieces = [{}, {}]
+        self._blocks = {}
+
+    def reachable(self, k, j):
+        return self.reach[(k, j)]
+
+    def job_piece(self, k, j):
+        return self.piece(k, f"j{j}") if self.reach[(k, j)] else None
+
+    def _where(self, k, key):
+        """Where on the line a piece works: (x start, x end)."""
+        if key[0] == "j":
+            x = self.x[int(key[1:])]
+            return x, x
+        if key[0] == "t":
+            a, b = (int(v) for v in key[1:].split("-"))
+            return self.x[a], self.x[b]
+        if key[0] == "s":
+            return (-1.0 if k == 0 else 1.0), self.x[int(key[1:])]
+        x = self.x[int(key[1:])]
+        return x, x + (-0.3 if k == 0 else 0.3)
+
+    def piece(self, k, key):
+        if key not in self._pieces[k]:
+            x0, x1 = self._where(k, key)
+            if key[0] == "j":
+                n = self.length[int(key[1:])]
+                phase = np.full(n, LAYUP, np.int8)
+                phase[:4], phase[-4:] = APPROACH, RETRACT
+                kind, job = "job", int(key[1:])
+            else:
+                n = 4 + int(round(40 * abs(x1 - x0)))
+                phase = np.full(n, TRANSIT, np.int8)
+                kind = {"t": "transit", "s": "start", "p": "park"}[key[0]]
+                job = -1 if key[0] == "p" else int(key[1:].split("-")[-1])
+            q = np.zeros((n, 7))
+            q[:, 0] = np.linspace(x0, x1, n)
+            self._pieces[k][key] = Piece(f"robot{k}", kind, job, q,
+                                         np.broadcast_to(np.eye(4), (n, 4, 4)).copy(), phase)
+        return self._pieces[k][key]
+
+    def ensure(self, pairs):
+        for a, b in pairs:
+            self.unpacked(a, b)
+
+    def unpacked(self, a, b):
+        if (a, b) not in self._blocks:
+            pa, pb = self.piece(0, a), self.piece(1, b)
+            xa, xb = pa.q[:, 0], pb.q[:, 0]
+            # the two units collide where unit 0 is within 0.15 of unit 1 or to its right
+            near = xa[:, None] > xb[None, :] - 0.15
+            digest = hashlib.sha256(f"{self.seed}:{a}:{b}".encode()).digest()
+            noise = np.random.default_rng(int.from_bytes(digest[:8], "little"))
+            m = near & (noise.random(near.shape) < 0.9)
+            m[0, :] = m[-1, :] = m[:, 0] = m[:, -1] = False
+            self._blocks[(a, b)] = m if m.any() else None
+        return self._blocks[(a, b)]
+
+
+def _independent_makespan(store, plan) -> int:
+    """The plan's composed matrix solved by BFS (tests/_scheduler_brute), not by dp."""
+    c = compose(store, plan)
+    m = c.matrix
+    return bfs_makespan(m.shape, lambda s: bool(m[s]), c.can_wait)
+
+
+def test_piece_keys_chain_jobs_transits_and_park():
+    """A unit's pieces are start, job, transit, job, ..., park in lay order."""
+    assert piece_keys((3, 1, 2)) == ["s3", "j3", "t3-1", "j1", "t1-2", "j2", "p2"]
+
+
+def test_composed_steps_drop_shared_samples():
+    """Consecutive pieces share one sample: the composed program has sum(n) - (S - 1) steps."""
+    store = ArrayStore(6)
+    plan = Plan(((0, 1, 2), (3, 4, 5)))
+    c = compose(store, plan)
+    for k in range(2):
+        lengths = [store.piece(k, key).n_steps for key in piece_keys(plan.orders[k])]
+        assert c.matrix.shape[k] == sum(lengths) - (len(lengths) - 1)
+
+
+@pytest.mark.parametrize(("n_courses", "seed"), [(6, 0), (6, 1), (7, 2)])
+def test_branch_and_bound_matches_exhaustive_enumeration(n_courses, seed):
+    """The exact optimiser's makespan is the minimum over every plan, enumerated."""
+    store = ArrayStore(n_courses, seed=seed, overlap=2)
+    everything = list(all_plans(store))
+    assert len(everything) > 20
+    results = [evaluate(store, p) for p in everything]
+    best = min(r.makespan_steps for r in results if r.feasible)
+    result = branch_and_bound(store)
+    assert result.makespan_steps == best
+    assert result.exact_evaluations <= len(everything)
+    assert _independent_makespan(store, result.plan) == best
+
+
+def test_lower_bound_never_above_the_optimum():
+    """The relaxation's bound is at most the exact optimum, and at least each plan's forced
+    work."""
+    for seed in range(3):
+        store = ArrayStore(6, seed=seed)
+        bound = lower_bound(store)
+        result = branch_and_bound(store)
+        assert 0 < bound.steps <= result.makespan_steps
+
+
+def test_anneal_plan_valid_and_exact():
+    """Annealing returns a valid plan (every course once, by a unit that reaches it) whose
+    makespan equals an independent exact solve, never worse than the default plan."""
+    store = ArrayStore(10, seed=3, overlap=4)
+    start = default_plan(store)
+    check_plan(store, start)
+    result = anneal(store, start, budget_s=3.0, seed=0, max_jump=3, pool_factor=2,
+                    progress=False)
+    check_plan(store, result.plan)
+    laid = sorted(j for o in result.plan.orders for j in o)
+    assert laid == list(range(10))
+    for k, order in enumerate(result.plan.orders):
+        assert all(store.reachable(k, j) for j in order)
+    assert result.makespan_steps == _independent_makespan(store, result.plan)
+    assert result.makespan_steps <= evaluate(store, start).makespan_steps
+    exact = scheduler.solve(compose(store, result.plan).matrix, algo="astar",
+                            can_wait=compose(store, result.plan).can_wait)
+    assert exact.makespan_steps == result.makespan_steps
+
+
+def test_check_plan_refuses_missing_twice_and_unreachable():
+    """A plan that skips or repeats a course, or gives one to a unit out of reach, is refused."""
+    from robots.errors import ConfigError
+
+    store = ArrayStore(6)
+    with pytest.raises(ConfigError, match="missing"):
+        check_plan(store, Plan(((0, 1), (3, 4, 5))))
+    with pytest.raises(ConfigError, match="twice"):
+        check_plan(store, Plan(((0, 1, 2, 2), (3, 4, 5))))
+    with pytest.raises(ConfigError, match="cannot reach"):
+        check_plan(store, Plan(((0, 1, 2, 5), (3, 4))))
+
+
+def test_default_plan_is_zones_outside_in():
+    """The default plan gives each course to its zone's unit, farthest from the boundary
+    first."""
+    store = ArrayStore(6)
+    assert default_plan(store).orders == ((0, 1, 2), (5, 4, 3))
+
+
+# ------------------------------------------------------------------ geometry (real cell)
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    """A run directory (cell.toml + manifest.json) planned by ``sim plan`` on two short
+    courses at the shared zone boundary."""
+    import jobs
+    import robots
+    from sim.cli import main
+
+    run = tmp_path_factory.mktemp("plan-run")
+    robots.save_cell_toml(robots.preset_cell(2), run / "cell.toml")
+    manifest = {"config": {"part": "wingcover"}, "job_config": jobs.JobConfig().to_dict(),
+                "clearance_m": 0.01}
+    (run / "manifest.json").write_text(json.dumps(manifest))
+    argv = ["plan", str(run), "--courses", "2", "--course-length", "0.12", "--method",
+            "exact", "--quiet", "--workers", "1"]
+    assert main(argv) == 0
+    return run
+
+
+def test_sim_plan_writes_a_checked_plan(tiny_run):
+    """``sim plan`` writes the plan, its programs and checksums; the plan lays each course
+    once, its makespan is the exact dp solve and at most the default plan's."""
+    from robots.files import sha256_file
+
+    report = json.loads((tiny_run / "planning" / "plan.json").read_text())
+    manifest = json.loads((tiny_run / "planning" / "manifest.json").read_text())
+    for name, digest in manifest["files_sha256"].items():
+        assert sha256_file(tiny_run / "planning" / name) == digest
+    opt, default = report["optimised"], report["default"]
+    laid = sorted(itertools.chain(*opt["orders"]))
+    assert laid == sorted(itertools.chain(*default["orders"])) and len(laid) == 2
+    assert opt["makespan_steps"] <= default["makespan_steps"]
+    assert report["lower_bound"]["steps"] <= opt["makespan_steps"]
+    assert (tiny_run / "planning" / "programs" / "robot0.npz").exists()
+
+
+def test_composed_matrix_bit_identical_to_fresh(tiny_run):
+    """The plan's matrix composed from the stored blocks equals a fresh collision matrix of
+    the composed programs, bit for bit (and the store reloads from disk)."""
+    import jobs
+    import robots
+    from sim.collision import collision_matrix
+    from sim.planning.run import PlanConfig, open_store
+
+    report = json.loads((tiny_run / "planning" / "plan.json").read_text())
+    config = PlanConfig(courses=2, course_length_m=0.12, workers=1)
+    store, tmp = open_store(tiny_run, config, progress=False)
+    try:
+        assert store.blocks, "the store was not reloaded from planning/"
+        plan = Plan(tuple(tuple(o) for o in report["optimised"]["orders"]))
+        composed = compose(store, plan).matrix
+        progs = [jobs.load_program(tiny_run / "planning" / "programs" / f"robot{k}.npz")
+                 for k in range(2)]
+        units = store.units
+        fresh = collision_matrix(units[0].collision_links, robots.fk_links(units[0], progs[0].q),
+                                 units[1].collision_links, robots.fk_links(units[1], progs[1].q),
+                                 store.clearance_m, executor="serial", progress=False)
+        assert composed.shape == fresh.shape
+        assert np.array_equal(composed, fresh)
+        assert fresh.any(), "pick courses that interact, or the test proves little"
+    finally:
+        tmp.cleanup()
