@@ -31,6 +31,9 @@ def main() -> None:
     ap.add_argument("--course-length", type=float, default=None)
     ap.add_argument("--budget-s", type=float, default=300.0)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--whole-ply-culling", action="store_true",
+                    help="also plan every job piece of the whole ply and count the job pairs "
+                    "their swept boxes prove free (no block is computed)")
     args = ap.parse_args()
     run = Path(args.run_dir)
     run.mkdir(parents=True, exist_ok=True)
@@ -39,6 +42,8 @@ def main() -> None:
         (run / "manifest.json").write_text(json.dumps({
             "config": {"part": "wingcover"}, "job_config": jobs.JobConfig().to_dict(),
             "clearance_m": 0.01}))
+    if args.whole_ply_culling:
+        whole_ply_culling(run, args.workers)
     config = PlanConfig(budget_s=args.budget_s, courses=args.courses,
                         course_length_m=args.course_length, workers=args.workers)
     t0 = time.perf_counter()
@@ -83,6 +88,37 @@ def main() -> None:
     print(f"one exact evaluation (compose + dp) of the optimised plan "
           f"{o['step_counts'][0]} x {o['step_counts'][1]}: median "
           f"{sorted(times)[1] * 1e3:.0f} ms (compose alone {compose_s * 1e3:.0f} ms)")
+
+
+def whole_ply_culling(run: Path, workers: int) -> None:
+    """Job pieces of the whole ply and the job pairs their swept boxes prove free."""
+    from sim.planning.evaluate import work_steps
+    from sim.planning.optimise import default_plan
+    from sim.planning.run import PlanConfig, open_store
+
+    t0 = time.perf_counter()
+    store, tmp = open_store(run, PlanConfig(workers=workers), progress=False)
+    try:
+        jobs_ = sorted(store.courses)
+        reach = [[j for j in jobs_ if store.reachable(k, j)] for k in range(2)]
+        t_pieces = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        pairs = [(a, b) for a in reach[0] for b in reach[1] if a != b]
+        cells = [store.piece(0, f"j{a}").n_steps * store.piece(1, f"j{b}").n_steps
+                 for a, b in pairs]
+        free = [store.swept_free(f"j{a}", f"j{b}") for a, b in pairs]
+        t_cull = time.perf_counter() - t0
+        plan = default_plan(store)
+        n = [w + 1 for w in work_steps(store, plan)]
+    finally:
+        tmp.cleanup()
+    kept = sum(c for c, f in zip(cells, free, strict=True) if not f)
+    print(f"whole ply 0: {len(jobs_)} courses, unit reach {len(reach[0])} / {len(reach[1])} "
+          f"courses, job pieces planned in {t_pieces:.0f} s")
+    print(f"job pairs: {len(pairs)}, free by swept boxes: {sum(free)} "
+          f"({100 * sum(free) / len(pairs):.1f} %, {t_cull:.2f} s); cells left to check "
+          f"{kept:,} of {sum(cells):,}; the default plan's single-program matrix "
+          f"{n[0]} x {n[1]} = {n[0] * n[1]:,} cells (ratio {kept / (n[0] * n[1]):.3f})")
 
 
 if __name__ == "__main__":

@@ -4,10 +4,10 @@ between two jobs, the park move, and the program composed from them.
 A *job piece* is one course with its approach and retract, planned from a canonical IK seed
 (the unit's home arm pose, carriage at the course start), so it starts at a fixed pose above
 the course start and ends at a fixed pose above its end whatever comes before or after it.
-A *start piece* brings the unit from its home pose (carriage inside its window) to its first
-job, a *transit piece* joins the end pose of one job to the start pose of another (a Ruckig
-move, lifted off the part where the direct move would touch it), a *park piece* leaves the
-part after the last job. Consecutive pieces share their joint sample, which
+A *start piece* brings the unit to its first job from that job's parked pose (the park move
+run backwards), a *transit piece* joins the end pose of one job to the start pose of another
+(a Ruckig move, lifted off the part where the direct move would touch it), a *park piece*
+leaves the part after the last job. Consecutive pieces share their joint sample, which
 :func:`compose_program` keeps once, so a program made of pieces ``p_0, p_1, ...`` has
 ``n_0 + sum(n_k - 1)`` steps and the rows of piece ``k > 0`` are its own rows ``1:``.
 That is what lets ``sim.planning`` compose a program's collision matrix from per-piece-pair
@@ -34,6 +34,7 @@ from .program import Program
 from .timing import DT_S
 
 PIECE_KINDS = ("start", "job", "transit", "park")
+PIECES_VERSION = 1  # bump when a piece planner changes, so that stored pieces are replanned
 
 
 @dataclass(frozen=True, eq=False)
@@ -189,19 +190,16 @@ def transit_piece(unit, start: Piece, end: Piece, cfg: JobConfig, bodies) -> Pie
     return _fk_piece(unit, "transit", end.job_id, q, TRANSIT, bool(ok))
 
 
-def start_piece(unit, end: Piece, rail_window: tuple[float, float], cfg: JobConfig,
-                bodies) -> Piece:
-    """From the unit's home pose (carriage clipped into ``rail_window``) to the start pose of
-    ``end`` (coming down onto the part in a straight line where the direct move would touch
-    it)."""
-    from .motion import plan_transit
+def start_piece(unit, end: Piece, outward: float, cfg: JobConfig, bodies) -> Piece:
+    """Into the start pose of ``end`` from its parked pose: the park move
+    (:func:`jobs.motion.park` from that pose) run backwards, so the unit comes in along the
+    rail with the head backed off and lowers it straight onto the approach start."""
+    from .motion import park
 
-    q0 = unit.home_q.copy()
-    q0[0] = float(np.clip(q0[0], *rail_window))
-    q, ok = plan_transit(unit, q0, end.q[0], cfg, bodies, False, True, end.job_id, 0)
+    q = park(unit, end.q[0], outward, cfg, bodies, 0)[::-1].copy()
     if len(q) < 2:
-        q = np.array([q0, end.q[0]])
-    return _fk_piece(unit, "start", end.job_id, q, TRANSIT, bool(ok))
+        q = np.array([end.q[0], end.q[0]])
+    return _fk_piece(unit, "start", end.job_id, q, TRANSIT, True)
 
 
 def park_piece(unit, start: Piece, outward: float, cfg: JobConfig, bodies) -> Piece:

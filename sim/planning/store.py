@@ -104,7 +104,9 @@ class PieceStore:
     # ---------------------------------------------------------------- pieces
     def digest(self) -> str:
         """sha256 of what determines the pieces and blocks (geometry, config, clearance)."""
-        h = hashlib.sha256()
+        from jobs.pieces import PIECES_VERSION
+
+        h = hashlib.sha256(f"pieces/{PIECES_VERSION}".encode())
         for links in self.links:
             h.update(hashlib.sha256(links.fingerprint()).digest())
         h.update(json.dumps(self.cfg.to_dict(), sort_keys=True).encode())
@@ -154,7 +156,7 @@ class PieceStore:
                               self.piece(k, job_key(b)), self.cfg, self.bodies)
         elif key.startswith("s"):
             p = start_piece(self.units[k], self.piece(k, job_key(int(key[1:]))),
-                            self.tasks.rail_windows[k], self.cfg, self.bodies)
+                            self.tasks.outward[k], self.cfg, self.bodies)
         elif key.startswith("p"):
             p = park_piece(self.units[k], self.piece(k, job_key(int(key[1:]))),
                            self.tasks.outward[k], self.cfg, self.bodies)
@@ -243,7 +245,8 @@ class PieceStore:
                                   self.clearance_m, "fast")
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", BetweenStepsWarning)
-                bits = _run_tiles(problem, tiles, self.executor if len(tiles) > 8 else None,
+                parallel = len(tiles) > 8 and (self.workers is None or self.workers > 1)
+                bits = _run_tiles(problem, tiles, self.executor if parallel else None,
                                   self.workers, self.progress and len(tiles) > 8)
             for (ka, kb), t in zip(real, tiles, strict=True):
                 m = bits[t.index]
