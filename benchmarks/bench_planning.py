@@ -1,7 +1,8 @@
 """Job-level planning on ply 0 of the wing cover with 2 units: optimised vs default plan.
 
     python benchmarks/bench_planning.py [--run-dir DIR] [--courses N] [--course-length M]
-                                        [--budget-s S]
+                                        [--budget-s S] [--method auto|exact|anneal]
+                                        [--whole-ply-culling]
 
 Prints: the default (zones, outside-in) plan's exact makespan, the optimised plan's, the
 sequential makespan, the lower bound, the time to the best plan, the job-pair block figures
@@ -31,6 +32,7 @@ def main() -> None:
     ap.add_argument("--course-length", type=float, default=None)
     ap.add_argument("--budget-s", type=float, default=300.0)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--method", default="auto", choices=["auto", "exact", "anneal"])
     ap.add_argument("--whole-ply-culling", action="store_true",
                     help="also plan every job piece of the whole ply and count the job pairs "
                     "their swept boxes prove free (no block is computed)")
@@ -44,7 +46,7 @@ def main() -> None:
             "clearance_m": 0.01}))
     if args.whole_ply_culling:
         whole_ply_culling(run, args.workers)
-    config = PlanConfig(budget_s=args.budget_s, courses=args.courses,
+    config = PlanConfig(budget_s=args.budget_s, courses=args.courses, method=args.method,
                         course_length_m=args.course_length, workers=args.workers)
     t0 = time.perf_counter()
     r = plan_run(run, config)

@@ -212,8 +212,7 @@ def tiny_run(tmp_path_factory):
                 "clearance_m": 0.01}
     (run / "manifest.json").write_text(json.dumps(manifest))
     argv = ["plan", str(run), "--courses", "2", "--course-length", "0.06", "--method",
-            "exact", "--quiet", "--workers", "1", "--job", "park_shift_m=0.1", "--job",
-            "park_lift_m=0.03"]
+            "exact", "--quiet", "--workers", "1", "--job", "park_lift_m=0.03"]
     assert main(argv) == 0
     return run
 
@@ -245,7 +244,7 @@ def test_composed_matrix_bit_identical_to_fresh(tiny_run):
 
     report = json.loads((tiny_run / "planning" / "plan.json").read_text())
     config = PlanConfig(courses=2, course_length_m=0.06, workers=1,
-                        job_options=(("park_shift_m", 0.1), ("park_lift_m", 0.03)))
+                        job_options=(("park_lift_m", 0.03),))
     store, tmp = open_store(tiny_run, config, progress=False)
     try:
         assert store.blocks, "the store was not reloaded from planning/"

@@ -26,7 +26,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", type=int, default=2, help="collision worker processes")
     parser.add_argument("--job", action="append", default=[], metavar="FIELD=VALUE",
                         help="override a jobs.JobConfig field of the run")
-    parser.add_argument("--quiet", action="store_true", help="no progress bars")
     parser.add_argument("--json", action="store_true", help="print plan.json")
 
 
