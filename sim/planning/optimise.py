@@ -25,7 +25,7 @@ import numpy as np
 from robots.errors import ConfigError
 
 from .evaluate import INFEASIBLE, Plan, Pooled, check_plan, evaluate, surrogate_makespan
-from .store import PieceStore
+from .store import PieceStore, park_key, start_key
 
 
 def _ply_sorted(store: PieceStore, order) -> tuple[int, ...]:
@@ -75,9 +75,10 @@ def lower_bound(store: PieceStore, jobs=None, time_limit_s: float = 10.0) -> Bou
 
     Unit k laying course c costs ``w[k, c]`` = the job's steps + the fewest steps of any
     transit into it from another course unit k reaches; its first job has no transit, so
-    each unit's work is at least ``sum w - max tau``. The relaxation is the best split of
-    these costs over the units (CP-SAT, optimal or its proven bound); ``forced_work`` is the
-    larger unit work of the courses only one unit reaches.
+    each unit's work is at least ``sum w - max tau`` plus its shortest start and park
+    pieces. The relaxation is the best split of these costs over the units (CP-SAT, optimal
+    or its proven bound); ``forced_work`` is the larger unit work of the courses only one
+    unit reaches.
     """
     from ortools.sat.python import cp_model
 
@@ -97,8 +98,14 @@ def lower_bound(store: PieceStore, jobs=None, time_limit_s: float = 10.0) -> Bou
             tau = min(others) if others else 0
             tau_max[k] = max(tau_max[k], tau)
             w[(k, j)] = store.job_piece(k, j).n_steps - 1 + tau
+    # every unit's program has one start and one park piece: the shortest of each it could use
+    ends = []
+    for k in range(2):
+        mine = [j for j in wanted if reach[(k, j)]]
+        ends.append(min(store.piece(k, start_key(j)).n_steps - 1 for j in mine)
+                    + min(store.piece(k, park_key(j)).n_steps - 1 for j in mine) if mine else 0)
     forced = [sum(w[(k, j)] for j in wanted if reach[(k, j)] and not reach[(1 - k, j)])
-              - tau_max[k] for k in range(2)]
+              - tau_max[k] + ends[k] for k in range(2)]
     model = cp_model.CpModel()
     x = {key: model.NewBoolVar(f"x{key[0]}_{key[1]}") for key in w}
     horizon = int(sum(w.values()))
@@ -108,7 +115,7 @@ def lower_bound(store: PieceStore, jobs=None, time_limit_s: float = 10.0) -> Bou
     for k in range(2):
         terms = [w[(k, j)] * x[(k, j)] for j in wanted if (k, j) in x]
         if terms:
-            model.Add(sum(terms) - tau_max[k] <= T)
+            model.Add(sum(terms) - tau_max[k] + ends[k] <= T)
     model.Minimize(T)
     solver = cp_model.CpSolver()
     solver.parameters.max_time_in_seconds = float(time_limit_s)
