@@ -1,7 +1,8 @@
 """Program-level collision screening of one unit: self and against the static cell + part.
 
-A thin wrapper over FCL for whole trajectories: world boxes of every collision mesh at every
-checked step are computed at once (numpy), and FCL's exact narrow phase runs only on the
+A thin wrapper over :mod:`robots.collision` (its box gaps and FCL predicate) for whole
+trajectories: world boxes of every collision mesh at every checked step are computed at
+once (numpy), and FCL's exact narrow phase runs only on the
 (step, mesh, body) triples whose boxes come within the clearance. The rules of contact are
 those of :mod:`robots.collision` (meshes on the same or neighbouring joints may touch; a
 carriage may touch its own rail), plus the intended roller contact: during the steps flagged
@@ -27,39 +28,14 @@ class Hit(NamedTuple):
     mesh_b: str
 
 
-def _local_corners(body: MeshBody) -> np.ndarray:
-    lo, hi = body.vertices.min(axis=0), body.vertices.max(axis=0)
-    return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
-                     for z in (lo[2], hi[2])])
-
-
 def _link_boxes(unit: UnitModel, T_links: np.ndarray) -> np.ndarray:
     """World AABBs ``(S, L, 2, 3)`` of the unit's meshes posed by ``T_links (S, L, 4, 4)``."""
-    corners = np.stack([_local_corners(b) for b in unit.collision_links])  # (L, 8, 3)
+    from robots.collision import local_corners
+
+    corners = np.stack([local_corners(b) for b in unit.collision_links])  # (L, 8, 3)
     world = np.einsum("slij,lkj->slki", T_links[:, :, :3, :3], corners)
     world += T_links[:, :, None, :3, 3]
     return np.stack([world.min(axis=2), world.max(axis=2)], axis=2)
-
-
-def _gap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Euclidean gaps between boxes ``a (..., 2, 3)`` and ``b (..., 2, 3)`` (broadcast)."""
-    d = np.maximum(0.0, np.maximum(a[..., 0, :] - b[..., 1, :], b[..., 0, :] - a[..., 1, :]))
-    return np.sqrt((d * d).sum(axis=-1))
-
-
-def _closer(a: MeshBody, T_a: np.ndarray, b: MeshBody, T_b: np.ndarray,
-            clearance_m: float) -> bool:
-    import fcl
-
-    from robots.collision import fcl_geometry
-
-    oa = fcl.CollisionObject(fcl_geometry(a), fcl.Transform(T_a[:3, :3], T_a[:3, 3]))
-    ob = fcl.CollisionObject(fcl_geometry(b), fcl.Transform(T_b[:3, :3], T_b[:3, 3]))
-    if fcl.collide(oa, ob, fcl.CollisionRequest(), fcl.CollisionResult()):
-        return True
-    if clearance_m <= 0.0:
-        return False
-    return float(fcl.distance(oa, ob, fcl.DistanceRequest(), fcl.DistanceResult())) < clearance_m
 
 
 def first_collision(
@@ -79,7 +55,7 @@ def first_collision(
     ``bodies`` are static meshes in the world frame; ``contact (T,)`` flags the steps where
     the roller contact is intended. Self pairs are checked at contact (clearance 0).
     """
-    from robots.collision import allowed_self_pairs
+    from robots.collision import allowed_self_pairs, box_gaps, meshes_closer_than
 
     steps = np.asarray(steps, dtype=np.int64)
     if len(steps) == 0:
@@ -93,7 +69,7 @@ def first_collision(
         static_boxes = np.stack([
             np.stack([b.vertices.min(axis=0), b.vertices.max(axis=0)]) for b in bodies
         ])  # (B, 2, 3)
-        gaps = _gap(boxes[:, :, None], static_boxes[None, None])  # (S, L, B)
+        gaps = box_gaps(boxes[:, :, None], static_boxes[None, None])  # (S, L, B)
         near = gaps <= clearance_m
         for bi, body in enumerate(bodies):
             for li, link in enumerate(links):
@@ -110,14 +86,14 @@ def first_collision(
         if pairs:
             ii = np.array([p[0] for p in pairs])
             jj = np.array([p[1] for p in pairs])
-            overl = _gap(boxes[:, ii], boxes[:, jj]) <= 0.0  # (S, P)
+            overl = box_gaps(boxes[:, ii], boxes[:, jj]) <= 0.0  # (S, P)
             for s, p in zip(*np.nonzero(overl), strict=True):
                 candidates.append((int(s), 1, int(ii[p]), int(jj[p])))
     candidates.sort()
     for s, kind, i, j in candidates:
         if kind == 0:
-            if _closer(links[i], T_links[s, i], bodies[j], eye, clearance_m):
+            if meshes_closer_than(links[i], T_links[s, i], bodies[j], eye, clearance_m):
                 return Hit(int(steps[s]), links[i].name, bodies[j].name)
-        elif _closer(links[i], T_links[s, i], links[j], T_links[s, j], 0.0):
+        elif meshes_closer_than(links[i], T_links[s, i], links[j], T_links[s, j], 0.0):
             return Hit(int(steps[s]), links[i].name, links[j].name)
     return None

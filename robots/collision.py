@@ -46,52 +46,137 @@ def fcl_geometry(body: MeshBody):
     return geom
 
 
-def _fcl_object(body: MeshBody, T: np.ndarray):
-    import fcl
-
-    return fcl.CollisionObject(fcl_geometry(body), fcl.Transform(T[:3, :3], T[:3, 3]))
-
-
-def _local_corners(body: MeshBody) -> np.ndarray:
+def local_corners(body: MeshBody) -> np.ndarray:
+    """The 8 corners ``(8, 3)`` of a mesh's bounding box in its own frame."""
     lo, hi = body.vertices.min(axis=0), body.vertices.max(axis=0)
     return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
                      for z in (lo[2], hi[2])])
 
 
+def box_gaps(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Euclidean gaps between AABBs ``a (..., 2, 3)`` and ``b (..., 2, 3)`` (broadcast; 0
+    where they overlap). A lower bound of the distance between whatever the boxes hold."""
+    d = np.maximum(0.0, np.maximum(a[..., 0, :] - b[..., 1, :], b[..., 0, :] - a[..., 1, :]))
+    return np.sqrt((d * d).sum(axis=-1))
+
+
+def objects_closer_than(obj_a, obj_b, clearance_m: float) -> bool:
+    """The exact predicate for two placed FCL objects: touching or intersecting at clearance
+    0 (``collide``), else FCL distance below the clearance (0 for intersecting meshes)."""
+    import fcl
+
+    if clearance_m <= 0.0:
+        return bool(fcl.collide(obj_a, obj_b, fcl.CollisionRequest(), fcl.CollisionResult()))
+    return fcl.distance(obj_a, obj_b, fcl.DistanceRequest(), fcl.DistanceResult()) < clearance_m
+
+
+def objects_distance(obj_a, obj_b) -> float:
+    """FCL distance [m] between two placed objects; 0.0 when they touch or intersect."""
+    import fcl
+
+    if fcl.collide(obj_a, obj_b, fcl.CollisionRequest(), fcl.CollisionResult()):
+        return 0.0
+    return max(0.0, float(fcl.distance(obj_a, obj_b, fcl.DistanceRequest(),
+                                       fcl.DistanceResult())))
+
+
+class PosedBodies:
+    """The one set of posable FCL bodies: one collision object per mesh (BVH built once per
+    :class:`MeshBody`), moved together by world poses ``T_world (N, 4, 4)``.
+
+    A thin wrapper around engine state (FCL objects and, on demand, a broadphase manager);
+    every FCL user (unit checks here, ``jobs.collide``, ``sim.collision.brute``, the
+    recording's clearance) goes through it.
+    """
+
+    def __init__(self, bodies) -> None:
+        import fcl
+
+        self._fcl = fcl
+        self.bodies = tuple(bodies)
+        self.objects = [fcl.CollisionObject(fcl_geometry(b), fcl.Transform())
+                        for b in self.bodies]
+        self.corners = (np.stack([local_corners(b) for b in self.bodies]) if self.bodies
+                        else np.zeros((0, 8, 3)))
+        self._manager = None
+
+    def __len__(self) -> int:
+        return len(self.bodies)
+
+    def place(self, T_world: np.ndarray) -> None:
+        """Move body ``i`` to the world pose ``T_world[i]`` (``(N, 4, 4)``)."""
+        for obj, T in zip(self.objects, T_world, strict=True):
+            obj.setTransform(self._fcl.Transform(T[:3, :3], T[:3, 3]))
+        if self._manager is not None:
+            self._manager.update()
+
+    def corner_boxes(self, T_world: np.ndarray) -> np.ndarray:
+        """Conservative world AABBs ``(..., N, 2, 3)`` from the local boxes' corners, for poses
+        ``T_world (..., N, 4, 4)`` (any leading step axes)."""
+        world = np.einsum("...nij,nkj->...nki", T_world[..., :3, :3], self.corners)
+        world += T_world[..., :, None, :3, 3]
+        return np.stack([world.min(axis=-2), world.max(axis=-2)], axis=-2)
+
+    def vertex_boxes(self, T_world: np.ndarray) -> np.ndarray:
+        """Tight world AABBs ``(N, 2, 3)`` of every body's transformed vertices at one pose."""
+        out = np.empty((len(self.bodies), 2, 3))
+        for k, (body, T) in enumerate(zip(self.bodies, T_world, strict=True)):
+            w = body.vertices @ T[:3, :3].T + T[:3, 3]
+            out[k, 0] = w.min(axis=0)
+            out[k, 1] = w.max(axis=0)
+        return out
+
+    def min_distance(self, other: PosedBodies) -> float:
+        """Smallest FCL distance [m] between the placed bodies of ``self`` and ``other``
+        (broadphase managers; 0 when touching)."""
+        fcl = self._fcl
+        data = fcl.DistanceData(request=fcl.DistanceRequest())
+        self.manager().distance(other.manager(), data, fcl.defaultDistanceCallback)
+        return max(float(data.result.min_distance), 0.0)
+
+    def manager(self):
+        """A dynamic AABB-tree broadphase manager over the objects (kept in step by place)."""
+        if self._manager is None:
+            self._manager = self._fcl.DynamicAABBTreeCollisionManager()
+            self._manager.registerObjects(self.objects)
+            self._manager.setup()
+        return self._manager
+
+
 def _world_boxes(bodies, T_world: np.ndarray) -> np.ndarray:
-    """World AABBs ``(N, 2, 3)`` of meshes posed by ``T_world (N, 4, 4)``."""
+    """World AABBs ``(N, 2, 3)`` of meshes posed by ``T_world (N, 4, 4)`` (corner boxes)."""
     out = np.empty((len(bodies), 2, 3))
     for i, (body, T) in enumerate(zip(bodies, T_world)):
-        c = _local_corners(body) @ T[:3, :3].T + T[:3, 3]
+        c = local_corners(body) @ T[:3, :3].T + T[:3, 3]
         out[i, 0], out[i, 1] = c.min(axis=0), c.max(axis=0)
     return out
 
 
 def _box_gap(a: np.ndarray, b: np.ndarray) -> float:
-    """Euclidean gap between two AABBs ``(2, 3)`` (0 when they overlap)."""
-    d = np.maximum(0.0, np.maximum(a[0] - b[1], b[0] - a[1]))
-    return float(np.sqrt(d @ d))
+    return float(box_gaps(a, b))
+
+
+def _placed(body: MeshBody, T: np.ndarray) -> PosedBodies:
+    posed = PosedBodies((body,))
+    posed.place(T[None])
+    return posed
 
 
 def mesh_distance(a: MeshBody, T_a: np.ndarray, b: MeshBody, T_b: np.ndarray) -> float:
     """FCL distance [m] between two posed meshes; 0.0 when they touch or intersect."""
-    import fcl
-
-    oa, ob = _fcl_object(a, T_a), _fcl_object(b, T_b)
-    if fcl.collide(oa, ob, fcl.CollisionRequest(), fcl.CollisionResult()):
-        return 0.0
-    result = fcl.DistanceResult()
-    d = fcl.distance(oa, ob, fcl.DistanceRequest(), result)
-    return max(0.0, float(d))
+    return objects_distance(_placed(a, T_a).objects[0], _placed(b, T_b).objects[0])
 
 
-def _closer_than(a, T_a, b, T_b, clearance_m: float) -> bool:
-    import fcl
-
+def meshes_closer_than(a: MeshBody, T_a: np.ndarray, b: MeshBody, T_b: np.ndarray,
+                       clearance_m: float) -> bool:
+    """Whether two posed meshes touch (clearance 0) or come closer than ``clearance_m``."""
+    oa, ob = _placed(a, T_a).objects[0], _placed(b, T_b).objects[0]
     if clearance_m <= 0.0:
-        return bool(fcl.collide(_fcl_object(a, T_a), _fcl_object(b, T_b),
-                                fcl.CollisionRequest(), fcl.CollisionResult()))
-    return mesh_distance(a, T_a, b, T_b) < clearance_m
+        return objects_closer_than(oa, ob, 0.0)
+    return objects_distance(oa, ob) < clearance_m
+
+
+_closer_than = meshes_closer_than
 
 
 def allowed_self_pairs(unit: UnitModel) -> frozenset[tuple[int, int]]:

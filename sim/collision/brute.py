@@ -1,4 +1,4 @@
-"""The brute-force oracle: FCL on every cell (python-fcl BVH models of the collision meshes).
+"""The brute-force oracle: FCL on every cell (the posable bodies of :mod:`robots.collision`).
 
 A cell ``(i, j)`` is True when some link of robot a at step i and some link of robot b at
 step j are closer than the clearance: at clearance 0, ``fcl.collide`` (the meshes touch or
@@ -12,66 +12,43 @@ from __future__ import annotations
 
 import numpy as np
 
+from robots.collision import PosedBodies, box_gaps, objects_closer_than
+from robots.model import MeshBody
+
 from .geometry import LinkSet
 
 AABB_EPS_M = 1e-7
 
 
 class FclRobot:
-    """FCL collision objects of one robot's links (built once per process)."""
+    """One robot's links as :class:`robots.collision.PosedBodies` (built once per process)."""
 
     def __init__(self, links: LinkSet):
-        import fcl
-
-        self._fcl = fcl
         self.links = links
-        self.objects = []
-        self.link_vertices = []
-        for k in range(links.n_links):
-            v, f = links.link_mesh(k)
-            model = fcl.BVHModel()
-            model.beginModel(len(v), len(f))
-            model.addSubModel(v, f)
-            model.endModel()
-            self.objects.append(fcl.CollisionObject(model, fcl.Transform()))
-            self.link_vertices.append(v)
+        self.bodies = PosedBodies([MeshBody(links.names[k], *links.link_mesh(k))
+                                   for k in range(links.n_links)])
+        self.objects = self.bodies.objects
 
     def place(self, T_world_link: np.ndarray) -> None:
         """Move every link to its world pose ``T_world_link (L, 4, 4)``."""
-        for obj, T in zip(self.objects, T_world_link, strict=True):
-            obj.setTransform(self._fcl.Transform(T[:3, :3], T[:3, 3]))
+        self.bodies.place(T_world_link)
 
     def aabbs(self, T_world_link: np.ndarray) -> np.ndarray:
         """World AABBs ``(L, 2, 3)`` (min, max) of every link's vertices at one step."""
-        out = np.empty((len(self.objects), 2, 3))
-        for k, (v, T) in enumerate(zip(self.link_vertices, T_world_link, strict=True)):
-            w = v @ T[:3, :3].T + T[:3, 3]
-            out[k, 0] = w.min(axis=0)
-            out[k, 1] = w.max(axis=0)
-        return out
+        return self.bodies.vertex_boxes(T_world_link)
 
 
 def aabb_gaps(boxes_a: np.ndarray, boxes_b: np.ndarray) -> np.ndarray:
     """Euclidean gaps ``(La, Lb)`` m between AABBs ``(La, 2, 3)`` and ``(Lb, 2, 3)``."""
-    lo = boxes_b[None, :, 0] - boxes_a[:, None, 1]
-    hi = boxes_a[:, None, 0] - boxes_b[None, :, 1]
-    return np.linalg.norm(np.maximum(np.maximum(lo, hi), 0.0), axis=-1)
-
-
-def pair_close(fcl, obj_a, obj_b, clearance_m: float) -> bool:
-    """The exact predicate for one link pair (objects already placed)."""
-    if clearance_m == 0.0:
-        return bool(fcl.collide(obj_a, obj_b, fcl.CollisionRequest(), fcl.CollisionResult()))
-    return fcl.distance(obj_a, obj_b, fcl.DistanceRequest(), fcl.DistanceResult()) < clearance_m
+    return box_gaps(boxes_a[:, None], boxes_b[None, :])
 
 
 def cell_close(robot_a: FclRobot, robot_b: FclRobot, boxes_a: np.ndarray, boxes_b: np.ndarray,
                clearance_m: float) -> bool:
     """One cell with both robots already placed and their AABBs given."""
     gaps = aabb_gaps(boxes_a, boxes_b)
-    fcl = robot_a._fcl
     for la, lb in zip(*np.nonzero(gaps <= clearance_m + AABB_EPS_M), strict=True):
-        if pair_close(fcl, robot_a.objects[la], robot_b.objects[lb], clearance_m):
+        if objects_closer_than(robot_a.objects[la], robot_b.objects[lb], clearance_m):
             return True
     return False
 

@@ -23,7 +23,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .urdf_model import CollisionShape
+from robots.collision import PosedBodies
+from robots.model import MeshBody
 
 
 class PairClearance(NamedTuple):
@@ -56,44 +57,13 @@ def motion_bound(T_world_shape: np.ndarray, radius_m: np.ndarray) -> np.ndarray:
     return (translation + rotation * np.asarray(radius_m)[None, :]).max(axis=1)
 
 
-def _fcl_geometry(shape: CollisionShape):
-    import fcl
-
-    if shape.kind == "mesh":
-        model = fcl.BVHModel()
-        model.beginModel(len(shape.vertices), len(shape.faces))
-        model.addSubModel(shape.vertices, shape.faces)
-        model.endModel()
-        return model
-    if shape.kind == "box":
-        return fcl.Box(*shape.size_m)
-    if shape.kind == "cylinder":
-        return fcl.Cylinder(*shape.size_m)
-    return fcl.Sphere(shape.size_m[0])
+def body_radii(bodies) -> np.ndarray:
+    """``(S,)``: how far any vertex of each mesh lies from its frame's origin [m]."""
+    return np.array([float(np.linalg.norm(b.vertices, axis=1).max()) for b in bodies])
 
 
-class _RobotBodies:
-    """FCL objects of one robot in a broadphase manager, posed frame by frame (thin wrapper)."""
-
-    def __init__(self, shapes: tuple[CollisionShape, ...], T_world_shape: np.ndarray) -> None:
-        import fcl
-
-        self._fcl = fcl
-        self._poses = T_world_shape
-        self._objects = [fcl.CollisionObject(_fcl_geometry(s), fcl.Transform())
-                         for s in shapes]
-        self.manager = fcl.DynamicAABBTreeCollisionManager()
-        self.manager.registerObjects(self._objects)
-        self.manager.setup()
-
-    def pose(self, frame: int) -> None:
-        for obj, T in zip(self._objects, self._poses[frame], strict=True):
-            obj.setTransform(self._fcl.Transform(T[:3, :3], T[:3, 3]))
-        self.manager.update()
-
-
-def pair_clearance(shapes_a: tuple[CollisionShape, ...], T_world_shape_a: np.ndarray,
-                   shapes_b: tuple[CollisionShape, ...], T_world_shape_b: np.ndarray,
+def pair_clearance(shapes_a: tuple[MeshBody, ...], T_world_shape_a: np.ndarray,
+                   shapes_b: tuple[MeshBody, ...], T_world_shape_b: np.ndarray,
                    clearance_m: float, rel_step: float = 0.25, min_step_m: float = 0.005,
                    tol_m: float = 1e-3, rel_tol: float = 0.02) -> PairClearance:
     """Minimum distance between robots a and b over the executed frames.
@@ -104,28 +74,23 @@ def pair_clearance(shapes_a: tuple[CollisionShape, ...], T_world_shape_a: np.nda
     ``min_step_m``). The minimum is exact to ``max(tol_m, rel_tol * minimum)``; whether the
     distance drops below ``clearance_m`` is decided exactly (to the frame).
     """
-    import fcl
-
     n_frames = T_world_shape_a.shape[0]
     if T_world_shape_b.shape[0] != n_frames:
         raise ValueError("both robots need poses at the same frames")
     if not shapes_a or not shapes_b:
         inf = np.full(n_frames, np.inf)
         return PairClearance(np.zeros(0, np.int64), np.zeros(0), float("inf"), 0, inf)
-    step = motion_bound(T_world_shape_a, np.array([s.radius_m for s in shapes_a])) + \
-        motion_bound(T_world_shape_b, np.array([s.radius_m for s in shapes_b]))
+    step = motion_bound(T_world_shape_a, body_radii(shapes_a)) + \
+        motion_bound(T_world_shape_b, body_radii(shapes_b))
     cumulative = np.concatenate([[0.0], np.cumsum(step)])
-    bodies_a, bodies_b = _RobotBodies(shapes_a, T_world_shape_a), \
-        _RobotBodies(shapes_b, T_world_shape_b)
+    bodies_a, bodies_b = PosedBodies(shapes_a), PosedBodies(shapes_b)
     distances: dict[int, float] = {}
 
     def query(frame: int) -> float:
         if frame not in distances:
-            bodies_a.pose(frame)
-            bodies_b.pose(frame)
-            data = fcl.DistanceData(request=fcl.DistanceRequest())
-            bodies_a.manager.distance(bodies_b.manager, data, fcl.defaultDistanceCallback)
-            distances[frame] = max(float(data.result.min_distance), 0.0)
+            bodies_a.place(T_world_shape_a[frame])
+            bodies_b.place(T_world_shape_b[frame])
+            distances[frame] = bodies_a.min_distance(bodies_b)
         return distances[frame]
 
     # The walk: dense where the robots are close, sparse where they are far apart.
