@@ -20,8 +20,10 @@ HIT/FREE boundaries, where the fast method works hardest), with the load average
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 
@@ -74,7 +76,9 @@ def real_scenario(samples: int, clearance: float) -> None:
 
 def main() -> None:
     from sim.collision import BetweenStepsWarning, collision_matrix, prepare_links
-    from sim.collision._ur10_scene import demo_pair
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from scenes import demo_pair  # the tests' bare-arm scene
+
     from sim.collision.brute import FclRobot, brute_cells
     from sim.collision.executors import default_workers
     from sim.collision.motion_bound import between_steps

@@ -35,17 +35,17 @@ def main() -> None:
 
     import rerun as rr
 
+    from robots import fk_chain_links, read_chain_model
+    from robots.collision import PosedBodies
     from sim.recording import record_run, review_recording
-    from sim.recording.clearance import _RobotBodies, pair_clearance
+    from sim.recording.clearance import pair_clearance
     from sim.recording.demo import JOINT_NAMES, write_demo_run
     from sim.recording.record import executed_states
-    from sim.recording.urdf_model import load_urdf_model
     from sim.rundir import load_run_inputs
 
     root = Path(args.out or tempfile.mkdtemp(prefix="bench_recording_"))
     n = (args.steps, int(args.steps * 0.93))
-    run_dir, t_build = _time(lambda: write_demo_run(root / "run", n_steps=n,
-                                                    block=max(1, args.steps // 30)))
+    run_dir, t_build = _time(lambda: write_demo_run(root / "run", n_steps=n))
     rows = []
     for mode in ("scheduled", "unscheduled"):
         path, t_rec = _time(lambda mode=mode: record_run(run_dir, mode=mode))
@@ -105,24 +105,21 @@ def main() -> None:
           f"{t_rows / t_columns:>8.1f}")
 
     # Clearance: branch and bound vs FCL at every frame.
-    models = [load_urdf_model(p) for p in run.urdf_paths]
-    poses = [m.shape_poses(run.programs[k].q[states[:, k]], JOINT_NAMES)
+    models = [read_chain_model(p, tcp_link=None) for p in run.urdf_paths]
+    poses = [fk_chain_links(m.chain, run.programs[k].q[states[:, k]])
              for k, m in enumerate(models)]
-    result, t_bb = _time(lambda: pair_clearance(models[0].shapes, poses[0], models[1].shapes,
-                                                poses[1], run.clearance_m))
-    import fcl
-
-    bodies = [_RobotBodies(m.shapes, p) for m, p in zip(models, poses, strict=True)]
+    result, t_bb = _time(lambda: pair_clearance(models[0].collision_links, poses[0],
+                                                models[1].collision_links, poses[1],
+                                                run.clearance_m))
+    bodies = [PosedBodies(m.collision_links) for m in models]
     probe = np.linspace(0, frames.size - 1, min(200, frames.size)).astype(int)
 
     def brute_min():
         out = []
         for f in probe:
-            bodies[0].pose(int(f))
-            bodies[1].pose(int(f))
-            data = fcl.DistanceData(request=fcl.DistanceRequest())
-            bodies[0].manager.distance(bodies[1].manager, data, fcl.defaultDistanceCallback)
-            out.append(max(data.result.min_distance, 0.0))
+            bodies[0].place(poses[0][f])
+            bodies[1].place(poses[1][f])
+            out.append(bodies[0].min_distance(bodies[1]))
         return min(out)
 
     probe_min, t_probe = _time(brute_min)

@@ -4,7 +4,9 @@ The cell coordinate frame and joint order are documented in :mod:`robots.config`
 this package is light (numpy only); trimesh, yourdfpy, PyBullet and FCL load on first use.
 """
 
+from .build import ChainModel as ChainModel
 from .build import build_cell as build_cell
+from .build import read_chain_model as read_chain_model
 from .cell_toml import load_cell_toml as load_cell_toml
 from .cell_toml import save_cell_toml as save_cell_toml
 from .clock import DT_S as DT_S
@@ -20,9 +22,12 @@ from .errors import FibreSimError as FibreSimError
 from .errors import InputFileError as InputFileError
 from .errors import RobotModelError as RobotModelError
 from .errors import UnreachableError as UnreachableError
+from .kinematics import fk_chain_links as fk_chain_links
+from .kinematics import fk_chain_tcp as fk_chain_tcp
 from .kinematics import fk_links as fk_links
 from .kinematics import fk_tcp as fk_tcp
 from .kinematics import jacobian_tcp as jacobian_tcp
+from .kinematics import program_columns as program_columns
 from .model import CellModel as CellModel
 from .model import MeshBody as MeshBody
 from .model import UnitModel as UnitModel

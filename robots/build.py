@@ -18,6 +18,7 @@ from __future__ import annotations
 import copy
 import os
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -39,8 +40,49 @@ def unit_file_stem(index: int) -> str:
     return f"robot{int(index)}"
 
 
-def _copy_arm_mesh(uri: str, arm_path: Path, workdir: Path, where: str) -> str:
-    """Copy an arm mesh into ``workdir/meshes`` and return its URDF-relative path."""
+# Bump when the COLLADA -> STL conversion changes (it names the cached files).
+_VISUAL_FORMAT = "v1"
+
+
+def _visual_cache_dir() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "fibresim" / "visuals"
+
+
+def clean_visual_mesh(source: Path, data: bytes, where: str) -> bytes:
+    """A COLLADA visual mesh as one plain binary STL (its scene graph applied, in metres).
+
+    The stock ``.dae`` files repeat ids and reference geometry they do not define, which
+    viewers (Rerun's URDF loader) warn about; PyBullet reads no glTF, so STL is the format
+    every engine here reads. Converted once per source file (content-addressed cache under
+    ``$XDG_CACHE_HOME/fibresim/visuals``), then copied into each cell."""
+    import hashlib
+
+    import trimesh
+
+    digest = hashlib.sha256(data).hexdigest()[:24]
+    cached = _visual_cache_dir() / f"{digest}_{_VISUAL_FORMAT}.stl"
+    if cached.is_file() and not cached.is_symlink():
+        return cached.read_bytes()
+    try:
+        mesh = trimesh.load(trimesh.util.wrap_as_stream(data), file_type="dae", force="mesh",
+                            process=False)
+    except Exception as exc:  # noqa: BLE001 - trimesh raises many types on bad files
+        raise RobotModelError(f"{where}: visual mesh {source} cannot be read ({exc})") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise RobotModelError(f"{where}: visual mesh {source} has no triangles")
+    out = mesh.export(file_type="stl")
+    try:
+        atomic_write_bytes(cached, out)
+    except OSError:
+        pass  # a read-only home: convert again next time
+    return out
+
+
+def _copy_arm_mesh(uri: str, arm_path: Path, workdir: Path, where: str,
+                   visual: bool = False) -> str:
+    """Copy an arm mesh into ``workdir/meshes`` and return its URDF-relative path; a COLLADA
+    visual becomes a clean STL (:func:`clean_visual_mesh`)."""
     import hashlib
 
     from .sources import example_robot_data_dir
@@ -55,6 +97,9 @@ def _copy_arm_mesh(uri: str, arm_path: Path, workdir: Path, where: str) -> str:
         rel = Path("meshes") / "example-robot-data" / source.relative_to(erd)
     else:
         rel = Path("meshes") / "arm" / hashlib.sha256(data).hexdigest()[:16] / source.name
+    if visual and source.suffix.lower() == ".dae":
+        data = clean_visual_mesh(source, data, where)
+        rel = rel.with_suffix(".stl")
     target = workdir / rel
     if not (target.is_file() and not target.is_symlink() and target.read_bytes() == data):
         atomic_write_bytes(target, data)
@@ -141,10 +186,12 @@ def compose_unit_urdf(cell: CellConfig, index: int, workdir: str | os.PathLike) 
     arm_mat = material("arm_blue", (0.30, 0.50, 0.80, 1.0))
     for name in link_names:
         link = copy.deepcopy(arm_links[name])
-        for elem in (*link.visuals, *link.collisions):
-            if elem.geometry is not None and elem.geometry.mesh is not None:
-                elem.geometry.mesh.filename = _copy_arm_mesh(
-                    elem.geometry.mesh.filename, arm_path, workdir, f"{where}, link {name!r}")
+        for elems, visual in ((link.visuals, True), (link.collisions, False)):
+            for elem in elems:
+                if elem.geometry is not None and elem.geometry.mesh is not None:
+                    elem.geometry.mesh.filename = _copy_arm_mesh(
+                        elem.geometry.mesh.filename, arm_path, workdir,
+                        f"{where}, link {name!r}", visual=visual)
         for vis in link.visuals:
             vis.material = arm_mat
         if name == unit.arm_flange_link:
@@ -202,12 +249,31 @@ def _geometry_mesh(geometry, urdf_path: Path, where: str):
     raise RobotModelError(f"{where}: collision element without geometry")
 
 
-def read_unit_model(urdf_path: str | os.PathLike, config: UnitConfig,
-                    rail_name: str) -> UnitModel:
-    """Read a composed unit URDF back into a :class:`UnitModel` (kinematics + meshes)."""
+class ChainModel(NamedTuple):
+    """A URDF read as one serial chain of 7 actuated joints: the one URDF tree model.
+
+    ``joint_names (7,)``; ``lower, upper, vel_limit (7,)`` from the URDF limits; the
+    collision meshes in tree order (primitives meshed) and the :class:`KinematicChain` that
+    :func:`robots.fk_chain_links` poses them with.
+    """
+
+    urdf_path: Path
+    joint_names: tuple[str, ...]
+    lower: np.ndarray
+    upper: np.ndarray
+    vel_limit: np.ndarray
+    collision_links: tuple[MeshBody, ...]
+    chain: KinematicChain
+
+
+def read_chain_model(urdf_path: str | os.PathLike, tcp_link: str | None = "tcp",
+                     where: str | None = None, n_joints: int = 7) -> ChainModel:
+    """Read a placed URDF (one tree, ``n_joints`` actuated joints in one serial chain, fixed
+    joints elsewhere) into a :class:`ChainModel`; ``tcp_link`` names the tool frame (None:
+    the last joint's frame). A layup unit has 7 joints ``[rail, j1..j6]``."""
     urdf_path = Path(urdf_path).resolve()
     robot = read_urdf_robot(urdf_path)
-    where = f"unit {config.name!r}, URDF {urdf_path}"
+    where = where or f"URDF {urdf_path}"
     children: dict[str, list] = {}
     child_links = set()
     for j in robot.joints:
@@ -230,7 +296,7 @@ def read_unit_model(urdf_path: str | os.PathLike, config: UnitConfig,
             if j.type in _ACTUATED:
                 if f_parent != len(actuated) - 1:
                     raise RobotModelError(f"{where}: joint {j.name!r} branches the chain; "
-                                          "a unit must be one serial chain of 7 joints")
+                                          "a robot must be one serial chain of joints")
                 actuated.append((j, T_parent @ origin))
                 frame_of[j.child] = (len(actuated) - 1, np.eye(4))
             elif j.type == "fixed":
@@ -239,8 +305,8 @@ def read_unit_model(urdf_path: str | os.PathLike, config: UnitConfig,
                 raise RobotModelError(f"{where}: joint {j.name!r} has unsupported type {j.type!r}")
             order.append(j.child)
             stack.append(j.child)
-    if len(actuated) != 7:
-        raise RobotModelError(f"{where}: expected 7 actuated joints [rail, j1..j6], found "
+    if len(actuated) != n_joints:
+        raise RobotModelError(f"{where}: expected {n_joints} actuated joints, found "
                               f"{[j.name for j, _ in actuated]}")
     T_prev = np.stack([T for _, T in actuated])
     axis = np.stack([np.asarray(j.axis if j.axis is not None else (1, 0, 0), dtype=float)
@@ -269,23 +335,36 @@ def read_unit_model(urdf_path: str | os.PathLike, config: UnitConfig,
             meshes.append(MeshBody(label, mesh.vertices, mesh.faces, link=name))
             mesh_frame.append(f)
             T_frame_mesh.append(T_link @ origin)
-    if "tcp" not in frame_of:
-        raise RobotModelError(f"{where}: no 'tcp' link")
-    tcp_frame, T_frame_tcp = frame_of["tcp"]
+    if tcp_link is None:
+        tcp_frame, T_frame_tcp = len(actuated) - 1, np.eye(4)
+    elif tcp_link not in frame_of:
+        raise RobotModelError(f"{where}: no {tcp_link!r} link")
+    else:
+        tcp_frame, T_frame_tcp = frame_of[tcp_link]
     chain = KinematicChain(T_prev_joint=T_prev, axis=axis, is_prismatic=is_prismatic,
                            mesh_frame=np.array(mesh_frame, dtype=np.int64),
                            T_frame_mesh=np.stack(T_frame_mesh), tcp_frame=int(tcp_frame),
                            T_frame_tcp=T_frame_tcp)
+    return ChainModel(urdf_path, tuple(j.name for j, _ in actuated), np.array(lower),
+                      np.array(upper), np.array(vel), tuple(meshes), chain)
+
+
+def read_unit_model(urdf_path: str | os.PathLike, config: UnitConfig,
+                    rail_name: str) -> UnitModel:
+    """Read a composed unit URDF back into a :class:`UnitModel` (kinematics + meshes)."""
+    urdf_path = Path(urdf_path).resolve()
+    where = f"unit {config.name!r}, URDF {urdf_path}"
+    model = read_chain_model(urdf_path, where=where)
+    lower, upper = model.lower, model.upper
     acc = np.full(7, config.arm_acc_rad_s2)
     acc[0] = config.rail_acc_m_s2
     home_q = np.array([config.home_rail_m, *config.home_arm_q_rad], dtype=float)
-    lower, upper = np.array(lower), np.array(upper)
     if np.any(home_q < lower - 1e-12) or np.any(home_q > upper + 1e-12):
         raise RobotModelError(f"{where}: home q {home_q.tolist()} outside the joint limits")
-    return UnitModel(name=config.name, urdf_path=urdf_path,
-                     joint_names=tuple(j.name for j, _ in actuated), lower=lower, upper=upper,
-                     vel_limit=np.array(vel), acc_limit=acc, collision_links=tuple(meshes),
-                     home_q=home_q, chain=chain, config=config, rail_name=rail_name)
+    return UnitModel(name=config.name, urdf_path=urdf_path, joint_names=model.joint_names,
+                     lower=lower, upper=upper, vel_limit=model.vel_limit, acc_limit=acc,
+                     collision_links=model.collision_links, home_q=home_q, chain=model.chain,
+                     config=config, rail_name=rail_name)
 
 
 def static_bodies(cell: CellConfig) -> tuple[MeshBody, ...]:

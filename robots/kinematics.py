@@ -79,6 +79,36 @@ def _chain_poses(chain: KinematicChain, mesh_frame: np.ndarray, T_frame_mesh: np
     return out
 
 
+def fk_chain_links(chain: KinematicChain, q: np.ndarray) -> np.ndarray:
+    """World pose of every collision mesh of ``chain``: ``q (T, 7) -> (T, L, 4, 4)``; the FK
+    of any :class:`robots.ChainModel` (a unit's, or a URDF read by :func:`read_chain_model`)."""
+    q2 = np.asarray(q, dtype=np.float64)
+    if q2.ndim != 2 or q2.shape[1] != len(chain.axis):
+        raise ConfigError(f"q must be (T, {len(chain.axis)}), got shape {q2.shape}")
+    return _chain_poses(chain, chain.mesh_frame, chain.T_frame_mesh, q2)
+
+
+def fk_chain_tcp(chain: KinematicChain, q: np.ndarray) -> np.ndarray:
+    """World pose of the chain's tool frame: ``q (T, 7) -> (T, 4, 4)``."""
+    q2 = np.asarray(q, dtype=np.float64)
+    if q2.ndim != 2 or q2.shape[1] != len(chain.axis):
+        raise ConfigError(f"q must be (T, {len(chain.axis)}), got shape {q2.shape}")
+    return _chain_poses(chain, np.array([chain.tcp_frame]), chain.T_frame_tcp[None], q2)[:, 0]
+
+
+def program_columns(model_joint_names, program_joint_names, where: str = "") -> np.ndarray:
+    """Column ``i`` of a program's ``q`` for each of the model's joints (int ``(7,)``);
+    :class:`RobotModelError` naming the joints the program does not drive."""
+    from .errors import RobotModelError
+
+    column = {name: i for i, name in enumerate(program_joint_names)}
+    missing = [n for n in model_joint_names if n not in column]
+    if missing:
+        raise RobotModelError(f"{where}: the program does not drive joint(s) {missing}; "
+                              f"program joints are {list(program_joint_names)}")
+    return np.array([column[n] for n in model_joint_names], dtype=np.int64)
+
+
 def fk_links(unit: UnitModel, q) -> np.ndarray:
     """World pose of every collision mesh: ``q (T, 7) -> T_world_link (T, L, 4, 4)``.
 

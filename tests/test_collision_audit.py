@@ -8,12 +8,12 @@ import warnings
 
 import numpy as np
 import pytest
+from scenes import demo_pair, write_placed_urdf
 
 from jobs import Program
 from robots.files import atomic_save_npy, atomic_write_json
 from sim.cli import main
 from sim.collision import BetweenStepsWarning, audit_pair, collision_matrix
-from sim.collision._ur10_scene import demo_pair, write_placed_urdf
 from sim.rundir import write_program
 
 

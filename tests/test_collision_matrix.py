@@ -9,6 +9,7 @@ import warnings
 
 import numpy as np
 import pytest
+from scenes import arm_fk, base_pose, demo_pair, make_arm, smooth_joint_path
 
 from sim.collision import (
     BetweenStepsWarning,
@@ -20,7 +21,6 @@ from sim.collision import (
     prepare_links,
     step_motion,
 )
-from sim.collision._ur10_scene import arm_fk, base_pose, demo_pair, make_arm, smooth_joint_path
 
 QUIET = {"executor": "serial", "progress": False, "tile": 64}
 
@@ -41,6 +41,17 @@ def test_fast_equals_brute_two_ur10(clearance_m):
     fast, brute = _both(arm_a.collision_links, T_a, arm_b.collision_links, T_b, clearance_m)
     assert fast.shape == (36, 44) and fast.dtype == bool
     assert 0.02 < brute.mean() < 0.9
+    np.testing.assert_array_equal(fast, brute)
+
+
+@pytest.mark.slow
+def test_fast_equals_brute_on_a_longer_pair(scale):
+    """The same agreement on longer motions (40 x 36 steps by default, 400 x 360 with
+    SIM_TEST_SCALE=full), where block culling and the witnesses do most of the work."""
+    n_a, n_b = scale((40, 36), (400, 360))
+    arm_a, _, T_a, arm_b, _, T_b = demo_pair(n_a, n_b, distance_m=1.0, seed=7, n_knots=6)
+    fast, brute = _both(arm_a.collision_links, T_a, arm_b.collision_links, T_b, 0.01)
+    assert brute.any() and not brute.all()
     np.testing.assert_array_equal(fast, brute)
 
 

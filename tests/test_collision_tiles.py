@@ -3,18 +3,17 @@ interrupted run resumes without losing finished tiles, bad checkpoints are refus
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
-import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
+from scenes import demo_pair
 
 from sim.collision import BetweenStepsWarning, CheckpointError, collision_matrix
-from sim.collision._ur10_scene import demo_pair
 
 warnings.filterwarnings("ignore", category=BetweenStepsWarning)
 
@@ -46,10 +45,24 @@ def test_ray_equals_local_pool():
 
 
 _CHILD = """
-import sys, warnings
+import os, signal, sys, warnings
+sys.path.insert(0, sys.argv[2])  # the tests folder, for the scene
 warnings.simplefilter("ignore")
 from sim.collision import collision_matrix
-from sim.collision._ur10_scene import demo_pair
+from sim.collision.checkpoint import TileCheckpoint
+from scenes import demo_pair
+
+save = TileCheckpoint.save
+saved = []
+
+def save_then_die(self, tile, packed):
+    # SIGKILL right after the third finished tile: a hard kill at a known point, no race
+    save(self, tile, packed)
+    saved.append(tile.index)
+    if len(saved) == 3:
+        os.kill(os.getpid(), signal.SIGKILL)
+
+TileCheckpoint.save = save_then_die
 arm_a, _, T_a, arm_b, _, T_b = demo_pair(96, 96, distance_m=0.9, seed=3)
 collision_matrix(arm_a.collision_links, T_a, arm_b.collision_links, T_b, method="brute",
                  executor="serial", tile=16, checkpoint_dir=sys.argv[1], progress=False)
@@ -59,18 +72,12 @@ collision_matrix(arm_a.collision_links, T_a, arm_b.collision_links, T_b, method=
 def test_resume_after_kill_keeps_finished_tiles(tmp_path):
     """Kill a run (SIGKILL) after some tiles; the rerun reuses them and gives the same bits."""
     ckpt = tmp_path / "ckpt"
-    child = subprocess.Popen([sys.executable, "-c", _CHILD, str(ckpt)],
-                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 60
-    try:
-        while len(list(ckpt.glob("tile_*.npz"))) < 3 and time.monotonic() < deadline:
-            assert child.poll() is None, "the run finished before it could be interrupted"
-            time.sleep(0.05)
-    finally:
-        os.kill(child.pid, signal.SIGKILL)
-        child.wait()
+    child = subprocess.run([sys.executable, "-c", _CHILD, str(ckpt),
+                            str(Path(__file__).resolve().parent)],
+                           capture_output=True, text=True, timeout=600, check=False)
+    assert child.returncode == -signal.SIGKILL, child.stderr
     finished = {p.name: p.read_bytes() for p in ckpt.glob("tile_*.npz")}
-    assert 3 <= len(finished) < 36
+    assert len(finished) == 3
     scene = _scene(96, 96)
     resumed = collision_matrix(*scene, executor="serial", tile=16, checkpoint_dir=ckpt,
                                progress=False)

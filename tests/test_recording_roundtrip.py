@@ -13,7 +13,6 @@ from sim.cli import main
 from sim.recording import read_joint_values, record_run, review_recording
 from sim.recording.demo import JOINT_NAMES, write_demo_run
 from sim.recording.review import load_recording
-from sim.recording.urdf_model import load_urdf_model
 
 
 @pytest.fixture(scope="module")
@@ -89,23 +88,22 @@ def test_scheduled_is_clear_and_unscheduled_violates(recordings):
 
 def test_min_clearance_equals_fcl_at_every_frame(run_dir, recordings):
     """The recorded minimum distance equals brute-force FCL over every executed frame."""
-    import fcl
-
-    from sim.recording.clearance import _RobotBodies
+    from robots import fk_chain_links, read_chain_model
+    from robots.collision import PosedBodies
 
     path = np.array(_schedule(run_dir)["path"])
-    bodies = []
+    bodies, poses = [], []
     for k in range(2):
-        model = load_urdf_model(run_dir / "robots" / f"robot{k}.urdf")
+        model = read_chain_model(run_dir / "robots" / f"robot{k}.urdf", tcp_link=None)
+        assert model.joint_names == JOINT_NAMES
         q = np.load(run_dir / "programs" / f"robot{k}.npz")["q"][path[:, k]]
-        bodies.append(_RobotBodies(model.shapes, model.shape_poses(q, JOINT_NAMES)))
+        bodies.append(PosedBodies(model.collision_links))
+        poses.append(fk_chain_links(model.chain, q))
     brute = []
     for f in range(len(path)):
-        bodies[0].pose(f)
-        bodies[1].pose(f)
-        data = fcl.DistanceData(request=fcl.DistanceRequest())
-        bodies[0].manager.distance(bodies[1].manager, data, fcl.defaultDistanceCallback)
-        brute.append(max(data.result.min_distance, 0.0))
+        bodies[0].place(poses[0][f])
+        bodies[1].place(poses[1][f])
+        brute.append(bodies[0].min_distance(bodies[1]))
     brute = np.array(brute)
     summary = review_recording(recordings["scheduled"])["min_clearance_m"]["0_1"]
     assert summary["distance_m"] == pytest.approx(brute.min(), abs=max(1e-3, 0.02 * brute.min()))

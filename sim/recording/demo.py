@@ -3,10 +3,9 @@
 Two (or three) UR10 arms of example-robot-data, each on its own linear rail (prismatic joint
 ``rail`` + the six arm joints, the contract's 7-joint layout), facing each other across a
 shared workspace. Their programs reach into the middle (approach, layup, retract, transit), so the
-unscheduled motion collides. The collision matrix is computed with FCL distance queries at
-the URDF's real collision meshes (exact: cells are skipped only where a motion bound proves
-the distance stays above the clearance), and the schedule with the scheduler's exact dp
-(``scheduler.solve``).
+unscheduled motion collides. The collision matrix is computed by ``sim.collision.collision_matrix``
+at the URDF's real collision meshes (posed by ``robots.fk_chain_links``), and the schedule
+with the scheduler's exact dp (``scheduler.solve``).
 
 This is what `sim generate` produces in miniature, with the same file layout; it exists so
 that recording can be tested before (and independently of) the full pipeline.
@@ -21,27 +20,15 @@ import numpy as np
 from jobs import PHASES
 from robots.files import atomic_save_npy, atomic_save_npz, atomic_write_json, atomic_write_text
 
-from .clearance import _RobotBodies, motion_bound
-from .urdf_model import UrdfModel, load_urdf_model
-
 ARM_JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint",
               "wrist_2_joint", "wrist_3_joint")
 JOINT_NAMES = ("rail", *ARM_JOINTS)
 
 
-def example_robot_data_dir() -> Path:
-    """Folder of example-robot-data's robots (installed with the package)."""
-    import sys
-
-    for base in map(Path, sys.path):
-        candidate = base / "cmeel.prefix/share/example-robot-data/robots"
-        if candidate.is_dir():
-            return candidate
-    raise FileNotFoundError("example-robot-data robots folder not found on sys.path")
-
-
 def rail_ur10_urdf(xyz: tuple[float, float, float], yaw: float) -> str:
     """A UR10 on a linear rail placed at ``xyz`` with heading ``yaw`` [rad], absolute meshes."""
+    from robots.sources import example_robot_data_dir
+
     robots = example_robot_data_dir()
     text = (robots / "ur_description/urdf/ur10_robot.urdf").read_text(encoding="utf-8")
     text = text.replace("package://example-robot-data/robots/", f"{robots}/")
@@ -107,64 +94,24 @@ def demo_program(n_steps: int, reach: float, rail_m: float, seed: int) -> dict[s
     return {"q": q, "phase": phase, "can_wait": phase != PHASES.index("layup")}
 
 
-def fcl_collision_matrix(model_a: UrdfModel, q_a: np.ndarray, model_b: UrdfModel,
-                         q_b: np.ndarray, clearance_m: float, block: int = 1) -> np.ndarray:
-    """``bool (n_a, n_b)``: True where the robots (may) come closer than ``clearance_m``.
-
-    ``block=1``: exact at the URDFs' collision meshes; along each row, cells are certified
-    free without a query while robot b's cumulative motion stays below (distance -
-    clearance). ``block > 1``: one FCL query per ``block x block`` tile (at its first cell);
-    a tile is marked when that distance minus both robots' motion bound over the tile is
-    below the clearance, a conservative superset of the exact matrix (every schedule on it is
-    collision-free), for runs too long to check cell by cell.
-    """
-    import fcl
-
-    poses_a = model_a.shape_poses(q_a, JOINT_NAMES)
-    poses_b = model_b.shape_poses(q_b, JOINT_NAMES)
-    step_a = motion_bound(poses_a, np.array([s.radius_m for s in model_a.shapes]))
-    step_b = motion_bound(poses_b, np.array([s.radius_m for s in model_b.shapes]))
-    cum_a = np.concatenate([[0.0], np.cumsum(step_a)])
-    cum_b = np.concatenate([[0.0], np.cumsum(step_b)])
-    bodies_a, bodies_b = _RobotBodies(model_a.shapes, poses_a), \
-        _RobotBodies(model_b.shapes, poses_b)
-    n_a, n_b = poses_a.shape[0], poses_b.shape[0]
-    rows, cols = np.arange(0, n_a, block), np.arange(0, n_b, block)
-    # motion within each tile, from its first cell to any other cell of the tile
-    span_a = cum_a[np.minimum(rows + block - 1, n_a - 1)] - cum_a[rows]
-    span_b = cum_b[np.minimum(cols + block - 1, n_b - 1)] - cum_b[cols]
-    tiles = np.zeros((rows.size, cols.size), dtype=bool)
-    for r, i in enumerate(rows):
-        bodies_a.pose(int(i))
-        c = 0
-        while c < cols.size:
-            bodies_b.pose(int(cols[c]))
-            data = fcl.DistanceData(request=fcl.DistanceRequest())
-            bodies_a.manager.distance(bodies_b.manager, data, fcl.defaultDistanceCallback)
-            margin = max(float(data.result.min_distance), 0.0) - clearance_m - span_a[r]
-            if margin - span_b[c] < 0.0:
-                tiles[r, c] = True
-                c += 1
-            else:  # tiles whose whole extent stays within the margin are certified free
-                reach = cum_b[cols[c]] + margin
-                ends = cum_b[np.minimum(cols + block - 1, n_b - 1)]
-                c = max(c + 1, int(np.searchsorted(ends, reach, side="left")))
-    return np.repeat(np.repeat(tiles, block, axis=0), block, axis=1)[:n_a, :n_b]
-
-
 PLACEMENTS = (((0.0, 0.0, 0.0), 0.0), ((1.0, 0.0, 0.0), np.pi), ((0.5, 1.8, 0.0), -np.pi / 2))
 
 
 def write_demo_run(run_dir: str | Path, n_steps: tuple[int, ...] = (40, 36),
                    dt_s: float = 0.004, clearance_m: float = 0.05, seed: int = 0,
-                   gap_m: float = 2.0, block: int = 1) -> Path:
+                   gap_m: float = 2.0) -> Path:
     """Write a run directory of 2 or 3 robots (manifest, URDFs, programs, pairwise matrices,
     schedule, static geometry, courses) and return its path. Robot 1 faces robot 0 across
-    ``gap_m``; a third robot faces the middle from the side. ``block``: see
-    :func:`fcl_collision_matrix`."""
+    ``gap_m``; a third robot faces the middle from the side. The matrices come from
+    :func:`sim.collision.collision_matrix` (the one matrix algorithm) on the URDFs' collision
+    meshes, posed by :func:`robots.fk_chain_links`."""
+    import warnings
+
     import trimesh
 
+    from robots import fk_chain_links, fk_chain_tcp, read_chain_model
     from scheduler import CoordinationSpace, solve
+    from sim.collision import BetweenStepsWarning, collision_matrix
 
     if not 2 <= len(n_steps) <= len(PLACEMENTS):
         raise ValueError(f"the demo has 2 or 3 robots, got {len(n_steps)} step counts")
@@ -174,10 +121,10 @@ def write_demo_run(run_dir: str | Path, n_steps: tuple[int, ...] = (40, 36),
         (x, y, z), yaw = PLACEMENTS[k]
         path = run_dir / "robots" / f"robot{k}.urdf"
         atomic_write_text(path, rail_ur10_urdf((x * gap_m, y, z), yaw))
-        model = load_urdf_model(path)
+        model = read_chain_model(path, tcp_link="tool0")
+        assert model.joint_names == JOINT_NAMES, model.joint_names
         program = demo_program(n, reach=1.0, rail_m=(0.4, -0.4, 0.3)[k], seed=seed + k)
-        poses = model.link_poses(program["q"], JOINT_NAMES)
-        program["T_world_tcp"] = poses["tool0"]
+        program["T_world_tcp"] = fk_chain_tcp(model.chain, program["q"])
         program["t"] = np.arange(n) * dt_s
         program["job_id"] = np.zeros(n, dtype=np.int32)
         program["joint_names"] = np.array(JOINT_NAMES)
@@ -188,8 +135,12 @@ def write_demo_run(run_dir: str | Path, n_steps: tuple[int, ...] = (40, 36),
     pairs = {}
     for a in range(len(n_steps)):
         for b in range(a + 1, len(n_steps)):
-            pairs[(a, b)] = fcl_collision_matrix(models[a], programs[a]["q"], models[b],
-                                                 programs[b]["q"], clearance_m, block=block)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", BetweenStepsWarning)
+                pairs[(a, b)] = collision_matrix(
+                    models[a].collision_links, fk_chain_links(models[a].chain, programs[a]["q"]),
+                    models[b].collision_links, fk_chain_links(models[b].chain, programs[b]["q"]),
+                    clearance_m, executor="serial", progress=False)
             atomic_save_npy(run_dir / "collision" / f"pair_{a}_{b}.npy", pairs[(a, b)])
     space = CoordinationSpace(tuple(n_steps), pairs,
                               tuple(p["can_wait"] for p in programs))

@@ -242,16 +242,18 @@ def _log_collision(rec, rr, run: RunInputs, states: np.ndarray, mode: str,
 
 
 def _log_clearance(rec, rr, run: RunInputs, states: np.ndarray) -> dict[str, dict]:
-    from .clearance import pair_clearance
-    from .urdf_model import load_urdf_model
+    from robots import fk_chain_links, program_columns, read_chain_model
 
-    models = [load_urdf_model(p) for p in run.urdf_paths]
-    poses = [m.shape_poses(p.q[states[:, k]], p.joint_names)
+    from .clearance import pair_clearance
+
+    models = [read_chain_model(p, tcp_link=None) for p in run.urdf_paths]
+    poses = [fk_chain_links(m.chain, p.q[states[:, k]][:, program_columns(
+                 m.joint_names, p.joint_names, str(m.urdf_path))])
              for k, (m, p) in enumerate(zip(models, run.programs, strict=True))]
     results = {}
     for a, b in run.pair_matrices:
-        result = pair_clearance(models[a].shapes, poses[a], models[b].shapes, poses[b],
-                                run.clearance_m)
+        result = pair_clearance(models[a].collision_links, poses[a], models[b].collision_links,
+                                poses[b], run.clearance_m)
         rec.send_columns(f"clearance/pair_{a}_{b}", indexes=_index_columns(rr, result.frames,
                                                                               run),
                          columns=rr.Scalars.columns(scalars=result.distance_m))
