@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 from hypothesis import given, seed, settings
 from hypothesis import strategies as st
+from scenes import arm_fk, base_pose, make_arm, smooth_joint_path
 
 from sim.collision import prepare_links
-from sim.collision._ur10_scene import arm_fk, base_pose, make_arm, smooth_joint_path
-from sim.collision.fast import _obb_gap
+from sim.collision.distance import obb_gap
 from sim.collision.geometry import fit_obb
 from sim.collision.motion_bound import cumulative_link_motion
 
@@ -33,7 +33,7 @@ def test_obb_gap_is_a_distance_lower_bound(s):
     # every point lies in its box
     assert np.all(np.abs((a - ca) @ aa) <= ha)
     assert np.all(np.abs((b - cb) @ ab) <= hb)
-    gap = _obb_gap(ca, aa, ha, cb, ab, hb)
+    gap = obb_gap(ca, aa, ha, cb, ab, hb)
     dist = np.linalg.norm(a[:, None] - b[None], axis=-1).min()
     assert gap <= dist + 1e-12
 

@@ -1,0 +1,102 @@
+"""Known answers for each numba distance primitive of sim.collision.distance."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sim.collision.distance import (
+    BAND_M,
+    FREE,
+    HIT,
+    PIERCE_M,
+    UNSURE,
+    capsule_gap,
+    edge_side,
+    obb_gap,
+    pierce,
+    point_tri_dist,
+    seg_dist_v,
+    seg_seg_dist,
+    tri_tri,
+    tri_tri_dist,
+)
+
+TRI = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+
+
+def test_obb_gap_of_separated_and_overlapping_boxes():
+    """Unit cubes 3 m apart on x have gap 2 m; rotated 45 deg about z the gap is 3 - sqrt(2)/2
+    - 1/2; overlapping cubes give a negative bound."""
+    eye, half = np.eye(3), np.full(3, 0.5)
+    assert obb_gap(np.zeros(3), eye, half, np.array([3.0, 0, 0]), eye, half) == \
+        pytest.approx(2.0, abs=1e-12)
+    c, s = np.cos(np.pi / 4), np.sin(np.pi / 4)
+    rot = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    assert obb_gap(np.zeros(3), eye, half, np.array([3.0, 0, 0]), rot, half) == \
+        pytest.approx(3.0 - 0.5 - np.sqrt(2) / 2, abs=1e-12)
+    assert obb_gap(np.zeros(3), eye, half, np.array([0.5, 0, 0]), eye, half) < 0.0
+
+
+def test_segment_distances():
+    """Parallel, crossing, skew and point-like segments."""
+    assert seg_seg_dist(0, 0, 0, 1, 0, 0, 0, 2, 0, 1, 2, 0) == pytest.approx(2.0)
+    assert seg_seg_dist(-1, 0, 0, 1, 0, 0, 0, -1, 0, 0, 1, 0) == pytest.approx(0.0)
+    assert seg_seg_dist(0, 0, 0, 1, 0, 0, 0.5, -1, 3, 0.5, 1, 3) == pytest.approx(3.0)
+    # beyond the ends: endpoint (1, 0, 0) to endpoint (4, 4, 0)
+    assert seg_seg_dist(0, 0, 0, 1, 0, 0, 4, 4, 0, 4, 5, 0) == pytest.approx(5.0)
+    assert seg_seg_dist(0, 0, 0, 0, 0, 0, 3, 4, 0, 3, 4, 0) == pytest.approx(5.0)
+    P = np.array([[[0.0, 0, 0], [1, 0, 0]]])
+    Q = np.array([[[0.0, 2, 0], [1, 2, 0]]])
+    assert seg_dist_v(P, 0, Q, 0) == pytest.approx(2.0)
+
+
+def test_point_triangle_distance_in_every_region():
+    """Above the face, beyond a vertex, beyond an edge, and on a degenerate triangle."""
+    args = TRI.ravel()
+    assert point_tri_dist(0.2, 0.2, 0.7, *args) == pytest.approx(0.7)
+    assert point_tri_dist(-3.0, -4.0, 0.0, *args) == pytest.approx(5.0)
+    assert point_tri_dist(0.5, -2.0, 0.0, *args) == pytest.approx(2.0)
+    assert point_tri_dist(1.0, 1.0, 0.0, *args) == pytest.approx(np.sqrt(2) / 2)
+    flat = np.array([[0.0, 0, 0], [1, 0, 0], [2, 0, 0]]).ravel()
+    assert point_tri_dist(1.0, 3.0, 0.0, *flat) == pytest.approx(3.0)
+
+
+def test_edge_side_and_pierce():
+    """Signed in-plane distance from an edge; a segment through the face pierces robustly,
+    one beside the face does not, one grazing an edge only marginally."""
+    n = (0.0, 0.0, 1.0)
+    assert edge_side(0, 0, 0, 1, 0, 0, 0.3, 0.25, 0, *n) == pytest.approx(0.25)
+    assert edge_side(0, 0, 0, 1, 0, 0, 0.3, -0.5, 0, *n) == pytest.approx(-0.5)
+    assert np.isnan(edge_side(0, 0, 0, 0, 0, 0, 1, 1, 0, *n))
+    through = np.array([[0.2, 0.2, -1.0], [0.2, 0.2, 1.0]])
+    beside = np.array([[2.0, 2.0, -1.0], [2.0, 2.0, 1.0]])
+    grazing = np.array([[0.5, 0.0, -1.0], [0.5, 0.0, 1.0]])
+    assert pierce(through, 0, 1, TRI, PIERCE_M) == 1
+    assert pierce(beside, 0, 1, TRI, PIERCE_M) == 0
+    assert pierce(grazing, 0, 1, TRI, PIERCE_M) == 2
+
+
+def test_triangle_pairs():
+    """Parallel triangles h apart: distance h, FREE above the clearance band with the
+    distance, HIT below it, UNSURE inside; crossing triangles HIT."""
+    lifted = TRI + np.array([0.0, 0.0, 0.3])
+    assert tri_tri_dist(TRI, lifted) == pytest.approx(0.3)
+    d = np.zeros(1)
+    assert tri_tri(TRI, lifted, 0.1, d) == FREE and d[0] == pytest.approx(0.3)
+    assert tri_tri(TRI, lifted, 0.5, d) == HIT
+    assert tri_tri(TRI, lifted, 0.3 + 0.1 * BAND_M, d) == UNSURE
+    crossing = np.array([[0.2, 0.2, -1.0], [0.2, 0.2, 1.0], [0.3, 0.1, 1.0]])
+    assert tri_tri(TRI, crossing, 0.0, d) == HIT
+
+
+def test_capsule_gap_with_a_frame_change():
+    """Two parallel capsules 2 m apart (radii 0.25, 0.5) have gap 1.25 m, also when capsule
+    a's frame is moved by the map M."""
+    M = np.eye(4)[:3]
+    p0, p1 = np.array([0.0, 0, 0]), np.array([1.0, 0, 0])
+    q0, q1 = np.array([0.0, 2, 0]), np.array([1.0, 2, 0])
+    assert capsule_gap(M, p0, p1, 0.25, q0, q1, 0.5) == pytest.approx(1.25)
+    M = M.copy()
+    M[:, 3] = (0.0, 1.0, 0.0)  # a's frame shifted 1 m towards b
+    assert capsule_gap(M, p0, p1, 0.25, q0, q1, 0.5) == pytest.approx(0.25)
