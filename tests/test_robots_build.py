@@ -39,10 +39,15 @@ def test_units_and_static_bodies(cell_model):
 
 
 def test_urdf_is_self_contained(cell_model):
-    """Every mesh path is relative and inside the workdir; arm meshes are byte copies."""
+    """Every mesh path is relative and inside the workdir; arm collision meshes are byte
+    copies, its COLLADA visuals clean STL conversions with the same vertices."""
+    import trimesh
+
     data_dir = example_robot_data_dir()
+    converted = 0
     for k, unit in enumerate(cell_model.units):
         assert unit.urdf_path.name == f"robot{k}.urdf"
+        assert ".dae" not in unit.urdf_path.read_text()
         robot = read_urdf_robot(unit.urdf_path)
         for link in robot.links:
             for elem in (*link.visuals, *link.collisions):
@@ -51,9 +56,19 @@ def test_urdf_is_self_contained(cell_model):
                     assert not rel.is_absolute()
                     path = (unit.urdf_path.parent / rel).resolve()
                     assert path.is_file() and cell_model.workdir in path.parents
-                    if "example-robot-data" in rel.parts:
-                        source = data_dir / Path(*rel.parts[2:])
+                    if "example-robot-data" not in rel.parts:
+                        continue
+                    source = data_dir / Path(*rel.parts[2:])
+                    if source.is_file():
                         assert source.read_bytes() == path.read_bytes()
+                        continue
+                    dae = source.with_suffix(".dae")
+                    ours = trimesh.load(path, force="mesh", process=False)
+                    theirs = trimesh.load(dae, force="mesh", process=False)
+                    np.testing.assert_allclose(ours.vertices[ours.faces],
+                                               theirs.vertices[theirs.faces], atol=1e-6)
+                    converted += 1
+    assert converted == 7 * len(cell_model.units)
 
 
 def test_loads_in_pybullet(cell_model):
