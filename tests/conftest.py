@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 
+import pytest
 from hypothesis import HealthCheck, settings
 
 settings.register_profile(
@@ -17,3 +18,11 @@ settings.load_profile("ci")
 
 # "small" (default, CI) or "full": tests marked slow size themselves by this.
 TEST_SCALE = os.environ.get("SIM_TEST_SCALE", "small")
+if TEST_SCALE not in ("small", "full"):
+    raise pytest.UsageError(f"SIM_TEST_SCALE={TEST_SCALE!r}: choose small (default) or full")
+
+
+@pytest.fixture
+def scale():
+    """``scale(small, full)``: the size a ``slow``-marked test runs at (``SIM_TEST_SCALE``)."""
+    return lambda small, full: full if TEST_SCALE == "full" else small
