@@ -77,3 +77,45 @@ def test_the_walker_sees_a_violation(tmp_path):
     assert layer_violations(tmp_path) == ["robots/bad.py:2 imports sim",
                                           "jobs/climb.py:1 imports <outside>",
                                           "scheduler/worse.py:1 imports jobs"]
+
+
+# Private names of scheduler.dp that its fast-path test still reaches for (scheduler/dp.py is
+# owned by the exec workstream; the names are to be made public or tested through dp_2d).
+PENDING_PRIVATE = {("test_scheduler_fastpath.py", "scheduler.dp")}
+
+
+def private_imports(tests_dir: Path = ROOT / "tests") -> list[str]:
+    """Every import in the tests of a private module (``_x``) or private name of ours."""
+    bad = []
+    for path in sorted(tests_dir.glob("*.py")):
+        tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.module and not node.level:
+                parts = node.module.split(".")
+                if parts[0] not in PACKAGES or (path.name, node.module) in PENDING_PRIVATE:
+                    continue
+                names = [a.name for a in node.names]
+                if any(p.startswith("_") for p in parts) or any(
+                        n.startswith("_") and not n.startswith("__") for n in names):
+                    bad.append(f"{path.name}:{node.lineno} from {node.module} import "
+                               f"{', '.join(names)}")
+            elif isinstance(node, ast.Import):
+                for alias in node.names:
+                    parts = alias.name.split(".")
+                    if parts[0] in PACKAGES and any(p.startswith("_") for p in parts):
+                        bad.append(f"{path.name}:{node.lineno} import {alias.name}")
+    return bad
+
+
+def test_tests_use_public_names_only():
+    """No test imports another package's private module or name (test through the API)."""
+    assert private_imports() == []
+
+
+def test_the_private_import_walker_sees_one(tmp_path):
+    """A planted private import is reported."""
+    (tmp_path / "test_x.py").write_text("from sim.collision._hidden import f\n"
+                                        "from robots.collision import _secret\n")
+    assert private_imports(tmp_path) == [
+        "test_x.py:1 from sim.collision._hidden import f",
+        "test_x.py:2 from robots.collision import _secret"]

@@ -7,7 +7,7 @@ import shutil
 
 import numpy as np
 import pytest
-from test_export_formats import read_without_fibresim
+from test_export_formats import matrix_digest, read_without_fibresim
 
 from sim.cli import main
 from sim.export import iter_dataset, load_minari, verify_dataset
@@ -42,15 +42,50 @@ def test_export_writes_manifest_stats_and_loadable_shards(exported):
     assert [r.scenario_id for r in records] == manifest["scenario_ids"]
     for r in records:
         m = r.matrices[0]
-        expected = [int(m.sum()), list(m.shape), 0, r.makespan_steps]
+        expected = [matrix_digest(m), list(m.shape), 0, r.makespan_steps]
         assert got[r.scenario_id] == [expected, expected]
     hdf5 = list(iter_dataset(exported, "hdf5"))
     assert all(a.same_bits(b) for a, b in zip(records, hdf5, strict=True))
 
 
+def brute_force_makespan(space) -> int:
+    """Fewest moves from the start to the goal by breadth-first search over joint states (no
+    solver code: only the space's normalised inputs); -1 when there is no schedule."""
+    import itertools
+    from collections import deque
+
+    counts = space.step_counts
+    k = len(counts)
+    goal = tuple(n - 1 for n in counts)
+
+    def free(state):
+        return not any(m[state[a], state[b]] for (a, b), m in space.pair_matrices.items())
+
+    start = (0,) * k
+    if not free(start):
+        return -1
+    dist = {start: 0}
+    queue = deque([start])
+    moves = [mv for mv in itertools.product((0, 1), repeat=k) if any(mv)]
+    while queue:
+        state = queue.popleft()
+        if state == goal:
+            return dist[state]
+        for mv in moves:
+            if any(state[r] + mv[r] >= counts[r] or (not mv[r] and not space.can_wait[r][state[r]])
+                   for r in range(k)):
+                continue
+            nxt = tuple(state[r] + mv[r] for r in range(k))
+            if nxt not in dist and free(nxt):
+                dist[nxt] = dist[state] + 1
+                queue.append(nxt)
+    return -1
+
+
 def test_expert_paths_are_collision_free_and_optimal(exported):
-    """Every expert path is monotone, collision-free, honours the wait masks and is dp-optimal."""
-    from scheduler import CoordinationSpace, solve
+    """Every expert path is monotone, collision-free, honours the wait masks and is as short
+    as a brute-force search over every joint state finds."""
+    from scheduler import CoordinationSpace
 
     for r in iter_dataset(exported):
         path = r.expert_path.astype(np.int64)
@@ -61,8 +96,9 @@ def test_expert_paths_are_collision_free_and_optimal(exported):
         stays = (steps == 0) & (steps.sum(axis=1, keepdims=True) > 0)
         for k, mask in enumerate(r.can_wait):
             assert mask[path[:-1, k][stays[:, k]]].all()
-        best = solve(CoordinationSpace(r.step_counts, r.pair_matrices(), r.can_wait), algo="dp")
-        assert r.makespan_steps == best.makespan_steps == len(path) - 1
+        best = brute_force_makespan(CoordinationSpace(r.step_counts, r.pair_matrices(),
+                                                      r.can_wait))
+        assert r.makespan_steps == best == len(path) - 1
         assert r.makespan_steps <= r.sequential_makespan_steps
 
 

@@ -119,8 +119,10 @@ def test_bad_manifest_and_paths_are_refused(tmp_path):
 
 
 READER = textwrap.dedent("""
-    import json, sys
+    import hashlib, json, sys
     import numpy as np, pandas as pd, pyarrow.parquet as pq, h5py
+    def bits(m):
+        return hashlib.sha256(np.ascontiguousarray(m, dtype=np.uint8).tobytes()).hexdigest()
     root = sys.argv[1]
     manifest = json.load(open(f"{root}/manifest.json"))
     out = {}
@@ -134,7 +136,7 @@ READER = textwrap.dedent("""
                 m = np.unpackbits(a, count=n).reshape(row.matrix_rows[0], row.matrix_cols[0])
                 path_ = np.asarray(row.expert_path).reshape(-1, row.n_robots)
                 out.setdefault(row.scenario_id, []).append(
-                    [int(m.sum()), list(m.shape), int(m[path_[:, 0], path_[:, 1]].sum()),
+                    [bits(m), list(m.shape), int(m[path_[:, 0], path_[:, 1]].sum()),
                      int(row.makespan_steps)])
         else:
             with h5py.File(path, "r") as f:
@@ -143,11 +145,18 @@ READER = textwrap.dedent("""
                     m = g["collision_0_1"][()]
                     p = g["expert_path"][()]
                     out.setdefault(sid.decode(), []).append(
-                        [int(m.sum()), list(m.shape), int(m[p[:, 0], p[:, 1]].sum()),
+                        [bits(m), list(m.shape), int(m[p[:, 0], p[:, 1]].sum()),
                          int(g.attrs["makespan_steps"])])
     assert "sim" not in sys.modules and "scheduler" not in sys.modules
     print(json.dumps(out))
 """)
+
+
+def matrix_digest(m: np.ndarray) -> str:
+    """sha256 of a bool matrix's bits, one byte per cell (what the plain reader prints)."""
+    import hashlib
+
+    return hashlib.sha256(np.ascontiguousarray(m, dtype=np.uint8).tobytes()).hexdigest()
 
 
 def read_without_fibresim(root) -> dict:
@@ -169,5 +178,5 @@ def test_shards_load_without_fibresim(tmp_path):
     got = read_without_fibresim(tmp_path)
     for r in records:
         m = r.matrices[0]
-        expected = [int(m.sum()), list(m.shape), 0, r.makespan_steps]
+        expected = [matrix_digest(m), list(m.shape), 0, r.makespan_steps]
         assert got[r.scenario_id] == [expected, expected]

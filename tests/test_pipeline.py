@@ -63,6 +63,22 @@ def test_matrix_and_schedule_are_consistent(run_dir):
     assert scheduler.solve(space, algo="astar").makespan_steps == sched["makespan_steps"]
 
 
+def test_matrix_agrees_with_pybullet_and_the_recording_is_clear(run_dir):
+    """The real run's matrix has collision and free cells, an independent engine (PyBullet's
+    own kinematics and distances) agrees on sampled cells of both kinds, and the recording
+    of the schedule shows no clearance violation."""
+    from sim.collision import audit_run
+    from sim.recording import review_recording
+
+    m = np.load(run_dir / "collision/pair_0_1.npy", allow_pickle=False)
+    assert m.any() and not m.all()
+    (report,) = audit_run(run_dir, samples=16, seed=2)
+    assert report.n_checked == 16 and report.ok, report.as_dict()["disagreements"]
+    assert any(c[2] for c in report.cells) and not all(c[2] for c in report.cells)
+    review = review_recording(run_dir / "recordings" / "scheduled.rrd")
+    assert review["violations"] == []
+
+
 def test_same_config_gives_identical_bits(run_dir, tmp_path):
     """A second run of the same config in a fresh directory writes the same bytes."""
     out = tmp_path / "again"

@@ -44,10 +44,24 @@ def test_waits_and_moves_add_up(case):
     advanced = np.diff(states, axis=0).sum(axis=0)
     np.testing.assert_array_equal(advanced, counts - 1)
     finished_idle = moves - advanced - waits
-    assert np.all(finished_idle >= 0)
+    # an independent count, move by move: standing still before the end is a wait
+    expected_waits = np.zeros(len(counts), dtype=np.int64)
+    expected_idle = np.zeros(len(counts), dtype=np.int64)
+    for before, after in zip(states[:-1], states[1:], strict=True):
+        still = after == before
+        expected_waits += still & (before < counts - 1)
+        expected_idle += still & (before == counts - 1)
+    np.testing.assert_array_equal(waits, expected_waits)
+    np.testing.assert_array_equal(finished_idle, expected_idle)
     # a robot that finished never "waits"
     mask = wait_mask(states, counts)
     assert not np.any(mask & (states == counts - 1))
+
+
+def test_waits_of_a_known_path():
+    """Robot 1 waits while robot 0 moves, then robot 0 stands finished while robot 1 moves."""
+    states = validate_path([[0, 0], [1, 0], [2, 0], [2, 1], [2, 2]], (3, 3))
+    np.testing.assert_array_equal(waits_per_robot(states, np.array([3, 3])), [0, 2])
 
 
 @given(st.lists(st.integers(1, 30), min_size=2, max_size=4))

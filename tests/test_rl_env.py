@@ -165,14 +165,15 @@ def test_egocentric_scale1_reach_matches_cost_to_go_inside_the_region(seed):
     view = MatrixView(m, ViewSpec(window=16, scales=(1,), relative=()))
     ctg = cost_to_go_2d(m)
     rng = np.random.default_rng(seed)
-    pos = np.argwhere(~m)[rng.integers(int((~m).sum()), size=5)]
-    pos = pos[(pos[:, 0] >= 26) & (pos[:, 1] >= 22)]  # 16 x 16 window reaches the goal
-    if len(pos):
-        window, _ = view.observe(pos)
-        for p, w in zip(pos, window, strict=True):
-            h, wd = m.shape[0] - p[0], m.shape[1] - p[1]
-            np.testing.assert_array_equal(
-                w[1, :h, :wd] == 255, ctg[p[0]:, p[1]:] >= 0)
+    # free cells from which the 16 x 16 window reaches the goal: every example checks some
+    free = np.argwhere(~m[26:, 22:]) + np.array([26, 22])
+    assert len(free) > 0
+    pos = free[rng.integers(len(free), size=5)]
+    window, _ = view.observe(pos)
+    for p, w in zip(pos, window, strict=True):
+        h, wd = m.shape[0] - p[0], m.shape[1] - p[1]
+        np.testing.assert_array_equal(
+            w[1, :h, :wd] == 255, ctg[p[0]:, p[1]:] >= 0)
 
 
 @given(st.integers(0, 10_000))

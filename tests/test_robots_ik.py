@@ -16,7 +16,7 @@ from robots import (
     solve_ik_trajectory,
 )
 from robots.collision import unit_collisions
-from robots.ik import POS_TOL_M, ROT_TOL_RAD, pybullet_ik, rail_preference
+from robots.ik import POS_TOL_M, ROT_TOL_RAD, rail_preference
 
 
 @pytest.fixture(scope="module")
@@ -115,18 +115,17 @@ def test_bad_shapes_rejected(cell_model):
         solve_ik(unit, face_pose(0, 1.5), np.zeros(6))
 
 
-def test_refinement_beats_plain_pybullet(cell_model):
-    """PyBullet's own IK is millimetres off; the refined answer is within 0.5 mm."""
+def test_refinement_reaches_the_tolerance(cell_model):
+    """From a seed, the refined IK lands within 0.5 mm of random reachable poses (what
+    PyBullet's own IK alone achieves is not ours to test)."""
     unit = cell_model.units[0]
     rng = np.random.default_rng(5)
-    raw, refined = [], []
+    refined = []
     for _ in range(10):
         q = unit.home_q + rng.normal(0.0, 0.3, unit.dof)
         q[0] = unit.home_q[0]
         T = fk_tcp(unit, q)
-        raw.append(_errors(fk_tcp(unit, pybullet_ik(unit, T, unit.home_q, iterations=20)), T)[0])
         refined.append(_errors(fk_tcp(unit, solve_ik(unit, T, unit.home_q)), T)[0])
-    assert np.median(raw) > 2 * POS_TOL_M
     assert max(refined) <= POS_TOL_M
 
 
