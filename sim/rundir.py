@@ -152,6 +152,32 @@ def output_files(run_dir: Path) -> list[tuple[str, Path]]:
     return out
 
 
+def update_digests(run_dir: Path, relatives: list[str] | tuple[str, ...],
+                   prefixes: tuple[str, ...] = ()) -> Path:
+    """Rewrite ``manifest.json`` (atomically) with fresh ``files_sha256`` entries for the
+    files a later command rewrote: the names in ``relatives`` and every output file under
+    ``prefixes`` (entries of vanished files under them are dropped). Other entries are kept
+    as they are, so a file changed by anyone else still reads as tampered. Call it after
+    :func:`verify` passed and the new files are written, under the run-directory lock."""
+    run_dir = Path(run_dir)
+    manifest = read_json(run_dir, MANIFEST)
+    files = manifest.get("files_sha256")
+    if not isinstance(files, dict):
+        raise InputFileError(f"{run_dir / MANIFEST}: files_sha256 must be an object")
+    files = {k: v for k, v in files.items() if not str(k).startswith(prefixes)} \
+        if prefixes else dict(files)
+    wanted = set(relatives)
+    for rel, path in output_files(run_dir):
+        if rel in wanted or (prefixes and rel.startswith(prefixes)):
+            files[rel] = sha256_file(path)
+    missing = wanted - {rel for rel, _ in output_files(run_dir)}
+    if missing:
+        raise InputFileError(f"{run_dir}: cannot record digests of missing files "
+                             f"{sorted(missing)}")
+    manifest["files_sha256"] = dict(sorted(files.items()))
+    return write_json(run_dir, MANIFEST, manifest)
+
+
 # ----------------------------------------------------------------------------- reading
 
 def read_json(run_dir: str | Path, relative: str) -> dict:

@@ -143,6 +143,33 @@ def test_executed_motion_interlocks_and_controller_files(run_dir, tmp_path, caps
     assert review["executable"]["interlocks"] == sched["interlocks"]
 
 
+def test_executable_updates_the_manifest_digests(run_dir, tmp_path, capsys):
+    """`sim schedule RUN_DIR --executable` (astar: other schedule.json bytes) records the new
+    files' digests, so the run reads again untampered; a later edit is still caught."""
+    import shutil
+
+    from robots.files import TamperedFilesError
+    from sim import rundir
+
+    copy = tmp_path / "exec-again"
+    shutil.copytree(run_dir, copy)
+    before = (copy / "schedule.json").read_bytes()
+    assert main(["schedule", str(copy), "--executable", "--algo", "astar", "--json"]) == 0
+    assert (copy / "schedule.json").read_bytes() != before  # "algo", "visited" changed
+    manifest = json.loads((copy / "manifest.json").read_text())
+    for rel in ("schedule.json", "interlocks.json", "executed/robot0.npz",
+                "controller/robot1.csv", "programs/robot0.npz"):
+        assert manifest["files_sha256"][rel] == sha256_file(copy / rel), rel
+    rundir.verify(copy)
+    capsys.readouterr()
+    assert main(["schedule", str(copy), "--json"]) == 0  # reads through the verifying reader
+    assert json.loads(capsys.readouterr().out)["feasible"]
+    with open(copy / "interlocks.json", "a", encoding="utf-8") as f:
+        f.write(" ")
+    with pytest.raises(TamperedFilesError, match="interlocks.json"):
+        rundir.verify(copy)
+
+
 def test_rerun_in_place_resumes_and_other_config_is_refused(run_dir, capsys):
     """Re-running reuses the finished matrices; a different config in the same dir is refused."""
     before = sha256_file(run_dir / "collision/pair_0_1.npy")

@@ -167,7 +167,18 @@ def solve_tie_broken(space, programs, limits, algo: str):
 def run_executable(run_dir: str | Path, algo: str | None = None) -> dict:
     """``sim schedule RUN_DIR --executable``: re-solve an existing run with the tie-break,
     write ``schedule.json`` (with the executable figures), ``executed/``, ``interlocks.json``
-    and ``controller/``; returns the new ``schedule.json`` object."""
+    and ``controller/``, and their digests into the manifest; returns the new
+    ``schedule.json`` object."""
+    from robots.files import run_dir_lock
+
+    run_dir = Path(run_dir).resolve()
+    with run_dir_lock(run_dir, "sim schedule --executable"):
+        return _run_executable_locked(run_dir, algo)
+
+
+def _run_executable_locked(run_dir: Path, algo: str | None) -> dict:
+    """:func:`run_executable` under the run-directory lock: reads (verified against the
+    manifest), re-solves, writes, then records the new files' digests in the manifest."""
     import tempfile
 
     import jobs
@@ -175,8 +186,7 @@ def run_executable(run_dir: str | Path, algo: str | None = None) -> dict:
     import scheduler
     from sim import rundir
 
-    run_dir = Path(run_dir).resolve()
-    arrays = rundir.load_run_arrays(run_dir)
+    arrays = rundir.load_run_arrays(run_dir)  # verifies files_sha256 first
     programs = [rundir.load_run_program(run_dir, k) for k in rundir.robot_indices(run_dir)]
     manifest = rundir.read_json(run_dir, rundir.MANIFEST)
     job = manifest.get("job_config") or manifest.get("config", {}).get("job_config") or {}
@@ -197,6 +207,10 @@ def run_executable(run_dir: str | Path, algo: str | None = None) -> dict:
                                          schedule.makespan_steps)
             sched_json.update(fields)
     rundir.write_json(run_dir, rundir.SCHEDULE, sched_json)
+    # Every reader verifies files_sha256: record the digests of what was just rewritten.
+    rundir.update_digests(run_dir, (rundir.SCHEDULE,)
+                          + ((INTERLOCKS,) if (run_dir / INTERLOCKS).is_file() else ()),
+                          prefixes=(f"{EXECUTED_DIR}/", f"{CONTROLLER_DIR}/"))
     return sched_json
 
 
