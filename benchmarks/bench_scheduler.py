@@ -250,6 +250,44 @@ def _unbounded_dp(collision, w0, w1):
     return _farthest_2d(collision, back)
 
 
+def _dp_before_coarse(collision, w0, w1):
+    """dp_2d before the block-grid bound: a pass bounded by a fixed slack of (n1 + n2) / 16
+    steps, then the unbounded pass when that fails (the reference of the detour row)."""
+    from scheduler.dp import _INF, _dp_2d_kernel, _trace_2d
+
+    n1, n2 = collision.shape
+    back = np.zeros((n1, (n2 + 3) // 4), dtype=np.uint8)
+    cost = int(_dp_2d_kernel(collision, w0, w1, back, max(n1, n2) - 1 + (n1 + n2) // 16))
+    if cost >= int(_INF):
+        back[:] = 0
+        cost = int(_dp_2d_kernel(collision, w0, w1, back, int(_INF)))
+    return _trace_2d(back, n1, n2, cost + 1)
+
+
+def dp_detour_before_after():
+    """dp_2d on 1761 x 1649, 50 % blobs, corridors of long detours (waypoints up to 4 %,
+    15 % and 30 % of the side off the diagonal): before (fixed slack, then unbounded) and
+    after (the 4 x 4 block grid's bound), same process, interleaved medians of 15."""
+    from scheduler._checks import wait_masks
+    from scheduler.dp import dp_2d
+
+    print(f"  {'dp, 1761 x 1649, 50 %':<30}{'before':>10}{'after':>11}{'ratio':>7}"
+          f"{'unbounded':>11}{'optimum':>9}")
+    for detour in (0.04, 0.15, 0.3):
+        m = reallike_matrix(np.random.default_rng(1761), 1761, 1649, 0.5, detour=detour)
+        w = wait_masks(None, m.shape)
+        after = dp_2d(m, *w)
+        assert np.array_equal(after[0], _dp_before_coarse(m, *w))  # results unchanged
+        tb, ta, tu = [], [], []
+        for _ in range(15):
+            tb.append(timed(lambda m=m, w=w: _dp_before_coarse(m, *w))[1])
+            ta.append(timed(lambda m=m, w=w: dp_2d(m, *w))[1])
+            tu.append(timed(lambda m=m, w=w: _unbounded_dp(m, *w))[1])
+        b, a, u = (float(np.median(x)) for x in (tb, ta, tu))
+        print(f"  {f'detours up to {detour:.0%} of the side':<30}{b * 1e3:>8.2f}ms"
+              f"{a * 1e3:>9.2f}ms{a / b:>7.2f}{u * 1e3:>9.2f}ms{after[1]:>9}")
+
+
 def dp_bounded_vs_unbounded(real_matrix):
     """dp_2d (a bounded pass, then unbounded) vs one unbounded pass, same process, medians."""
     from scheduler._checks import wait_masks
@@ -312,6 +350,7 @@ def floors(real_matrix):
     ks = [timed(lambda: dp_2d(real_matrix, *w))[1] for _ in range(30)]
     print(f"  dp kernel alone: median {np.median(ks) * 1e3:.2f} ms, best {min(ks) * 1e3:.2f} ms")
     dp_bounded_vs_unbounded(real_matrix)
+    dp_detour_before_after()
     tiebreak_rows(real_matrix)
     res = subprocess.run([sys.executable, "-c", CHILD, "15000"], capture_output=True, text=True,
                          check=True)

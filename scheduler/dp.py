@@ -201,6 +201,47 @@ def _farthest_2d(collision, back):  # pragma: no cover - compiled
     return bi, bj
 
 
+def _coarse_2d(collision, wait0, wait1, f):
+    """The ``f x f`` block grid (``f = 4``): a block collides when any of its cells does, a
+    robot may wait in a block only where it may wait at every step of it (a conservative
+    grid: a schedule through it maps to a free schedule of the fine grid, of at most ``f``
+    times its makespan plus ``2 f``). Four cells are read as one 32-bit word."""
+    assert f == 4
+    n1, n2 = collision.shape
+    m1, m2 = -(-n1 // f), -(-n2 // f)
+    rows = np.zeros((m1, m2 * f), dtype=np.bool_)  # OR of each block's rows (strided views)
+    full = n1 // f * f
+    np.logical_or(collision[0:full:f], collision[1:full:f], out=rows[:n1 // f, :n2])
+    np.logical_or(rows[:n1 // f, :n2], collision[2:full:f], out=rows[:n1 // f, :n2])
+    np.logical_or(rows[:n1 // f, :n2], collision[3:full:f], out=rows[:n1 // f, :n2])
+    if full < n1:
+        rows[-1, :n2] = collision[full:].any(axis=0)
+    out = rows.view(np.uint32) != 0  # four columns as one 32-bit word
+    w0 = np.ones(m1 * f, dtype=np.bool_)
+    w0[:n1] = wait0
+    w1 = np.ones(m2 * f, dtype=np.bool_)
+    w1[:n2] = wait1
+    return out, w0.reshape(m1, f).all(axis=1), w1.reshape(m2, f).all(axis=1)
+
+
+_COARSE = 4  # block side of the coarse pass that estimates the bound
+
+
+def _coarse_bound(collision: np.ndarray, wait0: np.ndarray, wait1: np.ndarray) -> int | None:
+    """A bound on the optimal makespan from the conservative ``4 x 4`` block grid (1/16 of
+    the cells), or None when that grid has no schedule (narrow corridors). Only a guess for
+    the bounded pass: the bounded pass is exact whenever it reaches the goal, so a bound
+    below the optimum costs a second pass, never a different result."""
+    c, w0, w1 = _coarse_2d(collision, wait0, wait1, _COARSE)
+    if c[0, 0] or c[-1, -1]:
+        return None
+    back = np.zeros((c.shape[0], (c.shape[1] + 3) // 4), dtype=np.uint8)
+    cost = int(_dp_2d_kernel(c, w0, w1, back, int(_INF)))
+    if cost >= int(_INF):
+        return None
+    return _COARSE * cost + 2 * _COARSE
+
+
 def dp_2d(collision: np.ndarray, wait0: np.ndarray, wait1: np.ndarray):
     """Optimal 2-D schedule: ``(path int64 (S, 2) or None, makespan or -1, farthest (i, j))``.
 
@@ -209,15 +250,25 @@ def dp_2d(collision: np.ndarray, wait0: np.ndarray, wait1: np.ndarray):
     n1, n2 = collision.shape
     back = np.zeros((n1, (n2 + 3) // 4), dtype=np.uint8)
     # One bounded pass first (exact whenever it reaches the goal, see ``_dp_2d_kernel``) with
-    # a slack of (n1 + n2) / 16 steps over the lower bound max(n1, n2) - 1; when it fails, the
-    # unbounded pass, which also proves infeasibility and gives the farthest state. A failed
-    # bounded pass costs its band only, so the worst case stays within ~1.3x one full pass.
+    # a slack of (n1 + n2) / 16 steps over the lower bound max(n1, n2) - 1; when it fails
+    # (long detours), a pass bounded by the 4 x 4 block grid's makespan (``_coarse_bound``);
+    # when that fails too, the unbounded pass, which also proves infeasibility and gives the
+    # farthest state. Every bounded pass is exact when it reaches the goal, so the result is
+    # that of the unbounded pass whatever the bounds.
     slack = max(16, (n1 + n2) // 16)
     cost = int(_INF)
     if slack < min(n1, n2) - 1:
-        cost = int(_dp_2d_kernel(collision, wait0, wait1, back, max(n1, n2) - 1 + slack))
+        bound = max(n1, n2) - 1 + slack
+        cost = int(_dp_2d_kernel(collision, wait0, wait1, back, bound))
         if cost >= int(_INF):
             back[:] = 0
+            # Long detours: a failed narrow pass dies early (cheap); the block grid's bound
+            # (1/16 of the cells) then prunes the pass that reaches the goal.
+            guess = _coarse_bound(collision, wait0, wait1) if min(n1, n2) >= 256 else None
+            if guess is not None and guess > bound:
+                cost = int(_dp_2d_kernel(collision, wait0, wait1, back, guess))
+                if cost >= int(_INF):
+                    back[:] = 0
     if cost >= int(_INF):
         cost = int(_dp_2d_kernel(collision, wait0, wait1, back, int(_INF)))
     if cost >= int(_INF):

@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from scheduler import CoordinationSpace, path_problem, reallike_matrix, solve
-from scheduler.dp import _INF, _dp_2d_kernel, _farthest_2d, _trace_2d, dp_2d
+from scheduler.dp import _INF, _coarse_bound, _dp_2d_kernel, _farthest_2d, _trace_2d, dp_2d
 from scheduler.schedule import (
     diagonal_free,
     diagonal_path,
@@ -66,6 +66,24 @@ def test_bounded_dp_on_reallike_and_detour_matrices():
     wall = reallike_matrix(rng, 400, 300, 0.3)
     wall[200, :] = True  # infeasible: the farthest state comes from the unbounded pass
     _assert_same(wall, *ones)
+
+
+@settings(max_examples=12, deadline=None)
+@given(st.integers(256, 420), st.integers(256, 420), st.sampled_from([0.04, 0.15, 0.3]),
+       st.booleans(), st.integers(0, 2**31 - 1))
+def test_coarse_bound_keeps_the_unbounded_path(n1, n2, detour, masked, seed):
+    """Matrices large enough for the block-grid bound, with long detours and wait masks:
+    the same makespan, path and farthest state as the unbounded pass."""
+    rng = np.random.default_rng(seed)
+    collision = reallike_matrix(rng, n1, n2, 0.5, detour=detour)
+    w0 = rng.random(n1) < 0.97 if masked else np.ones(n1, dtype=bool)
+    w1 = rng.random(n2) < 0.97 if masked else np.ones(n2, dtype=bool)
+    w0[-1] = w1[-1] = True
+    _assert_same(collision, w0, w1)
+    guess = _coarse_bound(collision, w0, w1)
+    cost = dp_2d(collision, w0, w1)[1]
+    if guess is not None:  # the block grid's schedule maps onto a fine one: an upper bound
+        assert cost >= 0 and guess >= cost
 
 
 @settings(max_examples=60)
