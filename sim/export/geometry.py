@@ -79,6 +79,32 @@ def scenario_programs(scenario: Scenario, workdir: str):
     return cell_model, programs
 
 
+_LINK_CACHE: dict[str, object] = {}
+
+
+def _prepared_links(unit, robot: str):
+    """``sim.collision.prepare_links`` of a unit, cached per worker process by the meshes'
+    bytes: the capsule/OBB trees of an arm and head (40 % of a scenario's time when rebuilt)
+    are the same in every scenario with the same arm model."""
+    import hashlib
+
+    from sim.collision import prepare_links
+
+    h = hashlib.sha256(robot.encode())
+    for link in unit.collision_links:
+        h.update(str(getattr(link, "name", "")).encode())
+        for arr in (np.ascontiguousarray(link.vertices, dtype=np.float64),
+                    np.ascontiguousarray(link.faces, dtype=np.int64)):
+            h.update(str(arr.shape).encode())
+            h.update(arr.tobytes())
+    key = h.hexdigest()
+    if key not in _LINK_CACHE:
+        if len(_LINK_CACHE) >= 16:
+            _LINK_CACHE.pop(next(iter(_LINK_CACHE)))
+        _LINK_CACHE[key] = prepare_links(unit.collision_links, robot)
+    return _LINK_CACHE[key]
+
+
 def scenario_arrays(scenario: Scenario, method: str = "fast"):
     """``(step_counts, {(a, b): bool (n_a, n_b)}, can_wait)`` of a scenario, and per pair
     whether the clearance covers both robots' largest motion between two steps.
@@ -89,7 +115,7 @@ def scenario_arrays(scenario: Scenario, method: str = "fast"):
     rejected.
     """
     from robots import fk_links
-    from sim.collision import between_steps, collision_matrix, prepare_links
+    from sim.collision import between_steps, collision_matrix
 
     with tempfile.TemporaryDirectory(prefix="fibresim_export_") as work:
         cell_model, programs = scenario_programs(scenario, work)
@@ -101,8 +127,7 @@ def scenario_arrays(scenario: Scenario, method: str = "fast"):
     keep = [np.unique(np.r_[0:len(p.t):scenario.step_stride, len(p.t) - 1]) for p in programs]
     poses = [fk_links(unit, p.q[idx]) for unit, p, idx in zip(cell_model.units, programs, keep,
                                                               strict=True)]
-    links = [prepare_links(unit.collision_links, f"robot{k}")
-             for k, unit in enumerate(cell_model.units)]
+    links = [_prepared_links(unit, f"robot{k}") for k, unit in enumerate(cell_model.units)]
     n = len(programs)
     pairs = [(a, b) for a in range(n) for b in range(a + 1, n)]
     options = {"clearance_m": scenario.clearance_m, "method": method, "executor": "serial",

@@ -273,3 +273,110 @@ def load_minari(root: str | os.PathLike, kind: str = "source40"):
             raise DatasetFileError(
                 f"{root}: no Minari dataset {MINARI_DATASET_IDS[kind]} ({exc})"
             ) from None
+
+
+def _buffer_arrays(buf, n: int) -> dict[str, np.ndarray]:
+    import json
+
+    out = {f"e{n}__actions": np.asarray(buf.actions, dtype=np.int64),
+           f"e{n}__rewards": np.asarray(buf.rewards, dtype=np.float64),
+           f"e{n}__terminations": np.asarray(buf.terminations, dtype=np.bool_),
+           f"e{n}__truncations": np.asarray(buf.truncations, dtype=np.bool_),
+           f"e{n}__position": np.asarray(buf.infos["position"], dtype=np.int64),
+           f"e{n}__options": np.frombuffer(json.dumps(buf.options, sort_keys=True).encode(),
+                                           dtype=np.uint8)}
+    if isinstance(buf.observations, dict):
+        for k, v in buf.observations.items():
+            out[f"e{n}__obs__{k}"] = np.asarray(v)
+    else:
+        out[f"e{n}__obs"] = np.asarray(buf.observations)
+    return out
+
+
+def shard_episodes_path(folder: str | os.PathLike, shard: int, kind: str) -> Path:
+    return Path(folder) / f"shard-{int(shard):05d}-{kind}.npz"
+
+
+def write_shard_episodes(records: Sequence[ScenarioRecord], folder: str | os.PathLike,
+                         shard: int, kinds: Sequence[str] = MINARI_KINDS, seed: int = 0) -> dict:
+    """The expert episodes of one shard's scenario records, one ``.npz`` per kind (runs in a
+    worker: the dp solves and environment steps are the costly part of the Minari datasets).
+
+    Returns ``{kind: {"file", "episodes"}}``; :func:`gather_minari` assembles the datasets.
+    """
+    from robots.files import atomic_save_npz
+
+    info = {}
+    for kind in kinds:
+        _, buffers = _episodes(kind, records, seed)
+        arrays = {"count": np.array([len(buffers)], dtype=np.int64)}
+        for n, buf in enumerate(buffers):
+            arrays.update(_buffer_arrays(buf, n))
+        path = shard_episodes_path(folder, shard, kind)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_save_npz(path, arrays)
+        info[kind] = {"file": path.name, "episodes": len(buffers)}
+    return info
+
+
+def _load_shard_buffers(path: Path, first_id: int) -> list:
+    import json
+
+    from minari.data_collector.episode_buffer import EpisodeBuffer
+
+    from robots.files import load_npz
+
+    arrays = load_npz(path, required=("count",))
+    out = []
+    for n in range(int(arrays["count"][0])):
+        p = f"e{n}__"
+        obs_keys = sorted(k[len(p) + 5:] for k in arrays if k.startswith(p + "obs__"))
+        obs = {k: arrays[p + "obs__" + k] for k in obs_keys} if obs_keys else arrays[p + "obs"]
+        ep = first_id + n
+        out.append(EpisodeBuffer(
+            id=ep, seed=ep, options=json.loads(bytes(arrays[p + "options"]).decode()),
+            observations=obs, actions=arrays[p + "actions"],
+            rewards=[float(r) for r in arrays[p + "rewards"]],
+            terminations=[bool(t) for t in arrays[p + "terminations"]],
+            truncations=[bool(t) for t in arrays[p + "truncations"]],
+            infos={"position": arrays[p + "position"]}))
+    return out
+
+
+def gather_minari(root: str | os.PathLike, folder: str | os.PathLike, shards: Sequence[int],
+                  kinds: Sequence[str] = MINARI_KINDS) -> dict:
+    """The Minari datasets of ``kinds`` under ``root`` from the shards' episode files (in shard
+    order, episode ids renumbered from 0): the same datasets as :func:`write_minari` on all
+    records. Returns the manifest entry."""
+    import minari
+
+    from scheduler.rl import ENV_ID, LOCAL_ENV_ID, CollisionControlEnv, EgocentricCollisionEnv
+
+    root = Path(root)
+    info: dict = {"path": root.name, "datasets_path_env": "MINARI_DATASETS_PATH",
+                  "datasets": {}}
+    if not kinds:
+        return info
+    root.mkdir(parents=True, exist_ok=True)
+    with minari_datasets_path(root):
+        for kind in kinds:
+            dataset_id = MINARI_DATASET_IDS[kind]
+            target = root / dataset_id
+            if target.exists():
+                shutil.rmtree(target)
+            buffers: list = []
+            for s in sorted(shards):
+                buffers += _load_shard_buffers(shard_episodes_path(folder, s, kind), len(buffers))
+            if not buffers:
+                info["datasets"][dataset_id] = {"kind": kind, "episodes": 0, "steps": 0}
+                continue
+            env = CollisionControlEnv(n_max=SOURCE_N_MAX) if kind == "source40" \
+                else EgocentricCollisionEnv()
+            env_id = ENV_ID if kind == "source40" else LOCAL_ENV_ID
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                dataset = _create(minari, dataset_id, buffers, env, env_id, kind)
+            info["datasets"][dataset_id] = {"kind": kind, "env_id": env_id,
+                                            "episodes": int(dataset.total_episodes),
+                                            "steps": int(dataset.total_steps)}
+    return info

@@ -34,7 +34,6 @@ from .errors import DatasetFileError, ExportConfigError
 from .scenario_record import (
     ScenarioRecord,
     load_scenario_record,
-    scenario_record_from_npz_bytes,
     scenario_record_to_npz_bytes,
 )
 from .scenarios import Scenario, ScenarioDistribution, default_max_draws, iter_distinct
@@ -42,6 +41,8 @@ from .stats import dataset_stats
 
 EXECUTORS = ("local", "ray", "serial")
 SCENARIO_DIR = "scenarios"
+#: per-shard expert episodes (written by the workers, gathered into ``minari/`` by the driver)
+MINARI_EPISODES = "minari_episodes"
 
 
 @dataclass(frozen=True)
@@ -102,11 +103,13 @@ class ExportResult(NamedTuple):
 # ---------------------------------------------------------------------------------------------
 # one scenario (runs in a worker process)
 # ---------------------------------------------------------------------------------------------
-def compute_task(task: dict) -> tuple[int, str, bytes]:
-    """Worker entry: ``("ok", npz bytes)`` or ``("rejected", reason)`` for one scenario draw.
+def compute_task(task: dict) -> tuple[int, str, str]:
+    """Worker entry for one scenario draw: computes it and writes its own file.
 
-    ``task``: ``{"index", "scenario" (JSON), "method"}``. Only plain data crosses the process
-    boundary, so the same function runs in a local pool and on Ray.
+    ``task``: ``{"index", "scenario" (JSON), "method", "out"}``. Writes
+    ``scenarios/<id>.npz`` (the scenario record) or ``scenarios/<id>.rejected.json`` atomically
+    and returns ``(index, "ok" | "rejected", reason)``; only plain data crosses the process
+    boundary, so the same function runs in the local pool and on Ray.
     """
     from jobs import JobError
     from robots.errors import UnreachableError
@@ -118,87 +121,82 @@ def compute_task(task: dict) -> tuple[int, str, bytes]:
 
     scenario = Scenario(**{k: tuple(v) if isinstance(v, list) else v
                            for k, v in task["scenario"].items()})
+    folder = Path(task["out"]) / SCENARIO_DIR
+    sid = scenario.scenario_id
     try:
         counts, pair_matrices, can_wait, safe = scenario_arrays(scenario, method=task["method"])
-        record = make_scenario_record(scenario.scenario_id, task["index"], scenario.to_json(),
+        record = make_scenario_record(sid, task["index"], scenario.to_json(),
                                       counts, pair_matrices, can_wait, safe)
     except (ScenarioRejected, UnreachableError, JobError, NoScheduleError) as exc:
-        return task["index"], "rejected", f"{type(exc).__name__}: {exc}".encode()
-    return task["index"], "ok", scenario_record_to_npz_bytes(record)
+        reason = f"{type(exc).__name__}: {exc}"
+        atomic_write_json(folder / f"{sid}.rejected.json",
+                          {"index": task["index"], "scenario_id": sid, "reason": reason})
+        return task["index"], "rejected", reason
+    atomic_write_bytes(folder / f"{sid}.npz", scenario_record_to_npz_bytes(record))
+    return task["index"], "ok", ""
 
 
-class _Pool:
-    """Submit tasks and collect results as they finish: serial, process pool or Ray."""
+def _stat_row(record: ScenarioRecord) -> dict:
+    """What :func:`dataset_stats` reads of a scenario record, as plain data."""
+    return {"step_counts": list(record.step_counts),
+            "shapes": [list(m.shape) for m in record.matrices],
+            "collision_fractions": list(record.collision_fractions),
+            "makespan_steps": record.makespan_steps,
+            "sequential_makespan_steps": record.sequential_makespan_steps,
+            "diagonal_makespan_steps": record.diagonal_makespan_steps,
+            "config": {k: record.config[k] for k in ("part", "step_stride") if k in record.config},
+            "n_robots": record.n_robots, "diagonal_free": record.diagonal_free,
+            "sequential_free": record.sequential_free}
 
-    def __init__(self, executor: str, workers: int | None, address: str | None) -> None:
-        self.kind = executor
-        self.workers = workers or max(1, min(os.cpu_count() or 1, 8))
-        self._pending: dict = {}
-        self._ray_started = False
-        if executor == "local":
-            import multiprocessing
-            from concurrent.futures import ProcessPoolExecutor
 
-            # spawn: workers must not inherit engine state (PyBullet clients, Ray) by fork
-            self._pool = ProcessPoolExecutor(self.workers,
-                                             mp_context=multiprocessing.get_context("spawn"))
-        elif executor == "ray":
-            import ray
+class _StatRecord(NamedTuple):
+    """A stand-in scenario record for :func:`dataset_stats` (matrix shapes, no cells)."""
 
-            from .ray_executor import ensure_ray
+    step_counts: tuple
+    matrices: tuple
+    collision_fractions: tuple
+    makespan_steps: int
+    sequential_makespan_steps: int
+    diagonal_makespan_steps: int
+    config: dict
+    n_robots: int
+    diagonal_free: bool
+    sequential_free: bool
 
-            self._ray_started = ensure_ray(address, self.workers)
-            self._remote = ray.remote(compute_task)
-        self._serial: list = []
+    @classmethod
+    def of(cls, row: dict) -> _StatRecord:
+        import numpy as np
 
-    @property
-    def capacity(self) -> int:
-        """How many tasks to keep in flight."""
-        return 1 if self.kind == "serial" else 2 * self.workers
+        mats = tuple(np.broadcast_to(np.False_, tuple(s)) for s in row["shapes"])
+        return cls(tuple(row["step_counts"]), mats, tuple(row["collision_fractions"]),
+                   row["makespan_steps"], row["sequential_makespan_steps"],
+                   row["diagonal_makespan_steps"], row["config"], row["n_robots"],
+                   row["diagonal_free"], row["sequential_free"])
 
-    def submit(self, task: dict) -> None:
-        """Queue one task."""
-        if self.kind == "serial":
-            self._serial.append(task)
-        elif self.kind == "local":
-            self._pending[self._pool.submit(compute_task, task)] = task["index"]
-        else:
-            self._pending[self._remote.remote(task)] = task["index"]
 
-    def __len__(self) -> int:
-        return len(self._serial) + len(self._pending)
+def shard_task(task: dict) -> dict:
+    """Worker entry for one shard: reads its scenario files, writes the shard in every format
+    and the shard's expert episodes for Minari, returns its manifest entries.
 
-    def next_result(self) -> tuple[int, str, bytes]:
-        """Block until one task has finished; its result."""
-        if self.kind == "serial":
-            return compute_task(self._serial.pop(0))
-        if self.kind == "local":
-            from concurrent.futures import FIRST_COMPLETED, wait
+    ``task``: ``{"out", "shard", "scenario_ids", "formats", "minari", "seed"}``. Returns
+    ``{"shard", "shards": [entry per format], "stats_rows": [...], "minari": {kind: info}}``.
+    """
+    from .minari_export import write_shard_episodes
 
-            done, _ = wait(list(self._pending), return_when=FIRST_COMPLETED)
-            future = min(done, key=lambda f: self._pending[f])
-            del self._pending[future]
-            return future.result()
-        import ray
+    out = Path(task["out"])
+    records = [load_scenario_record(out / SCENARIO_DIR / f"{sid}.npz")
+               for sid in task["scenario_ids"]]
+    shards = [formats.write_shard(records, out, task["shard"], fmt).to_json()
+              for fmt in task["formats"]]
+    minari = write_shard_episodes(records, out / MINARI_EPISODES, task["shard"],
+                                  task["minari"], task["seed"])
+    return {"shard": task["shard"], "shards": shards,
+            "stats_rows": [_stat_row(r) for r in records], "minari": minari}
 
-        ready, _ = ray.wait(list(self._pending), num_returns=1)
-        ref = ready[0]
-        del self._pending[ref]
-        return ray.get(ref)
 
-    def close(self, interrupted: bool = False) -> None:
-        """Stop the workers (and a Ray instance this pool started); on an interrupt, do not
-        wait for running scenarios (their results are lost, finished ones are kept)."""
-        if self.kind == "local":
-            self._pool.shutdown(wait=not interrupted, cancel_futures=True)
-        elif self.kind == "ray":
-            import ray
-
-            for ref in self._pending:
-                ray.cancel(ref, force=True)
-            if self._ray_started:
-                ray.shutdown()
-        self._pending.clear()
+def _run_task(task: dict):
+    """The pool's one function: a scenario task or a shard task."""
+    return shard_task(task) if "shard" in task else compute_task(task)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -227,27 +225,35 @@ def _check_out_dir(out_dir: Path, config: ExportConfig) -> None:
         )
 
 
-def _cached(out_dir: Path, scenario_id: str, index: int) -> tuple[str, ScenarioRecord | None]:
+def _cached(out_dir: Path, scenario_id: str, index: int) -> str:
+    """``ok`` (a valid scenario file), ``rejected`` or ``missing`` (damaged files removed)."""
     done = out_dir / SCENARIO_DIR / f"{scenario_id}.npz"
     if done.is_file():
         try:
             record = load_scenario_record(done)
         except DatasetFileError:
             done.unlink()  # a damaged cache file is recomputed, not trusted
-            return "missing", None
+            return "missing"
         if record.scenario_id == scenario_id and record.index == index:
-            return "ok", record
+            return "ok"
         done.unlink()
-        return "missing", None
+        return "missing"
     if (out_dir / SCENARIO_DIR / f"{scenario_id}.rejected.json").is_file():
-        return "rejected", None
-    return "missing", None
+        return "rejected"
+    return "missing"
 
 
 def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
                    progress: bool = True) -> ExportResult:
-    """Compute (or reuse) ``config.count`` scenarios and write shards, Minari and manifest."""
+    """Compute (or reuse) ``config.count`` scenarios and write shards, Minari and manifest.
+
+    Workers compute scenarios and write their files; then each worker writes whole shards
+    (every format) and the shards' expert episodes; the driver only merges their manifest
+    entries (and gathers the episodes into the Minari datasets).
+    """
     from tqdm import tqdm
+
+    from sim.executors import ExecutorError, TaskPool
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -257,13 +263,20 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
 
     t0 = time.perf_counter()
     counter = {"duplicates": 0}
-    accepted: dict[int, ScenarioRecord] = {}
+    accepted: dict[int, str] = {}
     computed = reused = rejected = 0
     limit = config.max_draws if config.max_draws is not None else default_max_draws(config.count)
     draws = iter_distinct(config.distribution, config.seed, limit, counter)
     exhausted = False
-    ids: dict[int, str] = {}
-    pool: _Pool | None = None
+    pool: TaskPool | None = None
+    workers = config.workers or max(1, min(os.cpu_count() or 1, 8))
+
+    def get_pool() -> TaskPool:
+        nonlocal pool
+        if pool is None:
+            pool = TaskPool(config.executor, _run_task, workers, config.address)
+        return pool
+
     bar = tqdm(total=config.count, unit="scenario", desc="sim export", disable=not progress,
                dynamic_ncols=True, smoothing=0.1)
     interrupted = True
@@ -277,20 +290,17 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
                 except StopIteration:
                     exhausted = True
                     break
-                sid = scenario.scenario_id
-                ids[index] = sid
-                state, record = _cached(out, sid, index)
+                state = _cached(out, scenario.scenario_id, index)
                 if state == "ok":
-                    accepted[index] = record
+                    accepted[index] = scenario.scenario_id
                     reused += 1
                     bar.update(1)
                 elif state == "rejected":
                     rejected += 1
                 else:
-                    if pool is None:
-                        pool = _Pool(config.executor, config.workers, config.address)
-                    pool.submit({"index": index, "scenario": scenario.to_json(),
-                                 "method": config.method})
+                    get_pool().submit((index, scenario.scenario_id),
+                                      {"index": index, "scenario": scenario.to_json(),
+                                       "method": config.method, "out": str(out)})
             if pool is None or len(pool) == 0:
                 if exhausted:
                     raise ExportConfigError(
@@ -300,28 +310,31 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
                         f"{rejected} rejected); widen the distribution"
                     )
                 continue
-            index, status, payload = pool.next_result()
-            sid = ids[index]
+            (index, sid), (_, status, _) = pool.next_result()
             if status == "ok":
-                record = scenario_record_from_npz_bytes(payload, f"scenario {index} ({sid})")
-                atomic_write_bytes(out / SCENARIO_DIR / f"{sid}.npz", payload)
-                accepted[index] = record
+                accepted[index] = sid
                 computed += 1
                 bar.update(1)
             else:
-                atomic_write_json(out / SCENARIO_DIR / f"{sid}.rejected.json",
-                                  {"index": index, "scenario_id": sid,
-                                   "reason": payload.decode()})
                 rejected += 1
             bar.set_postfix(computed=computed, reused=reused, rejected=rejected, refresh=False)
+        ids = [accepted[i] for i in sorted(accepted)][: config.count]
+        shard_ids = [ids[s:s + config.shard_size] for s in range(0, len(ids), config.shard_size)]
+        tasks = [((s, "shard"), {"out": str(out), "shard": s, "scenario_ids": chunk,
+                                 "formats": list(config.formats),
+                                 "minari": list(config.minari), "seed": config.seed})
+                 for s, chunk in enumerate(shard_ids)]
+        results = {key[0]: res for key, res in get_pool().map_unordered(tasks)}
         interrupted = False
+    except ExecutorError as exc:
+        raise ExecutorError(f"sim export: {exc}") from None
     finally:
         bar.close()
         if pool is not None:
             pool.close(interrupted)
 
-    records = [accepted[i] for i in sorted(accepted)][: config.count]
-    manifest, stats = write_dataset(out, records, config, counter["duplicates"], rejected)
+    manifest, stats = merge_shards(out, [results[s] for s in range(len(shard_ids))], ids,
+                                   config, counter["duplicates"], rejected)
     seconds = time.perf_counter() - t0
     atomic_write_json(out / "timing.json", {
         "computed": computed, "reused": reused, "seconds": round(seconds, 3),
@@ -332,9 +345,56 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
                         rejected, seconds)
 
 
+def merge_shards(out: Path, results: list[dict], ids: list[str], config: ExportConfig,
+                 duplicates: int, rejected: int) -> tuple[dict, dict]:
+    """The driver's part: the shards' manifest entries (by format, then shard), stale shards
+    removed, the Minari datasets gathered from the shards' episodes, stats and manifest."""
+    from .minari_export import gather_minari
+
+    shards = [entry for fmt in config.formats for r in results for entry in r["shards"]
+              if entry["format"] == fmt]
+    wanted = {e["path"] for e in shards}
+    for stale in (out / formats.SHARD_DIR).glob("shard-*"):
+        if f"{formats.SHARD_DIR}/{stale.name}" not in wanted:
+            stale.unlink()
+    minari_info = gather_minari(out / "minari", out / MINARI_EPISODES,
+                                [r["shard"] for r in results], config.minari)
+    rows = [row for r in results for row in r["stats_rows"]]
+    stats = dataset_stats([_StatRecord.of(row) for row in rows])
+    atomic_write_json(out / "stats.json", stats)
+    manifest = _manifest(config, shards, ids, rows, minari_info, stats, duplicates, rejected)
+    formats.write_manifest(out, manifest)
+    return manifest, stats
+
+
+def _manifest(config: ExportConfig, shards: list[dict], ids: list[str], rows: list[dict],
+              minari_info: dict, stats: dict, duplicates: int, rejected: int) -> dict:
+    parts: dict[str, int] = {}
+    for row in rows:
+        part = str(row["config"].get("part", ""))
+        parts[part] = parts.get(part, 0) + 1
+    return {
+        "format": formats.FORMAT_NAME,
+        "format_version": formats.FORMAT_VERSION,
+        "created_by": "fibresim sim export",
+        "config": config.bits_key(),
+        "formats": list(config.formats),
+        "counts": {"scenarios": len(ids), "shards": len(shards),
+                   "parts": dict(sorted(parts.items())), "duplicates_skipped": duplicates,
+                   "rejected": rejected},
+        "schema": formats.schema_json(),
+        "shards": shards,
+        "scenario_ids": list(ids),
+        "minari": minari_info,
+        "stats": stats,
+        "package_versions": package_versions(),
+    }
+
+
 def write_dataset(out: Path, records: list[ScenarioRecord], config: ExportConfig,
                   duplicates: int, rejected: int) -> tuple[dict, dict]:
-    """Shards of every format, the Minari datasets, ``stats.json`` and ``manifest.json``."""
+    """Shards of every format, the Minari datasets, ``stats.json`` and ``manifest.json`` of
+    records in memory, in this process (the same files as the per-worker shards)."""
     from .minari_export import write_minari
 
     shards = []
@@ -349,25 +409,8 @@ def write_dataset(out: Path, records: list[ScenarioRecord], config: ExportConfig
     minari_info = write_minari(records, out / "minari", config.minari, seed=config.seed)
     stats = dataset_stats(records)
     atomic_write_json(out / "stats.json", stats)
-    parts: dict[str, int] = {}
-    for r in records:
-        part = str(r.config.get("part", ""))
-        parts[part] = parts.get(part, 0) + 1
-    manifest = {
-        "format": formats.FORMAT_NAME,
-        "format_version": formats.FORMAT_VERSION,
-        "created_by": "fibresim sim export",
-        "config": config.bits_key(),
-        "formats": list(config.formats),
-        "counts": {"scenarios": len(records), "shards": len(shards),
-                   "parts": dict(sorted(parts.items())), "duplicates_skipped": duplicates,
-                   "rejected": rejected},
-        "schema": formats.schema_json(),
-        "shards": shards,
-        "scenario_ids": [r.scenario_id for r in records],
-        "minari": minari_info,
-        "stats": stats,
-        "package_versions": package_versions(),
-    }
+    rows = [_stat_row(r) for r in records]
+    manifest = _manifest(config, shards, [r.scenario_id for r in records], rows, minari_info,
+                         stats, duplicates, rejected)
     formats.write_manifest(out, manifest)
     return manifest, stats
