@@ -38,6 +38,9 @@ def main() -> None:
     parser.add_argument("--step-stride", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--target", type=int, default=10_000)
+    parser.add_argument("--runs", default="local:1,local:2,ray:1,ray:2",
+                        help="whole exports to time, EXECUTOR:WORKERS (default local:1,local:2,"
+                        "ray:1,ray:2; this 2-core machine runs at most 2 workers)")
     args = parser.parse_args()
 
     from robots.errors import FibreSimError
@@ -87,13 +90,35 @@ def main() -> None:
         write_dataset(tmp / "write", records, config, 0, 0)
         write_s = (time.perf_counter() - t0) / max(len(records), 1)
 
-        # 2. the whole export on the local pool
-        pool_config = ExportConfig(count=args.count, seed=args.seed, distribution=distribution,
-                                   formats=("parquet",), executor="local",
-                                   workers=args.workers)
-        result = export_dataset(pool_config, tmp / "pool", progress=False)
+        # 2. whole exports (fresh folders): per-worker scenarios and shards, merged manifest
+        runs = []
+        for item in args.runs.split(","):
+            kind, workers = item.split(":")
+            run_config = ExportConfig(count=args.count, seed=args.seed,
+                                      distribution=distribution, formats=("parquet",),
+                                      executor=kind, workers=int(workers))
+            r = export_dataset(run_config, tmp / item.replace(":", "-"), progress=False)
+            runs.append((kind, int(workers), r, r.manifest["shards"][0]["sha256"]))
+            if kind == "local" and int(workers) == args.workers:
+                result = r
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+    print(f"\nwhole export of {args.count} scenarios (parquet + Minari), fresh folder")
+    print(f"{'executor':<10}{'workers':>8}{'s':>10}{'per min':>10}{'vs 1 worker':>13}"
+          f"{'vs 7.2/min':>12}  first shard sha256")
+    one = {}
+    for kind, workers, r, sha in runs:
+        rate = 60.0 * r.computed / r.seconds
+        one.setdefault(kind, rate if workers == 1 else None)
+        base1 = one.get(kind)
+        print(f"{kind:<10}{workers:>8}{r.seconds:>10.1f}{rate:>10.2f}"
+              f"{(rate / base1 if base1 else float('nan')):>13.2f}{rate / 7.2:>12.2f}  {sha[:12]}")
+    print("  geometry per draw, in draw order (the first builds the link trees): "
+          + ", ".join(f"{g:.1f}" for g in geometry_s) + " s")
+    hours = args.target * per_scenario / 64 / 3600
+    print(f"  projected {args.target} scenarios on a 64-core Ray cluster at the measured "
+          f"per-scenario cost ({per_scenario:.1f} s, one core each): {hours:.2f} h (ideal)")
 
     serial_rate = 60.0 / (per_scenario + write_s)
     pool_rate = 60.0 * result.computed / result.seconds

@@ -133,3 +133,16 @@ def test_harness_scores_random_actions_as_bad():
         assert row["success_rate"] < 0.5 and not row["meets_floors"]
         assert row["collisions"] + row["time_limits"] >= 15
     assert "NOT met" in format_family_report(result)
+
+
+def test_cli_evaluate_families_json(capsys):
+    """`sim evaluate dqn --families` prints one row per held-out family (tiny sample)."""
+    import json
+
+    from sim.cli import main
+
+    assert main(["evaluate", "dqn", "--families", "--episodes", "3", "--latency-episodes", "1",
+                 "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert set(rows) == {f.name for f in HELDOUT_FAMILIES}
+    assert all(r["episodes"] == 3 and 0.0 <= r["success_rate"] <= 1.0 for r in rows.values())

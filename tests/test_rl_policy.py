@@ -56,3 +56,28 @@ def test_dqn_local_policy_solves_a_large_matrix():
     path, info = policy_solve(m, algo="dqn-local", shield=True)
     assert info["success"] and _valid(path, m)
     assert info["steps"] <= 1.2 * cost_to_go_2d(m)[0, 0]
+
+
+def test_shipped_policies_load_with_weights_only():
+    """Both shipped files load with torch.load(weights_only=True) (no pickled code)."""
+    import torch
+
+    for algo in ("dqn", "dqn-local"):
+        data = torch.load(default_policy_path(algo), weights_only=True, map_location="cpu")
+        assert data["format"] == "fibresim-rl-policy" and data["state_dict"]
+
+
+def test_dqn_on_heldout_families_small_sample():
+    """`dqn` on 40 matrices of every held-out family: with the shield the issue's floors
+    (>= 99 % success, <= 1 % mean gap); unshielded the level it reaches (not yet the floors:
+    scheduler/rl/README.md), far above random actions (10 % or less)."""
+    from scheduler.rl.evaluation import FAMILY_FLOORS, evaluate_families
+
+    policy = load_policy(default_policy_path("dqn"))
+    shielded = evaluate_families(policy, episodes=40, shield=True, latency_episodes=1)
+    plain = evaluate_families(policy, episodes=40, latency_episodes=1)
+    for name, row in shielded.items():
+        assert row["success_rate"] >= FAMILY_FLOORS["success_rate"], name
+        assert row["mean_gap"] <= FAMILY_FLOORS["mean_gap"], name
+        assert plain[name]["success_rate"] >= 0.75, name
+        assert plain[name]["mean_gap"] <= FAMILY_FLOORS["mean_gap"], name

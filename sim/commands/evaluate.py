@@ -22,6 +22,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--latency-episodes", type=int, default=50,
                         help="episodes timed one by one for the inference time (default 50)")
     parser.add_argument("--no-table", action="store_true", help="skip the Table 5.1 row")
+    parser.add_argument("--families", action="store_true",
+                        help="40 x 40 policies: score on every held-out family instead "
+                        "(scheduler.rl.families, fixed seeds; --episodes per family, default 200)")
     parser.add_argument("--threads", type=int, default=1,
                         help="torch CPU threads (default 1: fastest for these networks)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -41,6 +44,22 @@ def run(args: argparse.Namespace) -> int:
 
     torch.set_num_threads(max(1, args.threads))
     policy = load_policy(path)
+    if args.families:
+        from scheduler.rl.evaluation import evaluate_families, format_family_report
+
+        if policy.is_local:
+            raise RLConfigError("--families scores 40 x 40 policies (dqn); dqn-local reads "
+                                "large matrices")
+        episodes = args.episodes or 200
+        if episodes < 1:
+            raise RLConfigError(f"--episodes must be >= 1, got {episodes}")
+        fams = evaluate_families(policy, episodes=episodes, shield=args.shield,
+                                 latency_episodes=min(args.latency_episodes, episodes))
+        if args.json:
+            print(json.dumps(fams, indent=2, sort_keys=True, default=float))
+        else:
+            print(format_family_report(fams, f"{path} (shield {'on' if args.shield else 'off'})\n"))
+        return 0
     episodes = args.episodes or (30 if policy.is_local else 1000)
     if episodes < 1:
         raise RLConfigError(f"--episodes must be >= 1, got {episodes}")

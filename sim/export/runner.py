@@ -7,8 +7,15 @@ Layout of an export folder::
     timing.json            how long it took (kept out of the manifest: not bit-stable)
     shards/shard-NNNNN.parquet | .h5
     minari/                MINARI_DATASETS_PATH for the offline-RL datasets
+    minari_episodes/       shard-NNNNN-<kind>.npz: each shard's expert episodes (by its worker)
     scenarios/<id>.npz     finished scenarios (the resume cache); <id>.rejected.json for
                            draws without a schedule or with an unreachable pose
+
+Work runs on the one executor layer (:mod:`sim.executors`: serial, spawned process pool, Ray).
+A worker computes a scenario and writes its file itself; once the first ``count`` accepted
+scenarios are known, each worker writes whole shards (every format, from the scenario files)
+and the shard's expert episodes, and returns the manifest entries; the driver only merges them
+(and gathers the episodes into the Minari datasets).
 
 Scenario ``i`` is a pure function of ``(distribution, seed, i)``; the dataset holds the first
 ``count`` distinct, feasible scenarios in index order, whatever the executor, the number of
