@@ -347,7 +347,7 @@ def gather_minari(root: str | os.PathLike, folder: str | os.PathLike, shards: Se
                   kinds: Sequence[str] = MINARI_KINDS) -> dict:
     """The Minari datasets of ``kinds`` under ``root`` from the shards' episode files (in shard
     order, episode ids renumbered from 0): the same datasets as :func:`write_minari` on all
-    records. Returns the manifest entry."""
+    records, built aside and renamed into place. Returns the manifest entry."""
     import minari
 
     from scheduler.rl import ENV_ID, LOCAL_ENV_ID, CollisionControlEnv, EgocentricCollisionEnv
@@ -358,25 +358,29 @@ def gather_minari(root: str | os.PathLike, folder: str | os.PathLike, shards: Se
     if not kinds:
         return info
     root.mkdir(parents=True, exist_ok=True)
-    with minari_datasets_path(root):
-        for kind in kinds:
-            dataset_id = MINARI_DATASET_IDS[kind]
-            target = root / dataset_id
+    for kind in kinds:
+        dataset_id = MINARI_DATASET_IDS[kind]
+        target = root / dataset_id
+        buffers: list = []
+        for s in sorted(shards):
+            buffers += _load_shard_buffers(shard_episodes_path(folder, s, kind), len(buffers))
+        if not buffers:
             if target.exists():
                 shutil.rmtree(target)
-            buffers: list = []
-            for s in sorted(shards):
-                buffers += _load_shard_buffers(shard_episodes_path(folder, s, kind), len(buffers))
-            if not buffers:
-                info["datasets"][dataset_id] = {"kind": kind, "episodes": 0, "steps": 0}
-                continue
-            env = CollisionControlEnv(n_max=SOURCE_N_MAX) if kind == "source40" \
-                else EgocentricCollisionEnv()
-            env_id = ENV_ID if kind == "source40" else LOCAL_ENV_ID
-            with warnings.catch_warnings():
+            info["datasets"][dataset_id] = {"kind": kind, "episodes": 0, "steps": 0}
+            continue
+        env = CollisionControlEnv(n_max=SOURCE_N_MAX) if kind == "source40" \
+            else EgocentricCollisionEnv()
+        env_id = ENV_ID if kind == "source40" else LOCAL_ENV_ID
+        staging = Path(tempfile.mkdtemp(prefix=".minari-staging-", dir=root))
+        try:
+            with minari_datasets_path(staging), warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 dataset = _create(minari, dataset_id, buffers, env, env_id, kind)
-            info["datasets"][dataset_id] = {"kind": kind, "env_id": env_id,
-                                            "episodes": int(dataset.total_episodes),
-                                            "steps": int(dataset.total_steps)}
+                episodes, steps = int(dataset.total_episodes), int(dataset.total_steps)
+            _replace_dir(staging / dataset_id, target)
+        finally:
+            shutil.rmtree(staging, ignore_errors=True)
+        info["datasets"][dataset_id] = {"kind": kind, "env_id": env_id, "episodes": episodes,
+                                        "steps": steps}
     return info
