@@ -240,28 +240,28 @@ print(json.dumps({"n": n, "gen_s": t_gen, "solve_s": t_solve, "makespan": s.make
 
 def _unbounded_dp(collision, w0, w1):
     """The single unbounded forward pass plus trace or farthest state (dp before the bound)."""
-    from scheduler.dp import _INF, _dp_2d_kernel, _farthest_2d, _trace_2d
+    from scheduler.dp import INF, dp_2d_kernel, farthest_2d, trace_2d
 
     n1, n2 = collision.shape
     back = np.zeros((n1, (n2 + 3) // 4), dtype=np.uint8)
-    cost = int(_dp_2d_kernel(collision, w0, w1, back, int(_INF)))
-    if cost < int(_INF):
-        return _trace_2d(back, n1, n2, cost + 1)
-    return _farthest_2d(collision, back)
+    cost = int(dp_2d_kernel(collision, w0, w1, back, int(INF)))
+    if cost < int(INF):
+        return trace_2d(back, n1, n2, cost + 1)
+    return farthest_2d(collision, back)
 
 
 def _dp_before_coarse(collision, w0, w1):
     """dp_2d before the block-grid bound: a pass bounded by a fixed slack of (n1 + n2) / 16
     steps, then the unbounded pass when that fails (the reference of the detour row)."""
-    from scheduler.dp import _INF, _dp_2d_kernel, _trace_2d
+    from scheduler.dp import INF, dp_2d_kernel, trace_2d
 
     n1, n2 = collision.shape
     back = np.zeros((n1, (n2 + 3) // 4), dtype=np.uint8)
-    cost = int(_dp_2d_kernel(collision, w0, w1, back, max(n1, n2) - 1 + (n1 + n2) // 16))
-    if cost >= int(_INF):
+    cost = int(dp_2d_kernel(collision, w0, w1, back, max(n1, n2) - 1 + (n1 + n2) // 16))
+    if cost >= int(INF):
         back[:] = 0
-        cost = int(_dp_2d_kernel(collision, w0, w1, back, int(_INF)))
-    return _trace_2d(back, n1, n2, cost + 1)
+        cost = int(dp_2d_kernel(collision, w0, w1, back, int(INF)))
+    return trace_2d(back, n1, n2, cost + 1)
 
 
 def dp_detour_before_after():

@@ -20,7 +20,7 @@ import numpy as np
 from ._checks import as_collision_matrix, wait_masks
 from .errors import ScheduleInputError, SpaceTooLargeError
 
-_INF = np.int32(1 << 30)
+INF = np.int32(1 << 30)
 
 
 # --------------------------------------------------------------------------------------------
@@ -37,7 +37,7 @@ def _cost_to_go_2d_kernel(collision, wait0, wait1):  # pragma: no cover - compil
         for j in range(n2 - 1, -1, -1):
             if collision[i, j] or (i == n1 - 1 and j == n2 - 1):
                 continue
-            best = _INF
+            best = INF
             if i + 1 < n1 and j + 1 < n2:
                 d = out[i + 1, j + 1]
                 if d >= 0 and d < best:
@@ -50,7 +50,7 @@ def _cost_to_go_2d_kernel(collision, wait0, wait1):  # pragma: no cover - compil
                 d = out[i, j + 1]
                 if d >= 0 and d < best:
                     best = d
-            if best < _INF:
+            if best < INF:
                 out[i, j] = best + 1
     return out
 
@@ -70,9 +70,9 @@ def cost_to_go_2d(collision: np.ndarray, can_wait: Sequence[object] | None = Non
 
 
 @numba.njit(cache=True, nogil=True)
-def _dp_2d_kernel(collision, wait0, wait1, back, bound):  # pragma: no cover - compiled
+def dp_2d_kernel(collision, wait0, wait1, back, bound):  # pragma: no cover - compiled
     """Forward pass; fills ``back`` (uint8 (n1, ceil(n2/4)), 2 bits/cell, zeroed by the
-    caller); returns the goal's cost (>= _INF when unreachable).
+    caller); returns the goal's cost (>= INF when unreachable).
 
     Only the reachable window of each row is swept: row i cannot reach left of the first
     reachable column of row i-1, and right of its last one only through a chain of
@@ -85,8 +85,8 @@ def _dp_2d_kernel(collision, wait0, wait1, back, bound):  # pragma: no cover - c
     so when the goal is reached its cost and the traced path are those of the unbounded pass.
     """
     n1, n2 = collision.shape
-    prev = np.full(n2, _INF, dtype=np.int32)
-    cur = np.full(n2, _INF, dtype=np.int32)
+    prev = np.full(n2, INF, dtype=np.int32)
+    cur = np.full(n2, INF, dtype=np.int32)
     plo = 0
     phi = n2 - 1
     for i in range(n1):
@@ -97,17 +97,17 @@ def _dp_2d_kernel(collision, wait0, wait1, back, bound):  # pragma: no cover - c
         if i > 0:
             stop = min(n2, ((phi + 1) | 3) + 1)
         if start > 0:
-            cur[start - 1] = _INF
+            cur[start - 1] = INF
         packed = 0
-        left = _INF
+        left = INF
         for j in range(start, stop):
             code = 0
-            val = _INF
+            val = INF
             if not row[j]:
                 if i == 0 and j == 0:
                     val = 0
                 else:
-                    best = _INF
+                    best = INF
                     if i > 0:
                         if j > 0:
                             d = prev[j - 1]
@@ -123,10 +123,10 @@ def _dp_2d_kernel(collision, wait0, wait1, back, bound):  # pragma: no cover - c
                         if left < best:
                             best = left
                             code = 2
-                    if best < _INF:
+                    if best < INF:
                         val = best + 1
                         if val + max(n1 - 1 - i, n2 - 1 - j) > bound:
-                            val = _INF
+                            val = INF
                             code = 0
             cur[j] = val
             left = val
@@ -137,7 +137,7 @@ def _dp_2d_kernel(collision, wait0, wait1, back, bound):  # pragma: no cover - c
         if (stop & 3) != 0:
             back[i, (stop - 1) >> 2] = packed
         end = stop
-        if left < _INF and w0:  # the chain of robot-1-only moves past the window
+        if left < INF and w0:  # the chain of robot-1-only moves past the window
             while end < n2 and not row[end]:
                 left += 1
                 if left + max(n1 - 1 - i, n2 - 1 - end) > bound:
@@ -145,17 +145,17 @@ def _dp_2d_kernel(collision, wait0, wait1, back, bound):  # pragma: no cover - c
                 cur[end] = left
                 back[i, end >> 2] |= 2 << (2 * (end & 3))
                 end += 1
-        cur[end:] = _INF
+        cur[end:] = INF
         hi = -1
         for q in range(end - 1, start - 1, -1):
-            if cur[q] < _INF:
+            if cur[q] < INF:
                 hi = q
                 break
         if hi < 0:
-            return _INF
+            return INF
         lo = hi
         for q in range(start, hi + 1):
-            if cur[q] < _INF:
+            if cur[q] < INF:
                 lo = q
                 break
         prev, cur = cur, prev
@@ -165,7 +165,7 @@ def _dp_2d_kernel(collision, wait0, wait1, back, bound):  # pragma: no cover - c
 
 
 @numba.njit(cache=True, nogil=True)
-def _trace_2d(back, n1, n2, length):  # pragma: no cover - compiled
+def trace_2d(back, n1, n2, length):  # pragma: no cover - compiled
     path = np.empty((length, 2), dtype=np.int64)
     i = n1 - 1
     j = n2 - 1
@@ -183,7 +183,7 @@ def _trace_2d(back, n1, n2, length):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
-def _farthest_2d(collision, back):  # pragma: no cover - compiled
+def farthest_2d(collision, back):  # pragma: no cover - compiled
     """Reachable cell with the largest i + j (a cell is reachable iff it has a back-pointer)."""
     n1, n2 = collision.shape
     bi = -1
@@ -227,7 +227,7 @@ def _coarse_2d(collision, wait0, wait1, f):
 _COARSE = 4  # block side of the coarse pass that estimates the bound
 
 
-def _coarse_bound(collision: np.ndarray, wait0: np.ndarray, wait1: np.ndarray) -> int | None:
+def coarse_bound(collision: np.ndarray, wait0: np.ndarray, wait1: np.ndarray) -> int | None:
     """A bound on the optimal makespan from the conservative ``4 x 4`` block grid (1/16 of
     the cells), or None when that grid has no schedule (narrow corridors). Only a guess for
     the bounded pass: the bounded pass is exact whenever it reaches the goal, so a bound
@@ -236,8 +236,8 @@ def _coarse_bound(collision: np.ndarray, wait0: np.ndarray, wait1: np.ndarray) -
     if c[0, 0] or c[-1, -1]:
         return None
     back = np.zeros((c.shape[0], (c.shape[1] + 3) // 4), dtype=np.uint8)
-    cost = int(_dp_2d_kernel(c, w0, w1, back, int(_INF)))
-    if cost >= int(_INF):
+    cost = int(dp_2d_kernel(c, w0, w1, back, int(INF)))
+    if cost >= int(INF):
         return None
     return _COARSE * cost + 2 * _COARSE
 
@@ -249,33 +249,33 @@ def dp_2d(collision: np.ndarray, wait0: np.ndarray, wait1: np.ndarray):
     """
     n1, n2 = collision.shape
     back = np.zeros((n1, (n2 + 3) // 4), dtype=np.uint8)
-    # One bounded pass first (exact whenever it reaches the goal, see ``_dp_2d_kernel``) with
+    # One bounded pass first (exact whenever it reaches the goal, see ``dp_2d_kernel``) with
     # a slack of (n1 + n2) / 16 steps over the lower bound max(n1, n2) - 1; when it fails
-    # (long detours), a pass bounded by the 4 x 4 block grid's makespan (``_coarse_bound``);
+    # (long detours), a pass bounded by the 4 x 4 block grid's makespan (``coarse_bound``);
     # when that fails too, the unbounded pass, which also proves infeasibility and gives the
     # farthest state. Every bounded pass is exact when it reaches the goal, so the result is
     # that of the unbounded pass whatever the bounds.
     slack = max(16, (n1 + n2) // 16)
-    cost = int(_INF)
+    cost = int(INF)
     if slack < min(n1, n2) - 1:
         bound = max(n1, n2) - 1 + slack
-        cost = int(_dp_2d_kernel(collision, wait0, wait1, back, bound))
-        if cost >= int(_INF):
+        cost = int(dp_2d_kernel(collision, wait0, wait1, back, bound))
+        if cost >= int(INF):
             back[:] = 0
             # Long detours: a failed narrow pass dies early (cheap); the block grid's bound
             # (1/16 of the cells) then prunes the pass that reaches the goal.
-            guess = _coarse_bound(collision, wait0, wait1) if min(n1, n2) >= 256 else None
+            guess = coarse_bound(collision, wait0, wait1) if min(n1, n2) >= 256 else None
             if guess is not None and guess > bound:
-                cost = int(_dp_2d_kernel(collision, wait0, wait1, back, guess))
-                if cost >= int(_INF):
+                cost = int(dp_2d_kernel(collision, wait0, wait1, back, guess))
+                if cost >= int(INF):
                     back[:] = 0
-    if cost >= int(_INF):
-        cost = int(_dp_2d_kernel(collision, wait0, wait1, back, int(_INF)))
-    if cost >= int(_INF):
-        fi, fj = _farthest_2d(collision, back)
+    if cost >= int(INF):
+        cost = int(dp_2d_kernel(collision, wait0, wait1, back, int(INF)))
+    if cost >= int(INF):
+        fi, fj = farthest_2d(collision, back)
         far = None if fi < 0 else (int(fi), int(fj))
         return None, -1, far
-    path = _trace_2d(back, n1, n2, cost + 1)
+    path = trace_2d(back, n1, n2, cost + 1)
     return path, cost, (n1 - 1, n2 - 1)
 
 
@@ -322,8 +322,8 @@ def _dp_nd_kernel(counts, pa, pb, offsets, flat, waits, wait_off, back):  # prag
     for r in range(k - 1, 0, -1):
         strides[r] = s
         s *= counts[r]
-    prev = np.full(slab, _INF, dtype=np.int32)
-    cur = np.full(slab, _INF, dtype=np.int32)
+    prev = np.full(slab, INF, dtype=np.int32)
+    cur = np.full(slab, INF, dtype=np.int32)
     state = np.zeros(k, dtype=np.int64)
     flat_index = 0
     for i0 in range(counts[0]):
@@ -331,13 +331,13 @@ def _dp_nd_kernel(counts, pa, pb, offsets, flat, waits, wait_off, back):  # prag
         for r in range(1, k):
             state[r] = 0
         for q in range(slab):
-            val = _INF
+            val = INF
             code = 0
             if not collides(state, counts, pa, pb, offsets, flat):
                 if q == 0 and i0 == 0:
                     val = 0
                 else:
-                    best = _INF
+                    best = INF
                     # most robots running first, so ties prefer fuller moves
                     for m in range(nmoves, 0, -1):
                         ok = True
@@ -358,7 +358,7 @@ def _dp_nd_kernel(counts, pa, pb, offsets, flat, waits, wait_off, back):  # prag
                         if d < best:
                             best = d
                             code = m
-                    if best < _INF:
+                    if best < INF:
                         val = best + 1
             cur[q] = val
             bit = flat_index * k
@@ -470,7 +470,7 @@ def dp_nd(step_counts: Sequence[int], pair_matrices: dict, waits: Sequence[np.nd
     total = int(np.prod(counts))
     back = np.zeros(total * k // 64 + 2, dtype=np.uint64)
     cost = int(_dp_nd_kernel(counts, pa, pb, offsets, flat, wflat, wait_off, back))
-    if cost >= int(_INF):
+    if cost >= int(INF):
         origin_free = not bool(collides(np.zeros(k, np.int64), counts, pa, pb, offsets, flat))
         far = _farthest_nd(back, counts, origin_free)
         return None, -1, (None if far[0] < 0 else tuple(int(x) for x in far))

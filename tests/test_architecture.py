@@ -79,12 +79,8 @@ def test_the_walker_sees_a_violation(tmp_path):
                                           "scheduler/worse.py:1 imports jobs"]
 
 
-# Private names that tests of other workstreams still reach for (to be made public or tested
-# through the public API by their owners): exec's dp fast path, trust's hostile-input and
-# socket tests.
-PENDING_PRIVATE = {("test_scheduler_fastpath.py", "scheduler.dp"),
-                   ("test_hostile_inputs.py", "sim.export.minari_export"),
-                   ("test_sockets.py", "sim.recording.review")}
+# (test file, module) pairs allowed to import private names while they are being made public
+PENDING_PRIVATE: set[tuple[str, str]] = set()
 
 
 def private_imports(tests_dir: Path = ROOT / "tests") -> list[str]:

@@ -353,7 +353,7 @@ def test_training_checkpoint_pair_stays_consistent(tmp_path, capsys):
 
 def test_minari_datasets_are_built_aside_and_renamed(tmp_path):
     """Writing Minari datasets leaves no staging folder and replaces an older dataset whole."""
-    from sim.export.minari_export import _replace_dir
+    from sim.export.minari_export import replace_dir
 
     target = tmp_path / "minari" / "ns" / "ds-v0"
     target.mkdir(parents=True)
@@ -361,6 +361,6 @@ def test_minari_datasets_are_built_aside_and_renamed(tmp_path):
     built = tmp_path / "minari" / ".minari-staging-x" / "ns" / "ds-v0"
     built.mkdir(parents=True)
     (built / "new.txt").write_text("new")
-    _replace_dir(built, target)
+    replace_dir(built, target)
     assert sorted(p.name for p in target.iterdir()) == ["new.txt"]
     assert not list(target.parent.glob(".ds-v0.old-*"))

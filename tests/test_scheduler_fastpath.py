@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from scheduler import CoordinationSpace, path_problem, reallike_matrix, solve
-from scheduler.dp import _INF, _coarse_bound, _dp_2d_kernel, _farthest_2d, _trace_2d, dp_2d
+from scheduler.dp import INF, coarse_bound, dp_2d, dp_2d_kernel, farthest_2d, trace_2d
 from scheduler.schedule import (
     diagonal_free,
     diagonal_path,
@@ -21,11 +21,11 @@ def _unbounded_dp(collision, w0, w1):
     """The single unbounded pass: (path or None, makespan or -1, farthest)."""
     n1, n2 = collision.shape
     back = np.zeros((n1, (n2 + 3) // 4), dtype=np.uint8)
-    cost = int(_dp_2d_kernel(collision, w0, w1, back, int(_INF)))
-    if cost >= int(_INF):
-        fi, fj = _farthest_2d(collision, back)
+    cost = int(dp_2d_kernel(collision, w0, w1, back, int(INF)))
+    if cost >= int(INF):
+        fi, fj = farthest_2d(collision, back)
         return None, -1, None if fi < 0 else (int(fi), int(fj))
-    return _trace_2d(back, n1, n2, cost + 1), cost, (n1 - 1, n2 - 1)
+    return trace_2d(back, n1, n2, cost + 1), cost, (n1 - 1, n2 - 1)
 
 
 def _assert_same(collision, w0, w1):
@@ -80,7 +80,7 @@ def test_coarse_bound_keeps_the_unbounded_path(n1, n2, detour, masked, seed):
     w1 = rng.random(n2) < 0.97 if masked else np.ones(n2, dtype=bool)
     w0[-1] = w1[-1] = True
     _assert_same(collision, w0, w1)
-    guess = _coarse_bound(collision, w0, w1)
+    guess = coarse_bound(collision, w0, w1)
     cost = dp_2d(collision, w0, w1)[1]
     if guess is not None:  # the block grid's schedule maps onto a fine one: an upper bound
         assert cost >= 0 and guess >= cost

@@ -60,11 +60,11 @@ def test_local_ray_listens_on_loopback_only():
 
 def test_screenshot_viewer_listens_on_loopback_only(tmp_path):
     """`sim review --screenshot`'s headless rerun viewer binds to 127.0.0.1."""
-    from sim.recording.review import _spawn_loopback_viewer, _stop, vulkan_icd_files
+    from sim.recording.review import spawn_loopback_viewer, stop_viewer, vulkan_icd_files
 
     if not vulkan_icd_files():
         pytest.skip("no Vulkan driver (apt-get install mesa-vulkan-drivers)")
-    process, viewer = _spawn_loopback_viewer(60.0)
+    process, viewer = spawn_loopback_viewer(60.0)
     try:
         assert viewer.url.startswith("rerun+http://127.0.0.1:")
         sockets = _listening(psutil.Process(process.pid))
@@ -72,4 +72,4 @@ def test_screenshot_viewer_listens_on_loopback_only(tmp_path):
         wide = [s for s in sockets if not _is_loopback(s[2])]
         assert not wide, f"non-loopback listeners: {wide}"
     finally:
-        _stop(process)
+        stop_viewer(process)

@@ -219,7 +219,7 @@ def write_minari(records: Sequence[ScenarioRecord], root: str | os.PathLike,
                 warnings.simplefilter("ignore")
                 dataset = _create(minari, dataset_id, buffers, env, env_id, kind)
                 episodes, steps = int(dataset.total_episodes), int(dataset.total_steps)
-            _replace_dir(staging / dataset_id, target)
+            replace_dir(staging / dataset_id, target)
         finally:
             shutil.rmtree(staging, ignore_errors=True)
         info["datasets"][dataset_id] = {
@@ -231,7 +231,7 @@ def write_minari(records: Sequence[ScenarioRecord], root: str | os.PathLike,
     return info
 
 
-def _replace_dir(built: Path, target: Path) -> None:
+def replace_dir(built: Path, target: Path) -> None:
     """Move the finished folder ``built`` to ``target`` (renames only; an older ``target`` is
     moved aside first and deleted after)."""
     target.parent.mkdir(parents=True, exist_ok=True)

@@ -251,7 +251,7 @@ def render_screenshot(path: str | Path, out_png: str | Path, frame: int,
             f"`rerun {path}`")
     import time
 
-    process, viewer = _spawn_loopback_viewer(timeout_s)
+    process, viewer = spawn_loopback_viewer(timeout_s)
     try:
         viewer.open(path.as_uri())
         deadline = time.monotonic() + timeout_s
@@ -270,13 +270,13 @@ def render_screenshot(path: str | Path, out_png: str | Path, frame: int,
         raise ScreenshotUnavailableError(f"the headless viewer failed to render ({exc})") \
             from None
     finally:
-        _stop(process)  # our own viewer process: ended here, by its pid
+        stop_viewer(process)  # our own viewer process: ended here, by its pid
     if not out_png.is_file():
         raise ScreenshotUnavailableError(f"the headless viewer wrote no screenshot to {out_png}")
     return out_png
 
 
-def _spawn_loopback_viewer(timeout_s: float):
+def spawn_loopback_viewer(timeout_s: float):
     """Start rerun's headless viewer listening on 127.0.0.1 only (``--bind``; the SDK's own
     spawn listens on every interface) and connect to it: ``(process, ViewerClient)``."""
     import os
@@ -324,7 +324,7 @@ def _spawn_loopback_viewer(timeout_s: float):
                 break
         except OSError:
             if time.monotonic() > deadline:
-                _stop(process)
+                stop_viewer(process)
                 raise ScreenshotUnavailableError(
                     f"rerun's headless viewer did not listen on 127.0.0.1:{port} within "
                     f"{timeout_s:g} s") from None
@@ -332,12 +332,12 @@ def _spawn_loopback_viewer(timeout_s: float):
     try:
         return process, ViewerClient(f"rerun+http://127.0.0.1:{port}/proxy")
     except Exception as exc:  # the viewer reports a missing adapter in many ways
-        _stop(process)
+        stop_viewer(process)
         raise ScreenshotUnavailableError(f"rerun's headless viewer did not start ({exc})") \
             from None
 
 
-def _stop(process) -> None:
+def stop_viewer(process) -> None:
     """End the viewer process this module started (it may have quit already)."""
     import subprocess
 
