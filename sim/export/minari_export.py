@@ -378,7 +378,7 @@ def gather_minari(root: str | os.PathLike, folder: str | os.PathLike, shards: Se
                 warnings.simplefilter("ignore")
                 dataset = _create(minari, dataset_id, buffers, env, env_id, kind)
                 episodes, steps = int(dataset.total_episodes), int(dataset.total_steps)
-            _replace_dir(staging / dataset_id, target)
+            replace_dir(staging / dataset_id, target)
         finally:
             shutil.rmtree(staging, ignore_errors=True)
         info["datasets"][dataset_id] = {"kind": kind, "env_id": env_id, "episodes": episodes,
