@@ -156,21 +156,23 @@ def _box_gap(a: np.ndarray, b: np.ndarray) -> float:
     return float(box_gaps(a, b))
 
 
-def _placed(body: MeshBody, T: np.ndarray) -> PosedBodies:
-    posed = PosedBodies((body,))
-    posed.place(T[None])
-    return posed
+def _placed(body: MeshBody, T: np.ndarray):
+    """One FCL object of ``body`` at the world pose ``T (4, 4)`` (its BVH cached; no box
+    corners: this is the narrow phase's hot path)."""
+    import fcl
+
+    return fcl.CollisionObject(fcl_geometry(body), fcl.Transform(T[:3, :3], T[:3, 3]))
 
 
 def mesh_distance(a: MeshBody, T_a: np.ndarray, b: MeshBody, T_b: np.ndarray) -> float:
     """FCL distance [m] between two posed meshes; 0.0 when they touch or intersect."""
-    return objects_distance(_placed(a, T_a).objects[0], _placed(b, T_b).objects[0])
+    return objects_distance(_placed(a, T_a), _placed(b, T_b))
 
 
 def meshes_closer_than(a: MeshBody, T_a: np.ndarray, b: MeshBody, T_b: np.ndarray,
                        clearance_m: float) -> bool:
     """Whether two posed meshes touch (clearance 0) or come closer than ``clearance_m``."""
-    oa, ob = _placed(a, T_a).objects[0], _placed(b, T_b).objects[0]
+    oa, ob = _placed(a, T_a), _placed(b, T_b)
     if clearance_m <= 0.0:
         return objects_closer_than(oa, ob, 0.0)
     return objects_distance(oa, ob) < clearance_m
