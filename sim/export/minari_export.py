@@ -210,18 +210,8 @@ def write_minari(records: Sequence[ScenarioRecord], root: str | os.PathLike,
         from scheduler.rl import ENV_ID, LOCAL_ENV_ID
 
         env_id = ENV_ID if kind == "source40" else LOCAL_ENV_ID
-        # Built in a staging folder beside it, then renamed into place: a reader never sees
-        # a half-written dataset, and an interruption leaves the old one intact.
-        staging = Path(tempfile.mkdtemp(prefix=".minari-staging-", dir=root))
-        try:
-            with minari_datasets_path(staging), warnings.catch_warnings():
-                # minari warns about unset optional metadata (permalink, author email, ...)
-                warnings.simplefilter("ignore")
-                dataset = _create(minari, dataset_id, buffers, env, env_id, kind)
-                episodes, steps = int(dataset.total_episodes), int(dataset.total_steps)
-            replace_dir(staging / dataset_id, target)
-        finally:
-            shutil.rmtree(staging, ignore_errors=True)
+        episodes, steps = _build_into(minari, root, target, dataset_id, buffers, env, env_id,
+                                      kind)
         info["datasets"][dataset_id] = {
             "kind": kind,
             "env_id": env_id,
@@ -230,6 +220,24 @@ def write_minari(records: Sequence[ScenarioRecord], root: str | os.PathLike,
         }
     return info
 
+
+
+def _build_into(minari, root: Path, target: Path, dataset_id: str, buffers, env, env_id: str,
+                kind: str) -> tuple[int, int]:
+    """Build one Minari dataset in a staging folder under ``root``, then rename it onto
+    ``target``: a reader never sees a half-written dataset, and an interruption leaves the
+    old one intact. Returns (episodes, steps)."""
+    staging = Path(tempfile.mkdtemp(prefix=".minari-staging-", dir=root))
+    try:
+        with minari_datasets_path(staging), warnings.catch_warnings():
+            # minari warns about unset optional metadata (permalink, author email, ...)
+            warnings.simplefilter("ignore")
+            dataset = _create(minari, dataset_id, buffers, env, env_id, kind)
+            episodes, steps = int(dataset.total_episodes), int(dataset.total_steps)
+        replace_dir(staging / dataset_id, target)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return episodes, steps
 
 def replace_dir(built: Path, target: Path) -> None:
     """Move the finished folder ``built`` to ``target`` (renames only; an older ``target`` is
@@ -372,15 +380,8 @@ def gather_minari(root: str | os.PathLike, folder: str | os.PathLike, shards: Se
         env = CollisionControlEnv(n_max=SOURCE_N_MAX) if kind == "source40" \
             else EgocentricCollisionEnv()
         env_id = ENV_ID if kind == "source40" else LOCAL_ENV_ID
-        staging = Path(tempfile.mkdtemp(prefix=".minari-staging-", dir=root))
-        try:
-            with minari_datasets_path(staging), warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                dataset = _create(minari, dataset_id, buffers, env, env_id, kind)
-                episodes, steps = int(dataset.total_episodes), int(dataset.total_steps)
-            replace_dir(staging / dataset_id, target)
-        finally:
-            shutil.rmtree(staging, ignore_errors=True)
+        episodes, steps = _build_into(minari, root, target, dataset_id, buffers, env, env_id,
+                                      kind)
         info["datasets"][dataset_id] = {"kind": kind, "env_id": env_id, "episodes": episodes,
                                         "steps": steps}
     return info
