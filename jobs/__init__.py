@@ -15,6 +15,8 @@ Pipeline (each step a pure function on frozen dataclasses and plain arrays):
   :class:`Program` per unit: ``t, q (T, 7), T_world_tcp (T, 4, 4), job_id, phase`` (codes
   in :data:`PHASES`), ``can_wait``, ``joint_names``, ``jobs``; validated by
   :func:`validate_program`; :func:`save_program` / :func:`load_program` as ``.npz``.
+- :func:`ply_barriers` (:mod:`jobs.barriers`): the ply order across units as
+  :class:`Barrier` ordering constraints between programs (``scheduler.with_barriers``).
 
 - :mod:`jobs.pieces`: program pieces for job-level planning (:func:`course_tasks`,
   :func:`job_piece`, :func:`start_piece`, :func:`transit_piece`, :func:`park_piece`,
@@ -24,6 +26,9 @@ Light to import (numpy only); scipy, trimesh, ruckig, numba IK and FCL load on f
 """
 
 from .assignment import cell_parts as cell_parts
+from .barriers import Barrier as Barrier
+from .barriers import broken_barriers as broken_barriers
+from .barriers import ply_barriers as ply_barriers
 from .clearance import ClearanceConflict as ClearanceConflict
 from .clearance import clearance_conflicts as clearance_conflicts
 from .config import JobConfig as JobConfig

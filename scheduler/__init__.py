@@ -3,6 +3,7 @@
 Light on import (numpy and numba only; no torch): ``scheduler.rl`` is imported on demand.
 """
 
+from .barriers import with_barriers as with_barriers
 from .dp import cost_to_go_2d as cost_to_go_2d
 from .errors import NoScheduleError as NoScheduleError
 from .errors import ScheduleInputError as ScheduleInputError

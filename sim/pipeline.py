@@ -339,7 +339,11 @@ def _generate_locked(config: GenerateConfig, run_dir: Path, progress: bool) -> R
         rundir.write_dense(run_dir, space_dense)
 
     t0 = _stage(progress, "schedule")
-    space = scheduler.CoordinationSpace(steps, matrices, tuple(p.can_wait for p in programs))
+    # plies in order across units (jobs.barriers): blocked cells added to the pair matrices
+    barriers = jobs.ply_barriers(programs, job_config.plies)
+    sched_matrices = scheduler.with_barriers(steps, matrices, barriers)
+    space = scheduler.CoordinationSpace(steps, sched_matrices,
+                                        tuple(p.can_wait for p in programs))
     algo = "dp" if len(steps) == 2 else "astar"
     from sim.execution.run import executable_stage, limits_of, solve_tie_broken
 
@@ -351,14 +355,14 @@ def _generate_locked(config: GenerateConfig, run_dir: Path, progress: bool) -> R
     sched_json["solve_seconds"] = None
     if schedule.feasible:  # timed trajectories, interlocks, controller CSVs (sim.execution)
         fields, timings["executable_s"] = executable_stage(
-            run_dir, programs, cell_model.units, limits, matrices, schedule.path,
+            run_dir, programs, cell_model.units, limits, sched_matrices, schedule.path,
             schedule.makespan_steps)
         sched_json.update(fields)
     rundir.write_json(run_dir, SCHEDULE, sched_json)
     timings["schedule_s"] = time.perf_counter() - t0
 
     layup = _layup_report(cell, cell_model, part, plybook, job_config, programs, sched_json,
-                          unreachable, conflicts)
+                          unreachable, conflicts, barriers)
     manifest = _manifest(run_dir, config, key, digests, job_config, cell, steps, matrices,
                          bounds, sched_json, static_names, layup)
     rundir.write_json(run_dir, MANIFEST, manifest)
@@ -413,7 +417,7 @@ def _blocking_contacts(cell_model, programs, matrices, far) -> str:
 
 
 def _layup_report(cell, cell_model, part, plybook, job_config, programs, sched: dict,
-                  unreachable, conflicts) -> dict:
+                  unreachable, conflicts, barriers=()) -> dict:
     """Per ply and in total: courses laid vs planned, area covered vs the ply's area, layup
     time (summed over units) vs the schedule's time span of the ply. Plies are laid in ply
     order by each unit (its jobs are sorted by ply)."""
@@ -463,7 +467,11 @@ def _layup_report(cell, cell_model, part, plybook, job_config, programs, sched: 
     total["ply_area_m2"] = sum(x["ply_area_m2"] for x in plies)
     total["makespan_s"] = sched["seconds"] if sched["feasible"] else None
     return {
-        "ply_order": "each unit lays its courses ply by ply in ply-book order",
+        "ply_order": ("each unit lays its courses ply by ply in ply-book order; across "
+                      "units a ply barrier (jobs.barriers): no unit begins the approach of "
+                      "a course of ply k+1 before every unit has retracted from its last "
+                      "course of the plies before"),
+        "barriers": [list(b) for b in barriers],
         "plies": plies, "total": total,
         "unreachable_courses": [{"robot": r, "ply": p, "course": c, "job": j, "reason": why}
                                 for r, p, c, j, why in unreachable],

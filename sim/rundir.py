@@ -347,7 +347,8 @@ class RunArrays:
 
 
 def load_run_arrays(run_dir: str | Path) -> RunArrays:
-    """Step counts and wait masks from the programs, and every pair matrix (shapes checked)."""
+    """Step counts and wait masks from the programs, and every pair matrix (shapes checked)
+    with the ply barriers' blocked cells (:func:`with_ply_barriers`)."""
     run_dir = Path(run_dir).resolve()
     verify(run_dir)
     pairs = pair_indices(run_dir)
@@ -360,7 +361,28 @@ def load_run_arrays(run_dir: str | Path) -> RunArrays:
             raise InputFileError(f"{run_file(run_dir, pair_file(a, b))}: no program of robot {b}"
                                  f" ({len(counts)} programs)")
         matrices[(a, b)] = load_pair_matrix(run_dir, a, b, (counts[a], counts[b]))
+    matrices = with_ply_barriers(run_dir, programs, counts, matrices)
     return RunArrays(counts, matrices, tuple(p.can_wait for p in programs))
+
+
+def with_ply_barriers(run_dir: Path, programs, counts, matrices: dict) -> dict:
+    """The pair matrices with the ply barriers' cells blocked (:func:`jobs.ply_barriers` on
+    the programs, plies in the order of the manifest's ``job_config.plies``), as the
+    pipeline scheduled them; the collision files themselves hold geometry only."""
+    from jobs import ply_barriers
+    from scheduler import with_barriers
+
+    manifest_path = run_file(run_dir, MANIFEST)
+    plies = None
+    if manifest_path.is_file():
+        job_config = read_json(run_dir, MANIFEST).get("job_config")
+        if isinstance(job_config, dict) and isinstance(job_config.get("plies"), list):
+            try:
+                plies = [int(p) for p in job_config["plies"]]
+            except (TypeError, ValueError):
+                raise InputFileError(f"{manifest_path}: job_config.plies must be a list of "
+                                     "ply indices") from None
+    return with_barriers(counts, matrices, ply_barriers(programs, plies))
 
 
 def load_run_space(run_dir: str | Path):
