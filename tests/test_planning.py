@@ -9,10 +9,13 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from hypothesis import given, seed, settings
+from hypothesis import strategies as st
 
 import scheduler
 from jobs.phases import APPROACH, LAYUP, RETRACT, TRANSIT
 from jobs.pieces import Piece
+from sim.planning.blockwise import BlockwiseEvaluator
 from sim.planning.evaluate import (
     Plan,
     check_plan,
@@ -110,6 +113,55 @@ class ArrayStore:
             self._blocks[(a, b)] = m if m.any() else None
         return self._blocks[(a, b)]
 
+    def block(self, a, b):
+        m = self.unpacked(a, b)
+        return None if m is None else np.packbits(m, axis=1)
+
+
+class RandomBlockStore:
+    """Pieces of random lengths with random layup runs (no waiting there) and random blocks:
+    free, or random collision cells at a random density (the block-wise dp's adversary)."""
+
+    def __init__(self, seed: int, p_free: float, p_layup: float, density: float):
+        self.rng = np.random.default_rng(seed)
+        self.p_free, self.p_layup, self.density = p_free, p_layup, density
+        self._pieces = [{}, {}]
+        self._blocks = {}
+
+    def piece(self, k, key):
+        if key not in self._pieces[k]:
+            n = int(self.rng.integers(2, 14))
+            phase = np.full(n, TRANSIT, np.int8)
+            if self.rng.random() < self.p_layup:
+                a = int(self.rng.integers(0, n))
+                phase[a:int(self.rng.integers(a, n + 1))] = LAYUP
+            self._pieces[k][key] = SimpleNamespace(n_steps=n, phase=phase, clean=True)
+        return self._pieces[k][key]
+
+    def ensure(self, pairs):
+        for a, b in pairs:
+            self.unpacked(a, b)
+
+    def unpacked(self, a, b):
+        if (a, b) not in self._blocks:
+            shape = (self.piece(0, a).n_steps, self.piece(1, b).n_steps)
+            m = None
+            if self.rng.random() >= self.p_free:
+                m = self.rng.random(shape) < self.density
+            self._blocks[(a, b)] = m if m is not None and m.any() else None
+        return self._blocks[(a, b)]
+
+    def block(self, a, b):
+        m = self.unpacked(a, b)
+        return None if m is None else np.packbits(m, axis=1)
+
+
+def _dense_makespan(store, plan) -> int:
+    """dp on the plan's composed matrix (-1: no schedule)."""
+    c = compose(store, plan)
+    s = scheduler.solve(c.matrix, algo="dp", can_wait=c.can_wait, allow_infeasible=True)
+    return int(s.makespan_steps) if s.feasible else -1
+
 
 def _independent_makespan(store, plan) -> int:
     """The plan's composed matrix solved by BFS (tests/_scheduler_brute), not by dp."""
@@ -150,8 +202,8 @@ def test_branch_and_bound_matches_exhaustive_enumeration(n_courses, seed):
 def test_lower_bound_never_above_the_optimum():
     """The relaxation's bound is at most the exact optimum, and at least each plan's forced
     work."""
-    for seed in range(3):
-        store = ArrayStore(6, seed=seed)
+    for store_seed in range(3):
+        store = ArrayStore(6, seed=store_seed)
         bound = lower_bound(store)
         result = branch_and_bound(store)
         assert 0 < bound.steps <= result.makespan_steps
@@ -159,12 +211,16 @@ def test_lower_bound_never_above_the_optimum():
 
 def test_anneal_plan_valid_and_exact():
     """Annealing returns a valid plan (every course once, by a unit that reaches it) whose
-    makespan equals an independent exact solve, never worse than the default plan."""
+    makespan equals an independent exact solve, never worse than the default plan, and the
+    same plan again for the same seed and evaluation count."""
     store = ArrayStore(10, seed=3, overlap=4)
     start = default_plan(store)
     check_plan(store, start)
-    result = anneal(store, start, budget_s=3.0, seed=0, max_jump=3, pool_factor=2,
+    result = anneal(store, start, budget_s=60.0, seed=0, max_jump=3, max_evaluations=300,
                     progress=False)
+    again = anneal(store, start, budget_s=60.0, seed=0, max_jump=3, max_evaluations=300,
+                   progress=False)
+    assert again.plan == result.plan  # a run ended by its evaluation count is reproducible
     check_plan(store, result.plan)
     laid = sorted(j for o in result.plan.orders for j in o)
     assert laid == list(range(10))
@@ -175,6 +231,50 @@ def test_anneal_plan_valid_and_exact():
     exact = scheduler.solve(compose(store, result.plan).matrix, algo="astar",
                             can_wait=compose(store, result.plan).can_wait)
     assert exact.makespan_steps == result.makespan_steps
+
+
+@seed(13)
+@settings(max_examples=300, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.floats(0, 1), st.floats(0, 1), st.floats(0, 0.4),
+       st.integers(1, 5), st.integers(1, 5))
+def test_blockwise_dp_equals_dense_dp(store_seed, p_free, p_layup, density, m0, m1):
+    """The block-wise dp's makespan equals dp on the composed matrix (and both agree on
+    infeasibility), over random pieces, wait masks and free / colliding blocks."""
+    store = RandomBlockStore(store_seed, p_free, p_layup, density)
+    plan = Plan((tuple(range(m0)), tuple(range(10, 10 + m1))))
+    assert BlockwiseEvaluator(store).makespan(plan) == _dense_makespan(store, plan)
+
+
+def test_blockwise_dp_equals_dense_dp_on_every_plan():
+    """On every plan of two small instances the block-wise and the dense dp agree, and one
+    evaluator reused over many plans gives the same as a fresh one."""
+    for store_seed in (0, 1):
+        store = ArrayStore(6, seed=store_seed, overlap=2)
+        reused = BlockwiseEvaluator(store)
+        plans = list(all_plans(store))
+        for plan in plans[::3]:
+            mk = reused.makespan(plan)
+            assert mk == _dense_makespan(store, plan)
+            assert mk == BlockwiseEvaluator(store).makespan(plan)
+
+
+def test_blockwise_dp_free_rectangles_every_mask_case():
+    """All-free problems with each constant wait-mask case agree with the dense dp, and
+    give max(n) - 1 when both units may wait everywhere."""
+    for w0 in (False, True):
+        for w1 in (False, True):
+            store = RandomBlockStore(0, p_free=1.0, p_layup=0.0, density=0.0)
+            for k, key_set in ((0, ("s0", "j0", "p0")), (1, ("s10", "j10", "p10"))):
+                for key in key_set:
+                    piece = store.piece(k, key)
+                    wait = w0 if k == 0 else w1
+                    piece.phase[:] = TRANSIT if wait else LAYUP
+            plan = Plan(((0,), (10,)))
+            mk = BlockwiseEvaluator(store).makespan(plan)
+            assert mk == _dense_makespan(store, plan)
+            n0, n1 = compose(store, plan).matrix.shape
+            if w0 and w1:
+                assert mk == max(n0, n1) - 1
 
 
 def test_check_plan_refuses_missing_twice_and_unreachable():

@@ -5,7 +5,9 @@ time.
   units of a rail group and the collision blocks of their pairs (exact fast method, stored
   bit-packed; pairs whose swept boxes stay apart store nothing).
 - :mod:`sim.planning.evaluate`: :class:`Plan`, :func:`compose` (the plan's matrix from the
-  blocks), :func:`evaluate` (exact ``dp``), :func:`surrogate_makespan` (pooled estimate).
+  blocks), :func:`evaluate` (exact ``dp`` on the composed matrix).
+- :mod:`sim.planning.blockwise`: :class:`BlockwiseEvaluator`, the exact makespan of a plan
+  from its blocks without composing the matrix (O(block boundaries + stored cells)).
 - :mod:`sim.planning.optimise`: default plan, lower bound, exact branch and bound for small
   instances, simulated annealing for whole plies; every reported plan re-solved exactly.
 - :mod:`sim.planning.run`: ``sim plan RUN_DIR`` (writes ``planning/`` in the run directory).

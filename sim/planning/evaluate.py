@@ -7,9 +7,9 @@ p cm`` (start from home, jobs and transits, park)
 rows ``1:``; the composed matrix is the block matrix of the stored blocks cut that way, which is
 exactly the matrix of the composed programs (every cell depends only on the two poses).
 
-:func:`surrogate_makespan` is the optimiser's quick estimate: every block OR-pooled over
-``factor x factor`` cells, the wait masks ANDed over the same runs, solved with ``dp`` and
-scaled back. Only :func:`evaluate` (exact) is ever reported.
+:func:`evaluate` composes the matrix and solves it densely (the reported plan's schedule);
+the optimiser's many evaluations use the block-wise dp of :mod:`sim.planning.blockwise`,
+which gives the same makespan without composing the matrix.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from robots.errors import ConfigError
 
 from .store import PieceStore, job_key, park_key, start_key, transit_key
 
-INFEASIBLE = 1 << 40  # surrogate makespan of a plan without a collision-free schedule
+INFEASIBLE = 1 << 40  # the optimiser's value of a plan without a collision-free schedule
 
 
 @dataclass(frozen=True)
@@ -171,68 +171,3 @@ def work_steps(store: PieceStore, plan: Plan) -> tuple[int, int]:
         keys = piece_keys(plan.orders[k])
         out.append(sum(store.piece(k, key).n_steps - 1 for key in keys))
     return out[0], out[1]
-
-
-class Pooled:
-    """OR-pooled blocks for :func:`surrogate_makespan` (cached per piece pair)."""
-
-    def __init__(self, store: PieceStore, factor: int = 8):
-        if factor < 1:
-            raise ConfigError(f"pool factor must be >= 1, got {factor}")
-        self.store = store
-        self.factor = int(factor)
-        self._blocks: dict[tuple[str, str], np.ndarray | None] = {}
-        self._waits: list[dict[str, np.ndarray]] = [{}, {}]
-
-    def length(self, k: int, key: str) -> int:
-        return -(-(self.store.piece(k, key).n_steps - 1) // self.factor)
-
-    def wait(self, k: int, key: str) -> np.ndarray:
-        from jobs.phases import LAYUP
-
-        if key not in self._waits[k]:
-            w = self.store.piece(k, key).phase[1:] != LAYUP
-            pad = self.length(k, key) * self.factor - len(w)
-            w = np.concatenate([w, np.ones(pad, dtype=bool)])
-            self._waits[k][key] = w.reshape(-1, self.factor).all(axis=1)
-        return self._waits[k][key]
-
-    def block(self, a: str, b: str) -> np.ndarray | None:
-        if (a, b) not in self._blocks:
-            full = self.store.unpacked(a, b)
-            if full is None:
-                self._blocks[(a, b)] = None
-            else:
-                f = self.factor
-                m = full[1:, 1:]
-                ia, ib = self.length(0, a), self.length(1, b)
-                padded = np.zeros((ia * f, ib * f), dtype=bool)
-                padded[:m.shape[0], :m.shape[1]] = m
-                self._blocks[(a, b)] = padded.reshape(ia, f, ib, f).any(axis=(1, 3))
-        return self._blocks[(a, b)]
-
-
-def surrogate_makespan(pooled: Pooled, plan: Plan) -> int:
-    """Estimated makespan [steps] of ``plan`` from the pooled blocks (infeasible: a large
-    number). Not exact; the optimiser re-solves every plan it reports with :func:`evaluate`."""
-    import scheduler
-
-    store = pooled.store
-    keys = (piece_keys(plan.orders[0]), piece_keys(plan.orders[1]))
-    store.ensure([(a, b) for a in keys[0] for b in keys[1]])
-    lens = [[pooled.length(k, key) for key in keys[k]] for k in range(2)]
-    starts = [np.concatenate([[0], np.cumsum(x)[:-1]]) for x in lens]
-    n = [int(sum(x)) for x in lens]
-    m = np.zeros((n[0], n[1]), dtype=bool)
-    for i, a in enumerate(keys[0]):
-        for j, b in enumerate(keys[1]):
-            blk = pooled.block(a, b)
-            if blk is not None:
-                m[starts[0][i]:starts[0][i] + lens[0][i], starts[1][j]:starts[1][j] + lens[1][j]] \
-                    = blk
-    w = [np.concatenate([pooled.wait(k, key) for key in keys[k]]) for k in range(2)]
-    sched = scheduler.solve(scheduler.CoordinationSpace(m.shape, {(0, 1): m}, w), algo="dp",
-                            allow_infeasible=True)
-    if not sched.feasible:
-        return INFEASIBLE
-    return int(sched.makespan_steps) * pooled.factor

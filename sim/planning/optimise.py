@@ -9,8 +9,9 @@ after its courses of the earlier one).
 - :func:`branch_and_bound`: exact for small instances: all plans in increasing order of the
   longer unit's work (a bound on their makespan), each solved exactly, until the bound
   reaches the best makespan found.
-- :func:`anneal`: simulated annealing over whole plies on the pooled surrogate; every plan
-  it reports is re-solved exactly (:func:`~sim.planning.evaluate.evaluate`) and checked.
+- :func:`anneal`: simulated annealing over whole plies; every candidate is solved exactly
+  by the block-wise dp (:mod:`sim.planning.blockwise`, no composed matrix), sub-second on a
+  whole ply.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import numpy as np
 
 from robots.errors import ConfigError
 
-from .evaluate import INFEASIBLE, Plan, Pooled, check_plan, evaluate, surrogate_makespan
+from .evaluate import INFEASIBLE, Plan, check_plan, piece_keys
 from .store import PieceStore, park_key, start_key
 
 
@@ -141,10 +142,6 @@ class Result(NamedTuple):
     history: list  # [(seconds, best exact makespan)]
 
 
-def _feasible_makespan(ev) -> int:
-    return ev.makespan_steps if (ev.feasible and ev.clean) else INFEASIBLE
-
-
 def all_plans(store: PieceStore, jobs=None):
     """Every plan of the courses ``jobs``: each course to a unit that reaches it, every order
     per unit (ply order kept), both units with at least one course."""
@@ -175,8 +172,11 @@ def plan_work_bound(store: PieceStore, plan: Plan) -> int:
 
 
 def branch_and_bound(store: PieceStore, jobs=None, progress: bool = False) -> Result:
-    """Exact optimum over :func:`all_plans` (for small instances: it plans every transit)."""
+    """Exact optimum over :func:`all_plans` (for small instances: it plans every transit);
+    each plan solved by the block-wise dp."""
     from tqdm import tqdm
+
+    from .blockwise import BlockwiseEvaluator
 
     t0 = time.perf_counter()
     plans = list(all_plans(store, jobs))
@@ -184,13 +184,16 @@ def branch_and_bound(store: PieceStore, jobs=None, progress: bool = False) -> Re
         raise ConfigError("no plan exists: some course is out of reach, or only one unit "
                           "reaches any course")
     bounds = sorted((plan_work_bound(store, p), n, p) for n, p in enumerate(plans))
+    exact = BlockwiseEvaluator(store)
     best, best_mk, t_best, n_eval, history = None, INFEASIBLE, 0.0, 0, []
     bar = tqdm(total=len(bounds), desc="plan b&b", disable=not progress, dynamic_ncols=True)
     try:
         for bound, _, plan in bounds:
             if bound >= best_mk:
                 break
-            mk = _feasible_makespan(evaluate(store, plan))
+            mk = exact.makespan(plan)
+            if mk < 0 or not plan_clean(store, plan):
+                mk = INFEASIBLE
             n_eval += 1
             bar.update(1)
             if mk < best_mk:
@@ -243,59 +246,74 @@ def _neighbour(store, plan: Plan, rng, rank, max_jump, jobs_reach) -> Plan | Non
     return new
 
 
+def plan_clean(store: PieceStore, plan: Plan) -> bool:
+    """Whether every piece of ``plan`` is free of self and static collisions."""
+    return all(store.piece(k, key).clean for k in range(2) for key in piece_keys(plan.orders[k]))
+
+
 def anneal(store: PieceStore, start: Plan | None = None, jobs=None, budget_s: float = 300.0,
-           seed: int = 0, max_jump: int = 4, pool_factor: int = 8, exact_every: int = 50,
-           progress: bool = True) -> Result:
-    """Simulated annealing from ``start`` (default :func:`default_plan`) on the pooled
-    surrogate for ``budget_s`` seconds; moves: swap, move, reverse a segment, give a course to
-    the other unit (within reach); consecutive courses of a unit at most ``max_jump`` apart
-    in rail order (that bounds the transits to plan). Every new surrogate best and every
-    ``exact_every``-th accepted plan is solved exactly; the best exact plan is returned."""
+           seed: int = 0, max_jump: int = 4, max_evaluations: int | None = None,
+           reassign: bool = True, progress: bool = True) -> Result:
+    """Simulated annealing from ``start`` (default :func:`default_plan`) for ``budget_s``
+    seconds or ``max_evaluations`` candidate plans, whichever ends first (the temperature
+    follows the evaluation count when ``max_evaluations`` is given, so a run that ends by
+    its count is the same for the same seed). Moves: swap, move, reverse a segment, and
+    (``reassign``) give a course to the other unit within reach; consecutive courses of a
+    unit at most ``max_jump`` apart in rail order (that bounds the transits to plan).
+    Every candidate is solved exactly (:class:`~sim.planning.blockwise.BlockwiseEvaluator`,
+    equal to ``dp`` on its composed matrix); the best plan is returned."""
     from tqdm import tqdm
+
+    from .blockwise import BlockwiseEvaluator
 
     t0 = time.perf_counter()
     rng = np.random.default_rng(seed)
     plan = start if start is not None else default_plan(store, jobs)
     check_plan(store, plan, jobs)
     rank = _x_rank(store)
-    reach = {(k, j): store.reachable(k, j) for k in range(2) for j in store.courses}
-    pooled = Pooled(store, pool_factor)
-    cur = surrogate_makespan(pooled, plan)
-    best_exact_plan, best_exact = plan, _feasible_makespan(evaluate(store, plan))
-    exact_done = {plan: best_exact}
-    best_sur = cur
-    history = [(time.perf_counter() - t0, best_exact)]
+    reach = {(k, j): store.reachable(k, j) and (reassign or j in plan.orders[k])
+             for k in range(2) for j in store.courses}
+    exact = BlockwiseEvaluator(store)
+    seen: dict[Plan, int] = {}
+
+    def value(p: Plan) -> int:
+        if p not in seen:
+            mk = exact.makespan(p)
+            seen[p] = INFEASIBLE if (mk < 0 or not plan_clean(store, p)) else mk
+        return seen[p]
+
+    cur = value(plan)
+    best_plan, best = plan, cur
+    history = [(time.perf_counter() - t0, best)]
     t_best = history[0][0]
-    n_eval, n_exact, accepted = 1, 1, 0
+    n_eval = 1
     temp0 = max(1.0, 0.02 * min(cur, INFEASIBLE - 1))
-    bar = tqdm(total=None, desc="plan anneal", disable=not progress, dynamic_ncols=True,
-               unit="plans")
-    bar.set_postfix(best=best_exact)
+    bar = tqdm(total=max_evaluations, desc="plan anneal", disable=not progress,
+               dynamic_ncols=True, unit="plans")
+    bar.set_postfix(best=best)
     try:
-        while time.perf_counter() - t0 < budget_s:
+        while time.perf_counter() - t0 < budget_s and (max_evaluations is None
+                                                        or n_eval < max_evaluations):
             cand = _neighbour(store, plan, rng, rank, max_jump, reach)
             if cand is None:
                 continue
-            val = surrogate_makespan(pooled, cand)
+            val = value(cand)
             n_eval += 1
             bar.update(1)
-            frac = min(1.0, (time.perf_counter() - t0) / max(budget_s, 1e-9))
-            temp = temp0 * (1.0 - frac) + 1e-6
+            if max_evaluations is not None:
+                frac = n_eval / max_evaluations
+            else:
+                frac = (time.perf_counter() - t0) / max(budget_s, 1e-9)
+            temp = temp0 * (1.0 - min(1.0, frac)) + 1e-6
             if val <= cur or rng.random() < math.exp(-(val - cur) / temp):
                 plan, cur = cand, val
-                accepted += 1
-                if (val < best_sur or accepted % exact_every == 0) and plan not in exact_done:
-                    best_sur = min(best_sur, val)
-                    mk = _feasible_makespan(evaluate(store, plan))
-                    exact_done[plan] = mk
-                    n_exact += 1
-                    if mk < best_exact:
-                        best_exact, best_exact_plan = mk, plan
-                        t_best = time.perf_counter() - t0
-                        history.append((t_best, mk))
-                        bar.set_postfix(best=mk)
+                if val < best:
+                    best, best_plan = val, plan
+                    t_best = time.perf_counter() - t0
+                    history.append((t_best, best))
+                    bar.set_postfix(best=best)
     finally:
         bar.close()
-    check_plan(store, best_exact_plan, jobs)
-    return Result(best_exact_plan, best_exact, n_eval, n_exact, t_best,
-                  time.perf_counter() - t0, history)
+    check_plan(store, best_plan, jobs)
+    return Result(best_plan, best, n_eval, len(seen), t_best, time.perf_counter() - t0,
+                  history)

@@ -17,6 +17,7 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -33,8 +34,13 @@ class PlanConfig:
     plan only this many courses, those nearest the shared zone boundary (None: all);
     ``course_length_m``: cut every course to this length (None: whole courses; for quick
     small instances); ``max_jump``: consecutive courses of a unit at most this many courses
-    apart along the rail (annealing); ``pool_factor``: surrogate pooling; ``job_options``:
-    JobConfig overrides on top of the run's.
+    apart along the rail (annealing); ``max_evaluations``: stop the annealing after this many
+    candidate plans (with it, the same seed gives the same plan whatever the machine, if the
+    time budget is not reached first); ``reassign``: the search may give a course to the
+    other unit (else it keeps the default zones and searches the orders only);
+    ``dense_check_cells``: the reported plan is re-solved with ``dp`` on its composed matrix
+    when that has at most this many cells; ``job_options``: JobConfig overrides on top of
+    the run's.
     """
 
     budget_s: float = 300.0
@@ -43,7 +49,9 @@ class PlanConfig:
     courses: int | None = None
     course_length_m: float | None = None
     max_jump: int = 4
-    pool_factor: int = 8
+    max_evaluations: int | None = None
+    reassign: bool = True
+    dense_check_cells: int = 400_000_000
     exact_max_courses: int = 6
     workers: int | None = 2
     executor: str = "local"
@@ -60,6 +68,8 @@ class PlanConfig:
             raise ConfigError(f"--course-length {self.course_length_m}: must be > 0 m")
         if self.max_jump < 1:
             raise ConfigError(f"--max-jump {self.max_jump}: must be >= 1")
+        if self.max_evaluations is not None and self.max_evaluations < 1:
+            raise ConfigError(f"--max-evaluations {self.max_evaluations}: must be >= 1")
 
 
 def _read_manifest(run_dir: Path) -> dict:
@@ -96,14 +106,41 @@ def select_tasks(tasks, courses: int | None, course_length_m: float | None):
                                zone=tasks.zone[idx])
 
 
+def planning_config(cfg):
+    """The job config the planner's pieces are made with: the run's, every course of the
+    selected plies (``full_ply``), starting from the default zones and order (the plan
+    itself is what the optimiser chooses)."""
+    return dataclasses.replace(cfg, full_ply=True, assignment="zones", order="outside_in")
+
+
+def make_store(cell_model, part, plybook, cfg, clearance_m: float, config: PlanConfig,
+               store_dir: Path | None, progress: bool = True):
+    """The :class:`PieceStore` of the cell's one two-unit rail (loaded from ``store_dir``
+    when it was written for the same inputs)."""
+    from jobs.pieces import course_tasks
+
+    from .store import PieceStore
+
+    cfg = planning_config(cfg)
+    groups = course_tasks(cell_model, part, plybook, cfg)
+    two = [g for g in groups if len(g.unit_indices) == 2]
+    if len(groups) != 1 or not two:
+        raise ConfigError(f"job-level planning handles one rail with two units; this cell "
+                          f"has rail groups of {[len(g.unit_indices) for g in groups]} units: "
+                          "use --job assignment=zones (or balanced) and a rule order")
+    tasks = select_tasks(two[0], config.courses, config.course_length_m)
+    store = PieceStore(cell_model, tasks, cfg, clearance_m, executor=config.executor,
+                       workers=config.workers, progress=progress)
+    if store_dir is not None:
+        store.load(store_dir)
+    return store
+
+
 def open_store(run_dir: str | Path, config: PlanConfig, progress: bool = True):
     """The :class:`PieceStore` of a run (loaded from ``planning/`` when it matches) and the
     temporary cell directory that must outlive it."""
     import jobs
     import robots
-    from jobs.pieces import course_tasks
-
-    from .store import PieceStore
 
     run_dir = Path(run_dir)
     manifest = _read_manifest(run_dir)
@@ -114,21 +151,109 @@ def open_store(run_dir: str | Path, config: PlanConfig, progress: bool = True):
     except (KeyError, TypeError, ValueError) as exc:
         raise InputFileError(f"{run_dir / 'manifest.json'}: missing field {exc}") from None
     job_dict.update(dict(config.job_options))
-    job_dict["full_ply"] = True
     cfg = jobs.JobConfig.from_dict(job_dict)
     cell = robots.load_cell_toml(run_dir / "cell.toml")
     tmp = tempfile.TemporaryDirectory(prefix="fibresim-plan-")
     cell_model = robots.build_cell(cell, tmp.name)
-    groups = course_tasks(cell_model, jobs.make_part(part_name), jobs.default_plybook(), cfg)
-    two = [g for g in groups if len(g.unit_indices) == 2]
-    if len(groups) != 1 or not two:
-        raise ConfigError(f"{run_dir}: job-level planning handles one rail with two units; "
-                          f"this cell has rail groups of {[len(g.unit_indices) for g in groups]}")
-    tasks = select_tasks(two[0], config.courses, config.course_length_m)
-    store = PieceStore(cell_model, tasks, cfg, clearance, executor=config.executor,
-                       workers=config.workers, progress=progress)
-    store.load(run_dir / "planning")
+    store = make_store(cell_model, jobs.make_part(part_name), jobs.default_plybook(), cfg,
+                       clearance, config, run_dir / "planning", progress)
     return store, tmp
+
+
+def plan_figures(store, plan, exact) -> dict:
+    """Exact figures of ``plan`` from the block-wise dp: makespan (-1: no schedule), step
+    counts of its composed programs, sequential makespan, whether its pieces are clean."""
+    from .evaluate import work_steps
+    from .optimise import plan_clean
+
+    mk = exact.makespan(plan)
+    n0, n1 = (w + 1 for w in work_steps(store, plan))
+    return {**plan.to_json(), "makespan_steps": mk, "feasible": mk >= 0,
+            "clean": plan_clean(store, plan), "step_counts": [n0, n1],
+            "sequential_steps": n0 + n1 - 2}
+
+
+class Outcome(NamedTuple):
+    """What :func:`optimise_store` found: the plan, its figures and the search's."""
+
+    plan: object
+    report: dict
+    timings: dict
+
+
+def optimise_store(store, cfg: PlanConfig, progress: bool = True,
+                   save_dir: Path | None = None) -> Outcome:
+    """Every job-pair block, then the default plan, the lower bound and the search; the
+    reported plan is checked (every course once, within reach, clean pieces) and, when its
+    composed matrix has at most ``cfg.dense_check_cells`` cells, re-solved with ``dp`` on
+    that matrix (it must agree with the block-wise dp). ``save_dir``: the store is written
+    there after the blocks and after the search."""
+    from .blockwise import BlockwiseEvaluator
+    from .evaluate import check_plan, evaluate
+    from .optimise import anneal, branch_and_bound, default_plan, lower_bound
+
+    t0 = time.perf_counter()
+    all_jobs = sorted(store.courses)
+    unreachable = [j for j in all_jobs if not (store.reachable(0, j) or store.reachable(1, j))]
+    if unreachable:
+        raise ConfigError(f"jobs {unreachable} are out of reach of both units; cut them "
+                          "(--course-length) or change the cell")
+    # every job-pair block first (the bulk of the geometry), then the plans
+    store.ensure([(f"j{a}", f"j{b}") for a in all_jobs for b in all_jobs
+                  if store.reachable(0, a) and store.reachable(1, b)])
+    pieces_s = time.perf_counter() - t0
+    if save_dir is not None:
+        store.save(save_dir)  # the geometry is kept even if the search is interrupted
+    exact = BlockwiseEvaluator(store)
+    default = default_plan(store)
+    fig_default = plan_figures(store, default, exact)
+    bound = lower_bound(store)
+    method = cfg.method
+    if method == "auto":
+        method = "exact" if len(all_jobs) <= cfg.exact_max_courses else "anneal"
+    try:
+        if method == "exact":
+            result = branch_and_bound(store, progress=progress)
+        else:
+            result = anneal(store, default, budget_s=cfg.budget_s, seed=cfg.seed,
+                            max_jump=cfg.max_jump, max_evaluations=cfg.max_evaluations,
+                            reassign=cfg.reassign, progress=progress)
+    finally:
+        if save_dir is not None:
+            store.save(save_dir)
+    check_plan(store, result.plan)
+    fig = plan_figures(store, result.plan, exact)
+    if not (fig["feasible"] and fig["clean"]):
+        raise ConfigError(f"no collision-free plan found (default plan: feasible "
+                          f"{fig_default['feasible']}, clean {fig_default['clean']})")
+    n0, n1 = fig["step_counts"]
+    dense_checked = n0 * n1 <= cfg.dense_check_cells
+    if dense_checked:
+        dense = evaluate(store, result.plan)
+        if not (dense.feasible and dense.makespan_steps == fig["makespan_steps"]):
+            raise AssertionError(f"block-wise dp {fig['makespan_steps']} != dense dp "
+                                 f"{dense.makespan_steps} on plan {result.plan}")
+    report = {
+        "units": [u.name for u in store.units],
+        "jobs": len(all_jobs),
+        "reach": {u.name: [j for j in all_jobs if store.reachable(k, j)]
+                  for k, u in enumerate(store.units)},
+        "method": method,
+        "optimised": {**fig, "dense_checked": dense_checked},
+        "default": fig_default,
+        "lower_bound": bound._asdict(),
+        "search": {"evaluations": result.evaluations,
+                   "exact_evaluations": result.exact_evaluations,
+                   "history": [[round(t, 3), int(m)] for t, m in result.history]},
+        "blocks": {**store.stats.to_json(),
+                   "stored": sum(1 for b in store.blocks.values() if b is not None),
+                   "single_program_cells": int(n0) * int(n1)},
+    }
+    timings = {"pieces_and_job_blocks_s": round(pieces_s, 3),
+               "seconds_to_best": round(result.seconds_to_best, 3),
+               "search_s": round(result.seconds, 3),
+               "total_s": round(time.perf_counter() - t0, 3)}
+    return Outcome(result.plan, report, timings)
 
 
 def plan_run(run_dir: str | Path, config: PlanConfig | None = None,
@@ -136,88 +261,31 @@ def plan_run(run_dir: str | Path, config: PlanConfig | None = None,
     """Plan, optimise and write ``RUN_DIR/planning/``; returns the ``plan.json`` object."""
     import jobs
 
-    from .evaluate import check_plan, evaluate, programs
-    from .optimise import anneal, branch_and_bound, default_plan, lower_bound
+    from .evaluate import programs
 
     cfg = PlanConfig() if config is None else config
     run_dir = Path(run_dir).resolve()
     out = run_dir / "planning"
     store, tmp = open_store(run_dir, cfg, progress)
     try:
-        t0 = time.perf_counter()
-        all_jobs = sorted(store.courses)
-        unreachable = [j for j in all_jobs
-                       if not (store.reachable(0, j) or store.reachable(1, j))]
-        if unreachable:
-            raise ConfigError(f"jobs {unreachable} are out of reach of both units; cut them "
-                              "(--course-length) or change the cell")
-        # every job-pair block first (the bulk of the geometry), then the plans
-        store.ensure([(f"j{a}", f"j{b}") for a in all_jobs for b in all_jobs
-                      if store.reachable(0, a) and store.reachable(1, b)])
-        pieces_s = time.perf_counter() - t0
-        store.save(out)  # the geometry is kept even if the search is interrupted
-        default = default_plan(store)
-        ev_default = evaluate(store, default)
-        bound = lower_bound(store)
-        method = cfg.method
-        if method == "auto":
-            method = "exact" if len(all_jobs) <= cfg.exact_max_courses else "anneal"
-        try:
-            if method == "exact":
-                result = branch_and_bound(store, progress=progress)
-            else:
-                result = anneal(store, default, budget_s=cfg.budget_s, seed=cfg.seed,
-                                max_jump=cfg.max_jump, pool_factor=cfg.pool_factor,
-                                progress=progress)
-        finally:
-            store.save(out)
-        best = evaluate(store, result.plan)  # re-solved exactly and checked
-        check_plan(store, result.plan)
-        if not (best.feasible and best.clean):
-            raise ConfigError(f"{run_dir}: no collision-free plan found (default plan: "
-                              f"feasible {ev_default.feasible}, clean {ev_default.clean})")
-        progs = programs(store, result.plan)
+        outcome = optimise_store(store, cfg, progress, save_dir=out)
+        progs = programs(store, outcome.plan)
         for k, prog in enumerate(progs):
             jobs.validate_program(store.units[k], prog, store.cell_model, store.tasks.part,
                                   store.cfg)
             jobs.save_program(prog, out / "programs" / f"robot{store.tasks.unit_indices[k]}.npz")
-        n0, n1 = best.step_counts
-        report = {
-            "format": "fibresim-plan/1",
-            "config": {**dataclasses.asdict(cfg),
-                       "job_options": {k: v for k, v in cfg.job_options}},
-            "units": [u.name for u in store.units],
-            "jobs": len(all_jobs),
-            "reach": {u.name: [j for j in all_jobs if store.reachable(k, j)]
-                      for k, u in enumerate(store.units)},
-            "method": method,
-            "optimised": {**result.plan.to_json(), "makespan_steps": best.makespan_steps,
-                          "step_counts": [n0, n1], "sequential_steps": best.sequential_steps},
-            "default": {**default.to_json(), "makespan_steps": ev_default.makespan_steps,
-                        "feasible": ev_default.feasible, "clean": ev_default.clean,
-                        "step_counts": list(ev_default.step_counts),
-                        "sequential_steps": ev_default.sequential_steps},
-            "lower_bound": bound._asdict(),
-            "search": {"evaluations": result.evaluations,
-                       "exact_evaluations": result.exact_evaluations,
-                       "history": [[round(t, 3), int(m)] for t, m in result.history]},
-            "blocks": {**store.stats.to_json(),
-                       "stored": sum(1 for b in store.blocks.values() if b is not None),
-                       "single_program_cells": int(n0) * int(n1)},
-            "dt_s": jobs.DT_S,
-        }
-        timings = {"pieces_and_job_blocks_s": round(pieces_s, 3),
-                   "seconds_to_best": round(result.seconds_to_best, 3),
-                   "search_s": round(result.seconds, 3),
-                   "total_s": round(time.perf_counter() - t0, 3)}
+        report = {"format": "fibresim-plan/1",
+                  "config": {**dataclasses.asdict(cfg),
+                             "job_options": {k: v for k, v in cfg.job_options}},
+                  **outcome.report, "dt_s": jobs.DT_S}
         store.save(out)
         atomic_write_json(out / "plan.json", report)
-        atomic_write_json(out / "timings.json", timings)
+        atomic_write_json(out / "timings.json", outcome.timings)
         files = {p.relative_to(out).as_posix(): sha256_file(p) for p in sorted(out.rglob("*"))
                  if p.is_file() and p.name not in ("manifest.json", "timings.json")}
         atomic_write_json(out / "manifest.json", {"format": "fibresim-planning/1",
                                                   "files_sha256": files})
-        report["timings"] = timings
+        report["timings"] = outcome.timings
         return report
     finally:
         tmp.cleanup()
