@@ -38,6 +38,7 @@ from .courses import plan_ply_courses as plan_ply_courses
 from .errors import CourseError as CourseError
 from .errors import JobError as JobError
 from .errors import JointAccelerationError as JointAccelerationError
+from .errors import JointJerkError as JointJerkError
 from .errors import JointJumpError as JointJumpError
 from .errors import JointLimitError as JointLimitError
 from .errors import JointVelocityError as JointVelocityError

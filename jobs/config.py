@@ -34,10 +34,13 @@ class JobConfig:
     the part's layup direction (its frame's z; the side the units face), and at the zone
     boundaries. ``accel_mps2`` (layup ramps) stays below the rail's 1 m/s^2 so the carriage
     can follow spanwise courses.
-    ``jerk_per_acc``: transit jerk limit = acc limit x this [1/s]; ``transit_vel_scale`` /
-    ``transit_acc_scale`` use a fraction of the unit's limits. ``collision_stride``: static
-    and self collisions are checked every this many steps (and at both ends of each phase)
-    with ``clearance_m``.
+    ``layup_jerk_mps3``, ``approach_jerk_mps3``, ``lin_jerk_mps3``: jerk of the S-curve
+    ramps [m/s^3] of the layup, the approach / retract / lifts and the LIN moves (lowered
+    per job where a joint would exceed its jerk limit).
+    ``jerk_per_acc``: joint jerk limit = acc limit x this [1/s] (transits, validation);
+    ``transit_vel_scale`` / ``transit_acc_scale`` use a fraction of the unit's limits.
+    ``collision_stride``: static and self collisions are checked every this many steps (and
+    at both ends of each phase) with ``clearance_m``.
     """
 
     speed_mps: float = 0.3
@@ -45,6 +48,9 @@ class JobConfig:
     approach_height_m: float = 0.03
     approach_speed_mps: float = 0.25
     approach_accel_mps2: float = 1.5
+    layup_jerk_mps3: float = 5.0
+    approach_jerk_mps3: float = 18.0
+    lin_jerk_mps3: float = 6.0
     plies: tuple[int, ...] = (0,)
     courses_per_unit: int | None = 2
     course_stride: int = 2
@@ -78,7 +84,8 @@ class JobConfig:
             raise ConfigError(f"JobConfig.{field_name} = {getattr(self, field_name)!r}: {why}")
 
         for name in ("speed_mps", "accel_mps2", "approach_height_m", "approach_speed_mps",
-                     "approach_accel_mps2", "jerk_per_acc", "course_step_m"):
+                     "approach_accel_mps2", "jerk_per_acc", "course_step_m",
+                     "layup_jerk_mps3", "approach_jerk_mps3", "lin_jerk_mps3"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 bad(name, "must be a positive number")

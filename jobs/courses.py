@@ -349,18 +349,21 @@ def plan_ply_courses(
             if s_c[-1] < min_length_m:
                 continue
             sp = part.evaluate(uv_c)
-            p = sp.p
+            p, n = sp.p, sp.n
             ds = max(float(s_c[1] - s_c[0]), 1e-9)
             if facet_m > 0:
                 # faceted mesh: the head follows a smoothed path (within the mesh's own
-                # faceting error) instead of kinking at every triangle edge
+                # faceting error) instead of kinking at every triangle edge, and its tool
+                # axis turns smoothly (the interpolated normals kink at the edges, which
+                # would jerk the wrist at layup speed)
                 p = _smooth_rows(p, 0.75 * facet_m / ds)
+                n = _normalize(_smooth_rows(n, 0.75 * facet_m / ds))
             t = np.gradient(p, s_c, axis=0)
             # a light smoothing (sigma 10 mm) keeps the head's yaw smooth
-            t = _project(_smooth_rows(t, 0.01 / ds), sp.n)
+            t = _project(_smooth_rows(t, 0.01 / ds), n)
             s_p = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))]
             courses.append(Course(part, ply_index, len(courses), float(seeds_off[j]), w,
-                                  uv_c, s_p, p, sp.n, t))
+                                  uv_c, s_p, p, n, t))
     if not courses:
         raise CourseError(
             f"part {part.name!r}, ply {ply_index} ({ply.name}): no course of at least "

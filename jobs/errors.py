@@ -57,6 +57,11 @@ class JointAccelerationError(ProgramError):
     """The joint acceleration over three 4 ms steps exceeds the unit's limit."""
 
 
+class JointJerkError(ProgramError):
+    """The joint jerk over four 4 ms steps exceeds the unit's jerk limit (the acceleration
+    limit x ``JobConfig.jerk_per_acc``)."""
+
+
 class JointJumpError(ProgramError):
     """A joint jumps between two steps (an IK branch flip), far beyond its velocity limit."""
 

@@ -18,6 +18,8 @@ from .obstacles import transit_collides
 from .phases import NO_JOB
 from .timing import DT_S, speed_profile
 
+_RUCKIG_MARGIN = 1e-6
+
 
 def ruckig_transit(unit, q0: np.ndarray, q1: np.ndarray, cfg: JobConfig) -> np.ndarray:
     """Time-optimal jerk-limited joint move ``q0 -> q1`` sampled at 4 ms, ``(N, 7)``,
@@ -35,8 +37,10 @@ def ruckig_transit(unit, q0: np.ndarray, q1: np.ndarray, cfg: JobConfig) -> np.n
     inp.target_position = q1.tolist()
     inp.target_velocity = [0.0] * dof
     inp.target_acceleration = [0.0] * dof
-    vmax = unit.vel_limit * cfg.transit_vel_scale
-    amax = unit.acc_limit * cfg.transit_acc_scale
+    # Ruckig meets its limits up to rounding (1 + 5e-9 in finite differences): plan a hair
+    # below them so that the sampled motion is within them
+    vmax = unit.vel_limit * cfg.transit_vel_scale * (1.0 - _RUCKIG_MARGIN)
+    amax = unit.acc_limit * cfg.transit_acc_scale * (1.0 - _RUCKIG_MARGIN)
     inp.max_velocity = vmax.tolist()
     inp.max_acceleration = amax.tolist()
     inp.max_jerk = (amax * cfg.jerk_per_acc).tolist()
@@ -97,19 +101,33 @@ def cartesian_lift(unit, q0: np.ndarray, height_m: float, cfg: JobConfig, job: i
     from robots.kinematics import fk_tcp
 
     T0 = fk_tcp(unit, q0)
-    scale = 1.0
-    for _ in range(4):
+    scale = jerk_scale = 1.0
+    for _ in range(5):
         h = speed_profile(height_m, cfg.approach_speed_mps * scale,
-                          cfg.approach_accel_mps2 * scale)
+                          cfg.approach_accel_mps2 * scale,
+                          jerk_mps3=cfg.approach_jerk_mps3 * scale * jerk_scale)
         poses = np.repeat(T0[None], len(h), axis=0)
         poses[:, :3, 3] = T0[:3, 3] - h[:, None] * T0[:3, 2]
         q = ik_or_raise(unit, poses, q0, np.full(len(h), q0[0]), job, step0)
         q[0] = q0
-        worst = acc_ratio(unit, q)
-        if worst <= 0.95 or scale <= 0.25:
+        scale, jerk_scale, done = rescale(acc_ratio(unit, q), jerk_ratio(unit, q, cfg),
+                                          scale, jerk_scale)
+        if done:
             break
-        scale = max(0.25, scale * 0.9 / worst)
     return q
+
+
+def rescale(acc: float, jerk: float, scale: float, jerk_scale: float,
+            ) -> tuple[float, float, bool]:
+    """The next speed / acceleration ``scale`` and extra ``jerk_scale`` of a Cartesian
+    profile whose joints reach ``acc`` and ``jerk`` times their limits, and whether the
+    profile is done (within 0.95 of both, or slowed as far as it goes: 1/4 each)."""
+    done = True
+    if acc > 0.95 and scale > 0.25:
+        scale, done = max(0.25, scale * 0.9 / acc), False
+    if jerk > 0.95 and jerk_scale > 0.25:
+        jerk_scale, done = max(0.25, jerk_scale * 0.9 / jerk), False
+    return scale, jerk_scale, done
 
 
 def acc_ratio(unit, q: np.ndarray) -> float:
@@ -117,6 +135,15 @@ def acc_ratio(unit, q: np.ndarray) -> float:
     if len(q) < 3:
         return 0.0
     return float((np.abs(np.diff(q, 2, axis=0)) / DT_S**2 / unit.acc_limit).max())
+
+
+def jerk_ratio(unit, q: np.ndarray, cfg: JobConfig) -> float:
+    """Largest |joint jerk| / limit along ``q (N, 7)`` (finite differences over three
+    steps; the limit is ``cfg.jerk_per_acc`` x the acceleration limit)."""
+    if len(q) < 4:
+        return 0.0
+    jerk = np.abs(np.diff(q, 3, axis=0)) / DT_S**3
+    return float((jerk / (unit.acc_limit * cfg.jerk_per_acc)).max())
 
 
 def plan_transit(unit, q0, q1, cfg: JobConfig, bodies, lift0: bool, lift1: bool, job: int,
@@ -192,9 +219,10 @@ def linear_move(unit, qa: np.ndarray, qb: np.ndarray, cfg: JobConfig, job: int,
     angle = float(rotation_angle(Ta[None, :3, :3], Tb[None, :3, :3])[0])
     length = max(dist, 0.3 * angle, 1e-6)  # 0.3 m of travel per radian of head turn
     slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([Ta[:3, :3], Tb[:3, :3]])))
-    scale = 1.0
-    for _ in range(4):
-        lam = speed_profile(length, cfg.lin_speed_mps * scale, cfg.lin_accel_mps2 * scale)
+    scale = jerk_scale = 1.0
+    for _ in range(5):
+        lam = speed_profile(length, cfg.lin_speed_mps * scale, cfg.lin_accel_mps2 * scale,
+                            jerk_mps3=cfg.lin_jerk_mps3 * scale * jerk_scale)
         lam = lam / length
         poses = np.repeat(Ta[None], len(lam), axis=0)
         poses[:, :3, 3] = Ta[:3, 3] + lam[:, None] * (Tb[:3, 3] - Ta[:3, 3])
@@ -208,10 +236,13 @@ def linear_move(unit, qa: np.ndarray, qb: np.ndarray, cfg: JobConfig, job: int,
             return None  # ended on another IK branch than the target joints
         q[0], q[-1] = qa, qb
         vel = (np.abs(np.diff(q, axis=0)) / DT_S / unit.vel_limit).max()
-        worst = max(acc_ratio(unit, q), vel)
-        if worst <= 0.95:
+        worst, jerk = max(acc_ratio(unit, q), vel), jerk_ratio(unit, q, cfg)
+        if worst <= 0.95 and jerk <= 0.95:
             return q
-        scale *= 0.9 / worst
+        if worst > 0.95:
+            scale *= 0.9 / worst
+        if jerk > 0.95:
+            jerk_scale *= 0.9 / jerk
     return None
 
 

@@ -9,7 +9,7 @@ from .config import JobConfig
 from .courses import Course
 from .errors import UnreachableCourseError
 from .frames import tcp_frames
-from .motion import ik_or_raise, park, plan_transit, rail_track, ruckig_transit
+from .motion import ik_or_raise, park, plan_transit, rail_track, rescale, ruckig_transit
 from .obstacles import job_collides, transit_collides
 from .phases import APPROACH, IDLE, LAYUP, NO_JOB, RETRACT, TRANSIT
 from .program import Program
@@ -17,17 +17,21 @@ from .timing import DT_S, speed_profile
 
 
 def job_poses(course: Course, cfg: JobConfig, approach_scale: float = 1.0,
-               ramp_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+               ramp_scale: float = 1.0, approach_jerk_scale: float = 1.0,
+               ramp_jerk_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """Cartesian TCP poses of approach + layup + retract ``(N, 4, 4)`` and phase codes.
 
-    ``approach_scale`` (<= 1) slows the approach and retract (speed and acceleration),
-    ``ramp_scale`` (<= 1) softens the layup's start and stop ramps (the cruise speed stays).
+    ``approach_scale`` (<= 1) slows the approach and retract (speed, acceleration and
+    jerk), ``ramp_scale`` (<= 1) softens the layup's start and stop ramps (acceleration and
+    jerk; the cruise speed stays); the ``*_jerk_scale`` (<= 1) lower their jerk further.
     """
-    s = speed_profile(course.length_m, cfg.speed_mps, cfg.accel_mps2 * ramp_scale)
+    s = speed_profile(course.length_m, cfg.speed_mps, cfg.accel_mps2 * ramp_scale,
+                      jerk_mps3=cfg.layup_jerk_mps3 * ramp_scale * ramp_jerk_scale)
     p, n, t = course.frames_at(s)
     layup = tcp_frames(p, n, t)
     h = speed_profile(cfg.approach_height_m, cfg.approach_speed_mps * approach_scale,
-                      cfg.approach_accel_mps2 * approach_scale)
+                      cfg.approach_accel_mps2 * approach_scale,
+                      jerk_mps3=cfg.approach_jerk_mps3 * approach_scale * approach_jerk_scale)
     down = np.repeat(layup[:1], len(h), axis=0)
     down[:, :3, 3] = p[0] + (cfg.approach_height_m - h)[:, None] * n[0]
     up = np.repeat(layup[-1:], len(h), axis=0)
@@ -84,15 +88,16 @@ class ProgramBuilder:
 def solve_job(unit, course: Course, q_seed, rail_lo, rail_hi, cfg: JobConfig, job_id: int,
                step0: int):
     """Poses, phases and IK joints of one job. Where a joint would exceed its acceleration
-    limit, the approach / retract are slowed and the layup ramps softened (the layup cruise
-    speed is kept), up to 4 times; what remains is left for validation to name."""
+    or jerk limit, the approach / retract are slowed and the layup ramps softened (the layup
+    cruise speed is kept), up to 4 times; what remains is left for validation to name."""
     # Seed the tool roll near the middle of its range: the solution then has a turn of
     # margin either way (the caller may add a full turn for a shorter transit).
     q_seed = np.array(q_seed, dtype=float)
     q_seed[-1] = (q_seed[-1] + np.pi) % (2 * np.pi) - np.pi
-    lift_scale = ramp_scale = 1.0
+    lift_scale = ramp_scale = lift_jerk_scale = ramp_jerk_scale = 1.0
     for _ in range(5):
-        poses, phase = job_poses(course, cfg, lift_scale, ramp_scale)
+        poses, phase = job_poses(course, cfg, lift_scale, ramp_scale, lift_jerk_scale,
+                                 ramp_jerk_scale)
         rail = rail_track(unit, poses, rail_lo, rail_hi, cfg)
         q = ik_or_raise(unit, poses, q_seed, rail, job_id, step0)
         jump = np.abs(np.diff(q, axis=0)) > 5.0 * unit.vel_limit * DT_S
@@ -102,20 +107,26 @@ def solve_job(unit, course: Course, q_seed, rail_lo, rail_hi, cfg: JobConfig, jo
                 "the course is reachable only by switching IK branch (or moving the carriage "
                 "out of its zone) on the way", robot=unit.name, job=job_id, step=step0 + step)
         acc = (np.abs(np.diff(q, 2, axis=0)) / DT_S**2 / unit.acc_limit).max(axis=1)
-        mid = phase[1:-1]
-        lift = (mid == APPROACH) | (mid == RETRACT)
-        worst_lift = float(acc[lift].max()) if lift.any() else 0.0
-        worst_lay = float(acc[mid == LAYUP].max()) if (mid == LAYUP).any() else 0.0
-        done = True
-        if worst_lift > 0.95 and lift_scale > 0.25:
-            lift_scale = max(0.25, lift_scale * 0.9 / worst_lift)
-            done = False
-        if worst_lay > 0.95 and ramp_scale > 0.25:
-            ramp_scale = max(0.25, ramp_scale * 0.9 / worst_lay)
-            done = False
-        if done:
+        jerk = (np.abs(np.diff(q, 3, axis=0)) / DT_S**3
+                / (unit.acc_limit * cfg.jerk_per_acc)).max(axis=1)
+        # each window of samples counts for the phase of its second sample
+        lift_acc, lift_jerk = _worst(acc, jerk, phase, (APPROACH, RETRACT))
+        lay_acc, lay_jerk = _worst(acc, jerk, phase, (LAYUP,))
+        lift_scale, lift_jerk_scale, lift_done = rescale(lift_acc, lift_jerk, lift_scale,
+                                                         lift_jerk_scale)
+        ramp_scale, ramp_jerk_scale, lay_done = rescale(lay_acc, lay_jerk, ramp_scale,
+                                                        ramp_jerk_scale)
+        if lift_done and lay_done:
             break
     return poses, phase, q
+
+
+def _worst(acc: np.ndarray, jerk: np.ndarray, phase: np.ndarray, codes) -> tuple[float, float]:
+    """Largest acceleration and jerk ratios ``(N - 2,)``, ``(N - 3,)`` over the windows whose
+    second sample is in one of the phases ``codes``."""
+    a = np.isin(phase[1:-1], codes)
+    j = np.isin(phase[1:-2], codes)
+    return (float(acc[a].max()) if a.any() else 0.0, float(jerk[j].max()) if j.any() else 0.0)
 
 
 def plan_unit(unit, jobs: list[tuple[int, Course]], rail_lo: float, rail_hi: float,

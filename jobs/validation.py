@@ -9,6 +9,7 @@ import numpy as np
 from .config import JobConfig
 from .errors import (
     JointAccelerationError,
+    JointJerkError,
     JointJumpError,
     JointLimitError,
     JointVelocityError,
@@ -34,9 +35,11 @@ def validate_program(unit, program: Program, cell_model=None, part: Part | None 
     """Raise the first problem of ``program`` for ``unit`` (robot, job and step named).
 
     Checks: finite values, joint limits, joint jumps (> 5x the velocity limit in one step),
-    velocity and acceleration between steps, FK of ``q`` against ``T_world_tcp``
-    (0.5 mm / 0.5 deg) and, given ``cell_model``, self-collision and collision with the
-    static cell and ``part`` (the roller may touch the part and the mould while in contact).
+    velocity, acceleration and jerk between steps (finite differences over 2, 3 and 4
+    samples; the jerk limit is ``config.jerk_per_acc`` x the acceleration limit), FK of
+    ``q`` against ``T_world_tcp`` (0.5 mm / 0.5 deg) and, given ``cell_model``,
+    self-collision and collision with the static cell and ``part`` (the roller may touch the
+    part and the mould while in contact).
     """
     from robots.kinematics import fk_tcp
 
@@ -83,6 +86,18 @@ def validate_program(unit, program: Program, cell_model=None, part: Part | None 
                 f"joint {unit.joint_names[j]} acceleration {a[step, j]:+.2f} exceeds its limit "
                 f"{unit.acc_limit[j]:.2f}", robot=robot, job=job_at(step + 2),
                 step=int(step + 2))
+    if len(q) > 3:
+        jerk_limit = unit.acc_limit * cfg.jerk_per_acc
+        jerk = np.diff(q, 3, axis=0) / DT_S**3
+        ratio = np.abs(jerk) / jerk_limit
+        if ratio.max() > 1.0 + 1e-3:
+            step, j = np.argwhere(ratio > 1.0 + 1e-3)[0]
+            raise JointJerkError(
+                f"joint {unit.joint_names[j]} jerk {jerk[step, j]:+.1f} exceeds its limit "
+                f"{jerk_limit[j]:.1f} (acceleration limit x jerk_per_acc "
+                f"{cfg.jerk_per_acc:g}); soften the S-curve ramps (JobConfig "
+                f"layup_jerk_mps3 / approach_jerk_mps3 / lin_jerk_mps3)", robot=robot,
+                job=job_at(step + 3), step=int(step + 3))
     T_fk = fk_tcp(unit, q)
     pos_err = np.linalg.norm(T_fk[:, :3, 3] - program.T_world_tcp[:, :3, 3], axis=1)
     rot_err = rotation_angle(T_fk[:, :3, :3], program.T_world_tcp[:, :3, :3])

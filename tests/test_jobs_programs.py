@@ -13,6 +13,7 @@ from jobs import (
     PHASES,
     JobConfig,
     JointAccelerationError,
+    JointJerkError,
     JointJumpError,
     JointLimitError,
     JointVelocityError,
@@ -144,6 +145,14 @@ def test_validation_names_robot_job_and_step(cell, programs):
     q = p.q.copy()
     q[lay:, 0] += 0.002  # 0.5 m/s in one step: within the velocity limit, not the acceleration
     with pytest.raises(JointAccelerationError, match=rf"step {lay}: joint rail acceleration"):
+        validate_program(unit, dataclasses.replace(p, q=q))
+    q = p.q.copy()
+    # a rail acceleration bump of +-0.5 m/s^2 (half the limit) that starts in one step:
+    # within the acceleration limit, not the jerk limit (10 m/s^3)
+    acc = np.zeros(len(q))
+    acc[lay:lay + 50], acc[lay + 50:lay + 100] = 0.5, -0.5
+    q[:, 0] += np.cumsum(np.cumsum(acc) * 0.004) * 0.004
+    with pytest.raises(JointJerkError, match=rf"step {lay}: joint rail jerk"):
         validate_program(unit, dataclasses.replace(p, q=q))
     q = p.q.copy()
     q[:, 0] = np.linspace(0, 1, len(q)) * 0 + unit.upper[0] + 0.01
