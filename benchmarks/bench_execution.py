@@ -35,7 +35,7 @@ def main(argv=None):
     from scheduler.tiebreak import path_cost
     from sim import rundir
     from sim.execution.run import limits_of, make_executable, moving_masks, summary
-    from sim.execution.timing import base_plan, check_collisions, simulate
+    from sim.execution.timing import check_collisions, simulate
 
     run_dir = Path(args.run)
     if not rundir.is_run_dir(run_dir):
@@ -94,7 +94,7 @@ def main(argv=None):
               f"(joint {v['joint']}, tick {v['tick']}): {src}")
 
     rng = np.random.default_rng(args.seed)
-    plans = [base_plan(pg.q, pg.phase, lim) for pg, lim in zip(programs, limits, strict=True)]
+    plans = res.plans  # the executed plans; where a robot must wait in motion, it brakes
     k = space.n_robots
     hits = held = 0
     longest = 0
@@ -103,14 +103,16 @@ def main(argv=None):
         sig, h = simulate(plans,
                           res.interlocks, start_delay_ticks=rng.integers(0, 501, k),
                           slowdowns=rng.uniform(0.0, 0.3, (k, 64)), slow_len=250,
-                          pause_prob=0.01, pause_ticks=250, seed=args.seed * 100003 + i)
+                          pause_prob=0.01, pause_ticks=250, seed=args.seed * 100003 + i,
+                          brakes=res.variants)
         hits += bool(check_collisions(sig, space.pair_matrices))
         held += h
         longest = max(longest, len(sig) - 1)
     t_dist = time.perf_counter() - t
     print(f"\n{args.disturbed} disturbed executions: {hits} with a collision (1 ms check), "
           f"{held / max(args.disturbed, 1):.0f} ticks per run held at a step in motion "
-          f"(a robot following its partner that was slowed), longest {longest * 0.004:.1f} s; "
+          f"(stops in one tick: where no brake variant applies), {len(res.variants)} brake "
+          f"variants, longest {longest * 0.004:.1f} s; "
           f"{t_dist:.1f} s")
 
 

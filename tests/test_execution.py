@@ -13,7 +13,7 @@ from scheduler.interlocks import collisions, compile_interlocks, violations
 from sim.execution.export import read_controller_csv, write_controller_csv
 from sim.execution.limits import JointLimits, limit_fractions, moving_mask
 from sim.execution.run import make_executable, moving_masks
-from sim.execution.timing import base_plan, check_collisions, simulate
+from sim.execution.timing import base_plan, check_collisions, joint_positions, simulate
 
 LIM = JointLimits(np.full(7, 1.0), np.full(7, 1.0), np.full(7, 10.0))
 
@@ -150,3 +150,61 @@ def test_controller_csv_round_trip(tmp_path):
         kinds = [e.split()[0] for ev in back.events for e in ev]
         mine = [il for il in res.interlocks if r in (il.waiter, il.signaller)]
         assert len(kinds) == len(mine)
+
+
+def _late_partner_case():
+    """Robot 0 may enter its steps 150..199 (in the middle of its move) only once robot 1
+    passed its step 99; robot 1 stands still, so nominally it passes in time."""
+    p0 = _program(0, 0.4, 0)
+    p1 = _program(0, 0.0, 400)
+    c = np.zeros((len(p0.q), len(p1.q)), dtype=bool)
+    c[150:200, 0:100] = True
+    return [p0, p1], c
+
+
+def test_waiter_brakes_within_limits_behind_a_late_partner():
+    """Under a disturbance (the partner starts 1.2 s late) the robot that must wait in the
+    middle of its move brakes to rest within its limits at the hold step, waits there and
+    restarts; without the brake variants the same execution stops in one tick."""
+    progs, c = _late_partner_case()
+    lims = [LIM, LIM]
+    s = solve(c, moving=moving_masks(progs, lims))
+    res = make_executable(progs, lims, {(0, 1): c}, s.path)
+    assert res.held_in_motion == 0 and res.brakes == ((), ())  # nominally no wait
+    (il,) = [x for x in res.interlocks if x.waiter == 0]
+    assert [r for r, _ in res.variants] == [0] and res.variants[0][1].hold == il.enter_step - 1
+    delay = np.array([0, 300])
+    sudden, held = simulate(res.plans, res.interlocks, start_delay_ticks=delay)
+    assert held > 0  # the instantaneous stop the variants replace
+    sig, held = simulate(res.plans, res.interlocks, start_delay_ticks=delay,
+                         brakes=res.variants)
+    assert held == 0
+    assert check_collisions(sig, {(0, 1): c}) == []
+    q0 = joint_positions(progs[0].q, sig[:, 0])
+    fr = limit_fractions(q0, LIM)
+    assert all(fr[k]["fraction"] <= 1.0 + 1e-6 for k in ("vel", "acc", "jerk")), fr
+    assert limit_fractions(joint_positions(progs[0].q, sudden[:, 0]), LIM)["acc"][
+        "fraction"] > 1.5
+    # it came to rest on the hold step and waited there for the signal
+    at_hold = np.flatnonzero(sig[:, 0] == il.enter_step - 1)
+    assert len(at_hold) > 50
+    assert sig[at_hold[-1] + 1, 1] >= il.passed_step + 1 - 1e-9
+    assert (sig[-1] == np.array(c.shape) - 1).all()
+
+
+def test_brakes_keep_random_disturbed_executions_collision_free():
+    """Random start delays, slowdowns and pauses with the brake variants: collision-free,
+    and the waiter never stops in motion in one tick."""
+    rng = np.random.default_rng(11)
+    progs, c = _late_partner_case()
+    lims = [LIM, LIM]
+    s = solve(c, moving=moving_masks(progs, lims))
+    res = make_executable(progs, lims, {(0, 1): c}, s.path)
+    for i in range(40):
+        sig, held = simulate(res.plans, res.interlocks, start_delay_ticks=[0, rng.integers(500)],
+                             slowdowns=np.c_[np.zeros(8), rng.uniform(0, 0.3, 8)].T,
+                             slow_len=50, pause_prob=0.02, pause_ticks=30, seed=i,
+                             brakes=res.variants)
+        assert check_collisions(sig, {(0, 1): c}) == [], i
+        assert held == 0, i
+        assert (sig[-1] == np.array(c.shape) - 1).all()

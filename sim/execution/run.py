@@ -18,7 +18,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .limits import DT_S, JointLimits, limit_fractions, moving_mask, unit_limits
-from .timing import check_collisions, execute, joint_positions
+from .timing import check_collisions, execute, interlock_brakes, joint_positions
 
 EXECUTED_DIR = "executed"
 INTERLOCKS = "interlocks.json"
@@ -29,7 +29,9 @@ _TOL = 1e-6  # rounding of limits met exactly (Ruckig plans at the limit)
 
 class ExecutableResult(NamedTuple):
     """``sigma (T, k)`` program steps per tick; ``q`` per robot ``(T, 7)``; interlocks;
-    limit fractions per robot (executed and the program's own); collisions found at 1 ms."""
+    limit fractions per robot (executed and the program's own); collisions found at 1 ms;
+    the executed ``plans`` and their brake ``variants`` (``[(robot, BrakeVariant)]``, what a
+    robot does where it must wait in motion under a disturbance)."""
 
     sigma: np.ndarray
     q: tuple
@@ -40,6 +42,8 @@ class ExecutableResult(NamedTuple):
     held_in_motion: int
     brakes: tuple
     seconds: float
+    plans: tuple = ()
+    variants: tuple = ()
 
 
 def moving_masks(programs, limits: Sequence[JointLimits]) -> tuple[np.ndarray, ...]:
@@ -58,12 +62,15 @@ def make_executable(programs, limits: Sequence[JointLimits],
     interlocks = compile_interlocks(path, pair_matrices, still)
     ex = execute([p.q for p in programs], [p.phase for p in programs], limits, interlocks)
     qs = tuple(joint_positions(p.q, ex.sigma[:, r]) for r, p in enumerate(programs))
+    # the brakes a robot takes under disturbance where it would wait in motion
+    variants = tuple(interlock_brakes(ex.plans, [p.q for p in programs], limits, interlocks))
     seconds = time.perf_counter() - t0
     fr = tuple(limit_fractions(q, lim) for q, lim in zip(qs, limits, strict=True))
     pf = tuple(limit_fractions(p.q, lim) for p, lim in zip(programs, limits, strict=True))
     hits = tuple(check_collisions(ex.sigma, pair_matrices))
     return ExecutableResult(ex.sigma, qs, tuple(interlocks), fr, pf, hits, ex.held_in_motion,
-                            tuple(p.brakes for p in ex.plans), seconds)
+                            tuple(p.brakes for p in ex.plans), seconds, tuple(ex.plans),
+                            variants)
 
 
 def violations(result: ExecutableResult) -> list[dict]:

@@ -196,15 +196,60 @@ def _tau_at(sig: np.ndarray, value: float) -> float:
     return float(i - 1 + (value - a) / (b - a)) if b > a else float(i)
 
 
-def add_brake(plan: RobotPlan, q: np.ndarray, limits: JointLimits, hold: int) -> RobotPlan:
+class BrakeVariant(NamedTuple):
+    """A plan with a brake to rest at ``hold`` and a restart, seen from the plan it was made
+    from: it equals that plan up to plan time ``tau_start`` (the latest braking point), is at
+    rest at its tick ``rest_tick``, and from its tick ``join_tick`` on it is that plan
+    delayed by ``shift`` ticks (fractional)."""
+
+    plan: RobotPlan
+    hold: int
+    tau_start: float
+    rest_tick: int
+    join_tick: int
+    shift: float
+
+
+def brake_variant(plan: RobotPlan, q: np.ndarray, limits: JointLimits,
+                  hold: int) -> BrakeVariant:
     """The plan with a jerk-limited brake to rest exactly at step ``hold`` and a restart
     from it (the braking profile reversed in time), both on the path parameter, then the
     rest of the plan shifted in time."""
     sig = plan.sigma
-    n = len(q)
     tau_h = _tau_at(sig, hold)
     v0 = max(_sigma_at(sig, tau_h) - _sigma_at(sig, tau_h - 1.0), 1e-3)
     acc, jerk = _sigma_limits(q, limits, hold - int(80 * v0) - 2, hold + int(80 * v0) + 2)
+    # the path's own curvature adds to the parameter's acceleration and jerk: measure the
+    # braked joints (finite differences, as everywhere) and brake more gently until they
+    # are within the limits (or no worse than the plan itself there)
+    for _ in range(8):
+        variant = _braked(plan, q, limits, hold, v0, acc, jerk)
+        lo = max(int(np.floor(variant.tau_start)) - 4, 0)
+        hi = variant.join_tick + 5
+        worst = _window_fraction(q, variant.plan.sigma[lo:hi], limits)
+        own = _window_fraction(q, sig[lo:min(hi, len(sig))], limits)
+        if worst <= max(1.0, own) + 1e-9:
+            break
+        acc, jerk = acc * 0.8, jerk * 0.7
+    return variant
+
+
+def _window_fraction(q: np.ndarray, sigma: np.ndarray, limits: JointLimits) -> float:
+    """Largest limit fraction (velocity, acceleration, jerk) of ``q`` followed along
+    ``sigma``."""
+    if len(sigma) < 2:
+        return 0.0
+    lo = max(int(np.floor(sigma.min())) - 3, 0)
+    hi = min(int(np.ceil(sigma.max())) + 4, len(q))
+    fr = limit_fractions(joint_positions(q[lo:hi], sigma - lo), limits)
+    return max(v["fraction"] for v in fr.values())
+
+
+def _braked(plan: RobotPlan, q: np.ndarray, limits: JointLimits, hold: int, v0: float,
+            acc: float, jerk: float) -> BrakeVariant:
+    """:func:`brake_variant` with the path parameter's acceleration and jerk limits."""
+    sig = plan.sigma
+    n = len(q)
     pos, dur, dist = _brake(v0, acc, jerk)
     dist = min(dist, float(hold))
     scale = dist / max(pos(dur), 1e-12)
@@ -219,10 +264,12 @@ def add_brake(plan: RobotPlan, q: np.ndarray, limits: JointLimits, hold: int) ->
     new.append(float(hold))
     rest_tick = len(new) - 1
     j = 1
+    join = None
     while True:
         if j < dur_t:
             new.append(hold + dist - scale * pos(dur - j * DT_S))
         else:
+            join = rest_tick + j if join is None else join
             tau = tau_e + (j - dur_t)
             if tau >= len(sig) - 1:
                 new.append(float(sig[-1]))
@@ -235,7 +282,35 @@ def add_brake(plan: RobotPlan, q: np.ndarray, limits: JointLimits, hold: int) ->
     at_rest = np.zeros(len(out), dtype=bool)
     at_rest[ints] = standstill[np.round(out[ints]).astype(np.int64)]
     at_rest[rest_tick] = True
-    return RobotPlan(out, at_rest, plan.slowed, (*plan.brakes, int(hold)))
+    braked = RobotPlan(out, at_rest, plan.slowed, (*plan.brakes, int(hold)))
+    return BrakeVariant(braked, int(hold), float(tau_s), int(rest_tick), int(join),
+                        float(rest_tick + dur_t - tau_e))
+
+
+def add_brake(plan: RobotPlan, q: np.ndarray, limits: JointLimits, hold: int) -> RobotPlan:
+    """The plan of :func:`brake_variant`: braked to rest at step ``hold``, restarted."""
+    return brake_variant(plan, q, limits, hold).plan
+
+
+def at_rest_on(plan: RobotPlan, step: int) -> bool:
+    """Whether the plan passes program step ``step`` at rest (so it may hold there)."""
+    i = int(np.searchsorted(plan.sigma, step - 1e-9))
+    return bool(i < len(plan.sigma) and abs(plan.sigma[i] - step) < 1e-9 and plan.at_rest[i])
+
+
+def interlock_brakes(plans: Sequence[RobotPlan], programs_q: Sequence[np.ndarray],
+                     limits: Sequence[JointLimits], interlocks) -> list[BrakeVariant | None]:
+    """Per robot and hold step of its interlocks, the brake it takes when its partner's
+    signal is not given at the latest braking point: ``[(robot, variant)]`` for the hold
+    steps the plan passes in motion (a hold at rest needs none)."""
+    out = []
+    for r, plan in enumerate(plans):
+        holds = sorted({il.enter_step - 1 for il in interlocks if il.waiter == r})
+        for hold in holds:
+            if hold <= 0 or hold >= len(programs_q[r]) - 1 or at_rest_on(plan, hold):
+                continue
+            out.append((r, brake_variant(plan, programs_q[r], limits[r], hold)))
+    return out
 
 
 # ------------------------------------------------------------------------------ execution
@@ -262,34 +337,51 @@ def _tau_of(plans, base, L, tau0, value):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
+def _signals_given(r, hold, sig, il_waiter, il_enter, il_sig, il_passed):  # pragma: no cover
+    """Whether every interlock of waiter ``r`` at hold step ``hold`` has its signal."""
+    for q in range(il_waiter.shape[0]):
+        if il_waiter[q] == r and il_enter[q] == hold + 1 and sig[il_sig[q]] < il_passed[q] + 1:
+            return False
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
 def _simulate(plans, plan_off, plan_len, at_rest, il_waiter, il_enter, il_sig, il_passed,
+              var_robot, var_hold, var_off, var_len, var_tau_s, var_rest, var_join, var_shift,
               start_delay, slow_seg, slow_len, pause_prob, pause_ticks, seed,
               max_ticks):  # pragma: no cover - compiled
     """Interlocked execution, tick by tick. Returns (sigma (T, k), held-in-motion ticks).
 
     Each tick every robot proposes to advance its plan time by ``1 - slowdown`` (the
-    slowdown of its current segment of ``slow_len`` plan ticks); a proposal that crosses an
-    interlock's enter step while the signaller's position at the end of the tick stays below
-    ``passed + 1`` is cut back to ``enter - 1``. The cuts are repeated until no robot changes
-    (positions only decrease, so this ends; it lets robots that the schedule moves together
-    move together). At a tick where its plan is at rest a robot pauses with ``pause_prob``
-    for up to ``pause_ticks`` ticks.
+    slowdown of its current segment of ``slow_len`` plan ticks). A robot that reaches the
+    latest braking point of one of its interlocks' hold steps (a brake variant ``v``) while
+    a signal it needs there is not given brakes: it follows the variant (a jerk-limited
+    brake to rest at the hold step), stays at rest there until the signals come, restarts,
+    and returns to its plan, delayed. A proposal that still crosses an interlock's enter
+    step while the signaller's position at the end of the tick stays below ``passed + 1``
+    is cut back to ``enter - 1`` (a hold in motion, counted, where no brake was possible).
+    The cuts are repeated until no robot changes (positions only decrease, so this ends; it
+    lets robots that the schedule moves together move together). At a tick where its plan
+    is at rest a robot pauses with ``pause_prob`` for up to ``pause_ticks`` ticks.
     """
     k = plan_len.shape[0]
+    nv = var_robot.shape[0]
     np.random.seed(seed)
     out = np.zeros((max_ticks, k))
     tau = np.zeros(k)
     sig = np.zeros(k)
     ntau = np.zeros(k)
     nsig = np.zeros(k)
+    mode = np.full(k, -1, dtype=np.int64)  # -1: the plan itself; v >= 0: brake variant v
+    cur_off = plan_off.copy()
+    cur_len = plan_len.copy()
     pause_left = np.zeros(k, dtype=np.int64)
     held_moving = 0
     T = 0
     for n in range(max_ticks):
         all_done = True
         for r in range(k):
-            L = plan_len[r]
-            base = plan_off[r]
+            L = cur_len[r]
             ntau[r] = tau[r]
             nsig[r] = sig[r]
             if tau[r] < L - 1:
@@ -302,14 +394,32 @@ def _simulate(plans, plan_off, plan_len, at_rest, il_waiter, il_enter, il_sig, i
                 pause_left[r] -= 1
                 continue
             ti = int(tau[r])
-            if pause_prob > 0 and tau[r] == ti and at_rest[base + ti]:
+            if pause_prob > 0 and tau[r] == ti and at_rest[cur_off[r] + ti]:
                 if np.random.random() < pause_prob:
                     pause_left[r] = np.random.randint(1, pause_ticks + 1)
                     continue
-            seg = int(tau[r]) // slow_len
+            # the segment's slowdown is that of the plan's own time (a variant's delayed)
+            base_tau = tau[r] if mode[r] < 0 else max(tau[r] - var_shift[mode[r]], 0.0)
+            seg = int(base_tau) // slow_len
             rate = 1.0 - slow_seg[r, min(seg, slow_seg.shape[1] - 1)]
-            ntau[r] = min(tau[r] + rate, L - 1.0)
-            nsig[r] = _plan_sigma(plans, base, L, ntau[r])
+            step = min(tau[r] + rate, L - 1.0)
+            if mode[r] < 0:
+                for v in range(nv):
+                    if (var_robot[v] == r and tau[r] <= var_tau_s[v] < step
+                            and not _signals_given(r, var_hold[v], sig, il_waiter, il_enter,
+                                                   il_sig, il_passed)):
+                        mode[r] = v  # brake: the variant equals the plan up to tau_s
+                        cur_off[r] = var_off[v]
+                        cur_len[r] = var_len[v]
+                        break
+            else:
+                m = mode[r]
+                rest = float(var_rest[m])
+                if tau[r] <= rest < step + 1e-12 and not _signals_given(
+                        r, var_hold[m], sig, il_waiter, il_enter, il_sig, il_passed):
+                    step = rest  # at rest on the hold step until the signals come
+            ntau[r] = step
+            nsig[r] = max(sig[r], _plan_sigma(plans, cur_off[r], cur_len[r], step))
         if all_done:
             break
         changed = True
@@ -335,28 +445,46 @@ def _simulate(plans, plan_off, plan_len, at_rest, il_waiter, il_enter, il_sig, i
                 else:
                     continue
                 if limit < nsig[r] - 1e-12:
-                    ntau[r] = max(tau[r], _tau_of(plans, plan_off[r], plan_len[r], tau[r],
+                    ntau[r] = max(tau[r], _tau_of(plans, cur_off[r], cur_len[r], tau[r],
                                                   limit))
                     nsig[r] = limit
                     changed = True
         for r in range(k):
-            if ntau[r] == tau[r] and tau[r] < plan_len[r] - 1 and n >= start_delay[r]:
+            if ntau[r] == tau[r] and tau[r] < cur_len[r] - 1 and n >= start_delay[r]:
                 ti = int(tau[r])
-                if not (tau[r] == ti and at_rest[plan_off[r] + ti]) and pause_left[r] == 0:
+                if not (tau[r] == ti and at_rest[cur_off[r] + ti]) and pause_left[r] == 0:
                     held_moving += 1
             tau[r] = ntau[r]
             sig[r] = nsig[r]
+            m = mode[r]
+            if m >= 0 and tau[r] >= var_join[m]:  # restarted: back on the plan, delayed
+                tau[r] = min(max(tau[r] - var_shift[m], 0.0), plan_len[r] - 1.0)
+                mode[r] = -1
+                cur_off[r] = plan_off[r]
+                cur_len[r] = plan_len[r]
         out[n] = sig
         T = n + 1
     return out[:T], held_moving
 
 
-def _pack_plans(plans: Sequence[RobotPlan]):
-    lens = np.array([len(p.sigma) for p in plans], dtype=np.int64)
+def _pack_plans(plans: Sequence[RobotPlan], variants=()):
+    """Plans and brake variants in one array: ``(sigma, at_rest, plan offsets, lengths,
+    variant arrays)``."""
+    seqs = [p.sigma for p in plans] + [v.plan.sigma for _, v in variants]
+    rests = [p.at_rest for p in plans] + [v.plan.at_rest for _, v in variants]
+    lens = np.array([len(x) for x in seqs], dtype=np.int64)
     off = np.concatenate([[0], np.cumsum(lens)[:-1]]).astype(np.int64)
-    sig = np.concatenate([p.sigma for p in plans]).astype(np.float64)
-    rest = np.concatenate([p.at_rest for p in plans]).astype(np.bool_)
-    return sig, off, lens, rest
+    sig = np.concatenate(seqs).astype(np.float64)
+    rest = np.concatenate(rests).astype(np.bool_)
+    k = len(plans)
+    var = (np.array([r for r, _ in variants], dtype=np.int64),
+           np.array([v.hold for _, v in variants], dtype=np.int64),
+           off[k:].copy(), lens[k:].copy(),
+           np.array([v.tau_start for _, v in variants], dtype=np.float64),
+           np.array([v.rest_tick for _, v in variants], dtype=np.int64),
+           np.array([v.join_tick for _, v in variants], dtype=np.int64),
+           np.array([v.shift for _, v in variants], dtype=np.float64))
+    return sig, off[:k].copy(), lens[:k].copy(), rest, var
 
 
 def _pack_interlocks(interlocks):
@@ -367,25 +495,31 @@ def _pack_interlocks(interlocks):
 
 def simulate(plans: Sequence[RobotPlan], interlocks, *, start_delay_ticks=None,
              slowdowns=None, slow_len: int = 250, pause_prob: float = 0.0,
-             pause_ticks: int = 1, seed: int = 0) -> tuple[np.ndarray, int]:
+             pause_ticks: int = 1, seed: int = 0, brakes=()) -> tuple[np.ndarray, int]:
     """Interlocked execution of ``plans``: ``(sigma float (T, k), ticks held in motion)``.
 
-    Disturbances (all optional): ``start_delay_ticks (k,)``, ``slowdowns (k, S)`` fractions of
-    plan speed lost per segment of ``slow_len`` plan ticks, and pauses at the plan's rest
-    ticks (probability per rest tick, up to ``pause_ticks`` ticks each).
+    ``brakes``: ``[(robot, BrakeVariant)]`` (:func:`interlock_brakes`): where a robot would
+    have to wait at a hold step it passes in motion, it brakes there within its limits
+    instead of stopping in one tick. Disturbances (all optional): ``start_delay_ticks
+    (k,)``, ``slowdowns (k, S)`` fractions of plan speed lost per segment of ``slow_len``
+    plan ticks, and pauses at the plan's rest ticks (probability per rest tick, up to
+    ``pause_ticks`` ticks each).
     """
     k = len(plans)
-    sig, off, lens, rest = _pack_plans(plans)
+    sig, off, lens, rest, var = _pack_plans(plans, brakes)
     w, e, s, p = _pack_interlocks(interlocks)
     delay = np.zeros(k, np.int64) if start_delay_ticks is None else np.asarray(
         start_delay_ticks, np.int64)
     slow = np.zeros((k, 1)) if slowdowns is None else np.asarray(slowdowns, np.float64)
     max_ticks = int((lens.sum() + delay.max()) / max(1e-3, 1.0 - float(slow.max()))
                     ) + 10 + int(lens.sum() * pause_ticks * pause_prob * 4) + pause_ticks * 50
+    # each brake taken delays its robot by at most its variant's extra ticks
+    max_ticks += sum(len(v.plan.sigma) - len(plans[r].sigma) + 2 for r, v in brakes)
     ends = np.array([pl.sigma[-1] for pl in plans])
     for _ in range(8):
-        out, held = _simulate(sig, off, lens, rest, w, e, s, p, delay, slow, int(slow_len),
-                              float(pause_prob), int(pause_ticks), int(seed), max_ticks)
+        out, held = _simulate(sig, off, lens, rest, w, e, s, p, *var, delay, slow,
+                              int(slow_len), float(pause_prob), int(pause_ticks), int(seed),
+                              max_ticks)
         if (out[-1] >= ends - 1e-9).all():
             return np.vstack([np.zeros((1, k)), out]), int(held)  # row 0: the start, t = 0
         max_ticks *= 4
@@ -478,6 +612,6 @@ def derivative_fractions(q: np.ndarray, limits: JointLimits) -> dict:
     return limit_fractions(q, limits)
 
 
-__all__ = ["Executed", "RobotPlan", "add_brake", "base_plan", "check_collisions",
-           "derivative_fractions", "derivatives", "execute", "joint_positions",
-           "rest_segments", "simulate"]
+__all__ = ["BrakeVariant", "Executed", "RobotPlan", "add_brake", "at_rest_on", "base_plan",
+           "brake_variant", "check_collisions", "derivative_fractions", "derivatives",
+           "execute", "interlock_brakes", "joint_positions", "rest_segments", "simulate"]
