@@ -9,6 +9,7 @@ policies exist, which are timed as well.
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numpy as np
@@ -57,14 +58,16 @@ def train_step_times(repeats: int) -> list[tuple[str, int, float]]:
     return rows
 
 
-def qmap_iteration_split(iterations: int, per_grid: int) -> dict[str, float]:
+def qmap_iteration_split(iterations: int, per_grid: int, network: str = "qmap"
+                         ) -> dict[str, float]:
     """Seconds per part of one Q-map Double DQN iteration at batch 128 (the training loop's
     own calls): epsilon-greedy action, environment step + replay add, replay sampling, loss
     forward, backward, optimiser step. ``per_grid = 0`` is the per-transition baseline (the
-    observation replay and three full-grid passes per transition, as before the fix)."""
+    observation replay and three full-grid passes per transition, as before the fix).
+    ``network``: ``qmap`` or ``scan`` (both give a whole Q-map per pass)."""
     from scheduler.rl.replay import GridReplay
 
-    cfg = DDQNConfig(network="qmap", margin_weight=1.0, matrix_family="families",
+    cfg = DDQNConfig(network=network, margin_weight=1.0, matrix_family="families",
                      transitions_per_grid=max(per_grid, 1))
     env = CollisionControlEnv(matrices=TrainingFamilies(), expert_labels=True)
     obs, info = env.reset(seed=0)
@@ -75,6 +78,7 @@ def qmap_iteration_split(iterations: int, per_grid: int) -> dict[str, float]:
     rng = np.random.default_rng(0)
     parts = dict.fromkeys(("act", "env step + replay add", "replay sample", "loss forward",
                            "backward", "optimiser"), 0.0)
+    cpu = 0.0  # this process's CPU seconds per iteration: the wall time of an idle core
 
     def step(action: int) -> None:
         nonlocal obs, info
@@ -89,6 +93,7 @@ def qmap_iteration_split(iterations: int, per_grid: int) -> dict[str, float]:
     for _ in range(1000):
         step(int(rng.integers(3)))
     for it in range(iterations + 1):
+        c0 = time.process_time()
         t = [time.perf_counter()]
         a = int(agent.act(obs[None], 0.1, rng)[0])
         t.append(time.perf_counter())
@@ -106,14 +111,15 @@ def qmap_iteration_split(iterations: int, per_grid: int) -> dict[str, float]:
         if it:  # the first iteration warms up
             for k, name in enumerate(parts):
                 parts[name] += (t[k + 1] - t[k]) / iterations
-    return parts
+            cpu += (time.process_time() - c0) / iterations
+    return {**parts, "cpu": cpu}
 
 
 def inference_times(repeats: int) -> list[tuple[str, float, int]]:
     """Median seconds of one greedy 40 x 40 episode played alone (n1 = 37, n2 = 40)."""
     mats = [source_random_matrix(np.random.default_rng(s), 37, 40) for s in range(repeats)]
     rows = []
-    for network in ("source", "lean", "qmap"):
+    for network in ("source", "lean", "qmap", "scan"):
         torch.manual_seed(0)
         cfg = DDQNConfig(network=network)
         policy = Policy(cfg, build_network(cfg))
@@ -181,8 +187,10 @@ def main() -> None:
     print(f"torch {torch.__version__}, {args.threads} thread(s)\n")
     splits = [("per transition (before)", qmap_iteration_split(3, 0)),
               ("grouped, 1 per grid (uniform)", qmap_iteration_split(3, 1)),
-              ("grouped, 32 per grid (default)", qmap_iteration_split(20, 32))]
+              ("grouped, 32 per grid (default)", qmap_iteration_split(20, 32)),
+              ("scan network, grouped, 32 per grid", qmap_iteration_split(10, 32, "scan"))]
     names = list(splits[0][1])
+    print(f"machine load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     print("Q-map Double DQN iteration, batch 128, ms   " + "  ".join(f"{n[:9]:>9s}" for n in names)
           + "      total   vs before")
     base = sum(splits[0][1].values())

@@ -5,7 +5,9 @@ The config is saved beside every checkpoint and policy (``to_dict``) and read ba
 
 * ``network``: ``source`` (the source's CNN, 5.3 M parameters), ``lean`` (0.68 M), ``qmap``
   (fully convolutional: one forward pass gives the Q-values of every cell of a matrix, so a
-  40-step episode costs one pass and one matrix gives ~1000 labelled states), ``local`` (the
+  40-step episode costs one pass and one matrix gives ~1000 labelled states), ``scan`` (a
+  Q-map from a learned recurrent scan from the goal corner: every cell sees its whole future
+  quadrant; :class:`scheduler.rl.networks.ScanQNet`), ``local`` (the
   egocentric agent, any matrix size; needs ``env="local"``).
 * ``pretrain_steps``: supervised steps on expert labels (the optimal actions of every state,
   from ``scheduler.cost_to_go_2d``) before Double DQN.
@@ -16,6 +18,8 @@ The config is saved beside every checkpoint and policy (``to_dict``) and read ba
   free diagonal) for the 40 x 40 environment and its pre-training.
 * ``transitions_per_grid``: Q-map networks read a replay batch grouped by grid (one pass per
   grid, see :class:`scheduler.rl.replay.GridReplay`); 1 = the source's uniform sampling.
+* ``aux_weight``: weight of the ``scan`` network's auxiliary per-cell targets in pre-training
+  (whether a cell has a schedule, its remaining makespan; training labels only).
 * ``pretrain_pool``: pre-training keeps this many labelled matrices and replaces
   ``pretrain_batch / 8`` per step (0 = fresh matrices every step).
 """
@@ -28,7 +32,7 @@ from typing import Any
 
 from .errors import RLConfigError
 
-NETWORKS = ("source", "lean", "qmap", "local")
+NETWORKS = ("source", "lean", "qmap", "scan", "local")
 MATRIX_FAMILIES = ("source", "families")
 ENVS = ("source", "local")
 
@@ -77,6 +81,7 @@ class DDQNConfig:
     dagger_interval: int = 0
     transitions_per_grid: int = 32
     pretrain_pool: int = 0
+    aux_weight: float = 0.0
     init_policy: str = ""
     checkpoint_interval: int = 5000
     seed: int = 0

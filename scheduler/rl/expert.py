@@ -19,18 +19,25 @@ from .rewards import optimal_action_mask, pad_matrix
 
 class GridBatch(NamedTuple):
     """Labelled padded grids: ``collision bool (B, P, P)``, ``optimal bool (B, 3, P, P)``,
-    ``live bool (B, P, P)`` (cells with a schedule that are not the goal)."""
+    ``live bool (B, P, P)`` (cells with a schedule that are not the goal), ``cost_to_go
+    int32 (B, P, P)`` (-1: no schedule or padding) and ``inside bool (B, P, P)`` (the matrix's
+    cells, not the padding)."""
 
     collision: np.ndarray
     optimal: np.ndarray
     live: np.ndarray
+    cost_to_go: np.ndarray
+    inside: np.ndarray
 
 
 def grid_batch(matrices: list[np.ndarray], n_pad: int) -> GridBatch:
     """Pad and label a list of matrices."""
     grids = np.stack([pad_matrix(m, n_pad) for m in matrices])
     ctg = np.stack([padded_cost_to_go(m, n_pad) for m in matrices])
-    return GridBatch(grids, optimal_action_mask(ctg), ctg > 0)
+    inside = np.zeros(grids.shape, dtype=np.bool_)
+    for b, m in enumerate(matrices):
+        inside[b, n_pad - m.shape[0]:, n_pad - m.shape[1]:] = True
+    return GridBatch(grids, optimal_action_mask(ctg), ctg > 0, ctg, inside)
 
 
 def states_from_grids(batch: GridBatch, rng: np.random.Generator, per_grid: int):

@@ -53,7 +53,24 @@ class LeanQNet(nn.Module):
         return self.head(self.features(_grid_input(obs)))
 
 
-class QMapNet(nn.Module):
+class GridQMap(nn.Module):
+    """A Q-network that maps a whole collision grid to a Q-map ``(B, 3, P, P)`` in one pass.
+
+    ``forward`` reads the map at the observation's position channel, so a Q-map network plays
+    the source's environment like any other network, while an episode (and the Q-values of
+    every state of a matrix, for training) costs one ``q_map`` call.
+    """
+
+    def q_map(self, collision: torch.Tensor) -> torch.Tensor:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        qmap = self.q_map(obs[..., 0])
+        onehot = obs[..., 1].to(torch.float32)[:, None]
+        return (qmap * onehot).sum(dim=(2, 3))
+
+
+class QMapNet(GridQMap):
     """Fully convolutional Q-network: a Q-map ``(B, 3, P, P)`` read at the position channel.
 
     The map depends on the collision channel (plus two fixed channels: the remaining steps of
@@ -83,10 +100,129 @@ class QMapNet(nn.Module):
         x = torch.cat([x, self.coords[None].expand(len(x), -1, -1, -1)], dim=1)
         return self.body(x)
 
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        qmap = self.q_map(obs[..., 0])
-        onehot = obs[..., 1].to(torch.float32)[:, None]
-        return (qmap * onehot).sum(dim=(2, 3))
+
+@torch.jit.script
+def _scan(pre: torch.Tensor, outside: torch.Tensor, w_rec: torch.Tensor, w_out: torch.Tensor,
+          b_out: torch.Tensor, p: int) -> torch.Tensor:
+    """The scan of :class:`ScanQNet`: ``pre (B, P*P, H)`` -> states ``(B, P*P, C)``, cells in
+    anti-diagonal-major order (diagonal d = i + j ascending, then i ascending).
+
+    Each diagonal holds only its own cells; a diagonal's states are kept with one outside
+    state at each end, so the three successors of a cell are three slices. TorchScript: about
+    1000 small ops per pass, whose Python overhead would otherwise dominate.
+    """
+    b = pre.shape[0]
+    hd = pre.shape[2]
+    c = outside.shape[0]
+    one = outside.expand(b, 1, c)
+    # the W1 columns of [down | right | both] stacked along the input: (3C, H)
+    w_rec_s = torch.cat([w_rec[:hd].t(), w_rec[hd:2 * hd].t(), w_rec[2 * hd:].t()], dim=0)
+    w_rec_b = w_rec_s.expand(b, 3 * c, hd)
+    w_out_b = w_out.t().expand(b, hd, c)
+    # e1, e2: diagonals d+1, d+2 over indices lo - 1 .. hi + 1 (both ends outside)
+    e1 = torch.cat([one, one], dim=1)
+    e2 = e1
+    lo1 = p
+    lo2 = p
+    start = p * p
+    diags: list[torch.Tensor] = []
+    for k in range(2 * p - 1):
+        d = 2 * p - 2 - k
+        lo = max(0, d - p + 1)
+        n = min(d, p - 1) - lo + 1
+        start -= n
+        o_r = lo - lo1 + 1  # (i, j+1): diagonal d+1, index i; (i+1, j): index i+1
+        o_b = lo - lo2 + 2  # (i+1, j+1): diagonal d+2, index i+1
+        z = torch.cat([e1[:, o_r + 1:o_r + 1 + n], e1[:, o_r:o_r + n], e2[:, o_b:o_b + n]], dim=2)
+        u = torch.relu(torch.baddbmm(pre[:, start:start + n], z, w_rec_b))
+        h = torch.tanh(torch.baddbmm(b_out.expand(b, n, c), u, w_out_b))
+        diags.append(h)
+        e2 = e1
+        lo2 = lo1
+        e1 = torch.cat([one, h, one], dim=1)
+        lo1 = lo
+    diags.reverse()
+    return torch.cat(diags, dim=1)
+
+
+class ScanQNet(GridQMap):
+    """A learned recurrent scan from the goal corner: the Q-map of every cell in one pass.
+
+    A robot pair only moves forward (i+1, j+1 or both), so what a cell's future holds is in its
+    lower-right quadrant. This network carries a learned state ``h (C,)`` per cell, computed
+    anti-diagonal by anti-diagonal from the goal corner backwards (``2P - 1`` steps, a
+    two-dimensional RNN in the manner of multi-dimensional RNNs / value-iteration networks):
+
+        h(i, j) = tanh(W2 relu(W1 [x(i, j), h(i+1, j), h(i, j+1), h(i+1, j+1)] + b1) + b2)
+
+    where ``x`` is the cell's collision bit and its two remaining-step coordinates, and cells
+    beyond the grid hold a learned ``outside`` state. A learned linear value ``v(h)`` is read
+    at every cell and ``Q(s, a) = v(h(s')) + b_a`` with ``s'`` the cell that ``a`` moves to (a
+    move past the grid's edge reads the outside state), the form ``r(a) + V(s')`` of a
+    deterministic Bellman backup. All weights are learned (random initialisation, trained on
+    expert labels and Double DQN like the other networks); nothing of the exact solver runs at
+    inference: the network sees only the observation (the collision grid). The structure (what
+    a cell may depend on) is the prior, as a convolution's locality is for a CNN. ``aux(h)``
+    gives two read-outs used only as training targets (a feasibility logit and the remaining
+    makespan / P).
+    """
+
+    def __init__(self, n_max: int = 40, channels: int = 16, hidden: int = 32) -> None:
+        super().__init__()
+        p = n_max
+        self.n_max = p
+        self.channels = channels
+        r = torch.arange(p, dtype=torch.float32)
+        rem = (p - 1 - r) / p
+        coords = torch.stack([rem[:, None].expand(p, p), rem[None, :].expand(p, p)])
+        self.register_buffer("coords", coords.reshape(2, p * p), persistent=False)
+        # cells in anti-diagonal-major order (d = i + j, then i) and back
+        order = [i * p + (d - i) for d in range(2 * p - 1)
+                 for i in range(max(0, d - p + 1), min(d, p - 1) + 1)]
+        order_t = torch.tensor(order, dtype=torch.int64)
+        inverse = torch.empty_like(order_t)
+        inverse[order_t] = torch.arange(p * p)
+        self.register_buffer("diag_order", order_t, persistent=False)
+        self.register_buffer("diag_inverse", inverse, persistent=False)
+        self.hidden = hidden
+        self.inp = nn.Linear(3, hidden)
+        # the successors' parts of W1 as one matrix: [down | right | both] (C, 3H)
+        self.rec = nn.Linear(channels, 3 * hidden, bias=False)
+        self.out = nn.Linear(hidden, channels)
+        self.outside = nn.Parameter(torch.zeros(channels))
+        self.value = nn.Linear(channels, 1)
+        self.move_bias = nn.Parameter(torch.zeros(3))
+        self.aux_head = nn.Linear(channels, 2)
+
+    def states(self, collision: torch.Tensor) -> torch.Tensor:
+        """``(B, P, P)`` collision grid -> ``float32 (B, P, P, C)`` per-cell scan states."""
+        p = self.n_max
+        b = collision.shape[0]
+        x = torch.cat([collision.to(torch.float32).reshape(b, 1, p * p),
+                       self.coords[None].expand(b, -1, -1)], dim=1)  # (B, 3, P*P)
+        pre = self.inp(x[:, :, self.diag_order].permute(0, 2, 1))  # (B, P*P, H)
+        h = _scan(pre, self.outside, self.rec.weight, self.out.weight, self.out.bias, p)
+        return h[:, self.diag_inverse].reshape(b, p, p, self.channels)
+
+    def _q_from_states(self, h: torch.Tensor) -> torch.Tensor:
+        p = self.n_max
+        v = self.value(h)[..., 0]  # (B, P, P)
+        v_out = self.value(self.outside)[0]
+        vp = torch.nn.functional.pad(v, (0, 1, 0, 1), value=0.0)
+        edge = torch.zeros(p + 1, p + 1, dtype=torch.bool)
+        edge[p, :] = True
+        edge[:, p] = True
+        vp = torch.where(edge, v_out, vp)
+        q = torch.stack([vp[:, 1:, :p], vp[:, :p, 1:], vp[:, 1:, 1:]], dim=1)  # MOVES order
+        return q + self.move_bias[None, :, None, None]
+
+    def q_map(self, collision: torch.Tensor) -> torch.Tensor:
+        return self._q_from_states(self.states(collision))
+
+    def q_and_aux(self, collision: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(Q-map (B, 3, P, P), aux (B, 2, P, P))`` from one scan (training only)."""
+        h = self.states(collision)
+        return self._q_from_states(h), self.aux_head(h).permute(0, 3, 1, 2)
 
 
 class LocalQNet(nn.Module):
@@ -119,6 +255,8 @@ def build_network(config: DDQNConfig) -> nn.Module:
         return LeanQNet(config.n_max)
     if config.network == "qmap":
         return QMapNet(config.n_max)
+    if config.network == "scan":
+        return ScanQNet(config.n_max)
     return LocalQNet(len(config.scales) + len(config.relative_scales), config.window)
 
 

@@ -20,7 +20,7 @@ from robots.files import atomic_write_bytes
 from .config import DDQNConfig
 from .errors import PolicyFileError, RLConfigError
 from .local_view import ViewSpec
-from .networks import QMapNet, build_network, obs_to_torch
+from .networks import GridQMap, build_network, obs_to_torch
 
 POLICY_FORMAT = "fibresim-rl-policy"
 POLICY_VERSION = 1
@@ -54,7 +54,7 @@ class Policy:
     @torch.no_grad()
     def q_maps(self, grids: np.ndarray) -> np.ndarray | None:
         """``float32 (B, 3, P, P)`` for a Q-map network, else None."""
-        if not isinstance(self.net, QMapNet):
+        if not isinstance(self.net, GridQMap):
             return None
         return self.net.q_map(torch.from_numpy(np.ascontiguousarray(grids))).numpy()
 

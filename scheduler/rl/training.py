@@ -46,7 +46,7 @@ from .families import TrainingFamilies
 from .local_env import EgocentricCollisionEnv
 from .local_view import ViewSpec
 from .matrices import RealLikeMatrices, SourceRandomMatrices
-from .networks import QMapNet, build_network, obs_to_torch
+from .networks import GridQMap, ScanQNet, build_network, obs_to_torch
 from .policy import Policy, save_policy, torch_load_untrusted
 from .replay import GridReplay, ReplayBuffer
 from .rollout import run_grid_episodes, run_local_episodes
@@ -88,6 +88,22 @@ def episode_metrics(episodes, optimal_steps: np.ndarray) -> dict[str, float]:
     }
 
 
+def scan_aux_loss(aux: torch.Tensor, batch: GridBatch, n_max: int) -> torch.Tensor:
+    """The scan network's auxiliary targets (training only): whether each cell of the matrix
+    has a schedule (logistic loss) and its remaining makespan / ``n_max`` (Huber, where it has
+    one). Dense per-cell targets teach the recurrence its local rule quickly."""
+    inside = torch.from_numpy(batch.inside)
+    ctg = torch.from_numpy(batch.cost_to_go).to(torch.float32)
+    feasible = (ctg >= 0).to(torch.float32)
+    bce = torch.nn.functional.binary_cross_entropy_with_logits(aux[:, 0], feasible,
+                                                               reduction="none")
+    l_feas = (bce * inside).sum() / inside.sum().clamp(min=1)
+    has = (ctg >= 0) & inside
+    err = torch.nn.functional.smooth_l1_loss(aux[:, 1], ctg / n_max, reduction="none", beta=0.05)
+    l_ctg = (err * has).sum() / has.sum().clamp(min=1)
+    return l_feas + l_ctg
+
+
 def play(policy: Policy, matrices: list[np.ndarray], shield: bool = False):
     if policy.is_local:
         return run_local_episodes(policy, matrices, shield=shield)
@@ -123,7 +139,7 @@ class _Run:
                                            matrices=_matrix_source(config),
                                            expert_labels=labels)
         self.obs, self.info = self.env.reset(seed=config.seed)
-        self.grid_replay = config.network == "qmap"
+        self.grid_replay = config.network in ("qmap", "scan")
         self.replay: ReplayBuffer | GridReplay = (
             GridReplay(config.replay_capacity, config.n_max) if self.grid_replay
             else ReplayBuffer(config.replay_capacity, self.obs, packed=config.env == "source"))
@@ -272,7 +288,14 @@ class _Run:
             loss = margin_loss(q, torch.from_numpy(optimal), cfg.margin).mean()
         else:
             batch = self.pretrain_grids()
-            if isinstance(net, QMapNet):
+            if isinstance(net, ScanQNet):
+                q, aux = net.q_and_aux(torch.from_numpy(batch.collision))
+                live = torch.from_numpy(batch.live)
+                per_cell = margin_loss(q, torch.from_numpy(batch.optimal), cfg.margin)
+                loss = (per_cell * live).sum() / live.sum().clamp(min=1)
+                if cfg.aux_weight > 0:
+                    loss = loss + cfg.aux_weight * scan_aux_loss(aux, batch, cfg.n_max)
+            elif isinstance(net, GridQMap):
                 q = net.q_map(torch.from_numpy(batch.collision))
                 live = torch.from_numpy(batch.live)
                 per_cell = margin_loss(q, torch.from_numpy(batch.optimal), cfg.margin)

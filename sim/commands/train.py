@@ -13,8 +13,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--algo", choices=("dqn", "dqn-local"), default="dqn",
                         help="dqn: the source's 40 x 40 environment; dqn-local: the egocentric "
                         "agent for any matrix size (default: dqn)")
-    parser.add_argument("--network", choices=("source", "lean", "qmap", "local"), default=None,
-                        help="Q-network (default: source for dqn, local for dqn-local)")
+    parser.add_argument("--network", choices=("source", "lean", "qmap", "scan", "local"),
+                        default=None, help="Q-network (default: source for dqn, local for "
+                        "dqn-local; scan: a learned recurrent scan from the goal corner, "
+                        "the shipped dqn's)")
     parser.add_argument("--iterations", type=int, default=None,
                         help="Double DQN iterations (default: the source's 1 000 000)")
     parser.add_argument("--pretrain-steps", type=int, default=0,
@@ -42,6 +44,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "(default 250000)")
     parser.add_argument("--pretrain-batch", type=int, default=32,
                         help="matrices per pre-training step (default 32)")
+    parser.add_argument("--pretrain-lr", type=float, default=1e-3,
+                        help="Adam learning rate of pre-training (default 1e-3)")
+    parser.add_argument("--aux-weight", type=float, default=0.0,
+                        help="scan network: weight of its auxiliary per-cell targets in "
+                        "pre-training (schedule exists, remaining makespan; default 0)")
     parser.add_argument("--dagger-interval", type=int, default=0,
                         help="dqn-local pre-training: every N steps the learner plays 4 pool "
                         "matrices and its states join the labelled mix (DAgger; 0 = off)")
@@ -91,6 +98,7 @@ def run(args: argparse.Namespace) -> int:
         local_n_max=args.local_n_max, init_policy=args.init_policy,
         matrix_family=args.matrix_family, pretrain_pool=args.pretrain_pool,
         transitions_per_grid=args.transitions_per_grid,
+        pretrain_lr=args.pretrain_lr, aux_weight=args.aux_weight,
         torch_threads=args.threads,
     )
     if args.iterations is not None:

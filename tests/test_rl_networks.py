@@ -1,0 +1,104 @@
+"""The scan Q-network: what each cell's Q-values may depend on, its Q-map form, a tiny run."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from scheduler.rl.config import DDQNConfig
+from scheduler.rl.networks import ScanQNet, build_network
+from scheduler.rl.policy import load_policy, policy_solve
+from sim.cli import main
+
+
+def _support(net: ScanQNet, i: int, j: int, a: int) -> np.ndarray:
+    """``bool (P, P)``: input cells whose collision bit moves Q(i, j, a) (autograd)."""
+    x = torch.zeros(1, net.n_max, net.n_max, requires_grad=True)
+    net.q_map(x)[0, a, i, j].backward()
+    return (x.grad[0].abs() > 0).numpy()
+
+
+@pytest.mark.parametrize(("i", "j", "a"), [(10, 10, 0), (10, 10, 1), (10, 10, 2), (0, 25, 2),
+                                           (38, 3, 0)])
+def test_scan_q_reads_exactly_the_future_of_the_move(i, j, a):
+    """Q(i, j, a) depends on every cell of the quadrant from the cell `a` moves to, on no other
+    cell (moves are monotone; the scan runs backwards from the goal corner)."""
+    torch.manual_seed(0)
+    net = ScanQNet(n_max=40)
+    di, dj = ((1, 0), (0, 1), (1, 1))[a]
+    want = np.zeros((40, 40), dtype=bool)
+    want[i + di:, j + dj:] = True
+    assert (_support(net, i, j, a) == want).all()
+
+
+def test_scan_states_match_the_recurrence_cell_by_cell():
+    """The batched anti-diagonal scan equals the docstring's recurrence evaluated cell by cell
+    (outside the grid: the learned outside state)."""
+    torch.manual_seed(2)
+    p = 7
+    net = ScanQNet(n_max=p, channels=5, hidden=6)
+    for prm in net.parameters():
+        torch.nn.init.normal_(prm, std=0.5)
+    grid = torch.from_numpy(np.random.default_rng(1).random((2, p, p)) < 0.4)
+    with torch.no_grad():
+        got = net.states(grid)
+        hd = net.hidden
+        w = net.rec.weight
+        for b in range(2):
+            h = {}
+            def state(i, j, h=h):
+                return h[(i, j)] if i < p and j < p else net.outside
+            for d in range(2 * p - 2, -1, -1):
+                for i in range(max(0, d - p + 1), min(d, p - 1) + 1):
+                    j = d - i
+                    rem = torch.tensor([(p - 1 - i) / p, (p - 1 - j) / p])
+                    x = torch.cat([grid[b, i, j].float()[None], rem])
+                    u = torch.relu(net.inp(x) + w[:hd] @ state(i + 1, j)
+                                   + w[hd:2 * hd] @ state(i, j + 1)
+                                   + w[2 * hd:] @ state(i + 1, j + 1))
+                    h[(i, j)] = torch.tanh(net.out(u))
+                    assert torch.allclose(got[b, i, j], h[(i, j)], atol=1e-5)
+        v = net.value(got)[..., 0]
+        q = net.q_map(grid)
+        assert torch.allclose(q[:, 2, 2, 3], v[:, 3, 4] + net.move_bias[2], atol=1e-5)
+        assert torch.allclose(q[:, 0, p - 1, 3], net.value(net.outside)[0] + net.move_bias[0],
+                              atol=1e-5)
+
+
+def test_scan_forward_reads_the_q_map_at_the_position():
+    """forward(obs) equals q_map(grid) read at the position channel (one pass per episode)."""
+    torch.manual_seed(1)
+    net = build_network(DDQNConfig(network="scan"))
+    grid = torch.from_numpy(np.random.default_rng(0).random((3, 40, 40)) < 0.3)
+    pos = [(0, 0), (17, 5), (39, 38)]
+    obs = torch.zeros(3, 40, 40, 2, dtype=torch.uint8)
+    obs[..., 0] = grid
+    for b, (i, j) in enumerate(pos):
+        obs[b, i, j, 1] = 1
+    with torch.no_grad():
+        qmap = net.q_map(grid)
+        q = net(obs)
+    for b, (i, j) in enumerate(pos):
+        assert torch.allclose(q[b], qmap[b, :, i, j])
+
+
+def test_scan_tiny_pretraining_run(tmp_path, capsys):
+    """`sim train --network scan --aux-weight 1` pre-trains, saves and plays a policy."""
+    from scheduler import source_random_matrix
+
+    out = tmp_path / "scan"
+    assert main(["train", "--network", "scan", "--matrix-family", "families", "--pretrain-steps",
+                 "4", "--pretrain-batch", "2", "--aux-weight", "1", "--iterations", "20",
+                 "--initial-collect-steps", "20", "--batch-size", "16", "--replay-capacity",
+                 "200", "--margin-weight", "1", "--eval-interval", "2", "--eval-episodes", "3",
+                 "--checkpoint-interval", "10", "--out", str(out), "--quiet"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["pretrain_steps"] == 4 and summary["iterations"] == 20
+    policy = load_policy(out)
+    assert isinstance(policy.net, ScanQNet)
+    m = source_random_matrix(np.random.default_rng(0))
+    path, info = policy_solve(m, policy_path=out / "policy_last.pt", shield=True)
+    assert info["success"] and path[-1].tolist() == [m.shape[0] - 1, m.shape[1] - 1]
