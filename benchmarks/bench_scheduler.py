@@ -264,28 +264,78 @@ def _dp_before_coarse(collision, w0, w1):
     return trace_2d(back, n1, n2, cost + 1)
 
 
+def _coarse_2d(collision, wait0, wait1, f):
+    """The previous dp's block grid, built as a matrix: a block collides when any of its
+    cells does (four cells read as one 32-bit word), waits as in ``block_waits``."""
+    from scheduler.dp import block_waits
+
+    n1, n2 = collision.shape
+    m1, m2 = -(-n1 // f), -(-n2 // f)
+    rows = np.zeros((m1, m2 * f), dtype=np.bool_)  # OR of each block's rows (strided views)
+    full = n1 // f * f
+    np.logical_or(collision[0:full:f], collision[1:full:f], out=rows[:n1 // f, :n2])
+    np.logical_or(rows[:n1 // f, :n2], collision[2:full:f], out=rows[:n1 // f, :n2])
+    np.logical_or(rows[:n1 // f, :n2], collision[3:full:f], out=rows[:n1 // f, :n2])
+    if full < n1:
+        rows[-1, :n2] = collision[full:].any(axis=0)
+    return (rows.view(np.uint32) != 0, *block_waits(wait0, wait1, f))
+
+
+def _dp_narrow_then_coarse(collision, w0, w1):
+    """dp_2d before the block grid came first: the fixed-slack pass, then (when it fails) a
+    pass bounded by the 4 x 4 block grid's makespan (the grid solved unbounded), then the
+    unbounded pass (the reference of the detour rows)."""
+    from scheduler.dp import INF, dp_2d_kernel, trace_2d
+
+    n1, n2 = collision.shape
+    back = np.zeros((n1, (n2 + 3) // 4), dtype=np.uint8)
+    bound = max(n1, n2) - 1 + (n1 + n2) // 16
+    cost = int(dp_2d_kernel(collision, w0, w1, back, bound))
+    if cost >= int(INF):
+        back[:] = 0
+        c, cw0, cw1 = _coarse_2d(collision, w0, w1, 4)
+        cb = np.zeros((c.shape[0], (c.shape[1] + 3) // 4), dtype=np.uint8)
+        coarse = int(dp_2d_kernel(c, cw0, cw1, cb, int(INF)))
+        if coarse < int(INF) and 4 * coarse + 8 > bound:
+            cost = int(dp_2d_kernel(collision, w0, w1, back, 4 * coarse + 8))
+            if cost >= int(INF):
+                back[:] = 0
+    if cost >= int(INF):
+        cost = int(dp_2d_kernel(collision, w0, w1, back, int(INF)))
+    return trace_2d(back, n1, n2, cost + 1)
+
+
 def dp_detour_before_after():
     """dp_2d on 1761 x 1649, 50 % blobs, corridors of long detours (waypoints up to 4 %,
-    15 % and 30 % of the side off the diagonal): before (fixed slack, then unbounded) and
-    after (the 4 x 4 block grid's bound), same process, interleaved medians of 15."""
+    15 % and 30 % of the side off the diagonal), same process, interleaved, medians and
+    bests of 25: the first fixed-slack dp (then unbounded), the previous dp (fixed slack,
+    then the block grid's bound), dp now (the block grid's bound first, its own grid solved
+    with a narrow pass first), and one unbounded pass."""
     from scheduler._checks import wait_masks
     from scheduler.dp import dp_2d
 
-    print(f"  {'dp, 1761 x 1649, 50 %':<30}{'before':>10}{'after':>11}{'ratio':>7}"
-          f"{'unbounded':>11}{'optimum':>9}")
+    print(f"  {'dp, 1761 x 1649, 50 %':<30}{'first':>10}{'previous':>11}{'now':>10}"
+          f"{'now/prev':>9}{'unbounded':>11}{'optimum':>9}   (medians; bests below)")
     for detour in (0.04, 0.15, 0.3):
         m = reallike_matrix(np.random.default_rng(1761), 1761, 1649, 0.5, detour=detour)
         w = wait_masks(None, m.shape)
         after = dp_2d(m, *w)
         assert np.array_equal(after[0], _dp_before_coarse(m, *w))  # results unchanged
-        tb, ta, tu = [], [], []
-        for _ in range(15):
-            tb.append(timed(lambda m=m, w=w: _dp_before_coarse(m, *w))[1])
-            ta.append(timed(lambda m=m, w=w: dp_2d(m, *w))[1])
-            tu.append(timed(lambda m=m, w=w: _unbounded_dp(m, *w))[1])
-        b, a, u = (float(np.median(x)) for x in (tb, ta, tu))
-        print(f"  {f'detours up to {detour:.0%} of the side':<30}{b * 1e3:>8.2f}ms"
-              f"{a * 1e3:>9.2f}ms{a / b:>7.2f}{u * 1e3:>9.2f}ms{after[1]:>9}")
+        assert np.array_equal(after[0], _dp_narrow_then_coarse(m, *w))
+        runs = {"first": lambda m=m, w=w: _dp_before_coarse(m, *w),
+                "previous": lambda m=m, w=w: _dp_narrow_then_coarse(m, *w),
+                "now": lambda m=m, w=w: dp_2d(m, *w),
+                "unbounded": lambda m=m, w=w: _unbounded_dp(m, *w)}
+        ts = {k: [] for k in runs}
+        for _ in range(25):
+            for k, fn in runs.items():
+                ts[k].append(timed(fn)[1])
+        med = {k: float(np.median(v)) * 1e3 for k, v in ts.items()}
+        best = {k: float(min(v)) * 1e3 for k, v in ts.items()}
+        for label, d in ((f"detours up to {detour:.0%} of the side", med), ("  best", best)):
+            print(f"  {label:<30}{d['first']:>8.2f}ms{d['previous']:>9.2f}ms{d['now']:>8.2f}ms"
+                  f"{d['now'] / d['previous']:>9.2f}{d['unbounded']:>9.2f}ms"
+                  f"{after[1] if d is med else '':>9}")
 
 
 def dp_bounded_vs_unbounded(real_matrix):

@@ -69,9 +69,33 @@ def cost_to_go_2d(collision: np.ndarray, can_wait: Sequence[object] | None = Non
     return _cost_to_go_2d_kernel(c, w0, w1)
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _blocked(collision, i, j, f):  # pragma: no cover - compiled
+    """Cell (i, j) of the grid of ``f x f`` blocks collides: any of its cells does."""
+    if f == 1:
+        return collision[i, j]
+    n1, n2 = collision.shape
+    for a in range(i * f, min(i * f + f, n1)):
+        for b in range(j * f, min(j * f + f, n2)):
+            if collision[a, b]:
+                return True
+    return False
+
+
 @numba.njit(cache=True, nogil=True)
 def dp_2d_kernel(collision, wait0, wait1, back, bound):  # pragma: no cover - compiled
     """Forward pass; fills ``back`` (uint8 (n1, ceil(n2/4)), 2 bits/cell, zeroed by the
+    caller); returns the goal's cost (>= INF when unreachable). See
+    :func:`dp_2d_blocks_kernel` (blocks of 1 x 1)."""
+    return dp_2d_blocks_kernel(collision, wait0, wait1, back, bound, 1)
+
+
+@numba.njit(cache=True, nogil=True)
+def dp_2d_blocks_kernel(collision, wait0, wait1, back, bound, f):  # pragma: no cover
+    """Forward pass over the grid of ``f x f`` blocks of ``collision`` (a block collides when
+    any of its cells does; ``f = 1``: the cells themselves, read as they are swept, so a
+    bounded pass reads only its band of the matrix). ``wait0`` / ``wait1`` are the blocks'
+    wait masks; fills ``back`` (uint8 (m1, ceil(m2/4)), 2 bits/block, zeroed by the
     caller); returns the goal's cost (>= INF when unreachable).
 
     Only the reachable window of each row is swept: row i cannot reach left of the first
@@ -84,14 +108,14 @@ def dp_2d_kernel(collision, wait0, wait1, back, bound):  # pragma: no cover - co
     an optimal schedule of makespan <= bound is dropped, nor any cheapest predecessor of one,
     so when the goal is reached its cost and the traced path are those of the unbounded pass.
     """
-    n1, n2 = collision.shape
+    n1 = -(-collision.shape[0] // f)
+    n2 = -(-collision.shape[1] // f)
     prev = np.full(n2, INF, dtype=np.int32)
     cur = np.full(n2, INF, dtype=np.int32)
     plo = 0
     phi = n2 - 1
     for i in range(n1):
         w0 = wait0[i]
-        row = collision[i]
         start = plo & ~3
         stop = n2
         if i > 0:
@@ -103,7 +127,7 @@ def dp_2d_kernel(collision, wait0, wait1, back, bound):  # pragma: no cover - co
         for j in range(start, stop):
             code = 0
             val = INF
-            if not row[j]:
+            if not _blocked(collision, i, j, f):
                 if i == 0 and j == 0:
                     val = 0
                 else:
@@ -138,7 +162,7 @@ def dp_2d_kernel(collision, wait0, wait1, back, bound):  # pragma: no cover - co
             back[i, (stop - 1) >> 2] = packed
         end = stop
         if left < INF and w0:  # the chain of robot-1-only moves past the window
-            while end < n2 and not row[end]:
+            while end < n2 and not _blocked(collision, i, end, f):
                 left += 1
                 if left + max(n1 - 1 - i, n2 - 1 - end) > bound:
                     break
@@ -201,30 +225,22 @@ def farthest_2d(collision, back):  # pragma: no cover - compiled
     return bi, bj
 
 
-def _coarse_2d(collision, wait0, wait1, f):
-    """The ``f x f`` block grid (``f = 4``): a block collides when any of its cells does, a
-    robot may wait in a block only where it may wait at every step of it (a conservative
-    grid: a schedule through it maps to a free schedule of the fine grid, of at most ``f``
-    times its makespan plus ``2 f``). Four cells are read as one 32-bit word."""
-    assert f == 4
-    n1, n2 = collision.shape
-    m1, m2 = -(-n1 // f), -(-n2 // f)
-    rows = np.zeros((m1, m2 * f), dtype=np.bool_)  # OR of each block's rows (strided views)
-    full = n1 // f * f
-    np.logical_or(collision[0:full:f], collision[1:full:f], out=rows[:n1 // f, :n2])
-    np.logical_or(rows[:n1 // f, :n2], collision[2:full:f], out=rows[:n1 // f, :n2])
-    np.logical_or(rows[:n1 // f, :n2], collision[3:full:f], out=rows[:n1 // f, :n2])
-    if full < n1:
-        rows[-1, :n2] = collision[full:].any(axis=0)
-    out = rows.view(np.uint32) != 0  # four columns as one 32-bit word
-    w0 = np.ones(m1 * f, dtype=np.bool_)
-    w0[:n1] = wait0
-    w1 = np.ones(m2 * f, dtype=np.bool_)
-    w1[:n2] = wait1
-    return out, w0.reshape(m1, f).all(axis=1), w1.reshape(m2, f).all(axis=1)
+def block_waits(wait0: np.ndarray, wait1: np.ndarray, f: int) -> tuple[np.ndarray, np.ndarray]:
+    """The wait masks of the ``f x f`` block grid: a robot may wait in a block only where it
+    may wait at every step of it. With blocks that collide when any of their cells does
+    (``dp_2d_blocks_kernel``), the grid is conservative: a schedule through it maps to a
+    free schedule of the fine grid, of at most ``f`` times its makespan plus ``2 f``."""
+    out = []
+    for w in (wait0, wait1):
+        m = -(-len(w) // f)
+        padded = np.ones(m * f, dtype=np.bool_)
+        padded[:len(w)] = w
+        out.append(padded.reshape(m, f).all(axis=1))
+    return out[0], out[1]
 
 
 _COARSE = 4  # block side of the coarse pass that estimates the bound
+_COARSE_FIRST_CELLS = 50_000_000  # up to this size the block grid's bound comes first
 
 
 def coarse_bound(collision: np.ndarray, wait0: np.ndarray, wait1: np.ndarray) -> int | None:
@@ -232,11 +248,23 @@ def coarse_bound(collision: np.ndarray, wait0: np.ndarray, wait1: np.ndarray) ->
     the cells), or None when that grid has no schedule (narrow corridors). Only a guess for
     the bounded pass: the bounded pass is exact whenever it reaches the goal, so a bound
     below the optimum costs a second pass, never a different result."""
-    c, w0, w1 = _coarse_2d(collision, wait0, wait1, _COARSE)
-    if c[0, 0] or c[-1, -1]:
+    f = _COARSE
+    w0, w1 = block_waits(wait0, wait1, f)
+    m1, m2 = len(w0), len(w1)
+    n1, n2 = collision.shape
+    if collision[:f, :f].any() or collision[(m1 - 1) * f:, (m2 - 1) * f:].any():
         return None
-    back = np.zeros((c.shape[0], (c.shape[1] + 3) // 4), dtype=np.uint8)
-    cost = int(dp_2d_kernel(c, w0, w1, back, int(INF)))
+    back = np.zeros((m1, (m2 + 3) // 4), dtype=np.uint8)
+    # the block grid's own optimum, its blocks tested as they are swept (a bounded pass
+    # reads only its band of the matrix): a narrow bounded pass first (exact when it
+    # reaches the goal), the unbounded one when it fails
+    cost = int(INF)
+    slack = max(16, (m1 + m2) // 16)
+    if slack < min(m1, m2) - 1:
+        cost = int(dp_2d_blocks_kernel(collision, w0, w1, back, max(m1, m2) - 1 + slack, f))
+    if cost >= int(INF):
+        back[:] = 0
+        cost = int(dp_2d_blocks_kernel(collision, w0, w1, back, int(INF), f))
     if cost >= int(INF):
         return None
     return _COARSE * cost + 2 * _COARSE
@@ -249,26 +277,30 @@ def dp_2d(collision: np.ndarray, wait0: np.ndarray, wait1: np.ndarray):
     """
     n1, n2 = collision.shape
     back = np.zeros((n1, (n2 + 3) // 4), dtype=np.uint8)
-    # One bounded pass first (exact whenever it reaches the goal, see ``dp_2d_kernel``) with
-    # a slack of (n1 + n2) / 16 steps over the lower bound max(n1, n2) - 1; when it fails
-    # (long detours), a pass bounded by the 4 x 4 block grid's makespan (``coarse_bound``);
-    # when that fails too, the unbounded pass, which also proves infeasibility and gives the
-    # farthest state. Every bounded pass is exact when it reaches the goal, so the result is
-    # that of the unbounded pass whatever the bounds.
-    slack = max(16, (n1 + n2) // 16)
+    # Bounded passes first, each exact whenever it reaches the goal (see ``dp_2d_kernel``),
+    # so the result is that of the unbounded pass whatever the bounds. On large matrices the
+    # bound is the 4 x 4 block grid's makespan (``coarse_bound``, 1/16 of the cells): that
+    # grid's schedules map to free fine ones, so the bound is never below the optimum and
+    # the pass bounded by it reaches the goal, long detours or not. Otherwise (small
+    # matrices, or corridors the block grid closes) a pass with a slack of (n1 + n2) / 16
+    # steps over the lower bound max(n1, n2) - 1; when that fails too, the unbounded pass,
+    # which also proves infeasibility and gives the farthest state. Above _COARSE_FIRST_CELLS
+    # (whole plies: few collisions, but the block grid is a full read of the matrix and a
+    # quarter of its size) the narrow pass comes first and the block grid only after it.
     cost = int(INF)
-    if slack < min(n1, n2) - 1:
-        bound = max(n1, n2) - 1 + slack
-        cost = int(dp_2d_kernel(collision, wait0, wait1, back, bound))
-        if cost >= int(INF):
-            back[:] = 0
-            # Long detours: a failed narrow pass dies early (cheap); the block grid's bound
-            # (1/16 of the cells) then prunes the pass that reaches the goal.
+    slack = max(16, (n1 + n2) // 16)
+    coarse_first = n1 * n2 <= _COARSE_FIRST_CELLS
+    for kind in ("coarse", "narrow") if coarse_first else ("narrow", "coarse"):
+        if kind == "coarse":
             guess = coarse_bound(collision, wait0, wait1) if min(n1, n2) >= 256 else None
-            if guess is not None and guess > bound:
-                cost = int(dp_2d_kernel(collision, wait0, wait1, back, guess))
-                if cost >= int(INF):
-                    back[:] = 0
+            bound = -1 if guess is None else guess
+        else:
+            bound = max(n1, n2) - 1 + slack if slack < min(n1, n2) - 1 else -1
+        if bound >= 0:
+            cost = int(dp_2d_kernel(collision, wait0, wait1, back, bound))
+            if cost < int(INF):
+                break
+            back[:] = 0
     if cost >= int(INF):
         cost = int(dp_2d_kernel(collision, wait0, wait1, back, int(INF)))
     if cost >= int(INF):
