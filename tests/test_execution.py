@@ -208,3 +208,42 @@ def test_brakes_keep_random_disturbed_executions_collision_free():
         assert check_collisions(sig, {(0, 1): c}) == [], i
         assert held == 0, i
         assert (sig[-1] == np.array(c.shape) - 1).all()
+
+
+def test_urscript_round_trip_and_brake_branch(tmp_path):
+    """The URScript programs read back to the same timed trajectory (bit for bit) with their
+    handshakes; the waiter's brake branch is the brake variant, within the limits when it
+    replaces the nominal ticks."""
+    from sim.execution.urscript import brake_branches, read_urscript, write_urscript
+
+    progs, c = _late_partner_case()
+    lims = [LIM, LIM]
+    s = solve(c, moving=moving_masks(progs, lims))
+    res = make_executable(progs, lims, {(0, 1): c}, s.path)
+    for r in range(2):
+        still = ~moving_mask(progs[r].q, LIM)
+        branches = brake_branches(r, res.sigma[:, r], progs[r].q, still, res.variants,
+                                  res.interlocks)
+        assert len(branches) == (1 if r == 0 else 0)
+        path = write_urscript(tmp_path / f"robot{r}.script", r, res.sigma[:, r], res.q[r],
+                              res.interlocks, branches)
+        text = path.read_text()
+        assert "servoj(q, t=0.004" in text and "e-" not in text
+        back = read_urscript(path)
+        assert np.array_equal(back.q, res.q[r])
+        assert np.array_equal(back.t, np.arange(len(res.q[r])) * 0.004)
+        kinds = sorted(e.split()[0] for ev in back.events for e in ev)
+        if r == 1:
+            assert kinds == ["SIGNAL"] * sum(il.signaller == 1 for il in res.interlocks)
+            continue
+        (b,) = back.branches
+        n, start, meet, bq, _, hold = branches[0]
+        assert (b.interlock, b.tick, b.meet_tick) == (n, start, meet)
+        assert np.array_equal(b.q, bq[:-1])
+        # the braked program: nominal up to the branch, the brake with a 100-tick wait at
+        # rest, then nominal again from where both stand still
+        spliced = np.concatenate([res.q[0][:start], bq[:hold], np.repeat(bq[hold:hold + 1],
+                                  100, axis=0), bq[hold:-1], res.q[0][meet:]])
+        fr = limit_fractions(spliced, LIM)
+        assert all(fr[k]["fraction"] <= 1.0 + 1e-6 for k in ("vel", "acc", "jerk")), fr
+        assert np.abs(np.diff(bq[hold - 1:hold + 2, 0])).max() < 1e-4  # at rest at the hold

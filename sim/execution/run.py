@@ -109,12 +109,15 @@ def summary(result: ExecutableResult, grid_steps: int) -> dict:
     }
 
 
-def write_executable(run_dir: str | Path, programs, units, result: ExecutableResult) -> None:
-    """``executed/robot{k}.npz``, ``interlocks.json``, ``controller/robot{k}.csv``."""
+def write_executable(run_dir: str | Path, programs, units, result: ExecutableResult,
+                     limits: Sequence[JointLimits] | None = None) -> None:
+    """``executed/robot{k}.npz``, ``interlocks.json``, ``controller/robot{k}.csv`` and, for
+    UR10 units given their ``limits``, ``controller/robot{k}.script`` (URScript)."""
     from robots import fk_tcp
     from robots.files import atomic_save_npz, atomic_write_json
 
     from .export import write_controller_csv
+    from .urscript import brake_branches, write_urscript
 
     run_dir = Path(run_dir)
     t = np.arange(len(result.sigma), dtype=np.float64) * DT_S
@@ -129,6 +132,12 @@ def write_executable(run_dir: str | Path, programs, units, result: ExecutableRes
         })
         write_controller_csv(run_dir / CONTROLLER_DIR / f"robot{r}.csv", r, t, step, q,
                              tuple(prog.joint_names), result.interlocks)
+        if limits is not None and "ur10" in str(unit.config.arm_urdf).lower():
+            standstill = ~moving_mask(prog.q, limits[r])
+            branches = brake_branches(r, step, prog.q, standstill, result.variants,
+                                      result.interlocks)
+            write_urscript(run_dir / CONTROLLER_DIR / f"robot{r}.script", r, step, q,
+                           result.interlocks, branches)
     atomic_write_json(run_dir / INTERLOCKS, {
         "format": 1,
         "semantics": "robot `waiter` may not enter its step `enter_step` (it holds at "
@@ -148,7 +157,7 @@ def executable_stage(run_dir: str | Path, programs, units, limits, pair_matrices
     """Compute, check and write the executable coordination of a run: ``(fields for
     schedule.json, wall seconds of the timing)``."""
     result = make_executable(programs, limits, pair_matrices, path)
-    write_executable(run_dir, programs, units, result)
+    write_executable(run_dir, programs, units, result, limits)
     return summary(result, grid_steps), result.seconds
 
 
