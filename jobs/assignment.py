@@ -3,6 +3,7 @@ selection and order of each unit's courses."""
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -110,7 +111,17 @@ def select_courses(courses: list[tuple[int, Course]], boundary_x: list[float], c
         if boundary_x:
             near_first = [c for c in near_first if dist(c) >= cfg.boundary_margin_m] or near_first
         away = [c for c in near_first if dist(c) >= cfg.boundary_gap_m]
-        near_first = (away or near_first)[::cfg.course_stride][:cfg.courses_per_unit]
+        picked = away or near_first
+        if len(boundary_x) > 1:  # a unit between two others: take turns at its boundaries
+            sides = [[c for c in picked if int(np.argmin([abs(x_of(c[1]) - b)
+                                                          for b in boundary_x])) == k]
+                     for k in range(len(boundary_x))]
+            sides = [side[::cfg.course_stride] for side in sides]
+            picked = [c for group in itertools.zip_longest(*sides) for c in group
+                      if c is not None]
+            near_first = picked[:cfg.courses_per_unit]
+        else:
+            near_first = picked[::cfg.course_stride][:cfg.courses_per_unit]
     if cfg.order == "outside_in":
         chosen = near_first[::-1]
     elif cfg.order == "inside_out":

@@ -260,12 +260,18 @@ def via_pose(unit, qa: np.ndarray, qb: np.ndarray, height_m: float) -> np.ndarra
 
 
 def park(unit, q_cur: np.ndarray, outward: float, cfg: JobConfig, bodies,
-          step0: int) -> np.ndarray:
+          step0: int, rail_mid_m: float | None = None) -> np.ndarray:
     """Leave the part: back the head off by ``park_lift_m`` in a straight line (or stay at
     the retract height), then run the carriage ``park_shift_m`` away from the neighbours
-    (None: to the outer end of its rail travel; a unit between two others stays) with the
-    arm still; if that is blocked, the arm's home pose at the shifted rail
-    position instead."""
+    (None: to the outer end of its rail travel) with the arm still; if that is blocked, the
+    arm's home pose at the shifted rail position instead. A unit between two others
+    (``outward == 0``) has no outer end: with ``park_shift_m=None`` it takes its home arm
+    pose at ``rail_mid_m``, the middle of its rail zone, as far as it gets from both
+    neighbours' zones."""
+    if cfg.park_shift_m is None and not outward and rail_mid_m is not None:
+        q_end = unit.home_q.copy()
+        q_end[0] = float(np.clip(rail_mid_m, unit.lower[0], unit.upper[0]))
+        return plan_transit(unit, q_cur, q_end, cfg, bodies, True, False, NO_JOB, step0)[0]
     if cfg.park_shift_m is None:  # out of the neighbours' way: the outer end of the rail
         end = unit.lower[0] if outward < 0 else unit.upper[0]
         rail = float(end) if outward else float(q_cur[0])

@@ -129,6 +129,33 @@ def _worst(acc: np.ndarray, jerk: np.ndarray, phase: np.ndarray, codes) -> tuple
     return (float(acc[a].max()) if a.any() else 0.0, float(jerk[j].max()) if j.any() else 0.0)
 
 
+def continuation_seed(unit, q_from: np.ndarray, T_target: np.ndarray, rail_end_m: float,
+                      n_steps: int = 40) -> np.ndarray | None:
+    """Joints ``(7,)`` at ``T_target (4, 4)`` on the IK branch of ``q_from``: IK followed
+    step by step along the straight TCP line (and rotation slerp) from ``q_from``'s pose
+    while the rail runs from ``q_from[0]`` to ``rail_end_m``. None when that line leaves
+    the reach or jumps branch."""
+    from scipy.spatial.transform import Rotation, Slerp
+
+    from robots.errors import UnreachableError
+    from robots.ik import solve_ik
+    from robots.kinematics import fk_tcp
+
+    T0 = fk_tcp(unit, q_from)
+    s = np.linspace(0.0, 1.0, n_steps)
+    rot = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([T0[:3, :3], T_target[:3, :3]])))(s)
+    line = np.repeat(np.eye(4)[None], n_steps, axis=0)
+    line[:, :3, :3] = rot.as_matrix()
+    line[:, :3, 3] = (1 - s)[:, None] * T0[:3, 3] + s[:, None] * T_target[:3, 3]
+    try:
+        q = solve_ik(unit, line, q_from, rail_m=(1 - s) * float(q_from[0]) + s * rail_end_m)
+    except UnreachableError:
+        return None
+    if np.any(np.abs(np.diff(q, axis=0)) > 0.5):  # jumped branch on the way
+        return None
+    return q[-1]
+
+
 def plan_unit(unit, jobs: list[tuple[int, Course]], rail_lo: float, rail_hi: float,
                outward: float, cfg: JobConfig, bodies,
                unreachable: list | None = None) -> Program:
@@ -158,6 +185,18 @@ def plan_unit(unit, jobs: list[tuple[int, Course]], rail_lo: float, rail_hi: flo
         solutions, error = [], None
         for course in (planned, planned.reversed()):
             for seed in seeds:
+                try:
+                    solutions.append((course, *solve_job(unit, course, seed, rail_lo, rail_hi,
+                                                          cfg, job_id, b.n)))
+                except UnreachableCourseError as exc:
+                    error = error or exc
+        if not solutions:  # the seeds' branches do not hold: follow the TCP from home
+            for course in (planned, planned.reversed()):
+                first = job_poses(course, cfg)[0][:1]
+                seed = continuation_seed(unit, seeds[1], first[0],
+                                         float(rail_track(unit, first, rail_lo, rail_hi, cfg)[0]))
+                if seed is None:
+                    continue
                 try:
                     solutions.append((course, *solve_job(unit, course, seed, rail_lo, rail_hi,
                                                           cfg, job_id, b.n)))
@@ -216,7 +255,7 @@ def plan_unit(unit, jobs: list[tuple[int, Course]], rail_lo: float, rail_hi: flo
         b.add(q_cur[None], None, NO_JOB, IDLE, drop_first=False)
     jobs = laid
     if cfg.end == "park" and jobs:
-        transit = park(unit, q_cur, outward, cfg, bodies, b.n)
+        transit = park(unit, q_cur, outward, cfg, bodies, b.n, 0.5 * (rail_lo + rail_hi))
         b.add(transit, None, NO_JOB, TRANSIT, drop_first=True)
     elif cfg.end == "home" and jobs:
         q_end = unit.home_q.copy()

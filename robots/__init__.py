@@ -10,12 +10,14 @@ from .build import read_chain_model as read_chain_model
 from .cell_toml import load_cell_toml as load_cell_toml
 from .cell_toml import save_cell_toml as save_cell_toml
 from .clock import DT_S as DT_S
+from .config import LAYOUTS as LAYOUTS
 from .config import CellConfig as CellConfig
 from .config import HeadConfig as HeadConfig
 from .config import MouldConfig as MouldConfig
 from .config import RailConfig as RailConfig
 from .config import T_world_mould_face as T_world_mould_face
 from .config import UnitConfig as UnitConfig
+from .config import one_rail_cell as one_rail_cell
 from .config import preset_cell as preset_cell
 from .errors import ConfigError as ConfigError
 from .errors import FibreSimError as FibreSimError

@@ -281,14 +281,23 @@ _HOME_ARM_Q_OTHER_SHOULDER = (0.6061 - math.pi, -math.pi + 1.1101, -2.7430,
                               math.pi - 1.5087, 0.9647, 0.0)
 
 
-def preset_cell(n_robots: int) -> CellConfig:
+LAYOUTS = ("upright", "one_rail")
+
+
+def preset_cell(n_robots: int, layout: str = "upright") -> CellConfig:
     """The preset cell for 2, 3 or 4 robots (see the module docstring for the frame).
 
-    2: one rail (rail_0, at ``y = -1.05``) with two units along a 7 m x 2.6 m upright mould.
-    3-4: a second rail (rail_1, ``y = +1.05``) on the other side of the mould; 3 puts two units
-    on rail_0 and one on rail_1, 4 puts two on each. Rails are 10 m long, so each unit can
-    follow its half of a 6 m span while the two carriages stay apart.
+    ``layout="upright"`` (the default): 2: one rail (rail_0, at ``y = -1.05``) with two units
+    along a 7 m x 2.6 m upright mould. 3-4: a second rail (rail_1, ``y = +1.05``) on the
+    other side of the mould; 3 puts two units on rail_0 and one on rail_1, 4 puts two on
+    each. Rails are 10 m long, so each unit can follow its half of a 6 m span while the two
+    carriages stay apart. ``"one_rail"``: all units on rail_0 along the upright mould
+    (:func:`one_rail_cell`).
     """
+    if layout not in LAYOUTS:
+        raise ConfigError(f"preset_cell: layout {layout!r} is not one of {LAYOUTS}")
+    if layout == "one_rail":
+        return one_rail_cell(n_robots)
     if n_robots not in (2, 3, 4):
         raise ConfigError(f"preset_cell: n_robots must be 2, 3 or 4, got {n_robots!r}")
     rail_y = 1.05
@@ -315,3 +324,23 @@ def preset_cell(n_robots: int) -> CellConfig:
 def with_units(cell: CellConfig, **changes) -> CellConfig:
     """The same cell with every unit's fields replaced by ``changes`` (e.g. ``arm_urdf``)."""
     return replace(cell, units=tuple(replace(u, **changes) for u in cell.units))
+
+
+def one_rail_cell(n_robots: int) -> CellConfig:
+    """``n_robots`` (2-4) units on one 10 m rail (rail_0, ``y = -1.05``) along the upright
+    mould, homes evenly spread over the wing cover's 4.6 m span: units next to each other
+    interact at every zone boundary, so with 3 or more the n-robot solver runs on a real
+    tensor. The leftmost unit uses the first shoulder branch (its neighbour on its base -y
+    side), the others the other branch (a neighbour on the base +y side)."""
+    if n_robots not in (2, 3, 4):
+        raise ConfigError(f"one_rail_cell: n_robots must be 2, 3 or 4, got {n_robots!r}")
+    rails = (RailConfig("rail_0", -1.05, -5.0, 5.0),)
+    span = 4.6
+    homes = [-span / 2 + span * (k + 0.5) / n_robots for k in range(n_robots)]
+    units = tuple(
+        UnitConfig(name=f"robot{k}", rail="rail_0", home_rail_m=round(h, 4),
+                   rail_travel_m=(-4.5, 4.5), facing_rad=math.pi / 2,
+                   home_arm_q_rad=_HOME_ARM_Q if k == 0 else _HOME_ARM_Q_OTHER_SHOULDER)
+        for k, h in enumerate(homes))
+    return CellConfig(name=f"one_rail_{n_robots}", rails=rails, units=units)
+

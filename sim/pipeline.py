@@ -65,6 +65,7 @@ class GenerateConfig:
     """Everything that determines a run's bits (saved as ``manifest.json["config"]``)."""
 
     robots: int = 2
+    layout: str = "upright"  # robots.LAYOUTS: which preset cell (without cell_toml)
     part: str = "wingcover"
     seed: int = 0
     clearance_m: float = 0.01
@@ -85,6 +86,10 @@ class GenerateConfig:
                            tuple((str(k), v) for k, v in dict(self.job_options).items()))
         if not 2 <= self.robots <= 4 and self.cell_toml is None:
             raise ConfigError(f"--robots {self.robots}: presets exist for 2, 3 and 4 units")
+        from robots.config import LAYOUTS
+
+        if self.layout not in LAYOUTS:
+            raise ConfigError(f"--layout {self.layout!r}: choose one of {', '.join(LAYOUTS)}")
         if self.clearance_m < 0:
             raise ConfigError(f"--clearance {self.clearance_m}: must be >= 0 metres")
         if self.method not in ("fast", "brute"):
@@ -112,7 +117,8 @@ class RunResult(NamedTuple):
 
 def default_run_dir(config: GenerateConfig) -> Path:
     """``runs/<part>-<N>r`` (the part's file stem for a mesh file)."""
-    return Path("runs") / f"{Path(config.part).stem}-{config.robots}r"
+    suffix = "" if config.layout == "upright" else f"-{config.layout}"
+    return Path("runs") / f"{Path(config.part).stem}-{config.robots}r{suffix}"
 
 
 def _sha256_json(obj) -> str:
@@ -128,6 +134,7 @@ def run_key(config: GenerateConfig, cell) -> dict:
 
     key = config.bits_key()
     key.pop("cell_toml")
+    key.pop("layout")  # the cell counts by its contents
     key["cell_sha256"] = _sha256_json(cell_to_dict(cell))
     part = Path(config.part)
     if part.suffix and part.is_file():
@@ -293,7 +300,7 @@ def _generate_locked(config: GenerateConfig, run_dir: Path, progress: bool) -> R
     if config.cell_toml is not None:
         cell = robots.load_cell_toml(config.cell_toml)
     else:
-        cell = robots.preset_cell(config.robots)
+        cell = robots.preset_cell(config.robots, config.layout)
     key = run_key(config, cell)
     _check_run_dir(run_dir, key)
     cell_copy = run_dir / rundir.CELL_TOML

@@ -99,3 +99,33 @@ def test_three_and_four_units(tmp_path, n_robots):
                  *BRISK]) == 0
     _check_run(out, n_robots)
     assert main(["audit", str(out), "--samples", "20"]) == 0
+
+
+def test_three_units_on_one_rail(tmp_path):
+    """3 units in a row on one rail (``--layout one_rail``): every unit's program laid,
+    the middle one parks mid-zone; the n-robot schedule is feasible and valid for every
+    pair; sampled cells agree with PyBullet."""
+    out = tmp_path / "wingcover-3r-one_rail"
+    assert main(["generate", "--robots", "3", "--layout", "one_rail", "--part", "wingcover",
+                 "--courses", "1", "--job", "boundary_margin_m=0.3", "--no-record",
+                 "--out", str(out), *BRISK]) == 0
+    manifest = _check_run(out, 3)
+    assert manifest["cell_preset"] == "one_rail_3"
+    assert main(["audit", str(out), "--samples", "20"]) == 0
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(TEST_SCALE != "full", reason="about 5 min of collision checks; the small "
+                    "form is test_three_units_on_one_rail")
+def test_three_units_on_one_rail_interact(tmp_path):
+    """2 courses per unit on one rail: the middle unit works at both its boundaries, both
+    neighbour pairs have collision cells, and the three are solved as one group."""
+    out = tmp_path / "wingcover-3r-one_rail"
+    assert main(["generate", "--robots", "3", "--layout", "one_rail", "--part", "wingcover",
+                 "--courses", "2", "--no-record", "--out", str(out), *BRISK]) == 0
+    manifest = _check_run(out, 3)
+    pairs = manifest["pairs"]
+    assert pairs["pair_0_1"]["collision_fraction"] > 0
+    assert pairs["pair_1_2"]["collision_fraction"] > 0
+    sched = json.loads((out / "schedule.json").read_text())
+    assert sched["groups"] == [[0, 1, 2]]

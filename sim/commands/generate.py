@@ -10,6 +10,9 @@ HELP = "build the cell, plan the programs, compute the collision matrices, sched
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of `sim generate` (mirrors `sim.pipeline.GenerateConfig`)."""
     parser.add_argument("--robots", type=int, default=2, help="number of layup units (2-4)")
+    parser.add_argument("--layout", default="upright", choices=["upright", "one_rail"],
+                        help="preset cell: upright (the upright mould, 3-4 units on two rails; "
+                        "default) or one_rail (all units on one rail, e.g. 3 in a row)")
     parser.add_argument("--part", default="wingcover",
                         help="wingcover | fuselage | coupon | path to a mesh file (STL/OBJ/PLY)")
     parser.add_argument("--out", default=None, help="run directory (default runs/<part>-<N>r)")
@@ -91,7 +94,8 @@ def run(args: argparse.Namespace) -> int:
     if args.courses is not None:
         options += (("courses_per_unit", args.courses),)
     config = GenerateConfig(
-        robots=args.robots, part=args.part, seed=args.seed, clearance_m=args.clearance_m,
+        robots=args.robots, layout=args.layout, part=args.part, seed=args.seed,
+        clearance_m=args.clearance_m,
         method=args.method, executor=args.executor, address=args.address, workers=args.workers,
         cell_toml=args.cell, full_ply=args.full_ply, dense=args.dense,
         record=not args.no_record, job_options=options, force=args.force,
