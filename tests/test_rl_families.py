@@ -71,6 +71,8 @@ def test_training_families_are_feasible_and_varied():
         assert 30 <= m.shape[0] <= 40 and 30 <= m.shape[1] <= 40
         assert not m[0, 0] and not m[-1, -1] and _has_schedule(m)
     assert dens.max() > 0.35 and dens.min() < 0.2
+    sparse = dens <= 2 * np.array([source_density(*m.shape) for m in mats])
+    assert 0.1 < sparse.mean() < 0.6  # a quarter drawn near the source's level, plus chance
     assert all(d >= 0.6 * source_density(*m.shape) for d, m in zip(dens, mats, strict=True))
     blocked = np.array([diagonal_blocked(m) for m in mats])
     assert 0.2 < blocked.mean() < 0.8

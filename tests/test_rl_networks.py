@@ -85,18 +85,25 @@ def test_scan_forward_reads_the_q_map_at_the_position():
         assert torch.allclose(q[b], qmap[b, :, i, j])
 
 
+def _tiny_scan_args(out, pretrain_steps: int) -> list[str]:
+    return ["train", "--network", "scan", "--matrix-family", "families", "--pretrain-steps",
+            str(pretrain_steps), "--pretrain-batch", "2", "--aux-weight", "1", "--iterations",
+            "20", "--initial-collect-steps", "20", "--batch-size", "16", "--replay-capacity",
+            "200", "--margin-weight", "1", "--eval-interval", "2", "--eval-episodes", "3",
+            "--checkpoint-interval", "10", "--out", str(out), "--quiet"]
+
+
 def test_scan_tiny_pretraining_run(tmp_path, capsys):
-    """`sim train --network scan --aux-weight 1` pre-trains, saves and plays a policy."""
+    """`sim train --network scan --aux-weight 1` pre-trains, saves and plays a policy; fewer
+    pre-training steps on resume end pre-training where the run is."""
     from scheduler import source_random_matrix
 
     out = tmp_path / "scan"
-    assert main(["train", "--network", "scan", "--matrix-family", "families", "--pretrain-steps",
-                 "4", "--pretrain-batch", "2", "--aux-weight", "1", "--iterations", "20",
-                 "--initial-collect-steps", "20", "--batch-size", "16", "--replay-capacity",
-                 "200", "--margin-weight", "1", "--eval-interval", "2", "--eval-episodes", "3",
-                 "--checkpoint-interval", "10", "--out", str(out), "--quiet"]) == 0
+    assert main(_tiny_scan_args(out, 4)) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["pretrain_steps"] == 4 and summary["iterations"] == 20
+    assert main(_tiny_scan_args(out, 2)) == 0
+    assert json.loads(capsys.readouterr().out)["pretrain_steps"] == 4
     policy = load_policy(out)
     assert isinstance(policy.net, ScanQNet)
     m = source_random_matrix(np.random.default_rng(0))

@@ -46,12 +46,16 @@ def heldout_matrices(policy: Policy, episodes: int, seed: int,
     return out
 
 
-def latency(policy: Policy, matrices: list[np.ndarray], shield: bool = False) -> float:
-    """Mean wall seconds of one episode played alone."""
-    t0 = time.perf_counter()
+def latency(policy: Policy, matrices: list[np.ndarray], shield: bool = False,
+            cpu: bool = False) -> float:
+    """Mean wall seconds of one episode played alone (``cpu=True``: this process's CPU
+    seconds instead, what one idle core would take; on a shared machine the wall time also
+    holds the waits for a core)."""
+    clock = time.process_time if cpu else time.perf_counter
+    t0 = clock()
     for m in matrices:
         play(policy, [m], shield=shield)
-    return (time.perf_counter() - t0) / max(len(matrices), 1)
+    return (clock() - t0) / max(len(matrices), 1)
 
 
 def evaluate_policy(policy: Policy | str, *, episodes: int = 1000, seed: int = 12345,
@@ -190,6 +194,7 @@ def score_matrices(policy, mats: list[np.ndarray], *, shield: bool = False,
         "time_limits": int(sum(e.outcome == "time limit" for e in eps)),
         "shield_interventions": int(sum(e.interventions for e in eps)),
         "ms_per_episode": 1e3 * latency(policy, mats[:latency_episodes], shield),
+        "cpu_ms_per_episode": 1e3 * latency(policy, mats[:latency_episodes], shield, cpu=True),
     }
 
 
@@ -220,11 +225,11 @@ def evaluate_families(policy, *, episodes: int = 200, seed: int | None = None,
 def format_family_report(result: dict[str, Any], label: str = "") -> str:
     """One line per held-out family (the ``sim evaluate --families`` output)."""
     lines = [f"{label}held-out family       episodes  success    mean gap   max gap   "
-             "ms/episode  dp ms   floors"]
+             "ms/episode (CPU)  dp ms   floors"]
     for name, r in result.items():
         lines.append(
             f"  {name:20s} {r['episodes']:8d}  {100 * r['success_rate']:6.2f} %  "
             f"{100 * r['mean_gap']:7.3f} %  {100 * r['max_gap']:6.2f} %  "
-            f"{r['ms_per_episode']:9.2f}  {r['dp_ms']:6.3f}  "
-            f"{'met' if r['meets_floors'] else 'NOT met'}")
+            f"{r['ms_per_episode']:9.2f} ({r.get('cpu_ms_per_episode', float('nan')):5.2f})  "
+            f"{r['dp_ms']:6.3f}  {'met' if r['meets_floors'] else 'NOT met'}")
     return "\n".join(lines)

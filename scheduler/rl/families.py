@@ -4,7 +4,9 @@ A policy that learned the source's one 7-cell stencil has not learned collision 
 ``dqn`` trains on a *family* of generators (:class:`TrainingFamilies`) that varies
 
 * cluster shapes: random connected shapes of 3-15 cells, ellipses, bars along either axis;
-* density: from the source's level (``7 ceil((n1+n2)/5) / (n1 n2)``) up to 50 % of the cells;
+* density: from the source's level (``7 ceil((n1+n2)/5) / (n1 n2)``) up to 50 % of the cells
+  (a quarter of the matrices near the source's level, up to twice it: open matrices where
+  the schedules run long between a few obstacles and every step counts);
 * sizes: n1, n2 uniform in [30, 40];
 * whether the diagonal (pure parallel) schedule is blocked (half of the matrices each way),
 
@@ -133,7 +135,9 @@ class TrainingFamilies:
 
     Clusters are added one at a time at uniform centres and kept only while a schedule still
     exists (so feasibility holds by construction, even at 50 % density), until the drawn density
-    is reached or ``max_tries`` clusters were tried. With ``blocked_share`` of the matrices the
+    is reached or ``max_tries`` clusters were tried. The density is drawn uniformly between the
+    source's level and ``density_max``, or with probability ``sparse_share`` between the
+    source's level and twice it. With ``blocked_share`` of the matrices the
     diagonal schedule must be blocked (clusters are then centred on it until it is), otherwise no
     cluster may touch it.
     """
@@ -142,6 +146,7 @@ class TrainingFamilies:
     n_max: int = 40
     density_max: float = 0.5
     blocked_share: float = 0.5
+    sparse_share: float = 0.25
     shapes: tuple[str, ...] = SHAPES
     max_tries: int = 600
 
@@ -159,7 +164,9 @@ class TrainingFamilies:
         n1 = int(rng.integers(self.n_min, self.n_max + 1))
         n2 = int(rng.integers(self.n_min, self.n_max + 1))
         lo = min(source_density(n1, n2), self.density_max)
-        target = rng.uniform(lo, self.density_max)
+        hi = min(2 * lo, self.density_max) if rng.random() < self.sparse_share \
+            else self.density_max
+        target = rng.uniform(lo, hi)
         blocked = rng.random() < self.blocked_share
         # a per-matrix shape mix, so some matrices are all bars, some all blobs, most mixed
         weights = rng.dirichlet(np.full(len(self.shapes), 0.7))

@@ -198,8 +198,9 @@ class _Run:
                                   f"{data.get('format')!r})")
         saved = json.loads(data["config"])
         mine = self.config.to_dict()
-        # more iterations (or another checkpoint/eval cadence) extend a run; nothing else may change
-        extendable = {"iterations", "checkpoint_interval"}
+        # more iterations or pre-training steps (or another checkpoint cadence) extend a run;
+        # fewer pre-training steps end pre-training where the run is; nothing else may change
+        extendable = {"iterations", "pretrain_steps", "checkpoint_interval"}
         diff = sorted(k for k in set(saved) | set(mine)
                       if k not in extendable and saved.get(k) != mine.get(k))
         if diff:
