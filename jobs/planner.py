@@ -73,10 +73,13 @@ def plan_group(cell_model, group: RailGroup, units, courses, zone, bounds, x_of,
     """Programs of the units of one rail: ``{unit index: Program}``.
 
     A course that its zone's unit cannot reach (no IK branch within its rail zone) is
-    handed to a neighbour on the rail (laid last by it, next to the shared boundary). What
-    no unit of the rail reaches is recorded in ``unreachable`` as ``(robot, ply index,
-    course index, job id, reason)``, or, without that list, raises the first unit's
-    :class:`UnreachableCourseError`.
+    handed to a neighbour on the rail (laid last by it, next to the shared boundary). If
+    neither reaches it, its own unit lays it (last) with its carriage let into the
+    neighbour's side of the keep-out by the least of :data:`BOUNDARY_REACH_M` that works,
+    for that job only (the carriages may then meet: real collision cells, the neighbour
+    waits). What no unit of the rail reaches is recorded in ``unreachable`` as ``(robot,
+    ply index, course index, job id, reason)``, or, without that list, raises the first
+    unit's :class:`UnreachableCourseError`.
     """
     plans = []  # per unit on the rail: (jobs, rail lo, rail hi, outward)
     for k, unit in enumerate(units):
@@ -100,6 +103,7 @@ def plan_group(cell_model, group: RailGroup, units, courses, zone, bounds, x_of,
             outward = -1.0 if k == 0 else (1.0 if k == len(units) - 1 else 0.0)
         plans.append((jobs, lo, hi, outward))
     programs, missed = [], []
+    job_rails: list[dict] = [{} for _ in units]  # per unit: {job id: (rail lo, hi)}
     for k, unit in enumerate(units):
         jobs, lo, hi, outward = plans[k]
         local: list = []
@@ -116,13 +120,16 @@ def plan_group(cell_model, group: RailGroup, units, courses, zone, bounds, x_of,
                 jobs, lo, hi, outward = plans[nb]
                 extra = [*jobs, (job_id, course_of[job_id])]
                 trial: list = []
-                program = plan_unit(units[nb], extra, lo, hi, outward, cfg, bodies, trial)
+                program = plan_unit(units[nb], extra, lo, hi, outward, cfg, bodies, trial,
+                                    job_rails[nb])
                 if not any(t[3] == job_id for t in trial):
                     plans[nb] = (extra, lo, hi, outward)
                     programs[nb] = program
                     break
             else:
-                left.append(item)
+                if not _lay_with_carriage_in(units, k, plans, job_rails, programs, job_id,
+                                             course_of[job_id], cfg, bodies):
+                    left.append(item)
     if left and unreachable is None:
         robot, ply, course, job, reason = left[0]
         raise UnreachableCourseError(
@@ -136,6 +143,30 @@ def plan_group(cell_model, group: RailGroup, units, courses, zone, bounds, x_of,
             validate_program(unit, program, cell_model, group.part, cfg)
         out[ui] = program
     return out
+
+
+BOUNDARY_REACH_M = (0.2, 0.35, 0.5)  # how far a carriage may enter for a boundary course
+
+
+def _lay_with_carriage_in(units, k, plans, job_rails, programs, job_id, course, cfg,
+                          bodies) -> bool:
+    """Unit ``k`` lays ``course`` last with its rail limit for that job widened towards its
+    neighbours by the least of :data:`BOUNDARY_REACH_M` that reaches it; True if laid."""
+    jobs, lo, hi, outward = plans[k]
+    unit = units[k]
+    for extra_m in BOUNDARY_REACH_M:
+        lo_j = lo if k == 0 else max(float(unit.lower[0]), lo - extra_m)
+        hi_j = hi if k == len(units) - 1 else min(float(unit.upper[0]), hi + extra_m)
+        rails = {**job_rails[k], job_id: (lo_j, hi_j)}
+        trial: list = []
+        extra = [*(j for j in jobs if j[0] != job_id), (job_id, course)]  # laid last
+        program = plan_unit(unit, extra, lo, hi, outward, cfg, bodies, trial, rails)
+        if not any(t[3] == job_id for t in trial):
+            plans[k] = (extra, lo, hi, outward)
+            job_rails[k] = rails
+            programs[k] = program
+            return True
+    return False
 
 
 def plan_programs(cell_model, part: Part, plybook: PlyBook, config: JobConfig | None = None,

@@ -158,10 +158,11 @@ def continuation_seed(unit, q_from: np.ndarray, T_target: np.ndarray, rail_end_m
 
 def plan_unit(unit, jobs: list[tuple[int, Course]], rail_lo: float, rail_hi: float,
                outward: float, cfg: JobConfig, bodies,
-               unreachable: list | None = None) -> Program:
+               unreachable: list | None = None, job_rail: dict | None = None) -> Program:
     """``unit``'s program for its ordered ``jobs``. A course that no IK branch of the unit
     reaches raises :class:`UnreachableCourseError`, or, given the list ``unreachable``, is
-    left out and recorded there as ``(robot, ply index, course index, job id, reason)``."""
+    left out and recorded there as ``(robot, ply index, course index, job id, reason)``.
+    ``job_rail`` ``{job id: (rail lo, rail hi)}`` overrides the rail zone for those jobs."""
     from robots.kinematics import fk_tcp
 
     laid = []
@@ -173,7 +174,9 @@ def plan_unit(unit, jobs: list[tuple[int, Course]], rail_lo: float, rail_hi: flo
     if cfg.start == "home":
         b.add(q_cur[None], None, NO_JOB, IDLE, drop_first=False)
     tcp_now = fk_tcp(unit, q_cur)[:3, 3]
+    zone = (rail_lo, rail_hi)
     for job_id, planned in jobs:
+        rail_lo, rail_hi = (job_rail or {}).get(job_id, zone)
         # Lay the course in the direction with the quicker collision-free transit from the
         # current pose (reversing a course turns the head half a turn about its axis). The
         # tool roll (last joint) may also reach the same pose one turn either way, which
@@ -255,7 +258,7 @@ def plan_unit(unit, jobs: list[tuple[int, Course]], rail_lo: float, rail_hi: flo
         b.add(q_cur[None], None, NO_JOB, IDLE, drop_first=False)
     jobs = laid
     if cfg.end == "park" and jobs:
-        transit = park(unit, q_cur, outward, cfg, bodies, b.n, 0.5 * (rail_lo + rail_hi))
+        transit = park(unit, q_cur, outward, cfg, bodies, b.n, 0.5 * sum(zone))
         b.add(transit, None, NO_JOB, TRANSIT, drop_first=True)
     elif cfg.end == "home" and jobs:
         q_end = unit.home_q.copy()

@@ -129,3 +129,31 @@ def test_three_units_on_one_rail_interact(tmp_path):
     assert pairs["pair_1_2"]["collision_fraction"] > 0
     sched = json.loads((out / "schedule.json").read_text())
     assert sched["groups"] == [[0, 1, 2]]
+
+
+def test_fuselage_boundary_course_is_laid_in_zone(tmp_path):
+    """The fuselage's middle hoop course sits on the zone boundary: out of reach from
+    either keep-out zone, it is laid by its unit with its carriage let in for that job
+    only (no carriages-follow-heads fallback, nothing left out)."""
+    import robots
+    from jobs import JobConfig, default_plybook, make_part, plan_programs
+    from jobs.planner import BOUNDARY_REACH_M
+
+    cell = robots.build_cell(robots.preset_cell(2), tmp_path / "cell")
+    cfg = JobConfig(keepout_fallback=False, validate=False)
+    unreachable: list = []
+    programs = plan_programs(cell, make_part("fuselage"), default_plybook(), cfg,
+                             unreachable=unreachable)
+    assert unreachable == []
+    laid = sorted(int(c) for p in programs for c in p.jobs[:, 2])
+    assert 14 in laid and len(laid) == len(set(laid)) == 4
+    keep = cell.units[0].config.carriage_size_m[0] / 2 + cfg.rail_keepout_m
+    for k, prog in enumerate(programs):
+        inward = -prog.q[:, 0] if k == 0 else prog.q[:, 0]  # distance past the boundary
+        boundary = np.isin(prog.job_id, prog.jobs[prog.jobs[:, 2] == 14, 0])
+        before = np.arange(len(boundary)) < (np.flatnonzero(boundary)[0] if boundary.any()
+                                             else len(boundary))
+        # only the boundary job (laid last, then the park) brings the carriage in
+        assert inward[before].min() >= keep - 1e-9
+        assert inward.min() >= keep - max(BOUNDARY_REACH_M) - 1e-9
+    assert any(np.isin(p.job_id, p.jobs[p.jobs[:, 2] == 14, 0]).any() for p in programs)
