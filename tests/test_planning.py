@@ -117,16 +117,29 @@ class ArrayStore:
         m = self.unpacked(a, b)
         return None if m is None else np.packbits(m, axis=1)
 
+    def status(self, a, b):
+        return 0 if self.unpacked(a, b) is None else 1
+
 
 class RandomBlockStore:
     """Pieces of random lengths with random layup runs (no waiting there) and random blocks:
-    free, or random collision cells at a random density (the block-wise dp's adversary)."""
+    free, or random collision cells at a random density (the block-wise dp's adversary).
+    ``lazy``: a colliding block stays unknown (``status`` -2) until ``ensure`` asks for it,
+    as a geometry store's blocks do; ``computed`` lists the blocks asked for."""
 
-    def __init__(self, seed: int, p_free: float, p_layup: float, density: float):
+    def __init__(self, seed: int, p_free: float, p_layup: float, density: float,
+                 lazy: bool = False):
         self.rng = np.random.default_rng(seed)
         self.p_free, self.p_layup, self.density = p_free, p_layup, density
+        self.lazy = lazy
+        self.computed: set = set()
         self._pieces = [{}, {}]
         self._blocks = {}
+
+    def status(self, a, b):
+        if self.unpacked(a, b) is None:
+            return 0
+        return -2 if self.lazy and (a, b) not in self.computed else 1
 
     def piece(self, k, key):
         if key not in self._pieces[k]:
@@ -141,6 +154,7 @@ class RandomBlockStore:
     def ensure(self, pairs):
         for a, b in pairs:
             self.unpacked(a, b)
+            self.computed.add((a, b))
 
     def unpacked(self, a, b):
         if (a, b) not in self._blocks:
@@ -243,6 +257,29 @@ def test_blockwise_dp_equals_dense_dp(store_seed, p_free, p_layup, density, m0, 
     store = RandomBlockStore(store_seed, p_free, p_layup, density)
     plan = Plan((tuple(range(m0)), tuple(range(10, 10 + m1))))
     assert BlockwiseEvaluator(store).makespan(plan) == _dense_makespan(store, plan)
+
+
+@seed(17)
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.floats(0, 1), st.floats(0, 1), st.floats(0, 0.4),
+       st.integers(1, 6), st.integers(1, 6))
+def test_blockwise_dp_lazy_blocks_exact_and_bounded(store_seed, p_free, p_layup, density,
+                                                    m0, m1):
+    """With blocks computed only when a schedule within the bound can leave them, the
+    makespan still equals the dense dp's; before any is computed, the optimistic and
+    pessimistic passes bracket it."""
+    store = RandomBlockStore(store_seed, p_free, p_layup, density, lazy=True)
+    plan = Plan((tuple(range(m0)), tuple(range(10, 10 + m1))))
+    evaluator = BlockwiseEvaluator(store)
+    lower, upper = evaluator.bounds(plan)
+    mk = evaluator.makespan(plan)
+    dense = _dense_makespan(store, plan)
+    assert mk == dense
+    if dense >= 0:
+        assert 0 <= lower <= dense and (upper < 0 or upper >= dense)
+    else:
+        assert upper < 0
+    assert evaluator.bounds(plan) == (dense, dense)  # everything it needs is known now
 
 
 def test_blockwise_dp_equals_dense_dp_on_every_plan():

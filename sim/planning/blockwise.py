@@ -26,10 +26,10 @@ solved densely, once). The cost is O(boundaries + stored cells) instead of O(n0 
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numba
 import numpy as np
-
-from robots.errors import ConfigError
 
 from .evaluate import Plan, piece_keys
 
@@ -119,17 +119,32 @@ def _from_side(side, n_out, along_ok, side_ok, out, suffix, prefix):  # pragma: 
 
 
 # ------------------------------------------------------------------ the pass over rectangles
+FREE_BLOCK = -1  # block_off code: no cell of the piece pair collides
+UNKNOWN_BLOCK = -2  # block_off code: not computed yet (and not proven free)
+
+
 @numba.njit(cache=True, nogil=True)
 def blockwise_kernel(r_start, r_len, r_wait, r_piece, r_local,
                      c_start, c_len, c_wait, c_piece, c_local,
-                     block_off, block_stride, bits, wait0, wait1):  # pragma: no cover
-    """Exact minimum makespan [steps] over the rectangle grid (``>= INF``: no schedule).
+                     block_off, block_stride, bits, wait0, wait1,
+                     bound, unknown_blocked, entered):  # pragma: no cover - compiled
+    """Minimum makespan [steps] over the rectangle grid (``>= INF``: none within ``bound``).
 
     Row segments ``r_*`` (start row, length, constant wait of unit 0, piece index, first row
     inside the piece's block rows), column segments ``c_*`` likewise for unit 1;
-    ``block_off (S0, S1)``: byte offset of the stored block of piece pair (a, b) in ``bits``
-    (-1: free); ``block_stride (S1,)``: bytes per block row for column piece b (bits as
-    ``np.packbits(axis=1)``); ``wait0 (n0,)``, ``wait1 (n1,)``: per-step wait masks.
+    ``block_off (S0, S1)``: byte offset of the stored block of piece pair (a, b) in ``bits``,
+    :data:`FREE_BLOCK` or :data:`UNKNOWN_BLOCK`; ``block_stride (S1,)``: bytes per block row
+    for column piece b (bits as ``np.packbits(axis=1)``); ``wait0 (n0,)``, ``wait1 (n1,)``:
+    per-step wait masks.
+
+    ``bound``: cells whose cost plus the consistent lower bound ``max(n0-1-i, n1-1-j)`` on
+    their remaining makespan exceed it are dropped, as in ``dp_2d_kernel`` (exact whenever
+    the goal is reached: no cell of a schedule within the bound is dropped). Since cost plus
+    that bound never decreases along a path, dropping only on rectangle boundaries drops
+    the same schedules. Unknown blocks are passed as free (``unknown_blocked`` False: the
+    result is a lower bound, and ``entered[a, b]`` is set where a schedule within the bound
+    leaves such a block: only those blocks can change the result) or as colliding in every
+    cell (True: an upper bound).
     """
     n0 = wait0.shape[0]
     n1 = wait1.shape[0]
@@ -157,10 +172,12 @@ def blockwise_kernel(r_start, r_len, r_wait, r_piece, r_local,
             left[r0 + y] = INF
         corner = np.int64(-1) if r0 == 0 else INF  # D(r0 - 1, -1): the virtual start (-1, -1)
         any_finite = False
+        last_row = r0 + h - 1
         for cs in range(c_start.shape[0]):
             c0 = c_start[cs]
             w = c_len[cs]
             b_ok = c_wait[cs]
+            last_col = c0 + w - 1
             next_corner = below[c0 + w]
             # near row: D(r0 - 1, c0 - 1 .. c0 + w - 1)
             near[0] = corner
@@ -174,24 +191,28 @@ def blockwise_kernel(r_start, r_len, r_wait, r_piece, r_local,
                 if left[r0 + y] < INF:
                     live = True
             corner = next_corner
-            if not live:
+            off = block_off[r_piece[rs], c_piece[cs]]
+            if not live or (off == UNKNOWN_BLOCK and unknown_blocked):
                 for x in range(w):
                     below[c0 + 1 + x] = INF
                 for y in range(h):
                     left[r0 + y] = INF
                 continue
-            off = block_off[r_piece[rs], c_piece[cs]]
             if off < 0:
                 # free: far row from the near row and the side column, likewise the far column
                 for y in range(h):
                     side[y] = left[r0 + y]
                 _from_near(near[:w + 1], h, b_ok, a_ok, out[:w], win)
                 _from_side(side[:h], w, b_ok, a_ok, out2[:w], s1, s2)
+                leaves = False
                 for x in range(w):
                     v = min(out[x], out2[x])
+                    if v + max(n0 - 1 - last_row, n1 - 1 - (c0 + x)) > bound:
+                        v = INF
                     below[c0 + 1 + x] = v
                     if v < INF:
                         any_finite = True
+                        leaves = True
                 # far column: transpose (rows <-> columns, the two units' wait roles swap)
                 side[0] = near[0]
                 for y in range(h):
@@ -199,7 +220,14 @@ def blockwise_kernel(r_start, r_len, r_wait, r_piece, r_local,
                 _from_near(side[:h + 1], w, a_ok, b_ok, out[:h], win)
                 _from_side(near[1:w + 1], h, a_ok, b_ok, out2[:h], s1, s2)
                 for y in range(h):
-                    left[r0 + y] = min(out[y], out2[y])
+                    v = min(out[y], out2[y])
+                    if v + max(n0 - 1 - (r0 + y), n1 - 1 - last_col) > bound:
+                        v = INF
+                    left[r0 + y] = v
+                    if v < INF:
+                        leaves = True
+                if off == UNKNOWN_BLOCK and leaves:
+                    entered[r_piece[rs], c_piece[cs]] = 1
             else:
                 stride = block_stride[c_piece[cs]]
                 lr0 = r_local[rs]
@@ -207,9 +235,10 @@ def blockwise_kernel(r_start, r_len, r_wait, r_piece, r_local,
                 for x in range(w + 1):
                     prev[x] = near[x]
                 for y in range(h):
-                    w0 = wait0[r0 + y]
+                    i = r0 + y
+                    w0 = wait0[i]
                     row = off + (lr0 + y) * stride
-                    cur[0] = left[r0 + y]
+                    cur[0] = left[i]
                     for x in range(w):
                         col = lc0 + x
                         if (bits[row + (col >> 3)] >> (7 - (col & 7))) & 1:
@@ -220,8 +249,11 @@ def blockwise_kernel(r_start, r_len, r_wait, r_piece, r_local,
                             best = prev[x + 1]
                         if w0 and cur[x] < best:
                             best = cur[x]
-                        cur[x + 1] = best + 1 if best < INF else INF
-                    left[r0 + y] = cur[w]
+                        if best < INF and best + 1 + max(n0 - 1 - i, n1 - 1 - c0 - x) <= bound:
+                            cur[x + 1] = best + 1
+                        else:
+                            cur[x + 1] = INF
+                    left[i] = cur[w]
                     for x in range(w + 1):
                         prev[x] = cur[x]
                 for x in range(w):
@@ -243,12 +275,24 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int, bool]]:
                                                                      strict=True)]
 
 
+class Bounds(NamedTuple):
+    """A plan's makespan [steps] from the blocks known so far, without new geometry:
+    ``lower`` (unknown blocks free; -1: no schedule even so) and ``upper`` (unknown blocks
+    colliding everywhere; -1: none found so); equal when every block the plan needs is
+    known."""
+
+    lower: int
+    upper: int
+
+
 class BlockwiseEvaluator:
     """Exact makespans of plans over a store's blocks (:func:`blockwise_kernel`).
 
     ``store``: a :class:`~sim.planning.store.PieceStore` (or anything with its ``piece``,
-    ``ensure`` and ``block`` methods). The packed blocks are copied once into one flat
-    buffer; each evaluation builds the segment arrays (O(pieces)) and runs the kernel.
+    ``status``, ``ensure`` and ``block`` methods). :meth:`makespan` computes only the blocks
+    that a schedule within a bound can leave (see there); :meth:`bounds` computes no block.
+    The packed blocks are copied once into one flat buffer; each evaluation builds the
+    segment arrays (O(pieces)) and runs the kernel.
     """
 
     def __init__(self, store):
@@ -256,15 +300,18 @@ class BlockwiseEvaluator:
         self._offsets: dict[tuple[str, str], int] = {}
         self._buffer = np.zeros(1 << 20, dtype=np.uint8)
         self._used = 0
-        self._runs: list[dict[str, list]] = [{}, {}]
         self._wait: list[dict[str, np.ndarray]] = [{}, {}]
+        self.blocks_computed = 0
 
     def _offset(self, a: str, b: str) -> int:
         key = (a, b)
         if key not in self._offsets:
-            bits = self.store.block(a, b)
+            status = self.store.status(a, b)
+            if status == UNKNOWN_BLOCK:
+                return UNKNOWN_BLOCK  # not cached: it may be computed later
+            bits = self.store.block(a, b) if status else None
             if bits is None:
-                self._offsets[key] = -1
+                self._offsets[key] = FREE_BLOCK
             else:
                 flat = np.ascontiguousarray(bits, dtype=np.uint8).reshape(-1)
                 need = self._used + flat.size
@@ -307,25 +354,62 @@ class BlockwiseEvaluator:
         return (as64(starts), as64(lengths), np.asarray(waits, dtype=np.bool_), as64(pieces),
                 as64(locals_), np.concatenate(masks))
 
-    def makespan(self, plan: Plan) -> int:
-        """Exact minimum makespan [steps] of ``plan`` (-1 when no schedule exists); equal to
-        ``scheduler.solve(compose(store, plan).matrix, "dp")``."""
-        store = self.store
+    def _problem(self, plan: Plan):
         keys = (piece_keys(plan.orders[0]), piece_keys(plan.orders[1]))
-        store.ensure([(a, b) for a in keys[0] for b in keys[1]])
         rows = self._segments(0, keys[0])
         cols = self._segments(1, keys[1])
-        off = np.array([[self._offset(a, b) for b in keys[1]] for a in keys[0]],
-                       dtype=np.int64)
-        stride = np.array([(store.piece(1, b).n_steps + 7) // 8 for b in keys[1]],
+        stride = np.array([(self.store.piece(1, b).n_steps + 7) // 8 for b in keys[1]],
                           dtype=np.int64)
+        return keys, rows, cols, stride
+
+    def _offsets_of(self, keys) -> np.ndarray:
+        return np.array([[self._offset(a, b) for b in keys[1]] for a in keys[0]],
+                        dtype=np.int64)
+
+    def _pass(self, rows, cols, off, stride, bound, unknown_blocked):
+        entered = np.zeros(off.shape, dtype=np.uint8)
         cost = int(blockwise_kernel(*rows[:5], *cols[:5], off, stride,
-                                    self._buffer[:max(self._used, 1)], rows[5], cols[5]))
-        return -1 if cost >= int(INF) else cost
+                                    self._buffer[:max(self._used, 1)], rows[5], cols[5],
+                                    int(bound), bool(unknown_blocked), entered))
+        return (-1 if cost >= int(INF) else cost), entered
 
+    def bounds(self, plan: Plan) -> Bounds:
+        """Lower and upper makespan bounds of ``plan`` from the known blocks only (its
+        pieces are planned, no block is computed)."""
+        keys, rows, cols, stride = self._problem(plan)
+        off = self._offsets_of(keys)
+        lower, _ = self._pass(rows, cols, off, stride, INF, False)
+        if not (off == UNKNOWN_BLOCK).any():
+            return Bounds(lower, lower)
+        upper, _ = self._pass(rows, cols, off, stride, INF, True)
+        return Bounds(lower, upper)
 
-def blockwise_makespan(store, plan: Plan) -> int:
-    """One-off :meth:`BlockwiseEvaluator.makespan` (keep an evaluator to reuse its buffer)."""
-    if not isinstance(plan, Plan):
-        raise ConfigError(f"expected a Plan, got {type(plan).__name__}")
-    return BlockwiseEvaluator(store).makespan(plan)
+    def makespan(self, plan: Plan) -> int:
+        """Exact minimum makespan [steps] of ``plan`` (-1 when no schedule exists); equal to
+        ``scheduler.solve(compose(store, plan).matrix, "dp")``. Computes the blocks it
+        needs.
+
+        Deepening on the lower bound: the bound B starts at the optimistic makespan (every
+        unknown block free), a lower bound on the optimum. At bound B the optimistic pass is
+        repeated, computing the blocks it marks, until it marks none: it is then the exact
+        pass bounded by B, which is the optimum when it reaches the goal. Else the optimum
+        exceeds B, and so does the new optimistic makespan (a schedule within B through an
+        unknown block would have marked it), which becomes the next B. Blocks that only
+        schedules longer than the optimum could reach are never computed."""
+        keys, rows, cols, stride = self._problem(plan)
+        while True:
+            off = self._offsets_of(keys)
+            bound, _ = self._pass(rows, cols, off, stride, INF, False)
+            if bound < 0:
+                return -1  # no schedule even with every unknown block free
+            while True:
+                cost, entered = self._pass(rows, cols, off, stride, bound, False)
+                todo = [(keys[0][a], keys[1][b]) for a, b in zip(*np.nonzero(entered),
+                                                                 strict=True)]
+                if not todo:
+                    break
+                self.store.ensure(todo)
+                self.blocks_computed += len(todo)
+                off = self._offsets_of(keys)
+            if cost >= 0:
+                return cost

@@ -260,8 +260,12 @@ def anneal(store: PieceStore, start: Plan | None = None, jobs=None, budget_s: fl
     its count is the same for the same seed). Moves: swap, move, reverse a segment, and
     (``reassign``) give a course to the other unit within reach; consecutive courses of a
     unit at most ``max_jump`` apart in rail order (that bounds the transits to plan).
-    Every candidate is solved exactly (:class:`~sim.planning.blockwise.BlockwiseEvaluator`,
-    equal to ``dp`` on its composed matrix); the best plan is returned."""
+
+    A candidate is valued by the block-wise dp over the blocks known so far
+    (:meth:`~sim.planning.blockwise.BlockwiseEvaluator.bounds`): exact when it needs no
+    other block, else the upper bound with every block not computed yet colliding. A
+    candidate whose value beats the best plan is solved exactly (computing the blocks its
+    schedules can reach); only exact makespans are ever best or returned."""
     from tqdm import tqdm
 
     from .blockwise import BlockwiseEvaluator
@@ -273,16 +277,25 @@ def anneal(store: PieceStore, start: Plan | None = None, jobs=None, budget_s: fl
     rank = _x_rank(store)
     reach = {(k, j): store.reachable(k, j) and (reassign or j in plan.orders[k])
              for k in range(2) for j in store.courses}
-    exact = BlockwiseEvaluator(store)
-    seen: dict[Plan, int] = {}
+    evaluator = BlockwiseEvaluator(store)
+    exact: dict[Plan, int] = {}
+
+    def solved(p: Plan) -> int:
+        if p not in exact:
+            mk = evaluator.makespan(p)
+            exact[p] = INFEASIBLE if (mk < 0 or not plan_clean(store, p)) else mk
+        return exact[p]
 
     def value(p: Plan) -> int:
-        if p not in seen:
-            mk = exact.makespan(p)
-            seen[p] = INFEASIBLE if (mk < 0 or not plan_clean(store, p)) else mk
-        return seen[p]
+        if p in exact:
+            return exact[p]
+        b = evaluator.bounds(p)
+        if b.lower == b.upper:
+            exact[p] = INFEASIBLE if (b.lower < 0 or not plan_clean(store, p)) else b.lower
+            return exact[p]
+        return INFEASIBLE if (b.upper < 0 or not plan_clean(store, p)) else b.upper
 
-    cur = value(plan)
+    cur = solved(plan)
     best_plan, best = plan, cur
     history = [(time.perf_counter() - t0, best)]
     t_best = history[0][0]
@@ -298,6 +311,8 @@ def anneal(store: PieceStore, start: Plan | None = None, jobs=None, budget_s: fl
             if cand is None:
                 continue
             val = value(cand)
+            if val < best and cand not in exact:
+                val = solved(cand)
             n_eval += 1
             bar.update(1)
             if max_evaluations is not None:
@@ -315,5 +330,5 @@ def anneal(store: PieceStore, start: Plan | None = None, jobs=None, budget_s: fl
     finally:
         bar.close()
     check_plan(store, best_plan, jobs)
-    return Result(best_plan, best, n_eval, len(seen), t_best, time.perf_counter() - t0,
+    return Result(best_plan, best, n_eval, len(exact), t_best, time.perf_counter() - t0,
                   history)

@@ -38,9 +38,11 @@ class PlanConfig:
     candidate plans (with it, the same seed gives the same plan whatever the machine, if the
     time budget is not reached first); ``reassign``: the search may give a course to the
     other unit (else it keeps the default zones and searches the orders only);
-    ``dense_check_cells``: the reported plan is re-solved with ``dp`` on its composed matrix
-    when that has at most this many cells; ``job_options``: JobConfig overrides on top of
-    the run's.
+    ``all_job_pairs``: compute every job-pair block before the search (else only the blocks
+    that a schedule within the bound of an evaluated plan can reach, see
+    :class:`~sim.planning.blockwise.BlockwiseEvaluator`); ``dense_check_cells``: the
+    reported plan is re-solved with ``dp`` on its composed matrix when that has at most this
+    many cells; ``job_options``: JobConfig overrides on top of the run's.
     """
 
     budget_s: float = 300.0
@@ -51,6 +53,7 @@ class PlanConfig:
     max_jump: int = 4
     max_evaluations: int | None = None
     reassign: bool = True
+    all_job_pairs: bool = False
     dense_check_cells: int = 400_000_000
     exact_max_courses: int = 6
     workers: int | None = 2
@@ -183,7 +186,8 @@ class Outcome(NamedTuple):
 
 def optimise_store(store, cfg: PlanConfig, progress: bool = True,
                    save_dir: Path | None = None) -> Outcome:
-    """Every job-pair block, then the default plan, the lower bound and the search; the
+    """The job pieces (and every job-pair block if ``cfg.all_job_pairs``), then the default
+    plan, the lower bound and the search; the
     reported plan is checked (every course once, within reach, clean pieces) and, when its
     composed matrix has at most ``cfg.dense_check_cells`` cells, re-solved with ``dp`` on
     that matrix (it must agree with the block-wise dp). ``save_dir``: the store is written
@@ -198,15 +202,17 @@ def optimise_store(store, cfg: PlanConfig, progress: bool = True,
     if unreachable:
         raise ConfigError(f"jobs {unreachable} are out of reach of both units; cut them "
                           "(--course-length) or change the cell")
-    # every job-pair block first (the bulk of the geometry), then the plans
-    store.ensure([(f"j{a}", f"j{b}") for a in all_jobs for b in all_jobs
-                  if store.reachable(0, a) and store.reachable(1, b)])
+    if cfg.all_job_pairs:  # every job-pair block first, else only those a schedule reaches
+        store.ensure([(f"j{a}", f"j{b}") for a in all_jobs for b in all_jobs
+                      if store.reachable(0, a) and store.reachable(1, b)])
     pieces_s = time.perf_counter() - t0
     if save_dir is not None:
         store.save(save_dir)  # the geometry is kept even if the search is interrupted
     exact = BlockwiseEvaluator(store)
     default = default_plan(store)
+    t1 = time.perf_counter()
     fig_default = plan_figures(store, default, exact)
+    default_s = time.perf_counter() - t1
     bound = lower_bound(store)
     method = cfg.method
     if method == "auto":
@@ -250,6 +256,7 @@ def optimise_store(store, cfg: PlanConfig, progress: bool = True,
                    "single_program_cells": int(n0) * int(n1)},
     }
     timings = {"pieces_and_job_blocks_s": round(pieces_s, 3),
+               "default_plan_s": round(default_s, 3),
                "seconds_to_best": round(result.seconds_to_best, 3),
                "search_s": round(result.seconds, 3),
                "total_s": round(time.perf_counter() - t0, 3)}

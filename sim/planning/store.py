@@ -99,6 +99,7 @@ class PieceStore:
         self.blocks: dict[tuple[str, str], np.ndarray | None] = {}
         self._poses: list[dict[str, np.ndarray]] = [{}, {}]
         self._aabb: list[dict[str, np.ndarray]] = [{}, {}]
+        self._culled: dict[tuple[str, str], bool] = {}
         self.stats = StoreStats()
 
     # ---------------------------------------------------------------- pieces
@@ -193,6 +194,35 @@ class PieceStore:
         return bool(dist.min() > self.clearance_m + AABB_EPS_M)
 
     # ---------------------------------------------------------------- blocks
+    def _free_without_cells(self, ka: str, kb: str) -> bool:
+        """Record the pair as free when no cell needs checking (the same course, or swept
+        boxes apart); counted once per pair in :attr:`stats`."""
+        if (ka, kb) in self._culled:
+            return self._culled[(ka, kb)]
+        na, nb = self.piece(0, ka).n_steps, self.piece(1, kb).n_steps
+        self.stats.pairs_checked += 1
+        free = True
+        if ka[0] == "j" and kb[0] == "j" and ka == kb:
+            # the same course is never laid by both units: no plan uses this pair
+            self.stats.pairs_same_course += 1
+        elif self.swept_free(ka, kb):
+            self.stats.pairs_free_aabb += 1
+            self.stats.cells_free_aabb += na * nb
+        else:
+            free = False
+        if free:
+            self.blocks[(ka, kb)] = None
+        self._culled[(ka, kb)] = free
+        return free
+
+    def status(self, key_a: str, key_b: str) -> int:
+        """1: the block is stored (some cell collides); 0: free (no cell collides, or the
+        swept boxes prove it); -2: not computed yet. Computes no cell."""
+        pair = (key_a, key_b)
+        if pair not in self.blocks and not self._free_without_cells(key_a, key_b):
+            return -2
+        return 0 if self.blocks[pair] is None else 1
+
     def block(self, key_a: str, key_b: str) -> np.ndarray | None:
         """Packed block ``uint8 (n_a, ceil(n_b / 8))`` or None (free); computed if missing."""
         pair = (key_a, key_b)
@@ -211,21 +241,7 @@ class PieceStore:
         if not todo:
             return
         t0 = time.perf_counter()
-        real = []
-        for ka, kb in todo:
-            na, nb = self.piece(0, ka).n_steps, self.piece(1, kb).n_steps
-            self.stats.pairs_checked += 1
-            if ka[0] == "j" and kb[0] == "j" and ka == kb:
-                # the same course is never laid by both units: no plan uses this pair
-                self.stats.pairs_same_course += 1
-                self.blocks[(ka, kb)] = None
-                continue
-            if self.swept_free(ka, kb):
-                self.stats.pairs_free_aabb += 1
-                self.stats.cells_free_aabb += na * nb
-                self.blocks[(ka, kb)] = None
-                continue
-            real.append((ka, kb))
+        real = [(ka, kb) for ka, kb in todo if not self._free_without_cells(ka, kb)]
         if real:
             keys_a = sorted({ka for ka, _ in real})
             keys_b = sorted({kb for _, kb in real})
@@ -261,6 +277,37 @@ class PieceStore:
             return None
         nb = self.piece(1, key_b).n_steps
         return np.unpackbits(bits, axis=1, count=nb).view(bool)
+
+    def job_pair_census(self) -> dict:
+        """The job pairs of the two units (each course within reach of each, not the same
+        course): how many the swept boxes prove free, how many are computed (and how many
+        of those collide somewhere), how many are not computed, and their cells. Computes
+        no cell (only the box test)."""
+        jobs = sorted(self.courses)
+        reach = [[j for j in jobs if self.reachable(k, j)] for k in range(2)]
+        out = {"pairs": 0, "free_by_boxes": 0, "computed": 0, "computed_colliding": 0,
+               "not_computed": 0, "cells": 0, "cells_free_by_boxes": 0, "cells_computed": 0,
+               "cells_not_computed": 0}
+        for a in reach[0]:
+            for b in reach[1]:
+                if a == b:
+                    continue
+                ka, kb = job_key(a), job_key(b)
+                cells = self.piece(0, ka).n_steps * self.piece(1, kb).n_steps
+                out["pairs"] += 1
+                out["cells"] += cells
+                status = self.status(ka, kb)
+                if status == 0 and self.swept_free(ka, kb):
+                    out["free_by_boxes"] += 1
+                    out["cells_free_by_boxes"] += cells
+                elif status == -2:
+                    out["not_computed"] += 1
+                    out["cells_not_computed"] += cells
+                else:
+                    out["computed"] += 1
+                    out["computed_colliding"] += int(status == 1)
+                    out["cells_computed"] += cells
+        return out
 
     # ---------------------------------------------------------------- files
     def save(self, directory: str | Path) -> dict[str, str]:
