@@ -18,7 +18,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .limits import DT_S, JointLimits, limit_fractions, moving_mask, unit_limits
-from .timing import check_collisions, execute, interlock_brakes, joint_positions
+from .timing import check_collisions, execute, interlock_brakes, joint_positions, rest_waits
 
 EXECUTED_DIR = "executed"
 INTERLOCKS = "interlocks.json"
@@ -121,6 +121,8 @@ def write_executable(run_dir: str | Path, programs, units, result: ExecutableRes
 
     run_dir = Path(run_dir)
     t = np.arange(len(result.sigma), dtype=np.float64) * DT_S
+    # the brakes a controller takes and the waits at rest that replace the others
+    waits, kept = rest_waits(result.plans, result.interlocks, result.variants)
     for r, (prog, unit) in enumerate(zip(programs, units, strict=True)):
         step = result.sigma[:, r].astype(np.float64)
         occupied = np.clip(np.floor(step + 1e-9).astype(np.int64), 0, len(prog.phase) - 1)
@@ -134,10 +136,9 @@ def write_executable(run_dir: str | Path, programs, units, result: ExecutableRes
                              tuple(prog.joint_names), result.interlocks)
         if limits is not None and "ur10" in str(unit.config.arm_urdf).lower():
             standstill = ~moving_mask(prog.q, limits[r])
-            branches = brake_branches(r, step, prog.q, standstill, result.variants,
-                                      result.interlocks)
+            branches = brake_branches(r, step, prog.q, standstill, kept, result.interlocks)
             write_urscript(run_dir / CONTROLLER_DIR / f"robot{r}.script", r, step, q,
-                           result.interlocks, branches)
+                           result.interlocks, branches, extra_waits=waits)
     atomic_write_json(run_dir / INTERLOCKS, {
         "format": 1,
         "semantics": "robot `waiter` may not enter its step `enter_step` (it holds at "

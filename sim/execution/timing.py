@@ -263,14 +263,18 @@ def _braked(plan: RobotPlan, q: np.ndarray, limits: JointLimits, hold: int, v0: 
         k += 1
     new.append(float(hold))
     rest_tick = len(new) - 1
+    # the restart begins a fraction of a tick late (at rest: harmless) so that the plan it
+    # returns to is sampled at its own ticks (program samples, not the spline between them)
+    frac = (tau_e - dur_t) % 1.0
     j = 1
     join = None
     while True:
-        if j < dur_t:
-            new.append(hold + dist - scale * pos(dur - j * DT_S))
+        u = j - frac
+        if u < dur_t:
+            new.append(hold + dist - scale * pos(dur - u * DT_S))
         else:
             join = rest_tick + j if join is None else join
-            tau = tau_e + (j - dur_t)
+            tau = float(np.round(tau_e + (u - dur_t), 9))
             if tau >= len(sig) - 1:
                 new.append(float(sig[-1]))
                 break
@@ -284,7 +288,7 @@ def _braked(plan: RobotPlan, q: np.ndarray, limits: JointLimits, hold: int, v0: 
     at_rest[rest_tick] = True
     braked = RobotPlan(out, at_rest, plan.slowed, (*plan.brakes, int(hold)))
     return BrakeVariant(braked, int(hold), float(tau_s), int(rest_tick), int(join),
-                        float(rest_tick + dur_t - tau_e))
+                        float(np.round(rest_tick + frac + dur_t - tau_e, 9)))
 
 
 def add_brake(plan: RobotPlan, q: np.ndarray, limits: JointLimits, hold: int) -> RobotPlan:
@@ -336,6 +340,17 @@ def _tau_of(plans, base, L, tau0, value):  # pragma: no cover - compiled
     return float(lo)
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _resting(at_rest, base, L, tau):  # pragma: no cover - compiled
+    """The plan is at rest at plan time ``tau``: at its tick, or (a slowed robot between
+    ticks) next to a tick at rest, where the program moves less than a standstill step
+    (``moving_mask``: both steps next to a standstill step are that slow)."""
+    ti = int(tau)
+    if at_rest[base + ti]:
+        return True
+    return tau != ti and ti + 1 < L and at_rest[base + ti + 1]
+
+
 @numba.njit(cache=True, nogil=True)
 def _signals_given(r, hold, sig, il_waiter, il_enter, il_sig, il_passed):  # pragma: no cover
     """Whether every interlock of waiter ``r`` at hold step ``hold`` has its signal."""
@@ -348,6 +363,7 @@ def _signals_given(r, hold, sig, il_waiter, il_enter, il_sig, il_passed):  # pra
 @numba.njit(cache=True, nogil=True)
 def _simulate(plans, plan_off, plan_len, at_rest, il_waiter, il_enter, il_sig, il_passed,
               var_robot, var_hold, var_off, var_len, var_tau_s, var_rest, var_join, var_shift,
+              cover_off, cover,
               start_delay, slow_seg, slow_len, pause_prob, pause_ticks, seed,
               max_ticks):  # pragma: no cover - compiled
     """Interlocked execution, tick by tick. Returns (sigma (T, k), held-in-motion ticks).
@@ -393,8 +409,7 @@ def _simulate(plans, plan_off, plan_len, at_rest, il_waiter, il_enter, il_sig, i
             if pause_left[r] > 0:
                 pause_left[r] -= 1
                 continue
-            ti = int(tau[r])
-            if pause_prob > 0 and tau[r] == ti and at_rest[cur_off[r] + ti]:
+            if pause_prob > 0 and _resting(at_rest, cur_off[r], cur_len[r], tau[r]):
                 if np.random.random() < pause_prob:
                     pause_left[r] = np.random.randint(1, pause_ticks + 1)
                     continue
@@ -415,9 +430,14 @@ def _simulate(plans, plan_off, plan_len, at_rest, il_waiter, il_enter, il_sig, i
             else:
                 m = mode[r]
                 rest = float(var_rest[m])
-                if tau[r] <= rest < step + 1e-12 and not _signals_given(
-                        r, var_hold[m], sig, il_waiter, il_enter, il_sig, il_passed):
-                    step = rest  # at rest on the hold step until the signals come
+                if tau[r] <= rest < step + 1e-12:
+                    # at rest on the hold step until the signals come: its own and those of
+                    # the holds whose braking points the restart passes
+                    for c in range(cover_off[m], cover_off[m + 1]):
+                        if not _signals_given(r, cover[c], sig, il_waiter, il_enter, il_sig,
+                                              il_passed):
+                            step = rest
+                            break
             ntau[r] = step
             nsig[r] = max(sig[r], _plan_sigma(plans, cur_off[r], cur_len[r], step))
         if all_done:
@@ -428,10 +448,10 @@ def _simulate(plans, plan_off, plan_len, at_rest, il_waiter, il_enter, il_sig, i
             for q in range(il_waiter.shape[0]):
                 r = il_waiter[q]
                 e = il_enter[q]
-                if not (sig[r] < e <= nsig[r] + 1e-9):
-                    continue
                 b = il_sig[q]
                 need = il_passed[q] + 1.0
+                if not (sig[r] < e <= nsig[r] + 1e-9):
+                    continue
                 if nsig[b] < need:  # no signal this tick: hold at enter - 1
                     limit = max(e - 1.0, sig[r])
                 elif sig[b] < need:
@@ -451,8 +471,7 @@ def _simulate(plans, plan_off, plan_len, at_rest, il_waiter, il_enter, il_sig, i
                     changed = True
         for r in range(k):
             if ntau[r] == tau[r] and tau[r] < cur_len[r] - 1 and n >= start_delay[r]:
-                ti = int(tau[r])
-                if not (tau[r] == ti and at_rest[cur_off[r] + ti]) and pause_left[r] == 0:
+                if not _resting(at_rest, cur_off[r], cur_len[r], tau[r]) and pause_left[r] == 0:
                     held_moving += 1
             tau[r] = ntau[r]
             sig[r] = nsig[r]
@@ -477,14 +496,46 @@ def _pack_plans(plans: Sequence[RobotPlan], variants=()):
     sig = np.concatenate(seqs).astype(np.float64)
     rest = np.concatenate(rests).astype(np.bool_)
     k = len(plans)
+    # per variant, the holds it waits for at rest: its own, and every hold of the same robot
+    # whose braking point lies between its own and where the restart is back on the plan
+    covers = []
+    for r, v in variants:
+        back_on = v.join_tick - v.shift
+        covers.append([v.hold] + [w.hold for r2, w in variants if r2 == r and w is not v
+                                  and v.tau_start <= w.tau_start <= back_on])
+    cover_off = np.concatenate([[0], np.cumsum([len(c) for c in covers])]).astype(np.int64)
     var = (np.array([r for r, _ in variants], dtype=np.int64),
            np.array([v.hold for _, v in variants], dtype=np.int64),
            off[k:].copy(), lens[k:].copy(),
            np.array([v.tau_start for _, v in variants], dtype=np.float64),
            np.array([v.rest_tick for _, v in variants], dtype=np.int64),
            np.array([v.join_tick for _, v in variants], dtype=np.int64),
-           np.array([v.shift for _, v in variants], dtype=np.float64))
+           np.array([v.shift for _, v in variants], dtype=np.float64),
+           cover_off, np.array([h for c in covers for h in c], dtype=np.int64))
     return sig, off[:k].copy(), lens[:k].copy(), rest, var
+
+
+def rest_waits(plans, interlocks, brakes) -> tuple[list, list]:
+    """``(synthetic interlocks, the brakes kept)``. Where a brake variant's braking point
+    lies before another hold step of the same robot that the plan passes at rest, that
+    brake would pass the earlier hold in motion: instead, under a disturbance, the robot
+    standing on the earlier hold waits there for the later hold's signals too (synthetic
+    interlocks, only in disturbed runs), and once it goes on they are given, so the brake
+    is never needed."""
+    from scheduler.interlocks import Interlock
+
+    waits, kept = [], []
+    for r, v in brakes:
+        start = _sigma_at(plans[r].sigma, v.tau_start)
+        earlier = [il for il in interlocks if il.waiter == r and start < il.enter_step - 1
+                   < v.hold and at_rest_on(plans[r], il.enter_step - 1)]
+        if not earlier:
+            kept.append((r, v))
+            continue
+        first = min(il.enter_step for il in earlier)
+        waits += [Interlock(r, first, x.signaller, x.passed_step)
+                  for x in interlocks if x.waiter == r and x.enter_step == v.hold + 1]
+    return sorted(set(waits)), kept
 
 
 def _pack_interlocks(interlocks):
@@ -506,8 +557,9 @@ def simulate(plans: Sequence[RobotPlan], interlocks, *, start_delay_ticks=None,
     ``pause_ticks`` ticks each).
     """
     k = len(plans)
+    waits, brakes = rest_waits(plans, interlocks, brakes)
     sig, off, lens, rest, var = _pack_plans(plans, brakes)
-    w, e, s, p = _pack_interlocks(interlocks)
+    w, e, s, p = _pack_interlocks(list(interlocks) + waits)
     delay = np.zeros(k, np.int64) if start_delay_ticks is None else np.asarray(
         start_delay_ticks, np.int64)
     slow = np.zeros((k, 1)) if slowdowns is None else np.asarray(slowdowns, np.float64)
@@ -614,4 +666,5 @@ def derivative_fractions(q: np.ndarray, limits: JointLimits) -> dict:
 
 __all__ = ["BrakeVariant", "Executed", "RobotPlan", "add_brake", "at_rest_on", "base_plan",
            "brake_variant", "check_collisions", "derivative_fractions", "derivatives",
-           "execute", "interlock_brakes", "joint_positions", "rest_segments", "simulate"]
+           "execute", "interlock_brakes", "joint_positions", "rest_segments", "rest_waits",
+           "simulate"]

@@ -15,8 +15,10 @@ digital-I/O handshakes with the cell PLC:
   nominally early enough), the bit is read at the latest braking point instead: set, the
   program goes on as executed; not set (the partner is late), it runs the brake variant of
   ``sim.execution.timing`` (a jerk-limited brake to rest at the hold step, waiting there,
-  restart) up to the next standstill, where both branches meet again. So a late partner
-  never makes a robot stop in one tick.
+  restart) up to the next standstill, where both branches meet again. Where that brake
+  would have to begin before an earlier hold step the robot passes at rest, the robot
+  instead also waits for the later bit on the earlier hold (``rest_waits``). So a late
+  partner never makes a robot stop in one tick.
 
 Boolean registers 0-63 are the fieldbus (PROFINET / EtherNet/IP / Modbus) bit image between
 the UR controller and the PLC; interlock ``n`` uses bit ``n`` (a program needs at most 64).
@@ -155,11 +157,13 @@ def brake_branches(robot: int, step: np.ndarray, program_q: np.ndarray, standsti
 
 
 def write_urscript(path: str | Path, robot: int, step: np.ndarray, q: np.ndarray,
-                   interlocks, branches=()) -> Path:
+                   interlocks, branches=(), extra_waits=()) -> Path:
     """Write one UR10's URScript program (atomic); see the module text for the format.
 
     ``step (T,)`` and ``q (T, 7)``: the executed trajectory; ``branches``: from
-    :func:`brake_branches`.
+    :func:`brake_branches`; ``extra_waits``: synthetic interlocks
+    (``sim.execution.timing.rest_waits``): at a hold step it stands on, the robot also waits
+    for the bit of a later hold it could not brake for once it goes on.
     """
     from robots.files import atomic_write_text
 
@@ -167,6 +171,15 @@ def write_urscript(path: str | Path, robot: int, step: np.ndarray, q: np.ndarray
     step = np.asarray(step, dtype=np.float64)
     skip = {b[0] for b in branches}
     events = _events(robot, step, interlocks, skip)
+    for x in extra_waits:
+        if x.waiter != robot:
+            continue
+        k = _crossings(step, x.enter_step - 1)
+        for n, il in enumerate(interlocks):
+            if k is not None and (il.waiter, il.signaller, il.passed_step) == (
+                    robot, x.signaller, x.passed_step):
+                events.setdefault(k, []).extend([
+                    f"while not read_input_boolean_register({n}):", "  sync()", "end"])
     lines = [f"# fibresim executed trajectory of robot{robot}: {len(q)} ticks of 4 ms,",
              "# interlocks as boolean-register handshakes with the PLC, rail setpoint in",
              "# output float register 0 (metres); see sim/execution/urscript.py",
