@@ -53,3 +53,27 @@ def test_cumulative_motion_bounds_vertex_displacement():
             moved = np.linalg.norm(w[j] - w[i], axis=-1).max()
             assert moved <= abs(cum[j, k] - cum[i, k])
             assert abs(cum[j, k] - cum[i, k]) < 10 * moved + 1e-3  # and it is not vacuous
+
+
+def test_convex_parts_cover_every_triangle_inside_their_hulls():
+    """Each triangle of a UR10 link lies in exactly one convex part of that link, and every
+    vertex of a part's triangles is inside the part's hull (no support value above the hull's)."""
+    arm = make_arm("a", base_pose(0.0, 0.0, 0.0))
+    L = prepare_links(arm.collision_links)
+    rng = np.random.default_rng(3)
+    dirs = rng.normal(size=(64, 3))
+    for k in range(L.n_links):
+        seen = []
+        for p in range(L.part_start[k], L.part_start[k + 1]):
+            todo, faces = [L.part_node[p]], []
+            while todo:
+                n = todo.pop()
+                if L.node_left[n] < 0:
+                    faces += list(L.tri_order[L.node_first[n]:L.node_first[n] + L.node_count[n]])
+                else:
+                    todo += [L.node_left[n], L.node_right[n]]
+            seen += faces
+            v = L.vertices[L.faces[faces]].reshape(-1, 3)
+            hull = L.hull_vertices[L.part_hull[p]:L.part_hull[p + 1]]
+            assert np.all((v @ dirs.T).max(axis=0) <= (hull @ dirs.T).max(axis=0) + 1e-12)
+        assert sorted(seen) == list(range(L.face_start[k], L.face_start[k + 1]))

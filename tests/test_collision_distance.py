@@ -13,6 +13,7 @@ from sim.collision.distance import (
     UNSURE,
     capsule_gap,
     edge_side,
+    hull_gap,
     obb_gap,
     pierce,
     point_tri_dist,
@@ -100,3 +101,61 @@ def test_capsule_gap_with_a_frame_change():
     M = M.copy()
     M[:, 3] = (0.0, 1.0, 0.0)  # a's frame shifted 1 m towards b
     assert capsule_gap(M, p0, p1, 0.25, q0, q1, 0.5) == pytest.approx(0.25)
+
+
+def _posed(rot_z: float, t) -> np.ndarray:
+    c, s = np.cos(rot_z), np.sin(rot_z)
+    T = np.eye(4)
+    T[:3, :3] = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
+    T[:3, 3] = t
+    return T
+
+
+CUBE = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)])
+
+
+def test_hull_gap_of_cubes_converges_to_the_distance():
+    """Unit cubes 3 m apart have hull distance 2 m; rotated 45 deg about z, 2.5 - sqrt(2)/2;
+    overlapping cubes give no bound above the limit; z keeps the last iterate."""
+    work = np.empty((8, 3))
+    z = np.array([1.0, 0.3, -0.2])
+    g = hull_gap(CUBE, 0, 8, _posed(0, [0, 0, 0]), CUBE, 0, 8, _posed(0, [3, 0, 0]), z, -1.0,
+                 1e-12, 64, work)
+    assert g == pytest.approx(2.0, abs=1e-9)
+    assert np.linalg.norm(z) == pytest.approx(2.0, abs=1e-9)
+    z = np.zeros(3)
+    g = hull_gap(CUBE, 0, 8, _posed(0, [0, 0, 0]), CUBE, 0, 8, _posed(np.pi / 4, [3, 0, 0]), z,
+                 -1.0, 1e-12, 64, work)
+    assert g == pytest.approx(2.5 - np.sqrt(2) / 2, abs=1e-9)
+    g = hull_gap(CUBE, 0, 8, _posed(0, [0, 0, 0]), CUBE, 0, 8, _posed(0.3, [0.6, 0.2, 0]),
+                 np.array([1.0, 0, 0]), 0.01, 1e-12, 64, work)
+    assert g <= 0.01
+
+
+def test_hull_gap_never_exceeds_the_true_distance():
+    """On random convex point sets (seeded), every bound (any iteration budget, any start) is
+    at most the distance that FCL measures between their hulls, and converges to it."""
+    import fcl
+    from scipy.spatial import ConvexHull
+
+    rng = np.random.default_rng(7)
+    work = np.empty((8, 3))
+    for _ in range(40):
+        pa, pb = rng.normal(size=(30, 3)), rng.normal(size=(25, 3)) * rng.uniform(0.2, 2)
+        Ta, Tb = _posed(rng.uniform(0, 6), rng.normal(size=3)), _posed(rng.uniform(0, 6),
+                                                                         rng.normal(size=3) * 3)
+        hulls = []
+        for p, T in ((pa, Ta), (pb, Tb)):
+            h = ConvexHull(p)
+            m = fcl.BVHModel()
+            m.beginModel(len(p), len(h.simplices))
+            m.addSubModel(p, h.simplices)
+            m.endModel()
+            hulls.append(fcl.CollisionObject(m, fcl.Transform(T[:3, :3], T[:3, 3])))
+        d = fcl.distance(*hulls, fcl.DistanceRequest(), fcl.DistanceResult())
+        for iters in (1, 2, 3, 200):
+            z = rng.normal(size=3)
+            g = hull_gap(pa, 0, len(pa), Ta, pb, 0, len(pb), Tb, z, -1.0, 0.0, iters, work)
+            assert g <= max(d, 0.0) + 1e-9
+        if d > 1e-3:
+            assert g == pytest.approx(d, abs=1e-6)

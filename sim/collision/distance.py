@@ -12,6 +12,8 @@ tile culling on top): each is a plain function of coordinates, compiled with num
 - :func:`tri_tri_dist`: triangle-triangle distance when no edge pierces the other triangle.
 - :func:`tri_tri`: classify a triangle pair against a clearance: FREE, HIT or UNSURE (band).
 - :func:`capsule_gap`: gap between two capsules, one mapped into the other's frame.
+- :func:`hull_gap`: a lower bound on the distance between two posed convex hulls (Gilbert's
+  algorithm on their Minkowski difference; every iterate gives a valid bound).
 """
 
 from __future__ import annotations
@@ -267,3 +269,202 @@ def capsule_gap(M, p0, p1, ra, q0, q1, rb):
     z1 = M[2, 0] * p1[0] + M[2, 1] * p1[1] + M[2, 2] * p1[2] + M[2, 3]
     return seg_seg_dist(x0, y0, z0, x1, y1, z1, q0[0], q0[1], q0[2],
                          q1[0], q1[1], q1[2]) - ra - rb
+
+
+@_jit
+def _support(hv, s0, s1, T, dx, dy, dz, out):
+    """The vertex of ``hv[s0:s1]`` (link frame) posed by ``T (4, 4)`` farthest along the world
+    direction ``(dx, dy, dz)``: written to ``out (3,)`` in the world frame."""
+    lx = T[0, 0] * dx + T[1, 0] * dy + T[2, 0] * dz
+    ly = T[0, 1] * dx + T[1, 1] * dy + T[2, 1] * dz
+    lz = T[0, 2] * dx + T[1, 2] * dy + T[2, 2] * dz
+    best = -1e300
+    bk = s0
+    for k in range(s0, s1):
+        v = hv[k, 0] * lx + hv[k, 1] * ly + hv[k, 2] * lz
+        if v > best:
+            best = v
+            bk = k
+    for r in range(3):
+        out[r] = T[r, 0] * hv[bk, 0] + T[r, 1] * hv[bk, 1] + T[r, 2] * hv[bk, 2] + T[r, 3]
+
+
+@_jit
+def _dot(W, i, x, y, z):
+    return W[i, 0] * x + W[i, 1] * y + W[i, 2] * z
+
+
+@_jit
+def _closest_segment(W, ia, ib, out, keep):
+    """Closest point to the origin on the segment ``W[ia] W[ib]`` -> ``out (3,)``; the vertex
+    indices of the feature it lies on go to ``keep``, their count is returned."""
+    ax, ay, az = W[ia, 0], W[ia, 1], W[ia, 2]
+    ex, ey, ez = W[ib, 0] - ax, W[ib, 1] - ay, W[ib, 2] - az
+    ee = ex * ex + ey * ey + ez * ez
+    t = -(ax * ex + ay * ey + az * ez) / ee if ee > 0.0 else 0.0
+    if t <= 0.0:
+        out[0], out[1], out[2] = ax, ay, az
+        keep[0] = ia
+        return 1
+    if t >= 1.0:
+        out[0], out[1], out[2] = W[ib, 0], W[ib, 1], W[ib, 2]
+        keep[0] = ib
+        return 1
+    out[0], out[1], out[2] = ax + t * ex, ay + t * ey, az + t * ez
+    keep[0] = ia
+    keep[1] = ib
+    return 2
+
+
+@_jit
+def _closest_triangle(W, ia, ib, ic, out, keep):
+    """Closest point to the origin on the triangle ``W[ia] W[ib] W[ic]`` (Ericson 5.1.5, by
+    Voronoi regions) -> ``out (3,)``; feature vertex indices to ``keep``, count returned."""
+    ax, ay, az = W[ia, 0], W[ia, 1], W[ia, 2]
+    bx, by, bz = W[ib, 0], W[ib, 1], W[ib, 2]
+    cx, cy, cz = W[ic, 0], W[ic, 1], W[ic, 2]
+    abx, aby, abz = bx - ax, by - ay, bz - az
+    acx, acy, acz = cx - ax, cy - ay, cz - az
+    d1 = -(abx * ax + aby * ay + abz * az)
+    d2 = -(acx * ax + acy * ay + acz * az)
+    if d1 <= 0.0 and d2 <= 0.0:
+        out[0], out[1], out[2] = ax, ay, az
+        keep[0] = ia
+        return 1
+    d3 = -(abx * bx + aby * by + abz * bz)
+    d4 = -(acx * bx + acy * by + acz * bz)
+    if d3 >= 0.0 and d4 <= d3:
+        out[0], out[1], out[2] = bx, by, bz
+        keep[0] = ib
+        return 1
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        v = d1 / (d1 - d3)
+        out[0], out[1], out[2] = ax + v * abx, ay + v * aby, az + v * abz
+        keep[0] = ia
+        keep[1] = ib
+        return 2
+    d5 = -(abx * cx + aby * cy + abz * cz)
+    d6 = -(acx * cx + acy * cy + acz * cz)
+    if d6 >= 0.0 and d5 <= d6:
+        out[0], out[1], out[2] = cx, cy, cz
+        keep[0] = ic
+        return 1
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        w = d2 / (d2 - d6)
+        out[0], out[1], out[2] = ax + w * acx, ay + w * acy, az + w * acz
+        keep[0] = ia
+        keep[1] = ic
+        return 2
+    va = d3 * d6 - d5 * d4
+    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+        w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        out[0], out[1], out[2] = bx + w * (cx - bx), by + w * (cy - by), bz + w * (cz - bz)
+        keep[0] = ib
+        keep[1] = ic
+        return 2
+    denom = va + vb + vc
+    if denom == 0.0:  # degenerate (collinear) triangle: its longest edge holds the answer
+        return _closest_segment(W, ia, ic if (acx * acx + acy * acy + acz * acz)
+                                > (abx * abx + aby * aby + abz * abz) else ib, out, keep)
+    v = vb / denom
+    w = vc / denom
+    out[0] = ax + abx * v + acx * w
+    out[1] = ay + aby * v + acy * w
+    out[2] = az + abz * v + acz * w
+    keep[0] = ia
+    keep[1] = ib
+    keep[2] = ic
+    return 3
+
+
+_FACES = ((0, 1, 2, 3), (0, 1, 3, 2), (0, 2, 3, 1), (1, 2, 3, 0))
+
+
+@_jit
+def _closest_simplex(W, n, out, keep, tmp, tkeep):
+    """Closest point to the origin on the simplex ``W[:n]`` (n = 1..4) -> ``out (3,)``; ``W`` is
+    reduced in place to the vertices of the feature holding it, whose count is returned (0:
+    the origin is inside the tetrahedron)."""
+    if n == 1:
+        out[0], out[1], out[2] = W[0, 0], W[0, 1], W[0, 2]
+        return 1
+    if n == 2:
+        k = _closest_segment(W, 0, 1, out, keep)
+    elif n == 3:
+        k = _closest_triangle(W, 0, 1, 2, out, keep)
+    else:
+        k = -1
+        best = 1e300
+        for f in range(4):
+            ia, ib, ic, idd = _FACES[f]
+            abx, aby, abz = W[ib, 0] - W[ia, 0], W[ib, 1] - W[ia, 1], W[ib, 2] - W[ia, 2]
+            acx, acy, acz = W[ic, 0] - W[ia, 0], W[ic, 1] - W[ia, 1], W[ic, 2] - W[ia, 2]
+            nx, ny, nz = aby * acz - abz * acy, abz * acx - abx * acz, abx * acy - aby * acx
+            side_o = -_dot(W, ia, nx, ny, nz)
+            side_d = _dot(W, idd, nx, ny, nz) - _dot(W, ia, nx, ny, nz)
+            if side_o * side_d > 0.0:  # the origin is on the tetrahedron's side of this face
+                continue
+            kk = _closest_triangle(W, ia, ib, ic, tmp, tkeep)
+            d = tmp[0] * tmp[0] + tmp[1] * tmp[1] + tmp[2] * tmp[2]
+            if d < best:
+                best = d
+                k = kk
+                out[0], out[1], out[2] = tmp[0], tmp[1], tmp[2]
+                for m in range(kk):
+                    keep[m] = tkeep[m]
+        if k < 0:
+            out[0] = out[1] = out[2] = 0.0
+            return 0
+    for m in range(k):  # keep[] is increasing, so rows move only downwards
+        r = keep[m]
+        W[m, 0], W[m, 1], W[m, 2] = W[r, 0], W[r, 1], W[r, 2]
+    return k
+
+
+@_jit
+def hull_gap(hva, sa0, sa1, Ta, hvb, sb0, sb1, Tb, z, limit, tol, max_iter, work):
+    """Lower bound (m) on the distance between the convex hulls of ``hva[sa0:sa1]`` posed by
+    ``Ta (4, 4)`` and ``hvb[sb0:sb1]`` posed by ``Tb``, hence on the distance between any
+    bodies inside them. For any ``z != 0``, ``dist >= min_w z.w / |z|`` over the Minkowski
+    difference ``D = B - A``, attained at ``w = support_B(-z) - support_A(z)``; GJK moves ``z``
+    to the point of ``conv D`` closest to the origin (``|z|`` is an upper bound on the hulls'
+    distance). Every iterate gives a valid bound, so the answer never depends on GJK's
+    convergence, only its tightness does. ``z (3,)``: the starting direction from A to B
+    (world frame), overwritten with the last iterate (a warm start for nearby poses). Stops
+    when ``|z| <= limit`` (no bound above ``limit`` exists), when the bound is within ``tol``
+    of ``|z|``, or after ``max_iter`` iterations. ``work (8, 3)`` float scratch. Returns
+    -1e300 when no positive bound was found."""
+    W = work[0:4]
+    pa = work[4]
+    pb = work[5]
+    out = work[6]
+    tmp = work[7]
+    keep = np.empty(3, dtype=np.int64)
+    tkeep = np.empty(3, dtype=np.int64)
+    zx, zy, zz = z[0], z[1], z[2]
+    nz = np.sqrt(zx * zx + zy * zy + zz * zz)
+    if nz == 0.0:
+        zx, zy, zz, nz = 1.0, 0.0, 0.0, 1.0
+    best = -1e300
+    n = 0
+    for it in range(max_iter):
+        _support(hva, sa0, sa1, Ta, zx, zy, zz, pa)
+        _support(hvb, sb0, sb1, Tb, -zx, -zy, -zz, pb)
+        sx, sy, sz = pb[0] - pa[0], pb[1] - pa[1], pb[2] - pa[2]
+        bound = (zx * sx + zy * sy + zz * sz) / nz
+        best = max(best, bound)
+        if it > 0 and nz - best <= tol:
+            break
+        W[n, 0], W[n, 1], W[n, 2] = sx, sy, sz
+        n = _closest_simplex(W, n + 1, out, keep, tmp, tkeep)
+        if n == 0:
+            break
+        zx, zy, zz = out[0], out[1], out[2]
+        nz = np.sqrt(zx * zx + zy * zy + zz * zz)
+        if nz <= limit or nz == 0.0 or n == 4:
+            break
+    if nz > 0.0:
+        z[0], z[1], z[2] = zx, zy, zz
+    return best

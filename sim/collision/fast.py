@@ -51,6 +51,7 @@ from .distance import (
     HIT,
     UNSURE,
     capsule_gap,
+    hull_gap,
     obb_gap,
     seg_dist_v,
     tri_tri,
@@ -60,7 +61,9 @@ CULL_EPS_M = 1e-7
 BLOCK_COARSE = 128
 BLOCK_FINE = 16
 MEMORY_REACH_M = 0.003
-_STACK = 1024
+HULL_TOL_M = 1e-4
+HULL_ITER = 32
+_STACK = 4096
 
 _jit = nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")
 
@@ -95,7 +98,9 @@ def corner_deviation(C: np.ndarray, ref: np.ndarray, block: int) -> np.ndarray:
 @_jit
 def _link_pair(la, Ta, va, fa, n0a, n1a, nra, nla, nrra, nfa, nna, toa, roota, t0a, t1a, tra,
                lb, Tb, vb, fb, n0b, n1b, nrb, nlb, nrrb, nfb, nnb, tob, rootb, t0b, t1b, trb,
-               clearance, stack, triP, triQ, M, hit_cache, extra, lbout):
+               clearance, stack, triP, triQ, M, hit_cache, extra, lbout,
+               psa, pna, pha, hva, psb, pnb, phb, hvb, part_z, part_lb, part_ij, hull_work,
+               i, cumA, j, cumB):
     """Exact thresholded test of link ``la`` of a (world pose ``Ta (4, 4)``) against link ``lb``
     of b: dual traversal of their capsule trees in b's link frame, nearer node pairs first.
     FREE, HIT or UNSURE. ``hit_cache (La, Lb, 2)``: the triangle pair that hit last time for
@@ -103,7 +108,18 @@ def _link_pair(la, Ta, va, fa, n0a, n1a, nra, nla, nrra, nfa, nna, toa, roota, t
     ``extra`` (m): culling reach beyond the clearance band; on FREE, ``lbout[0]`` is a lower
     bound on the link pair's distance: every triangle pair is either culled by a bounding
     capsule gap or measured, so the smallest culled gap or measured distance bounds them all
-    (a larger ``extra`` measures more pairs and gives a larger bound)."""
+    (a larger ``extra`` measures more pairs and gives a larger bound).
+
+    Convex parts first: every pair of parts (``psa (La + 1,)``, ``pna (Pa,)`` tree nodes,
+    ``pha (Pa + 1,)`` ranges of hull vertices ``hva``, see :class:`geometry.LinkSet`) is culled
+    by its node capsules, or certified FREE by a lower bound on its hulls' distance above the
+    band (:func:`hull_gap`, warm-started from ``part_z (Pa, Pb, 3)``); only the part pairs
+    left over are traversed down to triangles. Part pairs have a distance memory of their own
+    (``part_lb (Pa, Pb)`` m, proven at cell ``part_ij (Pa, Pb, 2)``; the links' cumulative
+    motion bounds ``cumA (Ta, La)``, ``cumB`` at this cell ``(i, j)``), as in
+    :func:`classify_tile`. Every triangle pair belongs to exactly one part
+    pair, so the result is that of the full traversal, and the certified bounds (near-exact
+    distances) make the distance memory effective."""
     # x_b = M[:, :3] x_a + M[:, 3] with M = Tb^-1 Ta
     for r in range(3):
         for c in range(3):
@@ -131,9 +147,47 @@ def _link_pair(la, Ta, va, fa, n0a, n1a, nra, nla, nrra, nfa, nna, toa, roota, t
     if g0 > reach:
         lbout[0] = g0
         return FREE
-    stack[0, 0] = na0
-    stack[0, 1] = nb0
-    top = 1
+    free_lim = clearance + (BAND_M if clearance > 0.0 else BAND_CONTACT_M) + CULL_EPS_M
+    top = 0
+    for pa in range(psa[la], psa[la + 1]):
+        na = pna[pa]
+        for pb in range(psb[lb], psb[lb + 1]):
+            nbb = pnb[pb]
+            if part_lb[pa, pb] > free_lim:
+                rem = (part_lb[pa, pb] - abs(cumA[i, la] - cumA[part_ij[pa, pb, 0], la])
+                       - abs(cumB[j, lb] - cumB[part_ij[pa, pb, 1], lb]))
+                if rem > free_lim:
+                    low = min(low, rem)
+                    continue
+            gap = capsule_gap(M, n0a[na], n1a[na], nra[na], n0b[nbb], n1b[nbb], nrb[nbb])
+            if gap > reach:
+                low = min(low, gap)
+                part_lb[pa, pb] = gap
+                part_ij[pa, pb, 0] = i
+                part_ij[pa, pb, 1] = j
+                continue
+            z = part_z[pa, pb]
+            if z[0] == 0.0 and z[1] == 0.0 and z[2] == 0.0:
+                for r in range(3):  # from the midpoint of a's node capsule to b's
+                    wa = Ta[r, 3]
+                    wb = Tb[r, 3]
+                    for c in range(3):
+                        wa += Ta[r, c] * 0.5 * (n0a[na, c] + n1a[na, c])
+                        wb += Tb[r, c] * 0.5 * (n0b[nbb, c] + n1b[nbb, c])
+                    z[r] = wb - wa
+            g = hull_gap(hva, pha[pa], pha[pa + 1], Ta, hvb, phb[pb], phb[pb + 1], Tb, z,
+                         free_lim, HULL_TOL_M, HULL_ITER, hull_work)
+            if g > free_lim:
+                low = min(low, g)
+                part_lb[pa, pb] = g
+                part_ij[pa, pb, 0] = i
+                part_ij[pa, pb, 1] = j
+                continue
+            if top + 1 > stack.shape[0]:
+                return UNSURE
+            stack[top, 0] = na
+            stack[top, 1] = nbb
+            top += 1
     while top > 0:
         top -= 1
         na = stack[top, 0]
@@ -248,7 +302,7 @@ def classify_tile(i0, i1, j0, j1, capA, capB, radA, radB,
                   TA, TB, oCA, oAA, ohA, odevA_c, odevA_f, oCB, oAB, ohB, odevB_c, odevB_f,
                   va, fa, n0a, n1a, nra, nla, nrra, nfa, nna, toa, roota, t0a, t1a, tra,
                   vb, fb, n0b, n1b, nrb, nlb, nrrb, nfb, nnb, tob, rootb, t0b, t1b, trb,
-                  clearance, cumA, cumB, extra):
+                  clearance, cumA, cumB, extra, psa, pna, pha, hva, psb, pnb, phb, hvb):
     """Classify the cells ``[i0, i1) x [j0, j1)``: ``(i1 - i0, j1 - j0) int8`` of FREE / HIT /
     UNSURE. ``capA (Ta, La, 2, 3)`` world capsule endpoints per step, ``TA (Ta, La, 4, 4)``;
     world boxes ``oCA (Ta, La, 3)``, ``oAA (Ta, La, 3, 3)``, half extents ``ohA (La, 3)``, their
@@ -260,7 +314,8 @@ def classify_tile(i0, i1, j0, j1, capA, capB, radA, radB,
     (i, j) with distance lower bound ``lb``, then at any cell (i', j') its distance is at least
     ``lb - |cumA[i', la] - cumA[i, la]| - |cumB[j', lb] - cumB[j, lb]|`` (no point of either
     link moves farther than its motion bound), so the pair is FREE there without a test when
-    that exceeds the clearance band."""
+    that exceeds the clearance band. ``psa, pna, pha, hva`` (and b's): the convex parts, see
+    :func:`_link_pair`."""
     La = capA.shape[1]
     Lb = capB.shape[1]
     out = np.zeros((i1 - i0, j1 - j0), dtype=np.int8)
@@ -280,6 +335,10 @@ def classify_tile(i0, i1, j0, j1, capA, capB, radA, radB,
     mem_i = np.zeros((La, Lb), dtype=np.int64)
     mem_j = np.zeros((La, Lb), dtype=np.int64)
     lbout = np.empty(1)
+    part_z = np.zeros((len(pna), len(pnb), 3))
+    part_lb = np.full((len(pna), len(pnb)), -1.0)
+    part_ij = np.zeros((len(pna), len(pnb), 2), dtype=np.int64)
+    hull_work = np.empty((8, 3))
     # witnesses (la, lb, fi, fj) of the last HIT cell of each column and of the last cell
     col_hit = np.full((j1 - j0, 4), -1, dtype=np.int64)
     last_hit = np.full(4, -1, dtype=np.int64)
@@ -350,7 +409,9 @@ def classify_tile(i0, i1, j0, j1, capA, capB, radA, radB,
                                                tra, pair_b[k], TB[j, pair_b[k]], vb, fb, n0b,
                                                n1b, nrb, nlb, nrrb, nfb, nnb, tob, rootb, t0b,
                                                t1b, trb, clearance, stack, triP, triQ, M,
-                                               hit_cache, extra, lbout)
+                                               hit_cache, extra, lbout, psa, pna, pha, hva,
+                                               psb, pnb, phb, hvb, part_z, part_lb, part_ij,
+                                               hull_work, i, cumA, j, cumB)
                                 if r == FREE:
                                     mem_lb[pair_a[k], pair_b[k]] = lbout[0]
                                     mem_i[pair_a[k], pair_b[k]] = i

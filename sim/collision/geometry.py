@@ -7,6 +7,10 @@ Everything here is computed once per link, in the link's mesh frame, with numpy:
 - an oriented bounding box (``obb_centre``, ``obb_axes`` columns, ``obb_half`` extents m) that
   contains every vertex (so every triangle: a box is convex), the tighter bound for box-like
   links (carriages, risers) whose capsule is far too fat; see :func:`fit_obb`;
+- convex parts: the largest subtrees of the sphere tree with at most ``PART_TRIANGLES``
+  triangles, each with the vertices of the convex hull of its triangles, for the hull distance
+  lower bound (:func:`sim.collision.distance.hull_gap`) that certifies near misses without
+  comparing triangles (a link is the union of its parts, each inside its hull);
 - a bounding sphere (``centre``, ``radius``) used by the per-step motion bound;
 - a binary sphere tree over the triangles (each node's sphere contains all vertices of its
   triangles), used by the exact thresholded triangle test in :mod:`sim.collision.fast`.
@@ -27,6 +31,7 @@ import numpy as np
 from .errors import CollisionInputError
 
 LEAF_TRIANGLES = 4
+PART_TRIANGLES = 128
 # Covering radii are inflated by this much (m) so rounding never makes a bound too tight.
 COVER_PAD_M = 1e-9
 
@@ -42,7 +47,11 @@ class LinkSet:
     ``node_radius (N,)``, ``node_left, node_right (N,)`` (-1 at leaves), ``node_first,
     node_count (N,)`` (leaf triangles ``tri_order[first:first + count]``), ``link_root (L,)``;
     per-triangle capsules ``tri_p0, tri_p1 (NF, 3)``, ``tri_radius (NF,)``; oriented boxes
-    ``obb_centre (L, 3)``, ``obb_axes (L, 3, 3)`` (orthonormal columns), ``obb_half (L, 3)``.
+    ``obb_centre (L, 3)``, ``obb_axes (L, 3, 3)`` (orthonormal columns), ``obb_half (L, 3)``;
+    convex parts: ``part_start (L + 1,)`` (parts of link l are ``part_start[l]:part_start[l +
+    1]``), ``part_node (P,)`` (the tree node holding a part's triangles), ``part_hull (P + 1,)``
+    (the hull vertices of part p are ``hull_vertices[part_hull[p]:part_hull[p + 1]]``),
+    ``hull_vertices (NH, 3)``.
     """
 
     names: tuple[str, ...]
@@ -69,6 +78,10 @@ class LinkSet:
     obb_centre: np.ndarray
     obb_axes: np.ndarray
     obb_half: np.ndarray
+    part_start: np.ndarray
+    part_node: np.ndarray
+    part_hull: np.ndarray
+    hull_vertices: np.ndarray
 
     @property
     def n_links(self) -> int:
@@ -137,6 +150,21 @@ def fit_obb(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return best[1], best[2], best[3]
 
 
+def hull_points(vertices: np.ndarray) -> np.ndarray:
+    """The vertices of the convex hull of ``vertices (V, 3)`` (qhull), or all of them when
+    qhull cannot build a hull (flat or tiny sets): the support function is the same either way,
+    the hull only has fewer points to scan."""
+    v = np.asarray(vertices, float)
+    if len(v) > 4:
+        from scipy.spatial import ConvexHull, QhullError
+
+        try:
+            return np.ascontiguousarray(v[np.sort(ConvexHull(v).vertices)])
+        except (QhullError, ValueError):
+            pass
+    return np.ascontiguousarray(v)
+
+
 def obb_corners(links: LinkSet) -> np.ndarray:
     """The 8 corners of every link's box in its mesh frame: ``(L, 8, 3)`` m."""
     signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
@@ -195,6 +223,28 @@ def _build_tree(tri_vertices: np.ndarray, first_face: int, nodes: list, order: l
     return build(np.arange(len(tri_vertices)))
 
 
+def _parts(nodes: list, order: list, root: int, tri_vertices: np.ndarray, first_face: int,
+           max_triangles: int) -> tuple[list[int], list[np.ndarray]]:
+    """The largest subtrees under ``root`` with at most ``max_triangles`` triangles (or leaves):
+    their node indices and the hull vertices of their triangles ``tri_vertices (F, 3, 3)``."""
+    def faces_under(n: int) -> list[int]:
+        if nodes[n][2] < 0:
+            return order[nodes[n][4]:nodes[n][4] + nodes[n][5]]
+        return faces_under(nodes[n][2]) + faces_under(nodes[n][3])
+
+    part_nodes, hulls = [], []
+    todo = [root]
+    while todo:
+        n = todo.pop()
+        faces = faces_under(n)
+        if len(faces) <= max_triangles or nodes[n][2] < 0:
+            part_nodes.append(n)
+            hulls.append(hull_points(tri_vertices[np.asarray(faces) - first_face].reshape(-1, 3)))
+        else:
+            todo += [nodes[n][3], nodes[n][2]]
+    return part_nodes, hulls
+
+
 def _check_link(link: Any, where: str) -> tuple[np.ndarray, np.ndarray]:
     try:
         v = np.asarray(link.vertices, dtype=np.float64)
@@ -218,6 +268,7 @@ def prepare_links(links: Sequence[Any], robot: str = "robot") -> LinkSet:
     names, all_v, all_f, face_start = [], [], [], [0]
     p0s, p1s, caps, sc, sr, roots = [], [], [], [], [], []
     oc, oa, oh = [], [], []
+    part_start, part_node, hulls = [0], [], []
     nodes: list = []
     order: list = []
     n_vertices = 0
@@ -232,6 +283,10 @@ def prepare_links(links: Sequence[Any], robot: str = "robot") -> LinkSet:
         oa.append(ax)
         oh.append(h)
         roots.append(_build_tree(v[f], face_start[-1], nodes, order))
+        pn, ph = _parts(nodes, order, roots[-1], v[f], face_start[-1], PART_TRIANGLES)
+        part_node += pn
+        hulls += ph
+        part_start.append(len(part_node))
         names.append(name)
         all_v.append(v)
         all_f.append(f + n_vertices)
@@ -263,6 +318,10 @@ def prepare_links(links: Sequence[Any], robot: str = "robot") -> LinkSet:
         tri_order=np.asarray(order, dtype=np.int64),
         link_root=np.asarray(roots, dtype=np.int64),
         obb_centre=np.asarray(oc), obb_axes=np.asarray(oa), obb_half=np.asarray(oh),
+        part_start=np.asarray(part_start, dtype=np.int64),
+        part_node=np.asarray(part_node, dtype=np.int64),
+        part_hull=np.cumsum([0] + [len(h) for h in hulls]).astype(np.int64),
+        hull_vertices=np.concatenate(hulls),
     )
 
 

@@ -133,7 +133,9 @@ class TileWorker:
             A.node_first, A.node_count, A.tri_order, A.link_root, A.tri_p0, A.tri_p1, A.tri_radius,
             B.vertices, B.faces, B.node_p0, B.node_p1, B.node_radius, B.node_left, B.node_right,
             B.node_first, B.node_count, B.tri_order, B.link_root, B.tri_p0, B.tri_p1, B.tri_radius,
-            float(p.clearance_m), cumA, cumB, fast.MEMORY_REACH_M)
+            float(p.clearance_m), cumA, cumB, fast.MEMORY_REACH_M,
+            A.part_start, A.part_node, A.part_hull, A.hull_vertices,
+            B.part_start, B.part_node, B.part_hull, B.hull_vertices)
         out = state == fast.HIT
         unsure = np.argwhere(state == fast.UNSURE)
         if len(unsure):
