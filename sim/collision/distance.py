@@ -228,17 +228,20 @@ def tri_tri_dist(P, Q):
 @_jit
 def tri_tri(P, Q, clearance, dout):
     """Classify triangles ``P, Q (3, 3)`` (same frame) against the clearance: FREE (farther
-    than the band), HIT (certainly closer / intersecting) or UNSURE. On FREE, ``dout[0]`` is
-    their distance (m)."""
+    than the band), HIT (certainly closer / intersecting) or UNSURE. On FREE and HIT,
+    ``dout[0]`` is their distance (m), or on a HIT by a piercing edge ``PIERCE_TOL_M``, an
+    upper bound (the crossing point is within it of both triangles)."""
     marginal = False
     for k in range(3):
         r = pierce(P, k, (k + 1) % 3, Q, PIERCE_M)
         if r == 1 or (r == 2 and clearance > 0.0):
+            dout[0] = PIERCE_TOL_M
             return HIT
         if r == 2:
             marginal = True
         r = pierce(Q, k, (k + 1) % 3, P, PIERCE_M)
         if r == 1 or (r == 2 and clearance > 0.0):
+            dout[0] = PIERCE_TOL_M
             return HIT
         if r == 2:
             marginal = True

@@ -29,7 +29,10 @@ Three further exact shortcuts (all certificates, none a heuristic on the answer)
    triangle test in every cell.
 5. HIT witnesses. The triangle pair that made the previous cell of the row (or the last cell
    of the column) HIT is re-tested first at the new poses with the same thresholded
-   :func:`tri_tri`; a HIT there is a HIT of the cell (an OR over all triangle pairs).
+   :func:`tri_tri`; a HIT there is a HIT of the cell (an OR over all triangle pairs). Before
+   that, hit memory: a pair at distance at most d at cell (i, j) is at most d plus both
+   links' motion bounds apart at any other cell, so it still hits while that stays below the
+   clearance band (no test at all in the interior of collision regions).
 6. Distance memory. A FREE traversal with reach ``clearance + band + MEMORY_REACH_M`` returns
    a lower bound on the pair's distance (every triangle pair is culled by a bounding-capsule
    gap or measured). Since no point of a link moves more than its cumulative motion bound
@@ -68,6 +71,19 @@ _STACK = 4096
 _jit = nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")
 
 
+def _block_max(x: np.ndarray, block: int) -> np.ndarray:
+    """Per block of ``block`` rows of ``x (T, ...)``: the largest value -> ``(B, ...)``."""
+    T = x.shape[0]
+    n_blocks = -(-T // block)
+    full = (T // block) * block
+    out = np.empty((n_blocks, *x.shape[1:]))
+    if full:
+        out[:T // block] = x[:full].reshape(T // block, block, *x.shape[1:]).max(axis=1)
+    if full < T:
+        out[-1] = x[full:].max(axis=0)
+    return out
+
+
 def block_deviation(P0: np.ndarray, P1: np.ndarray, block: int) -> tuple[np.ndarray, np.ndarray]:
     """Per block of ``block`` steps and link: the reference step (block middle) and the largest
     distance of either capsule endpoint from its reference position. ``P0, P1 (T, L, 3)`` ->
@@ -75,24 +91,17 @@ def block_deviation(P0: np.ndarray, P1: np.ndarray, block: int) -> tuple[np.ndar
     T = P0.shape[0]
     n_blocks = -(-T // block)
     ref = np.minimum(np.arange(n_blocks) * block + block // 2, T - 1)
-    dev = np.zeros((n_blocks, P0.shape[1]))
-    for b in range(n_blocks):
-        s = slice(b * block, min((b + 1) * block, T))
-        d0 = np.linalg.norm(P0[s] - P0[ref[b]], axis=-1).max(axis=0)
-        d1 = np.linalg.norm(P1[s] - P1[ref[b]], axis=-1).max(axis=0)
-        dev[b] = np.maximum(d0, d1)
-    return ref, dev
+    of = np.minimum(np.arange(T) // block, n_blocks - 1)
+    d0 = np.linalg.norm(P0 - P0[ref[of]], axis=-1)
+    d1 = np.linalg.norm(P1 - P1[ref[of]], axis=-1)
+    return ref, _block_max(np.maximum(d0, d1), block)
 
 
 def corner_deviation(C: np.ndarray, ref: np.ndarray, block: int) -> np.ndarray:
     """Per block and link: the largest distance of any box corner ``C (T, L, 8, 3)`` from its
     position at the block's reference step ``ref (B,)`` -> ``dev (B, L)`` m."""
-    T = C.shape[0]
-    dev = np.zeros((len(ref), C.shape[1]))
-    for b in range(len(ref)):
-        s = slice(b * block, min((b + 1) * block, T))
-        dev[b] = np.linalg.norm(C[s] - C[ref[b]], axis=-1).max(axis=(0, 2))
-    return dev
+    of = np.minimum(np.arange(C.shape[0]) // block, len(ref) - 1)
+    return _block_max(np.linalg.norm(C - C[ref[of]], axis=-1).max(axis=2), block)
 
 
 @_jit
@@ -106,7 +115,8 @@ def _link_pair(la, Ta, va, fa, n0a, n1a, nra, nla, nrra, nfa, nna, toa, roota, t
     FREE, HIT or UNSURE. ``hit_cache (La, Lb, 2)``: the triangle pair that hit last time for
     this link pair, tried first (neighbouring cells usually collide in the same place).
     ``extra`` (m): culling reach beyond the clearance band; on FREE, ``lbout[0]`` is a lower
-    bound on the link pair's distance: every triangle pair is either culled by a bounding
+    bound on the link pair's distance (on HIT, an upper bound: the hitting triangle pair's
+    distance, see :func:`tri_tri`): every triangle pair is either culled by a bounding
     capsule gap or measured, so the smallest culled gap or measured distance bounds them all
     (a larger ``extra`` measures more pairs and gives a larger bound).
 
@@ -140,6 +150,7 @@ def _link_pair(la, Ta, va, fa, n0a, n1a, nra, nla, nrra, nfa, nna, toa, roota, t
                 triP[k, r] = M[r, 0] * p[0] + M[r, 1] * p[1] + M[r, 2] * p[2] + M[r, 3]
                 triQ[k, r] = q[r]
         if tri_tri(triP, triQ, clearance, dout) == HIT:
+            lbout[0] = dout[0]
             return HIT
     na0 = roota[la]
     nb0 = rootb[lb]
@@ -222,6 +233,7 @@ def _link_pair(la, Ta, va, fa, n0a, n1a, nra, nla, nrra, nfa, nna, toa, roota, t
                     if res == HIT:
                         hit_cache[la, lb, 0] = fi
                         hit_cache[la, lb, 1] = fj
+                        lbout[0] = dout[0]
                         return HIT
                     if res == UNSURE:
                         unsure = True
@@ -259,19 +271,21 @@ def _link_pair(la, Ta, va, fa, n0a, n1a, nra, nla, nrra, nfa, nna, toa, roota, t
 
 
 @_jit
-def _witness_hit(la, Ta, va, fa, fi, lb, Tb, vb, fb, fj, clearance, triP, triQ):
+def _witness_hit(la, Ta, va, fa, fi, lb, Tb, vb, fb, fj, clearance, triP, triQ, dout):
     """Re-test one remembered triangle pair (triangle ``fi`` of link ``la`` of a, ``fj`` of
-    link ``lb`` of b) at new poses ``Ta, Tb (4, 4)``, both placed in the world. True only when
-    :func:`tri_tri` says HIT, which is a certificate for the cell whatever the culling says
-    (the cell is an OR over all link and triangle pairs)."""
+    link ``lb`` of b) at new poses ``Ta, Tb (4, 4)``, both placed in the world. Its distance
+    (an upper bound, see :func:`tri_tri`) when :func:`tri_tri` says HIT, which is a
+    certificate for the cell whatever the culling says (the cell is an OR over all link and
+    triangle pairs); -1 otherwise."""
     for k in range(3):
         p = va[fa[fi, k]]
         q = vb[fb[fj, k]]
         for r in range(3):
             triP[k, r] = Ta[r, 0] * p[0] + Ta[r, 1] * p[1] + Ta[r, 2] * p[2] + Ta[r, 3]
             triQ[k, r] = Tb[r, 0] * q[0] + Tb[r, 1] * q[1] + Tb[r, 2] * q[2] + Tb[r, 3]
-    dout = np.empty(1)
-    return tri_tri(triP, triQ, clearance, dout) == HIT
+    if tri_tri(triP, triQ, clearance, dout) == HIT:
+        return dout[0]
+    return -1.0
 
 
 @_jit
@@ -340,8 +354,13 @@ def classify_tile(i0, i1, j0, j1, capA, capB, radA, radB,
     part_ij = np.zeros((len(pna), len(pnb), 2), dtype=np.int64)
     hull_work = np.empty((8, 3))
     # witnesses (la, lb, fi, fj) of the last HIT cell of each column and of the last cell
-    col_hit = np.full((j1 - j0, 4), -1, dtype=np.int64)
-    last_hit = np.full(4, -1, dtype=np.int64)
+    # (la, lb, fi, fj, i, j): the pair hit at cell (i, j) at distance (at most) *_d
+    col_hit = np.full((j1 - j0, 6), -1, dtype=np.int64)
+    col_d = np.zeros(j1 - j0)
+    last_hit = np.full(6, -1, dtype=np.int64)
+    last_d = np.zeros(1)
+    dout = np.empty(1)
+    hit_lim = clearance - BAND_M - CULL_EPS_M
     bc = BLOCK_COARSE
     bf = BLOCK_FINE
     for ci in range(i0 // bc, (i1 - 1) // bc + 1):
@@ -362,16 +381,31 @@ def classify_tile(i0, i1, j0, j1, capA, capB, radA, radB,
                             hit = False
                             for w in range(2):
                                 wit = last_hit if w == 0 else col_hit[j - j0]
-                                if wit[0] >= 0 and _witness_hit(
-                                        wit[0], TA[i, wit[0]], va, fa, wit[2], wit[1],
-                                        TB[j, wit[1]], vb, fb, wit[3], clearance, triP, triQ):
+                                wd = last_d if w == 0 else col_d[j - j0:j - j0 + 1]
+                                if wit[0] < 0:
+                                    continue
+                                # hit memory: the pair is still closer than the band
+                                hit = clearance > 0.0 and (
+                                    wd[0] + abs(cumA[i, wit[0]] - cumA[wit[4], wit[0]])
+                                    + abs(cumB[j, wit[1]] - cumB[wit[5], wit[1]]) < hit_lim)
+                                if not hit:
+                                    d = _witness_hit(wit[0], TA[i, wit[0]], va, fa, wit[2],
+                                                     wit[1], TB[j, wit[1]], vb, fb, wit[3],
+                                                     clearance, triP, triQ, dout)
+                                    if d >= 0.0:
+                                        hit = True
+                                        wd[0] = d
+                                        wit[4] = i
+                                        wit[5] = j
+                                if hit:
                                     if w == 1:
                                         last_hit[:] = wit
-                                    hit = True
+                                        last_d[0] = wd[0]
                                     break
                             if hit:
                                 out[i - i0, j - j0] = HIT
                                 col_hit[j - j0, :] = last_hit
+                                col_d[j - j0] = last_d[0]
                                 continue
                             n = 0
                             for la in range(La):
@@ -422,7 +456,11 @@ def classify_tile(i0, i1, j0, j1, capA, capB, radA, radB,
                                     last_hit[1] = pair_b[k]
                                     last_hit[2] = hit_cache[pair_a[k], pair_b[k], 0]
                                     last_hit[3] = hit_cache[pair_a[k], pair_b[k], 1]
+                                    last_hit[4] = i
+                                    last_hit[5] = j
+                                    last_d[0] = lbout[0]
                                     col_hit[j - j0, :] = last_hit
+                                    col_d[j - j0] = last_d[0]
                                     break
                                 if r == UNSURE:
                                     state = UNSURE

@@ -344,17 +344,27 @@ def check_poses(T_world_link: np.ndarray, n_links: int, robot: str) -> np.ndarra
     return np.ascontiguousarray(T)
 
 
+def _posed_points(T_world_link: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Points ``(L, K, 3)`` in each link's frame posed by ``T_world_link (T, L, 4, 4)`` ->
+    ``(T, L, K, 3)`` world (one batched matmul; einsum's generic loop is far slower here)."""
+    R, t = T_world_link[..., :3, :3], T_world_link[..., :3, 3]
+    out = np.matmul(R, np.swapaxes(points, -1, -2)[None])  # (T, L, 3, K)
+    return np.swapaxes(out, -1, -2) + t[:, :, None, :]
+
+
 def world_capsules(links: LinkSet, T_world_link: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Capsule endpoints in the world per step: ``(P0, P1)`` each ``(T, L, 3)`` m."""
-    R, t = T_world_link[..., :3, :3], T_world_link[..., :3, 3]
-    P0 = np.einsum("tlij,lj->tli", R, links.cap_p0) + t
-    P1 = np.einsum("tlij,lj->tli", R, links.cap_p1) + t
-    return np.ascontiguousarray(P0), np.ascontiguousarray(P1)
+    P = _posed_points(T_world_link, np.stack([links.cap_p0, links.cap_p1], axis=1))
+    return np.ascontiguousarray(P[:, :, 0]), np.ascontiguousarray(P[:, :, 1])
 
 
 def world_obbs(links: LinkSet, T_world_link: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Box centres ``(T, L, 3)`` and axes ``(T, L, 3, 3)`` (columns) in the world per step."""
-    R, t = T_world_link[..., :3, :3], T_world_link[..., :3, 3]
-    C = np.einsum("tlij,lj->tli", R, links.obb_centre) + t
-    Ax = np.einsum("tlij,ljk->tlik", R, links.obb_axes)
+    C = _posed_points(T_world_link, links.obb_centre[:, None, :])[:, :, 0]
+    Ax = np.matmul(T_world_link[..., :3, :3], links.obb_axes[None])
     return np.ascontiguousarray(C), np.ascontiguousarray(Ax)
+
+
+def world_obb_corners(links: LinkSet, T_world_link: np.ndarray) -> np.ndarray:
+    """The 8 box corners of every link in the world per step: ``(T, L, 8, 3)`` m."""
+    return _posed_points(T_world_link, obb_corners(links))

@@ -15,7 +15,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .geometry import LinkSet, obb_corners, world_capsules, world_obbs
+from .geometry import LinkSet, world_capsules, world_obb_corners, world_obbs
 from .motion_bound import cumulative_link_motion
 
 METHODS = ("fast", "brute")
@@ -96,8 +96,7 @@ class TileWorker:
                 coarse = fast.block_deviation(P0, P1, fast.BLOCK_COARSE)
                 fine = fast.block_deviation(P0, P1, fast.BLOCK_FINE)
                 C, Ax = world_obbs(links, T)
-                R, t = T[..., :3, :3], T[..., :3, 3]
-                corners = np.einsum("tlij,lkj->tlki", R, obb_corners(links)) + t[:, :, None]
+                corners = world_obb_corners(links, T)
                 boxes = (C, Ax, np.ascontiguousarray(links.obb_half),
                          fast.corner_deviation(corners, coarse[0], fast.BLOCK_COARSE),
                          fast.corner_deviation(corners, fine[0], fast.BLOCK_FINE))
