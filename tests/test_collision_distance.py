@@ -120,15 +120,15 @@ def test_hull_gap_of_cubes_converges_to_the_distance():
     work = np.empty((8, 3))
     z = np.array([1.0, 0.3, -0.2])
     g = hull_gap(CUBE, 0, 8, _posed(0, [0, 0, 0]), CUBE, 0, 8, _posed(0, [3, 0, 0]), z, -1.0,
-                 1e-12, 64, work)
+                 1e300, 1e-12, 64, work)
     assert g == pytest.approx(2.0, abs=1e-9)
     assert np.linalg.norm(z) == pytest.approx(2.0, abs=1e-9)
     z = np.zeros(3)
     g = hull_gap(CUBE, 0, 8, _posed(0, [0, 0, 0]), CUBE, 0, 8, _posed(np.pi / 4, [3, 0, 0]), z,
-                 -1.0, 1e-12, 64, work)
+                 -1.0, 1e300, 1e-12, 64, work)
     assert g == pytest.approx(2.5 - np.sqrt(2) / 2, abs=1e-9)
     g = hull_gap(CUBE, 0, 8, _posed(0, [0, 0, 0]), CUBE, 0, 8, _posed(0.3, [0.6, 0.2, 0]),
-                 np.array([1.0, 0, 0]), 0.01, 1e-12, 64, work)
+                 np.array([1.0, 0, 0]), 0.01, 1e300, 1e-12, 64, work)
     assert g <= 0.01
 
 
@@ -155,7 +155,8 @@ def test_hull_gap_never_exceeds_the_true_distance():
         d = fcl.distance(*hulls, fcl.DistanceRequest(), fcl.DistanceResult())
         for iters in (1, 2, 3, 200):
             z = rng.normal(size=3)
-            g = hull_gap(pa, 0, len(pa), Ta, pb, 0, len(pb), Tb, z, -1.0, 0.0, iters, work)
+            g = hull_gap(pa, 0, len(pa), Ta, pb, 0, len(pb), Tb, z, -1.0, 1e300, 0.0, iters,
+                         work)
             assert g <= max(d, 0.0) + 1e-9
         if d > 1e-3:
             assert g == pytest.approx(d, abs=1e-6)

@@ -427,7 +427,7 @@ def _closest_simplex(W, n, out, keep, tmp, tkeep):
 
 
 @_jit
-def hull_gap(hva, sa0, sa1, Ta, hvb, sb0, sb1, Tb, z, limit, tol, max_iter, work):
+def hull_gap(hva, sa0, sa1, Ta, hvb, sb0, sb1, Tb, z, limit, enough, tol, max_iter, work):
     """Lower bound (m) on the distance between the convex hulls of ``hva[sa0:sa1]`` posed by
     ``Ta (4, 4)`` and ``hvb[sb0:sb1]`` posed by ``Tb``, hence on the distance between any
     bodies inside them. For any ``z != 0``, ``dist >= min_w z.w / |z|`` over the Minkowski
@@ -436,9 +436,9 @@ def hull_gap(hva, sa0, sa1, Ta, hvb, sb0, sb1, Tb, z, limit, tol, max_iter, work
     distance). Every iterate gives a valid bound, so the answer never depends on GJK's
     convergence, only its tightness does. ``z (3,)``: the starting direction from A to B
     (world frame), overwritten with the last iterate (a warm start for nearby poses). Stops
-    when ``|z| <= limit`` (no bound above ``limit`` exists), when the bound is within ``tol``
-    of ``|z|``, or after ``max_iter`` iterations. ``work (8, 3)`` float scratch. Returns
-    -1e300 when no positive bound was found."""
+    when ``|z| <= limit`` (no bound above ``limit`` exists), when the bound reaches
+    ``enough``, when it is within ``tol`` of ``|z|``, or after ``max_iter`` iterations.
+    ``work (8, 3)`` float scratch. Returns -1e300 when no positive bound was found."""
     W = work[0:4]
     pa = work[4]
     pb = work[5]
@@ -458,7 +458,7 @@ def hull_gap(hva, sa0, sa1, Ta, hvb, sb0, sb1, Tb, z, limit, tol, max_iter, work
         sx, sy, sz = pb[0] - pa[0], pb[1] - pa[1], pb[2] - pa[2]
         bound = (zx * sx + zy * sy + zz * sz) / nz
         best = max(best, bound)
-        if it > 0 and nz - best <= tol:
+        if best >= enough or (it > 0 and nz - best <= tol):
             break
         W[n, 0], W[n, 1], W[n, 2] = sx, sy, sz
         n = _closest_simplex(W, n + 1, out, keep, tmp, tkeep)

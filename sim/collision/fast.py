@@ -66,6 +66,7 @@ BLOCK_FINE = 16
 MEMORY_REACH_M = 0.003
 HULL_TOL_M = 1e-4
 HULL_ITER = 32
+HULL_ENOUGH_M = 0.01  # a part-pair bound this far above the band is good enough to remember
 _STACK = 4096
 
 _jit = nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")
@@ -187,7 +188,7 @@ def _link_pair(la, Ta, va, fa, n0a, n1a, nra, nla, nrra, nfa, nna, toa, roota, t
                         wb += Tb[r, c] * 0.5 * (n0b[nbb, c] + n1b[nbb, c])
                     z[r] = wb - wa
             g = hull_gap(hva, pha[pa], pha[pa + 1], Ta, hvb, phb[pb], phb[pb + 1], Tb, z,
-                         free_lim, HULL_TOL_M, HULL_ITER, hull_work)
+                         free_lim, free_lim + HULL_ENOUGH_M, HULL_TOL_M, HULL_ITER, hull_work)
             if g > free_lim:
                 low = min(low, g)
                 part_lb[pa, pb] = g
