@@ -7,8 +7,9 @@ from dataclasses import asdict, dataclass
 
 from robots.errors import ConfigError
 
-ASSIGNMENTS = ("zones", "balanced")
-ORDERS = ("outside_in", "inside_out", "shuffle")
+ASSIGNMENTS = ("zones", "balanced", "optimised")
+ORDERS = ("outside_in", "inside_out", "shuffle", "optimised")
+PLANNING_FIELDS = ("plan_budget_s", "plan_evaluations")  # the job-level search's options
 ENDS = ("park", "home", "stay")
 STARTS = ("first_course", "home")
 
@@ -19,8 +20,12 @@ class JobConfig:
 
     ``plies``: indices into the ply book that are laid (in order). ``courses_per_unit``:
     courses per unit when not ``full_ply`` (None: all), taken every ``course_stride``
-    courses from the zone boundary. ``assignment``: ``zones`` | ``balanced``; ``order``:
-    ``outside_in`` | ``inside_out`` | ``shuffle``. ``start``: ``first_course`` (the program
+    courses from the zone boundary. ``assignment``: ``zones`` | ``balanced`` |
+    ``optimised``; ``order``: ``outside_in`` | ``inside_out`` | ``shuffle`` | ``optimised``
+    (``optimised``: the job-level planner of ``sim.planning`` chooses the order, and with
+    ``assignment=optimised`` also which unit lays each course, within ``plan_budget_s``
+    seconds or ``plan_evaluations`` candidate plans; ``sim generate`` runs it, not
+    :func:`jobs.plan_programs`). ``start``: ``first_course`` (the program
     starts at the first approach point) | ``home``; ``end``: ``park`` (back off
     ``park_lift_m``, then run the carriage ``park_shift_m`` away from the zone boundary;
     ``park_shift_m=None``, the default: to the outer end of its rail travel, out of the
@@ -78,6 +83,8 @@ class JobConfig:
     check_collisions: bool = True
     collision_stride: int = 5
     clearance_m: float = 0.0
+    plan_budget_s: float = 300.0
+    plan_evaluations: int | None = None
 
     def __post_init__(self):
         def bad(field_name, why):
@@ -98,6 +105,13 @@ class JobConfig:
             bad("assignment", f"use one of {ASSIGNMENTS}")
         if self.order not in ORDERS:
             bad("order", f"use one of {ORDERS}")
+        if self.assignment == "optimised" and self.order != "optimised":
+            bad("assignment", "an optimised assignment comes with its optimised order: add "
+                "--job order=optimised")
+        if not (isinstance(self.plan_budget_s, (int, float)) and self.plan_budget_s > 0):
+            bad("plan_budget_s", "must be a positive number of seconds")
+        if self.plan_evaluations is not None and self.plan_evaluations < 1:
+            bad("plan_evaluations", "must be None or >= 1")
         if self.end not in ENDS:
             bad("end", f"use one of {ENDS}")
         if self.start not in STARTS:

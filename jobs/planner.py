@@ -178,6 +178,9 @@ def plan_programs(cell_model, part: Part, plybook: PlyBook, config: JobConfig | 
     recorded there as ``(robot, ply index, course index, job id, reason)``.
     """
     cfg = JobConfig() if config is None else config
+    if "optimised" in (cfg.assignment, cfg.order):
+        raise ConfigError("JobConfig assignment/order 'optimised' is chosen by the job-level "
+                          "planner (sim generate, sim.planning), not by jobs.plan_programs")
     if not isinstance(plybook, PlyBook):
         raise ConfigError(f"plybook must be a PlyBook, got {type(plybook).__name__}")
     for p in cfg.plies:

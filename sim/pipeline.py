@@ -215,9 +215,11 @@ def _pair_digest(config: GenerateConfig, links_a, T_a, links_b, T_b) -> str:
 
 
 def _collision_stage(run_dir: Path, config: GenerateConfig, cell_model, programs,
-                     progress: bool):
+                     progress: bool, known: dict | None = None):
     """Every pairwise collision matrix (tile-checkpointed under ``checkpoints/``) and each
-    robot's largest per-step motion bound [m]."""
+    robot's largest per-step motion bound [m]. ``known``: pair matrices already made (the
+    job-level planner composes them from its piece-pair blocks, bit-identical to a fresh
+    computation) are written as they are."""
     import warnings
 
     from robots import fk_links
@@ -231,6 +233,11 @@ def _collision_stage(run_dir: Path, config: GenerateConfig, cell_model, programs
     for a in range(n):
         for b in range(a + 1, n):
             digests[(a, b)] = _pair_digest(config, links[a], poses[a], links[b], poses[b])
+            if known and (a, b) in known:
+                out = rundir.write_pair_matrix(run_dir, a, b, known[(a, b)])
+                rundir.write_resume_record(run_dir, a, b, digests[(a, b)], sha256_file(out))
+                matrices[(a, b)] = known[(a, b)]
+                continue
             m = rundir.reusable_pair_matrix(run_dir, a, b, digests[(a, b)],
                                             (steps[a], steps[b]))
             if m is not None:
@@ -316,8 +323,17 @@ def _generate_locked(config: GenerateConfig, run_dir: Path, progress: bool) -> R
                                            **dict(config.job_options)})
     plybook = jobs.default_plybook()
     unreachable: list = []
-    programs = jobs.plan_programs(cell_model, part, plybook, job_config, seed=config.seed,
-                                  unreachable=unreachable)
+    known: dict = {}
+    if "optimised" in (job_config.assignment, job_config.order):
+        from sim.planning.run import optimised_programs
+
+        programs, known = optimised_programs(
+            cell_model, part, plybook, job_config, config.clearance_m,
+            run_dir / "planning", seed=config.seed, workers=config.workers,
+            executor=config.executor, progress=progress)
+    else:
+        programs = jobs.plan_programs(cell_model, part, plybook, job_config, seed=config.seed,
+                                      unreachable=unreachable)
     for robot, ply, course, job, reason in unreachable:
         if progress:
             print(f"[sim generate] warning: {robot} cannot reach ply {ply} course {course} "
@@ -338,7 +354,7 @@ def _generate_locked(config: GenerateConfig, run_dir: Path, progress: bool) -> R
     t0 = _stage(progress, f"collision matrices: steps {steps}, clearance "
                 f"{config.clearance_m} m, method {config.method}, executor {config.executor}")
     matrices, bounds, digests = _collision_stage(run_dir, config, cell_model, programs,
-                                                 progress)
+                                                 progress, known)
     timings["collision_s"] = time.perf_counter() - t0
 
     if config.dense:

@@ -37,7 +37,7 @@ class ArrayStore:
     """A store of synthetic pieces and blocks (arrays only, no geometry): courses on a line,
     pieces of a few dozen steps, blocks with collision blobs where two pieces are near."""
 
-    def __init__(self, n_courses: int, seed: int = 0, overlap: int = 2):
+    def __init__(self, n_courses: int, seed: int = 0, overlap: int = 2, plies: int = 1):
         rng = np.random.default_rng(seed)
         self.seed = seed
         self.x = {j: 0.1 * (j - n_courses / 2 + 0.5) for j in range(n_courses)}
@@ -46,11 +46,12 @@ class ArrayStore:
         self.reach = {(0, j): j < half + overlap // 2 for j in range(n_courses)}
         self.reach.update({(1, j): j >= half - (overlap - overlap // 2)
                            for j in range(n_courses)})
-        self.courses = {j: SimpleNamespace(ply_index=0, index=j) for j in range(n_courses)}
+        self.courses = {j: SimpleNamespace(ply_index=j % plies, index=j)
+                        for j in range(n_courses)}
         unit = SimpleNamespace(vel_limit=np.full(7, 1e3), acc_limit=np.full(7, 1e5))
         self.units = [SimpleNamespace(name="robot0", **vars(unit)),
                       SimpleNamespace(name="robot1", **vars(unit))]
-        self.cfg = SimpleNamespace(plies=(0,))
+        self.cfg = SimpleNamespace(plies=tuple(range(plies)))
         xs = np.array([self.x[j] for j in range(n_courses)])
         self.tasks = SimpleNamespace(courses=[(j, self.courses[j]) for j in range(n_courses)],
                                      x_m=xs, zone=(np.arange(n_courses) >= half).astype(int),
@@ -295,6 +296,32 @@ def test_blockwise_dp_equals_dense_dp_on_every_plan():
             assert mk == BlockwiseEvaluator(store).makespan(plan)
 
 
+def test_ply_barriers_kept_by_composed_and_blockwise_dp():
+    """With two plies, every plan's block-wise makespan equals dp on its composed matrix
+    with the ply barriers of jobs.ply_barriers; the schedule keeps them, and they bind."""
+    import jobs
+    from sim.planning.evaluate import plan_barriers
+
+    store = ArrayStore(6, seed=4, overlap=2, plies=2)
+    free = ArrayStore(6, seed=4, overlap=2, plies=1)  # same blocks, one ply: no barriers
+    evaluator = BlockwiseEvaluator(store)
+    binding = 0
+    for plan in list(all_plans(store))[::5]:
+        c = compose(store, plan)
+        sched = scheduler.solve(c.matrix, algo="dp", can_wait=c.can_wait,
+                                allow_infeasible=True)
+        mk = evaluator.makespan(plan)
+        assert mk == (sched.makespan_steps if sched.feasible else -1)
+        barriers = plan_barriers(store, plan)
+        assert barriers
+        if sched.feasible:
+            assert jobs.broken_barriers(sched.path, barriers) == []
+            unbarred = _dense_makespan(free, plan)
+            assert mk >= unbarred
+            binding += mk > unbarred
+    assert binding > 0, "the barriers never bind: the test proves little"
+
+
 def test_blockwise_dp_free_rectangles_every_mask_case():
     """All-free problems with each constant wait-mask case agree with the dense dp, and
     give max(n) - 1 when both units may wait everywhere."""
@@ -398,3 +425,52 @@ def test_composed_matrix_bit_identical_to_fresh(tiny_run):
         assert fresh.any(), "pick courses that interact, or the test proves little"
     finally:
         tmp.cleanup()
+
+
+# ------------------------------------------------------------- sim generate --job ...=optimised
+def test_optimised_assignment_and_order_options():
+    """``assignment=optimised`` needs ``order=optimised``; jobs.plan_programs refuses both
+    (the planner in sim chooses them); the search's options do not change the store's
+    digest, so a longer budget reuses the blocks."""
+    import jobs
+    from robots.errors import ConfigError
+    from sim.planning.store import PieceStore
+
+    with pytest.raises(ConfigError, match="order=optimised"):
+        jobs.JobConfig(assignment="optimised")
+    with pytest.raises(ConfigError, match="plan_budget_s"):
+        jobs.JobConfig(order="optimised", plan_budget_s=0)
+    cfg = jobs.JobConfig(assignment="optimised", order="optimised", plan_evaluations=10)
+    with pytest.raises(ConfigError, match="job-level planner"):
+        jobs.plan_programs(None, None, jobs.default_plybook(), cfg)
+
+    def digest(cfg):
+        fake = SimpleNamespace(cfg=cfg, links=[], clearance_m=0.01,
+                               tasks=SimpleNamespace(courses=()))
+        return PieceStore.digest(fake)
+
+    base = jobs.JobConfig()
+    assert digest(base) == digest(jobs.JobConfig(plan_budget_s=5.0, plan_evaluations=3))
+    assert digest(base) != digest(jobs.JobConfig(speed_mps=0.2))
+
+
+@pytest.mark.slow
+def test_sim_generate_optimised_plan(tmp_path):
+    """``sim generate --job assignment=optimised --job order=optimised`` writes the plan's
+    programs (every course laid once), the pair matrix composed from the blocks, and a
+    schedule whose makespan is the planner's exact block-wise makespan."""
+    from sim.cli import main
+
+    run = tmp_path / "run"
+    argv = ["generate", "--robots", "2", "--no-record", "--workers", "2", "--out", str(run),
+            "--quiet", "--job", "assignment=optimised", "--job", "order=optimised",
+            "--job", "courses_per_unit=1", "--job", "plan_evaluations=30",
+            "--job", "plan_budget_s=120"]
+    assert main(argv) == 0
+    plan = json.loads((run / "planning" / "plan.json").read_text())
+    schedule = json.loads((run / "schedule.json").read_text())
+    assert schedule["feasible"]
+    assert schedule["makespan_steps"] == plan["optimised"]["makespan_steps"]
+    laid = sorted(itertools.chain(*plan["optimised"]["orders"]))
+    assert laid == sorted(itertools.chain(*plan["default"]["orders"])) and len(laid) == 2
+    assert plan["optimised"]["makespan_steps"] <= plan["default"]["makespan_steps"]

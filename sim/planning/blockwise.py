@@ -127,7 +127,7 @@ UNKNOWN_BLOCK = -2  # block_off code: not computed yet (and not proven free)
 def blockwise_kernel(r_start, r_len, r_wait, r_piece, r_local,
                      c_start, c_len, c_wait, c_piece, c_local,
                      block_off, block_stride, bits, wait0, wait1,
-                     bound, unknown_blocked, entered):  # pragma: no cover - compiled
+                     bound, unknown_blocked, entered, blocked):  # pragma: no cover
     """Minimum makespan [steps] over the rectangle grid (``>= INF``: none within ``bound``).
 
     Row segments ``r_*`` (start row, length, constant wait of unit 0, piece index, first row
@@ -144,7 +144,9 @@ def blockwise_kernel(r_start, r_len, r_wait, r_piece, r_local,
     the same schedules. Unknown blocks are passed as free (``unknown_blocked`` False: the
     result is a lower bound, and ``entered[a, b]`` is set where a schedule within the bound
     leaves such a block: only those blocks can change the result) or as colliding in every
-    cell (True: an upper bound).
+    cell (True: an upper bound). ``blocked (B, 4)``: rectangles ``[r_lo, r_hi) x [c_lo,
+    c_hi)`` of cells that collide whatever the blocks say (ply barriers); the segments are
+    cut at their edges, so a rectangle of the grid lies wholly inside or outside each.
     """
     n0 = wait0.shape[0]
     n1 = wait1.shape[0]
@@ -192,7 +194,13 @@ def blockwise_kernel(r_start, r_len, r_wait, r_piece, r_local,
                     live = True
             corner = next_corner
             off = block_off[r_piece[rs], c_piece[cs]]
-            if not live or (off == UNKNOWN_BLOCK and unknown_blocked):
+            barred = False
+            for q in range(blocked.shape[0]):
+                if (blocked[q, 0] <= r0 and r0 + h <= blocked[q, 1] and blocked[q, 2] <= c0
+                        and c0 + w <= blocked[q, 3]):
+                    barred = True
+                    break
+            if not live or barred or (off == UNKNOWN_BLOCK and unknown_blocked):
                 for x in range(w):
                     below[c0 + 1 + x] = INF
                 for y in range(h):
@@ -331,8 +339,9 @@ class BlockwiseEvaluator:
             self._wait[k][key] = np.asarray(self.store.piece(k, key).phase != LAYUP)
         return self._wait[k][key]
 
-    def _segments(self, k: int, keys: list[str]):
-        """Segment arrays of unit k's composed program and its wait mask."""
+    def _segments(self, k: int, keys: list[str], cuts=()):
+        """Segment arrays of unit k's composed program and its wait mask, also cut before
+        each step in ``cuts``."""
         starts, lengths, waits, pieces, locals_ = [], [], [], [], []
         masks = []
         row = 0
@@ -343,45 +352,57 @@ class BlockwiseEvaluator:
                 mask = mask.copy()
                 mask[-1] = True  # a finished unit may always wait (scheduler.wait_masks)
             masks.append(mask)
+            here = sorted({c - row for c in cuts if row < c < row + len(mask)})
             for a, n, v in _runs(mask):
-                starts.append(row + a)
-                lengths.append(n)
-                waits.append(v)
-                pieces.append(s)
-                locals_.append(skip + a)
+                edges = [a] + [c for c in here if a < c < a + n] + [a + n]
+                for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+                    starts.append(row + lo)
+                    lengths.append(hi - lo)
+                    waits.append(v)
+                    pieces.append(s)
+                    locals_.append(skip + lo)
             row += len(mask)
         as64 = lambda x: np.asarray(x, dtype=np.int64)  # noqa: E731
         return (as64(starts), as64(lengths), np.asarray(waits, dtype=np.bool_), as64(pieces),
                 as64(locals_), np.concatenate(masks))
 
     def _problem(self, plan: Plan):
+        from .evaluate import plan_barriers
+
         keys = (piece_keys(plan.orders[0]), piece_keys(plan.orders[1]))
-        rows = self._segments(0, keys[0])
-        cols = self._segments(1, keys[1])
+        rects = []
+        for bar in plan_barriers(self.store, plan):
+            # cells (s_waiting > wait_step) & (s_passing < pass_step), as scheduler.with_barriers
+            waiting = (bar.wait_step + 1, 1 << 62)
+            passing = (0, bar.pass_step)
+            rects.append((*waiting, *passing) if bar.waiting == 0 else (*passing, *waiting))
+        blocked = np.array(rects, dtype=np.int64).reshape(-1, 4)
+        rows = self._segments(0, keys[0], {int(v) for r in rects for v in r[:2]})
+        cols = self._segments(1, keys[1], {int(v) for r in rects for v in r[2:]})
         stride = np.array([(self.store.piece(1, b).n_steps + 7) // 8 for b in keys[1]],
                           dtype=np.int64)
-        return keys, rows, cols, stride
+        return keys, rows, cols, stride, blocked
 
     def _offsets_of(self, keys) -> np.ndarray:
         return np.array([[self._offset(a, b) for b in keys[1]] for a in keys[0]],
                         dtype=np.int64)
 
-    def _pass(self, rows, cols, off, stride, bound, unknown_blocked):
+    def _pass(self, rows, cols, off, stride, blocked, bound, unknown_blocked):
         entered = np.zeros(off.shape, dtype=np.uint8)
         cost = int(blockwise_kernel(*rows[:5], *cols[:5], off, stride,
                                     self._buffer[:max(self._used, 1)], rows[5], cols[5],
-                                    int(bound), bool(unknown_blocked), entered))
+                                    int(bound), bool(unknown_blocked), entered, blocked))
         return (-1 if cost >= int(INF) else cost), entered
 
     def bounds(self, plan: Plan) -> Bounds:
         """Lower and upper makespan bounds of ``plan`` from the known blocks only (its
         pieces are planned, no block is computed)."""
-        keys, rows, cols, stride = self._problem(plan)
+        keys, rows, cols, stride, blocked = self._problem(plan)
         off = self._offsets_of(keys)
-        lower, _ = self._pass(rows, cols, off, stride, INF, False)
+        lower, _ = self._pass(rows, cols, off, stride, blocked, INF, False)
         if not (off == UNKNOWN_BLOCK).any():
             return Bounds(lower, lower)
-        upper, _ = self._pass(rows, cols, off, stride, INF, True)
+        upper, _ = self._pass(rows, cols, off, stride, blocked, INF, True)
         return Bounds(lower, upper)
 
     def makespan(self, plan: Plan) -> int:
@@ -396,14 +417,14 @@ class BlockwiseEvaluator:
         exceeds B, and so does the new optimistic makespan (a schedule within B through an
         unknown block would have marked it), which becomes the next B. Blocks that only
         schedules longer than the optimum could reach are never computed."""
-        keys, rows, cols, stride = self._problem(plan)
+        keys, rows, cols, stride, blocked = self._problem(plan)
         while True:
             off = self._offsets_of(keys)
-            bound, _ = self._pass(rows, cols, off, stride, INF, False)
+            bound, _ = self._pass(rows, cols, off, stride, blocked, INF, False)
             if bound < 0:
                 return -1  # no schedule even with every unknown block free
             while True:
-                cost, entered = self._pass(rows, cols, off, stride, bound, False)
+                cost, entered = self._pass(rows, cols, off, stride, blocked, bound, False)
                 todo = [(keys[0][a], keys[1][b]) for a, b in zip(*np.nonzero(entered),
                                                                  strict=True)]
                 if not todo:

@@ -90,6 +90,32 @@ def pair_list(plan: Plan) -> list[tuple[str, str]]:
     return [(a, b) for a in ka for b in kb]
 
 
+def plan_barriers(store: PieceStore, plan: Plan) -> tuple:
+    """The ply barriers of ``plan`` (:func:`jobs.ply_barriers`, the rule the pipeline
+    schedules with: no unit begins the approach of a course of a ply before every other
+    unit has retracted from its last course of an earlier ply), in composed program steps;
+    empty when its courses are of one ply."""
+    from types import SimpleNamespace
+
+    import jobs
+
+    plies = {store.courses[j].ply_index for o in plan.orders for j in o}
+    if len(plies) < 2:
+        return ()
+    light = []
+    for k in range(2):
+        keys = piece_keys(plan.orders[k])
+        pieces = [store.piece(k, key) for key in keys]
+        job_id = np.concatenate([np.full(p.n_steps - (1 if s else 0), p.job_id, np.int64)
+                                 for s, p in enumerate(pieces)])
+        phase = np.concatenate([p.phase[1 if s else 0:] for s, p in enumerate(pieces)])
+        done = [(j, store.courses[j].ply_index, store.courses[j].index)
+                for j in plan.orders[k]]
+        light.append(SimpleNamespace(job_id=job_id, phase=phase,
+                                     jobs=np.asarray(done, np.int64).reshape(-1, 3)))
+    return jobs.ply_barriers(light, [p for p in store.cfg.plies if p in plies])
+
+
 class Composed(NamedTuple):
     """A plan's coordination problem: ``matrix bool (n0, n1)``, wait masks, piece keys."""
 
@@ -100,7 +126,8 @@ class Composed(NamedTuple):
 
 def compose(store: PieceStore, plan: Plan) -> Composed:
     """The collision matrix and wait masks of ``plan`` from the stored blocks (blocks not
-    stored yet are computed first; nothing stored is recomputed)."""
+    stored yet are computed first; nothing stored is recomputed), with the cells of its ply
+    barriers blocked (:func:`plan_barriers`)."""
     from jobs.phases import LAYUP
 
     keys = (piece_keys(plan.orders[0]), piece_keys(plan.orders[1]))
@@ -122,6 +149,11 @@ def compose(store: PieceStore, plan: Plan) -> Composed:
         phase = np.concatenate([store.piece(k, key).phase[layouts[k][1][s]:]
                                 for s, key in enumerate(keys[k])])
         waits.append(phase != LAYUP)
+    barriers = plan_barriers(store, plan)
+    if barriers:
+        import scheduler
+
+        matrix = scheduler.with_barriers(matrix.shape, {(0, 1): matrix}, barriers)[(0, 1)]
     return Composed(matrix, (waits[0], waits[1]), keys)
 
 

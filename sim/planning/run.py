@@ -296,3 +296,51 @@ def plan_run(run_dir: str | Path, config: PlanConfig | None = None,
         return report
     finally:
         tmp.cleanup()
+
+
+def optimised_programs(cell_model, part, plybook, job_config, clearance_m: float,
+                       out_dir: Path, seed: int = 0, workers: int | None = 2,
+                       executor: str = "local", progress: bool = True):
+    """``sim generate --job assignment=optimised --job order=optimised`` (or ``order``
+    alone, keeping the default zones): the programs of the plan the optimiser finds within
+    ``job_config.plan_budget_s`` seconds or ``plan_evaluations`` candidates, and their pair
+    matrix composed from the piece-pair blocks (bit-identical to a fresh computation).
+
+    Every course of the selected plies when ``full_ply``, else the ``2 x courses_per_unit``
+    courses nearest the zone boundary. The programs start and end parked (start and park
+    pieces). Writes the store and ``plan.json`` (figures of the optimised and default plans)
+    into ``out_dir``. Returns ``(programs in robot order, {(0, 1): bool matrix})``.
+    """
+    import jobs
+
+    from .evaluate import compose, programs
+
+    if len(cell_model.units) != 2:
+        raise ConfigError(f"--job assignment/order=optimised plans one rail with two units; "
+                          f"this cell has {len(cell_model.units)}")
+    courses = None
+    if not job_config.full_ply and job_config.courses_per_unit is not None:
+        courses = 2 * job_config.courses_per_unit
+    cfg = PlanConfig(budget_s=float(job_config.plan_budget_s),
+                     max_evaluations=job_config.plan_evaluations, seed=seed, courses=courses,
+                     reassign=job_config.assignment == "optimised", workers=workers,
+                     executor="local" if executor == "local" else "serial",
+                     dense_check_cells=0)  # the pipeline solves the composed matrix itself
+    out_dir = Path(out_dir)
+    store = make_store(cell_model, part, plybook, job_config, clearance_m, cfg, out_dir,
+                       progress)
+    outcome = optimise_store(store, cfg, progress, save_dir=out_dir)
+    progs = programs(store, outcome.plan)
+    if job_config.validate:
+        for k, prog in enumerate(progs):
+            jobs.validate_program(store.units[k], prog, cell_model, store.tasks.part,
+                                  store.cfg)
+    matrix = compose(store, outcome.plan).matrix
+    order = list(store.tasks.unit_indices)
+    if order == [1, 0]:
+        progs, matrix = progs[::-1], matrix.T.copy()
+    atomic_write_json(out_dir / "plan.json", {"format": "fibresim-plan/1",
+                                              "config": dataclasses.asdict(cfg),
+                                              **outcome.report})
+    atomic_write_json(out_dir / "timings.json", outcome.timings)
+    return tuple(progs), {(0, 1): matrix}

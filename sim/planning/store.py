@@ -110,7 +110,11 @@ class PieceStore:
         h = hashlib.sha256(f"pieces/{PIECES_VERSION}".encode())
         for links in self.links:
             h.update(hashlib.sha256(links.fingerprint()).digest())
-        h.update(json.dumps(self.cfg.to_dict(), sort_keys=True).encode())
+        from jobs.config import PLANNING_FIELDS
+
+        # the search's options change no piece or block
+        cfg = {k: v for k, v in self.cfg.to_dict().items() if k not in PLANNING_FIELDS}
+        h.update(json.dumps(cfg, sort_keys=True).encode())
         h.update(repr(self.clearance_m).encode())
         for job, course in self.tasks.courses:
             h.update(f"{job}:{course.ply_index}:{course.index}".encode())
