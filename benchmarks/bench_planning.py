@@ -40,6 +40,9 @@ def main() -> None:
     ap.add_argument("--method", default="auto", choices=["auto", "exact", "anneal"])
     ap.add_argument("--all-job-pairs", action="store_true",
                     help="compute every job-pair block first (else only those reached)")
+    ap.add_argument("--solve-after", action="store_true",
+                    help="search on the known blocks' upper bounds, solve the best plan "
+                    "exactly after the budget (whole plies: new blocks take minutes)")
     ap.add_argument("--dense-compare", action="store_true",
                     help="also compose the optimised plan's matrix and solve it with dp")
     args = ap.parse_args()
@@ -52,7 +55,8 @@ def main() -> None:
             "clearance_m": 0.01}))
     config = PlanConfig(budget_s=args.budget_s, courses=args.courses, method=args.method,
                         course_length_m=args.course_length, workers=args.workers,
-                        seed=args.seed, all_job_pairs=args.all_job_pairs)
+                        seed=args.seed, all_job_pairs=args.all_job_pairs,
+                        solve_during_search=not args.solve_after)
     t0 = time.perf_counter()
     r = plan_run(run, config)
     wall = time.perf_counter() - t0

@@ -24,8 +24,9 @@ class JobConfig:
     ``optimised``; ``order``: ``outside_in`` | ``inside_out`` | ``shuffle`` | ``optimised``
     (``optimised``: the job-level planner of ``sim.planning`` chooses the order, and with
     ``assignment=optimised`` also which unit lays each course, within ``plan_budget_s``
-    seconds or ``plan_evaluations`` candidate plans; ``sim generate`` runs it, not
-    :func:`jobs.plan_programs`). ``start``: ``first_course`` (the program
+    seconds or ``plan_evaluations`` candidate plans, every course cut to
+    ``plan_course_length_m`` if given, for quick small instances; ``sim generate`` runs it,
+    not :func:`jobs.plan_programs`). ``start``: ``first_course`` (the program
     starts at the first approach point) | ``home``; ``end``: ``park`` (back off
     ``park_lift_m``, then run the carriage ``park_shift_m`` away from the zone boundary;
     ``park_shift_m=None``, the default: to the outer end of its rail travel, out of the
@@ -85,6 +86,7 @@ class JobConfig:
     clearance_m: float = 0.0
     plan_budget_s: float = 300.0
     plan_evaluations: int | None = None
+    plan_course_length_m: float | None = None
 
     def __post_init__(self):
         def bad(field_name, why):
@@ -112,6 +114,8 @@ class JobConfig:
             bad("plan_budget_s", "must be a positive number of seconds")
         if self.plan_evaluations is not None and self.plan_evaluations < 1:
             bad("plan_evaluations", "must be None or >= 1")
+        if self.plan_course_length_m is not None and not self.plan_course_length_m > 0:
+            bad("plan_course_length_m", "must be None or > 0 m")
         if self.end not in ENDS:
             bad("end", f"use one of {ENDS}")
         if self.start not in STARTS:

@@ -236,6 +236,11 @@ def test_anneal_plan_valid_and_exact():
     again = anneal(store, start, budget_s=60.0, seed=0, max_jump=3, max_evaluations=300,
                    progress=False)
     assert again.plan == result.plan  # a run ended by its evaluation count is reproducible
+    after = anneal(store, start, budget_s=60.0, seed=1, max_jump=3, max_evaluations=150,
+                   solve_during_search=False, progress=False)
+    check_plan(store, after.plan)
+    assert after.makespan_steps == _independent_makespan(store, after.plan)
+    assert after.makespan_steps <= evaluate(store, start).makespan_steps
     check_plan(store, result.plan)
     laid = sorted(j for o in result.plan.orders for j in o)
     assert laid == list(range(10))
@@ -465,7 +470,8 @@ def test_sim_generate_optimised_plan(tmp_path):
     argv = ["generate", "--robots", "2", "--no-record", "--workers", "2", "--out", str(run),
             "--quiet", "--job", "assignment=optimised", "--job", "order=optimised",
             "--job", "courses_per_unit=1", "--job", "plan_evaluations=30",
-            "--job", "plan_budget_s=120"]
+            "--job", "plan_budget_s=120", "--job", "plan_course_length_m=0.06",
+            "--job", "park_lift_m=0.03"]
     assert main(argv) == 0
     plan = json.loads((run / "planning" / "plan.json").read_text())
     schedule = json.loads((run / "schedule.json").read_text())

@@ -253,7 +253,8 @@ def plan_clean(store: PieceStore, plan: Plan) -> bool:
 
 def anneal(store: PieceStore, start: Plan | None = None, jobs=None, budget_s: float = 300.0,
            seed: int = 0, max_jump: int = 4, max_evaluations: int | None = None,
-           reassign: bool = True, progress: bool = True) -> Result:
+           reassign: bool = True, solve_during_search: bool = True,
+           progress: bool = True) -> Result:
     """Simulated annealing from ``start`` (default :func:`default_plan`) for ``budget_s``
     seconds or ``max_evaluations`` candidate plans, whichever ends first (the temperature
     follows the evaluation count when ``max_evaluations`` is given, so a run that ends by
@@ -263,9 +264,12 @@ def anneal(store: PieceStore, start: Plan | None = None, jobs=None, budget_s: fl
 
     A candidate is valued by the block-wise dp over the blocks known so far
     (:meth:`~sim.planning.blockwise.BlockwiseEvaluator.bounds`): exact when it needs no
-    other block, else the upper bound with every block not computed yet colliding. A
-    candidate whose value beats the best plan is solved exactly (computing the blocks its
-    schedules can reach); only exact makespans are ever best or returned."""
+    other block, else the upper bound with every block not computed yet colliding (a
+    makespan the plan is sure to reach). With ``solve_during_search``, a candidate whose
+    value beats the best is solved exactly at once (computing the blocks its schedules can
+    reach, which may take long); else the search runs on the bounds alone and only the best
+    plan is solved exactly, after the budget. Either way the returned makespan is exact,
+    and at most the value the search found."""
     from tqdm import tqdm
 
     from .blockwise import BlockwiseEvaluator
@@ -311,7 +315,7 @@ def anneal(store: PieceStore, start: Plan | None = None, jobs=None, budget_s: fl
             if cand is None:
                 continue
             val = value(cand)
-            if val < best and cand not in exact:
+            if solve_during_search and val < best and cand not in exact:
                 val = solved(cand)
             n_eval += 1
             bar.update(1)
@@ -329,6 +333,12 @@ def anneal(store: PieceStore, start: Plan | None = None, jobs=None, budget_s: fl
                     bar.set_postfix(best=best)
     finally:
         bar.close()
+    search_s = time.perf_counter() - t0
     check_plan(store, best_plan, jobs)
-    return Result(best_plan, best, n_eval, len(exact), t_best, time.perf_counter() - t0,
-                  history)
+    found = best
+    best = solved(best_plan)  # exact (<= the bound the search found it with)
+    if best > found:
+        raise AssertionError(f"exact makespan {best} above the bound {found} of {best_plan}")
+    if history[-1][1] != best:
+        history.append((history[-1][0], best))
+    return Result(best_plan, best, n_eval, len(exact), t_best, search_s, history)

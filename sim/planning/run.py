@@ -38,7 +38,10 @@ class PlanConfig:
     candidate plans (with it, the same seed gives the same plan whatever the machine, if the
     time budget is not reached first); ``reassign``: the search may give a course to the
     other unit (else it keeps the default zones and searches the orders only);
-    ``all_job_pairs``: compute every job-pair block before the search (else only the blocks
+    ``solve_during_search``: annealing solves each new best exactly at once (else it
+    searches on the known blocks' upper bounds and solves its best plan after the budget:
+    for whole plies, where new blocks take minutes); ``all_job_pairs``: compute every
+    job-pair block before the search (else only the blocks
     that a schedule within the bound of an evaluated plan can reach, see
     :class:`~sim.planning.blockwise.BlockwiseEvaluator`); ``dense_check_cells``: the
     reported plan is re-solved with ``dp`` on its composed matrix when that has at most this
@@ -54,6 +57,7 @@ class PlanConfig:
     max_evaluations: int | None = None
     reassign: bool = True
     all_job_pairs: bool = False
+    solve_during_search: bool = True
     dense_check_cells: int = 400_000_000
     exact_max_courses: int = 6
     workers: int | None = 2
@@ -223,7 +227,8 @@ def optimise_store(store, cfg: PlanConfig, progress: bool = True,
         else:
             result = anneal(store, default, budget_s=cfg.budget_s, seed=cfg.seed,
                             max_jump=cfg.max_jump, max_evaluations=cfg.max_evaluations,
-                            reassign=cfg.reassign, progress=progress)
+                            reassign=cfg.reassign,
+                            solve_during_search=cfg.solve_during_search, progress=progress)
     finally:
         if save_dir is not None:
             store.save(save_dir)
@@ -323,8 +328,10 @@ def optimised_programs(cell_model, part, plybook, job_config, clearance_m: float
         courses = 2 * job_config.courses_per_unit
     cfg = PlanConfig(budget_s=float(job_config.plan_budget_s),
                      max_evaluations=job_config.plan_evaluations, seed=seed, courses=courses,
+                     course_length_m=job_config.plan_course_length_m,
                      reassign=job_config.assignment == "optimised", workers=workers,
                      executor="local" if executor == "local" else "serial",
+                     solve_during_search=not job_config.full_ply,
                      dense_check_cells=0)  # the pipeline solves the composed matrix itself
     out_dir = Path(out_dir)
     store = make_store(cell_model, part, plybook, job_config, clearance_m, cfg, out_dir,
