@@ -124,10 +124,11 @@ class Composed(NamedTuple):
     keys: tuple[list[str], list[str]]
 
 
-def compose(store: PieceStore, plan: Plan) -> Composed:
+def compose(store: PieceStore, plan: Plan, barriers: bool = True) -> Composed:
     """The collision matrix and wait masks of ``plan`` from the stored blocks (blocks not
     stored yet are computed first; nothing stored is recomputed), with the cells of its ply
-    barriers blocked (:func:`plan_barriers`)."""
+    barriers blocked (:func:`plan_barriers`) unless ``barriers`` is False (the collision
+    matrix alone)."""
     from jobs.phases import LAYUP
 
     keys = (piece_keys(plan.orders[0]), piece_keys(plan.orders[1]))
@@ -149,11 +150,11 @@ def compose(store: PieceStore, plan: Plan) -> Composed:
         phase = np.concatenate([store.piece(k, key).phase[layouts[k][1][s]:]
                                 for s, key in enumerate(keys[k])])
         waits.append(phase != LAYUP)
-    barriers = plan_barriers(store, plan)
-    if barriers:
+    found = plan_barriers(store, plan) if barriers else ()
+    if found:
         import scheduler
 
-        matrix = scheduler.with_barriers(matrix.shape, {(0, 1): matrix}, barriers)[(0, 1)]
+        matrix = scheduler.with_barriers(matrix.shape, {(0, 1): matrix}, found)[(0, 1)]
     return Composed(matrix, (waits[0], waits[1]), keys)
 
 

@@ -342,7 +342,7 @@ def optimised_programs(cell_model, part, plybook, job_config, clearance_m: float
         for k, prog in enumerate(progs):
             jobs.validate_program(store.units[k], prog, cell_model, store.tasks.part,
                                   store.cfg)
-    matrix = compose(store, outcome.plan).matrix
+    matrix = compose(store, outcome.plan, barriers=False).matrix  # the pipeline adds them
     order = list(store.tasks.unit_indices)
     if order == [1, 0]:
         progs, matrix = progs[::-1], matrix.T.copy()
