@@ -23,6 +23,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="cut every course to M metres (quick small instances)")
     parser.add_argument("--max-jump", type=int, default=4, metavar="K",
                         help="consecutive courses of a unit at most K courses apart")
+    parser.add_argument("--max-evaluations", type=int, default=None, metavar="N",
+                        help="stop the annealing after N candidate plans (the same seed then "
+                        "gives the same plan)")
+    parser.add_argument("--order-only", action="store_true",
+                        help="keep the default zones; search the orders only")
+    parser.add_argument("--solve-after", action="store_true",
+                        help="search on the known blocks' upper bounds and solve the best "
+                        "plan exactly after the budget (whole plies: new blocks take minutes)")
+    parser.add_argument("--all-job-pairs", action="store_true",
+                        help="compute every job-pair block first (else only those reached)")
     parser.add_argument("--workers", type=int, default=2, help="collision worker processes")
     parser.add_argument("--job", action="append", default=[], metavar="FIELD=VALUE",
                         help="override a jobs.JobConfig field of the run")
@@ -39,6 +49,9 @@ def run(args: argparse.Namespace) -> int:
     config = PlanConfig(budget_s=args.budget_s, seed=args.seed, method=args.method,
                         courses=args.courses, course_length_m=args.course_length,
                         max_jump=args.max_jump, workers=args.workers,
+                        max_evaluations=args.max_evaluations, reassign=not args.order_only,
+                        solve_during_search=not args.solve_after,
+                        all_job_pairs=args.all_job_pairs,
                         job_options=parse_job_options(args.job))
     report = plan_run(args.run_dir, config, progress=not args.quiet)
     if args.json:
@@ -50,10 +63,10 @@ def run(args: argparse.Namespace) -> int:
     print(f"optimised makespan: {o['makespan_steps']} steps; default (zones, outside-in): "
           f"{d['makespan_steps']} steps; sequential: {o['sequential_steps']} steps; "
           f"lower bound: {b['steps']} steps")
-    print(f"job-pair blocks: {blocks['pairs_checked']} pairs, {blocks['pairs_free_aabb']} free "
-          f"by their swept boxes, {blocks['cells_checked']} cells checked in "
-          f"{blocks['seconds']:.1f} s; the optimised plan's single matrix has "
-          f"{blocks['single_program_cells']} cells")
+    print(f"piece-pair blocks: {blocks['pairs_checked']} pairs classified, "
+          f"{blocks['pairs_free_aabb']} free by their swept boxes, {blocks['cells_checked']} "
+          f"cells computed in {blocks['seconds']:.1f} s; the optimised plan's single matrix "
+          f"has {blocks['single_program_cells']} cells")
     print(f"time to best plan: {report['timings']['seconds_to_best']:.1f} s; written to "
           f"{args.run_dir}/planning/")
     return 0
