@@ -134,6 +134,8 @@ class RandomBlockStore:
         self.p_free, self.p_layup, self.density = p_free, p_layup, density
         self.lazy = lazy
         self.computed: set = set()
+        self.courses = {j: SimpleNamespace(ply_index=0, index=j) for j in range(20)}
+        self.cfg = SimpleNamespace(plies=(0,))
         self._pieces = [{}, {}]
         self._blocks = {}
 
@@ -286,6 +288,8 @@ def test_blockwise_dp_lazy_blocks_exact_and_bounded(store_seed, p_free, p_layup,
     else:
         assert upper < 0
     assert evaluator.bounds(plan) == (dense, dense)  # everything it needs is known now
+    value, exact = evaluator.upper(plan)
+    assert value == dense or (not exact and (value < 0 or value >= dense))
 
 
 def test_blockwise_dp_equals_dense_dp_on_every_plan():

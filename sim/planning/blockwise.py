@@ -405,6 +405,16 @@ class BlockwiseEvaluator:
         upper, _ = self._pass(rows, cols, off, stride, blocked, INF, True)
         return Bounds(lower, upper)
 
+    def upper(self, plan: Plan) -> tuple[int, bool]:
+        """``(makespan, exact)`` of ``plan`` from the known blocks in one pass (no block
+        computed): exact when it needs no unknown block, else the upper bound with every
+        unknown block colliding (-1: none found so)."""
+        keys, rows, cols, stride, blocked = self._problem(plan)
+        off = self._offsets_of(keys)
+        unknown = bool((off == UNKNOWN_BLOCK).any())
+        value, _ = self._pass(rows, cols, off, stride, blocked, INF, unknown)
+        return value, not unknown
+
     def makespan(self, plan: Plan) -> int:
         """Exact minimum makespan [steps] of ``plan`` (-1 when no schedule exists); equal to
         ``scheduler.solve(compose(store, plan).matrix, "dp")``. Computes the blocks it

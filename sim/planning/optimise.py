@@ -263,7 +263,7 @@ def anneal(store: PieceStore, start: Plan | None = None, jobs=None, budget_s: fl
     unit at most ``max_jump`` apart in rail order (that bounds the transits to plan).
 
     A candidate is valued by the block-wise dp over the blocks known so far
-    (:meth:`~sim.planning.blockwise.BlockwiseEvaluator.bounds`): exact when it needs no
+    (:meth:`~sim.planning.blockwise.BlockwiseEvaluator.upper`): exact when it needs no
     other block, else the upper bound with every block not computed yet colliding (a
     makespan the plan is sure to reach). With ``solve_during_search``, a candidate whose
     value beats the best is solved exactly at once (computing the blocks its schedules can
@@ -293,11 +293,11 @@ def anneal(store: PieceStore, start: Plan | None = None, jobs=None, budget_s: fl
     def value(p: Plan) -> int:
         if p in exact:
             return exact[p]
-        b = evaluator.bounds(p)
-        if b.lower == b.upper:
-            exact[p] = INFEASIBLE if (b.lower < 0 or not plan_clean(store, p)) else b.lower
-            return exact[p]
-        return INFEASIBLE if (b.upper < 0 or not plan_clean(store, p)) else b.upper
+        upper, is_exact = evaluator.upper(p)
+        v = INFEASIBLE if (upper < 0 or not plan_clean(store, p)) else upper
+        if is_exact:
+            exact[p] = v
+        return v
 
     cur = solved(plan)
     best_plan, best = plan, cur
