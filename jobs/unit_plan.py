@@ -118,7 +118,29 @@ def solve_job(unit, course: Course, q_seed, rail_lo, rail_hi, cfg: JobConfig, jo
                                                         ramp_jerk_scale)
         if lift_done and lay_done:
             break
-    return poses, phase, q
+    return poses, phase, despike(q, unit.acc_limit * cfg.jerk_per_acc)
+
+
+def despike(q: np.ndarray, jerk_limit: np.ndarray, max_passes: int = 20) -> np.ndarray:
+    """``q (N, 7)`` with isolated IK noise spikes removed: where a 4-sample jerk exceeds
+    ``jerk_limit (7,)`` [rad/s^3 | m/s^3], its two middle samples are re-set on the cubic
+    through the two samples either side (a micro-radian correction: IK converges to 0.5 mm,
+    while the finite-difference jerk at 4 ms resolves ~1e-6 rad). A ``q`` within the limit
+    comes back unchanged (the same array)."""
+    ratio = np.abs(np.diff(q, 3, axis=0)) / DT_S**3 / jerk_limit
+    if len(q) < 8 or ratio.max() <= 1.0:
+        return q
+    q = q.copy()
+    for _ in range(max_passes):
+        ratio = np.abs(np.diff(q, 3, axis=0)) / DT_S**3 / jerk_limit
+        s = int(np.argmax(ratio.max(axis=1)))
+        if ratio[s].max() <= 1.0:
+            break
+        s = min(max(s, 1), len(q) - 5)
+        t = np.array([s - 1, s, s + 3, s + 4], dtype=float)
+        fit = np.polynomial.polynomial.polyfit(t, q[s - 1:s + 5][[0, 1, 4, 5]], 3)
+        q[s + 1:s + 3] = np.polynomial.polynomial.polyval(np.array([s + 1.0, s + 2.0]), fit).T
+    return q
 
 
 def _worst(acc: np.ndarray, jerk: np.ndarray, phase: np.ndarray, codes) -> tuple[float, float]:

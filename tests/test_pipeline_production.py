@@ -157,3 +157,16 @@ def test_fuselage_boundary_course_is_laid_in_zone(tmp_path):
         assert inward[before].min() >= keep - 1e-9
         assert inward.min() >= keep - max(BOUNDARY_REACH_M) - 1e-9
     assert any(np.isin(p.job_id, p.jobs[p.jobs[:, 2] == 14, 0]).any() for p in programs)
+
+
+def test_four_units_on_the_fuselage(tmp_path):
+    """4 units (two per rail) on the fuselage shell: feasible, no pair matrix all True or
+    colliding all along its diagonal (the carriages stay in their zones), start and goal
+    free, every course of the selection laid."""
+    out = tmp_path / "fuselage-4r"
+    assert main(["generate", "--robots", "4", "--part", "fuselage", "--courses", "1",
+                 "--no-record", "--out", str(out), *BRISK]) == 0
+    manifest = _check_run(out, 4)
+    assert manifest["layup"]["unreachable_courses"] == []
+    for pair in manifest["pairs"].values():
+        assert pair["collision_fraction"] < 0.5
