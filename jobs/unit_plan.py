@@ -193,7 +193,10 @@ def plan_unit(unit, jobs: list[tuple[int, Course]], rail_lo: float, rail_hi: flo
     q_cur = unit.home_q.copy()
     q_cur[0] = float(np.clip(q_cur[0], rail_lo, rail_hi))
     on_part = False  # the head is just above the part (after a retract)
-    if cfg.start == "home":
+    # a first job that lets the carriage into the neighbour's keep-out (job_rail) starts
+    # from home, in the unit's own zone, so that the units' first poses stay apart
+    start_home = cfg.start == "home" or bool(jobs and jobs[0][0] in (job_rail or {}))
+    if start_home:
         b.add(q_cur[None], None, NO_JOB, IDLE, drop_first=False)
     tcp_now = fk_tcp(unit, q_cur)[:3, 3]
     zone = (rail_lo, rail_hi)
@@ -203,7 +206,7 @@ def plan_unit(unit, jobs: list[tuple[int, Course]], rail_lo: float, rail_hi: flo
         # current pose (reversing a course turns the head half a turn about its axis). The
         # tool roll (last joint) may also reach the same pose one turn either way, which
         # changes the way the head turns (and whether its creel sweeps past the forearm).
-        first = b.n == 0 and cfg.start == "first_course"
+        first = b.n == 0 and not start_home
         candidates = []  # (transit steps, poses, phase, q_job, transit or None)
         seeds = [q_cur, unit.home_q.copy()]  # continue, or restart from the home branch
         seeds[1][0] = q_cur[0]

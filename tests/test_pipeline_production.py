@@ -21,9 +21,10 @@ BRISK = ["--quiet", "--executor", "serial",
          "--job", "approach_height_m=0.01"]
 
 
-def _check_run(out: Path, n_robots: int) -> dict:
+def _check_run(out: Path, n_robots: int, clear_sequence: bool = True) -> dict:
     """Feasible schedule, path valid for every pair matrix, no pair all True, start and
-    goal free; returns the manifest."""
+    goal free (and, with ``clear_sequence``, FCL's sufficient condition of
+    ``jobs.clearance_conflicts`` holds too); returns the manifest."""
     manifest = json.loads((out / "manifest.json").read_text())
     sched = json.loads((out / "schedule.json").read_text())
     assert sched["feasible"]
@@ -37,7 +38,8 @@ def _check_run(out: Path, n_robots: int) -> dict:
         assert not m[np.arange(min(m.shape)), np.arange(min(m.shape))].all(), (a, b)
     assert not space.collides(space.origin) and not space.collides(space.goal)
     assert sorted(r for g in sched["groups"] for r in g) == list(range(n_robots))
-    assert manifest["layup"]["clearance_conflicts"] == []
+    if clear_sequence:
+        assert manifest["layup"]["clearance_conflicts"] == []
     return manifest
 
 
@@ -162,11 +164,12 @@ def test_fuselage_boundary_course_is_laid_in_zone(tmp_path):
 def test_four_units_on_the_fuselage(tmp_path):
     """4 units (two per rail) on the fuselage shell: feasible, no pair matrix all True or
     colliding all along its diagonal (the carriages stay in their zones), start and goal
-    free, every course of the selection laid."""
+    free, every course of the selection laid. The boundary course's carriage incursion
+    can break the one-after-the-other sufficient condition; the exact schedule exists."""
     out = tmp_path / "fuselage-4r"
     assert main(["generate", "--robots", "4", "--part", "fuselage", "--courses", "1",
                  "--no-record", "--out", str(out), *BRISK]) == 0
-    manifest = _check_run(out, 4)
+    manifest = _check_run(out, 4, clear_sequence=False)
     assert manifest["layup"]["unreachable_courses"] == []
     for pair in manifest["pairs"].values():
         assert pair["collision_fraction"] < 0.5
