@@ -331,6 +331,41 @@ def pack_pairs(step_counts: Sequence[int], pair_matrices: dict) -> tuple[np.ndar
     return pa, pb, offsets, flat
 
 
+@numba.njit(cache=True, nogil=True)
+def row_major_strides(counts, first):  # pragma: no cover - compiled
+    """``int64 (k,)``: strides of the row-major flat index over robots ``first..k-1``
+    (``strides[r] = 0`` for ``r < first``; ``first = 1``: the index within a slab of fixed
+    robot-0 step)."""
+    k = counts.shape[0]
+    strides = np.zeros(k, dtype=np.int64)
+    s = 1
+    for r in range(k - 1, first - 1, -1):
+        strides[r] = s
+        s *= counts[r]
+    return strides
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def next_in_slab(state, counts):  # pragma: no cover - compiled
+    """Advance ``state`` to the next state in C order over robots 1..k-1 (robot 0 fixed)."""
+    r = counts.shape[0] - 1
+    while r >= 1:
+        state[r] += 1
+        if state[r] < counts[r]:
+            break
+        state[r] = 0
+        r -= 1
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def flat_index(state, strides):  # pragma: no cover - compiled
+    """Row-major flat index of ``state`` (int64 (k,))."""
+    f = 0
+    for r in range(state.shape[0]):
+        f += state[r] * strides[r]
+    return f
+
+
 @numba.njit(cache=True, nogil=True, inline="always")
 def collides(state, counts, pa, pb, offsets, flat):  # pragma: no cover - compiled
     """True when any robot pair collides in ``state`` (int64 (k,))."""
@@ -349,11 +384,7 @@ def _dp_nd_kernel(counts, pa, pb, offsets, flat, waits, wait_off, back):  # prag
     slab = 1
     for r in range(1, k):
         slab *= counts[r]
-    strides = np.zeros(k, dtype=np.int64)
-    s = 1
-    for r in range(k - 1, 0, -1):
-        strides[r] = s
-        s *= counts[r]
+    strides = row_major_strides(counts, 1)
     prev = np.full(slab, INF, dtype=np.int32)
     cur = np.full(slab, INF, dtype=np.int32)
     state = np.zeros(k, dtype=np.int64)
@@ -398,14 +429,7 @@ def _dp_nd_kernel(counts, pa, pb, offsets, flat, waits, wait_off, back):  # prag
             if bit & 63 > 64 - k:  # code straddles two words
                 back[(bit >> 6) + 1] |= np.uint64(code) >> np.uint64(64 - (bit & 63))
             flat_index += 1
-            # next state in C order over axes 1..k-1
-            r = k - 1
-            while r >= 1:
-                state[r] += 1
-                if state[r] < counts[r]:
-                    break
-                state[r] = 0
-                r -= 1
+            next_in_slab(state, counts)
         prev, cur = cur, prev
     return prev[slab - 1]
 
@@ -422,21 +446,14 @@ def _read_code(back, flat_index, k):  # pragma: no cover - compiled
 @numba.njit(cache=True, nogil=True)
 def _trace_nd(back, counts, length):  # pragma: no cover - compiled
     k = counts.shape[0]
-    strides = np.zeros(k, dtype=np.int64)
-    s = 1
-    for r in range(k - 1, -1, -1):
-        strides[r] = s
-        s *= counts[r]
+    strides = row_major_strides(counts, 0)
     path = np.empty((length, k), dtype=np.int64)
     state = counts - 1
     for t in range(length - 1, -1, -1):
         path[t] = state
         if t == 0:
             break
-        f = 0
-        for r in range(k):
-            f += state[r] * strides[r]
-        code = _read_code(back, f, k)
+        code = _read_code(back, flat_index(state, strides), k)
         for r in range(k):
             if (code >> r) & 1:
                 state[r] -= 1

@@ -29,7 +29,9 @@ def _h(a, b):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
-def _push(keys, vals, size, key, val):  # pragma: no cover - compiled
+def heap_push(keys, vals, size, key, val):  # pragma: no cover - compiled
+    """Push ``(key, val)`` on the binary min-heap ``keys/vals[:size]`` (grown by doubling);
+    returns ``(keys, vals, size)``. Any numeric key and value dtypes."""
     if size == keys.shape[0]:
         nk = np.empty(2 * size, dtype=keys.dtype)
         nv = np.empty(2 * size, dtype=vals.dtype)
@@ -50,7 +52,8 @@ def _push(keys, vals, size, key, val):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
-def _pop(keys, vals, size):  # pragma: no cover - compiled
+def heap_pop(keys, vals, size):  # pragma: no cover - compiled
+    """Pop the smallest key: ``(key, val, size)``."""
     top_key = keys[0]
     top_val = vals[0]
     size -= 1
@@ -85,10 +88,10 @@ def astar_kernel(succ, blocked, cells, n2, gi, gj, src, dst, use_h):  # pragma: 
     vals = np.empty(1024, dtype=np.int32)
     size = 0
     dist[src] = 0.0
-    keys, vals, size = _push(keys, vals, size, 0.0, src)
+    keys, vals, size = heap_push(keys, vals, size, 0.0, src)
     settled = 0
     while size > 0:
-        _, u, size = _pop(keys, vals, size)
+        _, u, size = heap_pop(keys, vals, size)
         if closed[u]:
             continue
         closed[u] = True
@@ -109,7 +112,7 @@ def astar_kernel(succ, blocked, cells, n2, gi, gj, src, dst, use_h):  # pragma: 
                     c = cells[v]
                     hv = _h(gi - c // n2, gj - c % n2)
                     key = nd + hv + _TIE * hv
-                keys, vals, size = _push(keys, vals, size, key, v)
+                keys, vals, size = heap_push(keys, vals, size, key, v)
     return dist[dst], parent, settled
 
 
@@ -140,8 +143,8 @@ def bidi_kernel(succ, pred, blocked, cells, n2, gi, gj, src, dst, use_h):  # pra
     sb = 0
     dist_f[src] = 0.0
     dist_b[dst] = 0.0
-    kf, vf, sf = _push(kf, vf, sf, 0.0, src)
-    kb, vb, sb = _push(kb, vb, sb, 0.0, dst)
+    kf, vf, sf = heap_push(kf, vf, sf, 0.0, src)
+    kb, vb, sb = heap_push(kb, vb, sb, 0.0, dst)
     mu = np.inf
     meet = -1
     if src == dst:
@@ -152,12 +155,12 @@ def bidi_kernel(succ, pred, blocked, cells, n2, gi, gj, src, dst, use_h):  # pra
             break
         forward = kf[0] <= kb[0]
         if forward:
-            _, u, sf = _pop(kf, vf, sf)
+            _, u, sf = heap_pop(kf, vf, sf)
             if closed_f[u]:
                 continue
             closed_f[u] = True
         else:
-            _, u, sb = _pop(kb, vb, sb)
+            _, u, sb = heap_pop(kb, vb, sb)
             if closed_b[u]:
                 continue
             closed_b[u] = True
@@ -175,7 +178,7 @@ def bidi_kernel(succ, pred, blocked, cells, n2, gi, gj, src, dst, use_h):  # pra
                 if nd < dist_f[v]:
                     dist_f[v] = nd
                     par_f[v] = u
-                    kf, vf, sf = _push(kf, vf, sf, nd, v)
+                    kf, vf, sf = heap_push(kf, vf, sf, nd, v)
                 if dist_b[v] < np.inf and nd + dist_b[v] < mu:
                     mu = nd + dist_b[v]
                     meet = v
@@ -187,7 +190,7 @@ def bidi_kernel(succ, pred, blocked, cells, n2, gi, gj, src, dst, use_h):  # pra
                 if nd < dist_b[v]:
                     dist_b[v] = nd
                     par_b[v] = u
-                    kb, vb, sb = _push(kb, vb, sb, nd, v)
+                    kb, vb, sb = heap_push(kb, vb, sb, nd, v)
                 if dist_f[v] < np.inf and nd + dist_f[v] < mu:
                     mu = nd + dist_f[v]
                     meet = v

@@ -34,7 +34,9 @@ import numpy as np
 
 from .astar_nd import _heuristic as _heuristic_
 from .dp import collides as collides_
+from .dp import flat_index, next_in_slab, row_major_strides
 from .errors import ScheduleInputError
+from .search import heap_pop, heap_push
 
 T_UNIT = np.int64(1) << np.int64(42)
 W_UNIT = np.int64(1) << np.int64(21)
@@ -305,11 +307,7 @@ def _dp_nd_tie_kernel(counts, pa, pb, offsets, flat, waits, wait_off, moving, bo
     slab = 1
     for r in range(1, k):
         slab *= counts[r]
-    strides = np.zeros(k, dtype=np.int64)
-    s = 1
-    for r in range(k - 1, 0, -1):
-        strides[r] = s
-        s *= counts[r]
+    strides = row_major_strides(counts, 1)
     prev = np.full((nm, slab), _BIG, dtype=np.int64)
     cur = np.full((nm, slab), _BIG, dtype=np.int64)
     state = np.zeros(k, dtype=np.int64)
@@ -369,13 +367,7 @@ def _dp_nd_tie_kernel(counts, pa, pb, offsets, flat, waits, wait_off, moving, bo
                             cur[m, q] = bestv
                             back[f, m] = bestp
             f += 1
-            r = k - 1
-            while r >= 1:
-                state[r] += 1
-                if state[r] < counts[r]:
-                    break
-                state[r] = 0
-                r -= 1
+            next_in_slab(state, counts)
         prev, cur = cur, prev
     out = np.empty(nm, dtype=np.int64)
     out[0] = _BIG
@@ -387,21 +379,14 @@ def _dp_nd_tie_kernel(counts, pa, pb, offsets, flat, waits, wait_off, moving, bo
 @numba.njit(cache=True, nogil=True)
 def _trace_nd_tie(back, counts, m, length):  # pragma: no cover - compiled
     k = counts.shape[0]
-    strides = np.zeros(k, dtype=np.int64)
-    s = 1
-    for r in range(k - 1, -1, -1):
-        strides[r] = s
-        s *= counts[r]
+    strides = row_major_strides(counts, 0)
     path = np.empty((length, k), dtype=np.int64)
     state = counts - 1
     for t in range(length - 1, -1, -1):
         path[t] = state
         if t == 0:
             break
-        f = 0
-        for r in range(k):
-            f += state[r] * strides[r]
-        p = back[f, m]
+        p = back[flat_index(state, strides), m]
         for r in range(k):
             if (m >> r) & 1:
                 state[r] -= 1
@@ -466,64 +451,14 @@ def _hslot(keys, key, mask):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
-def _heap_push(hk, hv, size, key, val):  # pragma: no cover - compiled
-    if size == hk.shape[0]:
-        nk = np.empty(2 * size, dtype=hk.dtype)
-        nv = np.empty(2 * size, dtype=hv.dtype)
-        nk[:size] = hk
-        nv[:size] = hv
-        hk, hv = nk, nv
-    pos = size
-    while pos > 0:
-        parent = (pos - 1) >> 1
-        if hk[parent] <= key:
-            break
-        hk[pos] = hk[parent]
-        hv[pos] = hv[parent]
-        pos = parent
-    hk[pos] = key
-    hv[pos] = val
-    return hk, hv, size + 1
-
-
-@numba.njit(cache=True, nogil=True)
-def _heap_pop(hk, hv, size):  # pragma: no cover - compiled
-    top_k = hk[0]
-    top_v = hv[0]
-    size -= 1
-    key = hk[size]
-    val = hv[size]
-    pos = 0
-    while True:
-        child = 2 * pos + 1
-        if child >= size:
-            break
-        if child + 1 < size and hk[child + 1] < hk[child]:
-            child += 1
-        if hk[child] >= key:
-            break
-        hk[pos] = hk[child]
-        hv[pos] = hv[child]
-        pos = child
-    if size > 0:
-        hk[pos] = key
-        hv[pos] = val
-    return top_k, top_v, size
-
-
-@numba.njit(cache=True, nogil=True)
 def _astar_tie_kernel(counts, pa, pb, offsets, flat, ctg, waits, wait_off, moving,
                       max_slots, bound):  # pragma: no cover - compiled
     """Returns ``(path (S, k) or empty, expanded, best packed cost)``; expanded -2 = the
     table would outgrow ``max_slots``. Node id = flat state << k | last move."""
     k = counts.shape[0]
     nm = 1 << k
-    strides = np.zeros(k, dtype=np.int64)
-    s = 1
-    for r in range(k - 1, -1, -1):
-        strides[r] = s
-        s *= counts[r]
-    goal = s - 1
+    strides = row_major_strides(counts, 0)
+    goal = strides[0] * counts[0] - 1
     empty = np.zeros((0, k), dtype=np.int64)
     cap = 1 << 16
     keys = np.full(cap, -1, dtype=np.int64)
@@ -547,11 +482,11 @@ def _astar_tie_kernel(counts, pa, pb, offsets, flat, ctg, waits, wait_off, movin
     gval[sl] = 0
     par[sl] = -1
     used = 1
-    hk, hv, hs = _heap_push(hk, hv, hs, np.int64(h0) << 42, 0)
+    hk, hv, hs = heap_push(hk, hv, hs, np.int64(h0) << 42, 0)
     expanded = 0
     found = -1
     while hs > 0:
-        fk, node, hs = _heap_pop(hk, hv, hs)
+        fk, node, hs = heap_pop(hk, hv, hs)
         sl = _hslot(keys, node, cap - 1)
         if closed[sl]:
             continue
@@ -603,7 +538,7 @@ def _astar_tie_kernel(counts, pa, pb, offsets, flat, ctg, waits, wait_off, movin
             else:
                 gval[t] = ng
                 par[t] = node
-            hk, hv, hs = _heap_push(hk, hv, hs, ng + (np.int64(h) << 42), nnode)
+            hk, hv, hs = heap_push(hk, hv, hs, ng + (np.int64(h) << 42), nnode)
             if 10 * used > 7 * cap:
                 if 2 * cap > max_slots:
                     return empty, -2, _BIG

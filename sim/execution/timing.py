@@ -130,29 +130,6 @@ def _sigma_limits(q: np.ndarray, limits: JointLimits, lo: int, hi: int) -> tuple
     return acc, jerk
 
 
-def _brake_profile(v0: float, acc: float, jerk: float) -> np.ndarray:
-    """Ruckig velocity-control braking from ``v0`` steps/tick to rest: positions [steps]
-    at every tick (starting at 0, ending at rest)."""
-    import ruckig
-
-    otg = ruckig.Ruckig(1, DT_S)
-    inp = ruckig.InputParameter(1)
-    inp.control_interface = ruckig.ControlInterface.Velocity
-    inp.current_position = [0.0]
-    inp.current_velocity = [v0 / DT_S]
-    inp.current_acceleration = [0.0]
-    inp.target_velocity = [0.0]
-    inp.target_acceleration = [0.0]
-    inp.max_velocity = [max(v0 / DT_S, 1e-9) * 1.0001]
-    inp.max_acceleration = [acc]
-    inp.max_jerk = [jerk]
-    traj = ruckig.Trajectory(1)
-    otg.calculate(inp, traj)
-    n = int(np.ceil(traj.duration / DT_S)) + 1
-    pos = np.array([traj.at_time(min(i * DT_S, traj.duration))[0][0] for i in range(n)])
-    return pos
-
-
 def _brake(v0: float, acc: float, jerk: float):
     """Ruckig velocity-control braking from ``v0`` steps/tick to rest: ``(position(t) in
     steps for t in seconds, duration s, distance steps)``."""
