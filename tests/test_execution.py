@@ -19,7 +19,7 @@ LIM = JointLimits(np.full(7, 1.0), np.full(7, 1.0), np.full(7, 10.0))
 
 
 def _program(n_rest_front: int, length_m: float, n_rest_back: int, speed=0.25, accel=0.8):
-    """A rest-to-rest rail move (raised-cosine ramps), other joints still; phase transit."""
+    """A rest-to-rest rail move (S-curve ramps), other joints still; phase transit."""
     s = speed_profile(length_m, speed, accel)
     x = np.concatenate([np.zeros(n_rest_front), s, np.full(n_rest_back, s[-1])])
     q = np.zeros((len(x), 7))
