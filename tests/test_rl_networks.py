@@ -86,10 +86,11 @@ def test_scan_forward_reads_the_q_map_at_the_position():
 
 
 def _tiny_scan_args(out, pretrain_steps: int) -> list[str]:
-    return ["train", "--network", "scan", "--matrix-family", "families", "--pretrain-steps",
-            str(pretrain_steps), "--pretrain-batch", "2", "--aux-weight", "1", "--iterations",
-            "20", "--initial-collect-steps", "20", "--batch-size", "16", "--replay-capacity",
-            "200", "--margin-weight", "1", "--eval-interval", "2", "--eval-episodes", "3",
+    return ["train", "--network", "scan", "--matrix-family", "families",
+            "--pretrain-steps", str(pretrain_steps), "--pretrain-batch", "2",
+            "--aux-weight", "1", "--dagger-weight", "5", "--iterations", "20",
+            "--initial-collect-steps", "20", "--batch-size", "16", "--replay-capacity", "200",
+            "--margin-weight", "1", "--eval-interval", "2", "--eval-episodes", "3",
             "--checkpoint-interval", "10", "--out", str(out), "--quiet"]
 
 

@@ -20,6 +20,8 @@ The config is saved beside every checkpoint and policy (``to_dict``) and read ba
   grid, see :class:`scheduler.rl.replay.GridReplay`); 1 = the source's uniform sampling.
 * ``aux_weight``: weight of the ``scan`` network's auxiliary per-cell targets in pre-training
   (whether a cell has a schedule, its remaining makespan; training labels only).
+* ``dagger_weight``: Q-map pre-training weighs the cells of the learner's own greedy path
+  ``1 + dagger_weight`` times (DAgger: the states it reaches; 0 = every live cell alike).
 * ``pretrain_pool``: pre-training keeps this many labelled matrices and replaces
   ``pretrain_batch / 8`` per step (0 = fresh matrices every step).
 """
@@ -82,6 +84,7 @@ class DDQNConfig:
     transitions_per_grid: int = 32
     pretrain_pool: int = 0
     aux_weight: float = 0.0
+    dagger_weight: float = 0.0
     init_policy: str = ""
     checkpoint_interval: int = 5000
     seed: int = 0

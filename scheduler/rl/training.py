@@ -88,6 +88,24 @@ def episode_metrics(episodes, optimal_steps: np.ndarray) -> dict[str, float]:
     }
 
 
+def greedy_visits(qmap: np.ndarray, batch: GridBatch) -> np.ndarray:
+    """``float32 (B, P, P)``: 1 on the live cells a greedy walk on each Q-map visits from the
+    matrix's first cell (until it leaves the live cells or reaches the goal), else 0 (DAgger:
+    the states the learner reaches weigh more in its loss)."""
+    b_all, _, p, _ = qmap.shape
+    out = np.zeros((b_all, p, p), dtype=np.float32)
+    for b in range(b_all):
+        rows, cols = np.nonzero(batch.inside[b])
+        i, j = int(rows.min()), int(cols.min())
+        for _ in range(2 * p):
+            if not batch.live[b, i, j]:
+                break
+            out[b, i, j] = 1.0
+            di, dj = ((1, 0), (0, 1), (1, 1))[int(qmap[b, :, i, j].argmax())]
+            i, j = min(i + di, p - 1), min(j + dj, p - 1)
+    return out
+
+
 def scan_aux_loss(aux: torch.Tensor, batch: GridBatch, n_max: int) -> torch.Tensor:
     """The scan network's auxiliary targets (training only): whether each cell of the matrix
     has a schedule (logistic loss) and its remaining makespan / ``n_max`` (Huber, where it has
@@ -201,8 +219,10 @@ class _Run:
         # more iterations or pre-training steps (or another checkpoint cadence) extend a run;
         # fewer pre-training steps end pre-training where the run is; nothing else may change
         extendable = {"iterations", "pretrain_steps", "checkpoint_interval"}
-        diff = sorted(k for k in set(saved) | set(mine)
-                      if k not in extendable and saved.get(k) != mine.get(k))
+        # a field newer than the checkpoint takes its default there
+        defaults = DDQNConfig().to_dict()
+        diff = sorted(k for k in set(saved) | set(mine) if k not in extendable
+                      and saved.get(k, defaults.get(k)) != mine.get(k, defaults.get(k)))
         if diff:
             raise RLConfigError(
                 f"{path}: the run was started with other options ({diff}); use another --out "
@@ -291,7 +311,10 @@ class _Run:
             batch = self.pretrain_grids()
             if isinstance(net, ScanQNet):
                 q, aux = net.q_and_aux(torch.from_numpy(batch.collision))
-                live = torch.from_numpy(batch.live)
+                live = torch.from_numpy(batch.live).to(torch.float32)
+                if cfg.dagger_weight > 0:  # the learner's own greedy paths weigh more
+                    live = live * (1.0 + cfg.dagger_weight * torch.from_numpy(
+                        greedy_visits(q.detach().numpy(), batch)))
                 per_cell = margin_loss(q, torch.from_numpy(batch.optimal), cfg.margin)
                 loss = (per_cell * live).sum() / live.sum().clamp(min=1)
                 if cfg.aux_weight > 0:

@@ -49,6 +49,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--aux-weight", type=float, default=0.0,
                         help="scan network: weight of its auxiliary per-cell targets in "
                         "pre-training (schedule exists, remaining makespan; default 0)")
+    parser.add_argument("--dagger-weight", type=float, default=0.0,
+                        help="scan network pre-training: the cells of the learner's own greedy "
+                        "path weigh 1 + W times in the loss (DAgger; default 0)")
     parser.add_argument("--dagger-interval", type=int, default=0,
                         help="dqn-local pre-training: every N steps the learner plays 4 pool "
                         "matrices and its states join the labelled mix (DAgger; 0 = off)")
@@ -99,6 +102,7 @@ def run(args: argparse.Namespace) -> int:
         matrix_family=args.matrix_family, pretrain_pool=args.pretrain_pool,
         transitions_per_grid=args.transitions_per_grid,
         pretrain_lr=args.pretrain_lr, aux_weight=args.aux_weight,
+        dagger_weight=args.dagger_weight,
         torch_threads=args.threads,
     )
     if args.iterations is not None:
