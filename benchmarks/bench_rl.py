@@ -189,15 +189,17 @@ def main() -> None:
               ("grouped, 1 per grid (uniform)", qmap_iteration_split(3, 1)),
               ("grouped, 32 per grid (default)", qmap_iteration_split(20, 32)),
               ("scan network, grouped, 32 per grid", qmap_iteration_split(10, 32, "scan"))]
-    names = list(splits[0][1])
+    names = [n for n in splits[0][1] if n != "cpu"]
     print(f"machine load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     print("Q-map Double DQN iteration, batch 128, ms   " + "  ".join(f"{n[:9]:>9s}" for n in names)
-          + "      total   vs before")
-    base = sum(splits[0][1].values())
+          + "      total   vs before   CPU ms")
+    base = sum(splits[0][1][n] for n in names)
     for label, parts in splits:
-        total = sum(parts.values())
+        total = sum(parts[n] for n in names)
         print(f"  {label:40s} " + "  ".join(f"{1e3 * parts[n]:9.1f}" for n in names)
-              + f"  {1e3 * total:9.1f}   {total / base:7.3f}x")
+              + f"  {1e3 * total:9.1f}   {total / base:7.3f}x  {1e3 * parts['cpu']:7.1f}")
+    print("  (CPU ms: this process's CPU time per iteration, one thread: what an idle core "
+          "would take; the wall columns include the waits of a shared machine)")
     print()
     if args.split_only:
         return
