@@ -214,12 +214,38 @@ def _pair_digest(config: GenerateConfig, links_a, T_a, links_b, T_b) -> str:
                          "versions": package_versions(BITS_PACKAGES)})
 
 
+class _FileDigests:
+    """sha256 of large files just written (the pair matrices: 1.4 GB for a whole ply), each
+    computed once on a background thread (hashlib releases the GIL) while the next stages run;
+    ``then(digest)`` runs on that thread when a digest is ready."""
+
+    def __init__(self) -> None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix="sha256")
+        self._futures: dict = {}
+
+    def add(self, relative: str, path: Path, then=None) -> None:
+        def digest() -> str:
+            out = sha256_file(path)
+            if then is not None:
+                then(out)
+            return out
+
+        self._futures[relative] = self._pool.submit(digest)
+
+    def known(self) -> dict[str, str]:
+        """``{relative path: sha256}`` of every file added (waits for them)."""
+        return {rel: f.result() for rel, f in self._futures.items()}
+
+
 def _collision_stage(run_dir: Path, config: GenerateConfig, cell_model, programs,
-                     progress: bool, known: dict | None = None):
+                     progress: bool, hashes: _FileDigests, known: dict | None = None):
     """Every pairwise collision matrix (tile-checkpointed under ``checkpoints/``) and each
     robot's largest per-step motion bound [m]. ``known``: pair matrices already made (the
     job-level planner composes them from its piece-pair blocks, bit-identical to a fresh
-    computation) are written as they are."""
+    computation) are written as they are. The matrices' digests (and with them their resume
+    records) are left to ``hashes``."""
     import warnings
 
     from robots import fk_links
@@ -235,7 +261,9 @@ def _collision_stage(run_dir: Path, config: GenerateConfig, cell_model, programs
             digests[(a, b)] = _pair_digest(config, links[a], poses[a], links[b], poses[b])
             if known and (a, b) in known:
                 out = rundir.write_pair_matrix(run_dir, a, b, known[(a, b)])
-                rundir.write_resume_record(run_dir, a, b, digests[(a, b)], sha256_file(out))
+                hashes.add(rundir.pair_file(a, b), out,
+                           then=lambda sha, a=a, b=b: rundir.write_resume_record(
+                               run_dir, a, b, digests[(a, b)], sha))
                 matrices[(a, b)] = known[(a, b)]
                 continue
             m = rundir.reusable_pair_matrix(run_dir, a, b, digests[(a, b)],
@@ -264,7 +292,9 @@ def _collision_stage(run_dir: Path, config: GenerateConfig, cell_model, programs
                                           cell_model.units[b].name),
             )
         out = rundir.write_pair_matrix(run_dir, a, b, m)
-        rundir.write_resume_record(run_dir, a, b, digests[(a, b)], sha256_file(out))
+        hashes.add(rundir.pair_file(a, b), out,
+                   then=lambda sha, a=a, b=b: rundir.write_resume_record(
+                       run_dir, a, b, digests[(a, b)], sha))
         matrices[(a, b)] = m
     bounds = [step_motion(links[k], poses[k]) for k in range(n)]
     return matrices, bounds, digests
@@ -353,8 +383,9 @@ def _generate_locked(config: GenerateConfig, run_dir: Path, progress: bool) -> R
     steps = tuple(len(p.t) for p in programs)
     t0 = _stage(progress, f"collision matrices: steps {steps}, clearance "
                 f"{config.clearance_m} m, method {config.method}, executor {config.executor}")
+    hashes = _FileDigests()
     matrices, bounds, digests = _collision_stage(run_dir, config, cell_model, programs,
-                                                 progress, known)
+                                                 progress, hashes, known)
     timings["collision_s"] = time.perf_counter() - t0
 
     if config.dense:
@@ -387,7 +418,7 @@ def _generate_locked(config: GenerateConfig, run_dir: Path, progress: bool) -> R
     layup = _layup_report(cell, cell_model, part, plybook, job_config, programs, sched_json,
                           unreachable, conflicts, barriers)
     manifest = _manifest(run_dir, config, key, digests, job_config, cell, steps, matrices,
-                         bounds, sched_json, static_names, layup)
+                         bounds, sched_json, static_names, layup, hashes.known())
     rundir.write_json(run_dir, MANIFEST, manifest)
     rundir.write_json(run_dir, TIMINGS, _rounded(timings))
 
@@ -401,7 +432,7 @@ def _generate_locked(config: GenerateConfig, run_dir: Path, progress: bool) -> R
         record_run(run_dir, rundir.recording_file(run_dir, mode), mode=mode)
         timings["record_s"] = time.perf_counter() - t0
         manifest = _manifest(run_dir, config, key, digests, job_config, cell, steps,
-                             matrices, bounds, sched_json, static_names, layup)
+                             matrices, bounds, sched_json, static_names, layup, hashes.known())
         rundir.write_json(run_dir, MANIFEST, manifest)
         rundir.write_json(run_dir, TIMINGS, _rounded(timings))
     if not sched_json["feasible"]:
@@ -507,7 +538,8 @@ def _rounded(timings: dict[str, float]) -> dict[str, float]:
 
 
 def _manifest(run_dir: Path, config: GenerateConfig, key: dict, digests: dict, job_config,
-              cell, steps, matrices, bounds, sched: dict, static_names, layup: dict) -> dict:
+              cell, steps, matrices, bounds, sched: dict, static_names, layup: dict,
+              known_sha256: dict[str, str]) -> dict:
     pairs = {}
     for (a, b), m in sorted(matrices.items()):
         ma = float(bounds[a].max()) if len(bounds[a]) else 0.0
@@ -520,7 +552,8 @@ def _manifest(run_dir: Path, config: GenerateConfig, key: dict, digests: dict, j
             "between_step_safe": bool(config.clearance_m >= combined),
             "inputs_sha256": digests[(a, b)],
         }
-    files = {rel: sha256_file(path) for rel, path in rundir.output_files(run_dir)}
+    files = {rel: known_sha256.get(rel) or sha256_file(path)
+             for rel, path in rundir.output_files(run_dir)}
     return {
         "format": "fibresim-run/1",
         "config": dataclasses.asdict(config),

@@ -22,6 +22,7 @@ sent to worker processes and numba kernels.
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -261,10 +262,31 @@ def _check_link(link: Any, where: str) -> tuple[np.ndarray, np.ndarray]:
     return v, f.astype(np.int64)
 
 
+_PREPARED: dict[str, LinkSet] = {}
+_PREPARED_MAX = 16
+
+
 def prepare_links(links: Sequence[Any], robot: str = "robot") -> LinkSet:
-    """Pack a robot's collision links (objects with ``vertices``/``faces``) into a LinkSet."""
+    """Pack a robot's collision links (objects with ``vertices``/``faces``) into a LinkSet.
+    Units built from the same meshes share one (cached by content: the trees and hulls take
+    seconds to build)."""
     if len(links) == 0:
         raise CollisionInputError(f"{robot}: no collision links")
+    checked = [_check_link(link, f"{robot} link {k} ({getattr(link, 'name', f'link{k}')})")
+               for k, link in enumerate(links)]
+    h = hashlib.sha256()
+    for k, (link, (v, f)) in enumerate(zip(links, checked, strict=True)):
+        h.update(str(getattr(link, "name", f"link{k}")).encode() + b"\0")
+        h.update(np.ascontiguousarray(v).tobytes() + b"|" + np.ascontiguousarray(f).tobytes())
+    key = h.hexdigest()
+    if key not in _PREPARED:
+        if len(_PREPARED) >= _PREPARED_MAX:
+            _PREPARED.pop(next(iter(_PREPARED)))
+        _PREPARED[key] = _prepare_links(links, robot)
+    return _PREPARED[key]
+
+
+def _prepare_links(links: Sequence[Any], robot: str) -> LinkSet:
     names, all_v, all_f, face_start = [], [], [], [0]
     p0s, p1s, caps, sc, sr, roots = [], [], [], [], [], []
     oc, oa, oh = [], [], []

@@ -36,7 +36,8 @@ class PackedMatrix(NamedTuple):
     shape: tuple[int, int]
 
     def unpack(self) -> np.ndarray:
-        return np.unpackbits(self.bits, axis=1, count=self.shape[1]).astype(bool)
+        # unpackbits gives 0/1 bytes: viewed as bool without a copy of the whole matrix
+        return np.unpackbits(self.bits, axis=1, count=self.shape[1]).view(bool)
 
 
 def _links(links: Sequence[Any] | LinkSet, robot: str) -> LinkSet:
