@@ -58,11 +58,14 @@ def file_mode() -> int:
     return 0o666 & ~current_umask()
 
 
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+def atomic_write_bytes(path: str | os.PathLike, data: bytes, durable: bool = True) -> Path:
     """Write ``data`` to ``path`` atomically (temp file in the same folder, fsync, rename).
 
     The file gets the permissions of an ordinary new file under the umask (``mkstemp`` alone
-    would leave it 0600)."""
+    would leave it 0600). ``durable=False`` skips the fsync (milliseconds per file): the
+    rename still makes the file whole or absent after a killed process, only a power loss
+    may leave it truncated, so use it only for files whose reader verifies a checksum (tile
+    checkpoints)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -71,7 +74,8 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
-            os.fsync(f.fileno())
+            if durable:
+                os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -114,9 +118,11 @@ def npz_bytes(arrays: Mapping[str, np.ndarray]) -> bytes:
     return buf.getvalue()
 
 
-def atomic_save_npz(path: str | os.PathLike, arrays: Mapping[str, np.ndarray]) -> Path:
-    """Save arrays as a compressed ``.npz`` atomically and bit-reproducibly (:func:`npz_bytes`)."""
-    return atomic_write_bytes(path, npz_bytes(arrays))
+def atomic_save_npz(path: str | os.PathLike, arrays: Mapping[str, np.ndarray],
+                    durable: bool = True) -> Path:
+    """Save arrays as a compressed ``.npz`` atomically and bit-reproducibly (:func:`npz_bytes`;
+    ``durable`` as in :func:`atomic_write_bytes`)."""
+    return atomic_write_bytes(path, npz_bytes(arrays), durable)
 
 
 def _read_npy_header(f, where: str) -> tuple[tuple[int, ...], np.dtype, int]:

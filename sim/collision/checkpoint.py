@@ -55,13 +55,15 @@ class TileCheckpoint:
         return self.folder / f"tile_{index:06d}.npz"
 
     def save(self, tile: Tile, packed: np.ndarray) -> None:
-        """Store a finished tile atomically."""
+        """Store a finished tile atomically. Without an fsync: thousands of tiles of a whole
+        ply would wait on the disk for over a minute, and a tile truncated by a power loss
+        fails its checksum on load (refused by name, never reused)."""
         atomic_save_npz(self.path(tile.index), {
             "bits": packed,
             "place": np.asarray(tile, dtype=np.int64),
             "digest": np.frombuffer(bytes.fromhex(self.digest), dtype=np.uint8),
             "sha256": np.frombuffer(hashlib.sha256(packed.tobytes()).digest(), dtype=np.uint8),
-        })
+        }, durable=False)
 
     def load(self, tile: Tile) -> np.ndarray | None:
         """The packed bits of a finished tile, None if not done yet; CheckpointError if the
