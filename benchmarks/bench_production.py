@@ -2,12 +2,16 @@
 wall time, stage times, peak memory, collision fraction, makespan against sequential.
 
 Usage: python benchmarks/bench_production.py [--only NAME ...] [--fresh-numba]
+       [--job FIELD=VALUE ...]
 
 Cases: ``ply0-2r`` (whole ply 0 of the wing cover, 2 units), ``part-2r`` (all 4 plies),
 ``wing-4r`` and ``fuselage-4r`` (the default jobs on 4 units), ``demo-2r`` (the quick demo,
 2 courses per unit: the baseline every row is compared with, run in the same session).
 ``--fresh-numba`` also runs the demo with an empty numba cache (NUMBA_CACHE_DIR in a new
-temporary folder), i.e. compiling every kernel, against the warm cache.
+temporary folder), i.e. compiling every kernel, against the warm cache. ``--job`` is passed
+to every case (e.g. ``--job validate=false`` to time a run whose validation refuses it).
+Every stage (cell, programs, collision, schedule) is printed with its ratio to the demo's,
+and the load average (``os.getloadavg``) before and after each case.
 Floors (issue 11): ply0-2r <= 60 s warm (120 s fresh), part-2r <= 6 min and 6 GB,
 4 units <= 3 min each.
 """
@@ -31,21 +35,23 @@ CASES = {
     "fuselage-4r": ["--robots", "4", "--part", "fuselage", "--courses", "2"],
 }
 
-# run the CLI in a child and report its own peak RSS (ru_maxrss, KiB on Linux)
+# run the CLI in a child and report its peak RSS and its workers' (ru_maxrss, KiB on Linux)
 _CHILD = ("import resource, sys; from sim.cli import main; code = main(sys.argv[1:]); "
-          "print('MAXRSS', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss); "
-          "sys.exit(code)")
+          "print('MAXRSS', max(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, "
+          "resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)); sys.exit(code)")
 
 
 def run_case(name: str, args: list[str], env: dict | None = None) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / name
+        load = os.getloadavg()[0]
         t0 = time.perf_counter()
         proc = subprocess.run([sys.executable, "-c", _CHILD, "generate", *args, "--no-record",
                                "--quiet", "--out", str(out)], capture_output=True, text=True,
                               env=env, check=False)
         wall = time.perf_counter() - t0
-        row = {"case": name, "exit": proc.returncode, "wall_s": wall}
+        row = {"case": name, "exit": proc.returncode, "wall_s": wall,
+               "load": (round(load, 1), round(os.getloadavg()[0], 1))}
         for line in proc.stdout.splitlines():
             if line.startswith("MAXRSS"):
                 row["peak_gb"] = int(line.split()[1]) / 2**20
@@ -68,7 +74,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", nargs="*", default=None, choices=sorted(CASES))
     parser.add_argument("--fresh-numba", action="store_true")
+    parser.add_argument("--job", action="append", default=[], metavar="FIELD=VALUE")
     args = parser.parse_args()
+    extra = [x for j in args.job for x in ("--job", j)]
     names = args.only or list(CASES)
     rows = []
     if "demo-2r" not in names:
@@ -76,26 +84,37 @@ def main() -> None:
     if args.fresh_numba:
         with tempfile.TemporaryDirectory() as cache:
             env = dict(os.environ, NUMBA_CACHE_DIR=cache)
-            row = run_case("demo-2r", CASES["demo-2r"], env)
+            row = run_case("demo-2r", CASES["demo-2r"] + extra, env)
             row["case"] = "demo-2r (empty numba cache)"
             rows.append(row)
     for name in names:
-        rows.append(run_case(name, CASES[name]))
+        rows.append(run_case(name, CASES[name] + extra))
         print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
-    base = next(r["wall_s"] for r in rows if r["case"] == "demo-2r")
-    print("\n| case | exit | wall s | x demo | peak GB | steps | collision fraction | "
-          "makespan / sequential (cut) | courses laid / planned | programs / collision / "
-          "solve s |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    base = next(r for r in rows if r["case"] == "demo-2r")
+    stages = ("cell_s", "programs_s", "collision_s", "schedule_s")
+
+    def ratio(r: dict, key: str) -> str:
+        if key == "wall_s":
+            a, b = r.get("wall_s"), base.get("wall_s")
+        else:
+            a, b = r.get("timings", {}).get(key), base.get("timings", {}).get(key)
+        return "-" if a is None or not b else f"{a:.1f} ({a / b:.1f}x)"
+
+    print("\n| case | exit | load before/after | wall s (x demo) | cell | programs | collision | "
+          "schedule (solve) | peak GB | steps | collision fraction | makespan / sequential "
+          "(cut) | courses laid / planned |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for r in rows:
         t = r.get("timings", {})
         cut = "-" if r.get("saving") is None else f"{100 * r['saving']:.1f} %"
-        print(f"| {r['case']} | {r['exit']} | {r['wall_s']:.1f} | {r['wall_s'] / base:.2f} | "
-              f"{r.get('peak_gb', float('nan')):.2f} | {r.get('steps', '-')} | "
+        cols = [ratio(r, k) for k in ("wall_s", *stages)]
+        cols[-1] += f" ({t.get('solve_s', 0):.1f})" if t else ""
+        print(f"| {r['case']} | {r['exit']} | {r['load'][0]} / {r['load'][1]} | "
+              + " | ".join(cols)
+              + f" | {r.get('peak_gb', float('nan')):.2f} | {r.get('steps', '-')} | "
               f"{r.get('fractions', '-')} | {r.get('makespan', '-')} / "
               f"{r.get('sequential', '-')} ({cut}) | {r.get('laid', '-')} / "
-              f"{r.get('planned', '-')} | {t.get('programs_s', 0):.1f} / "
-              f"{t.get('collision_s', 0):.1f} / {t.get('solve_s', 0):.2f} |")
+              f"{r.get('planned', '-')} |")
         if r.get("error"):
             print(f"|  | error: {r['error']} |")
 
