@@ -134,14 +134,28 @@ def _run_problem(problem: PairProblem, executor: str | None, tile: int,
         if todo:
             if executor in (None, "serial") or len(todo) == 1:
                 run_serial(problem, todo, on_done)
-            elif executor == "local":
-                run_local(problem, todo, on_done, workers)
             else:
-                run_ray(problem, todo, on_done, workers, ray_address)
+                if problem.method == "fast":
+                    _compile_once(problem)
+                if executor == "local":
+                    run_local(problem, todo, on_done, workers)
+                else:
+                    run_ray(problem, todo, on_done, workers, ray_address)
     finally:
         bar.close()
     result = PackedMatrix(bits, (n_a, n_b))
     return result if packed else result.unpack()
+
+
+def _compile_once(problem: PairProblem) -> None:
+    """Compile (or load) the fast kernels here, on a one-cell problem with the same argument
+    types, before the pool starts: the workers then load them from numba's cache instead of
+    each compiling them at once (on a fresh clone that took a minute of CPU per worker)."""
+    from .tiles import TileWorker
+
+    tiny = PairProblem(problem.links_a, problem.T_a[:1], problem.links_b, problem.T_b[:1],
+                       problem.clearance_m, problem.method)
+    TileWorker(tiny).compute(Tile(0, 0, 1, 0, 1))
 
 
 def pair_matrices(links: Sequence[Sequence[Any] | LinkSet],
