@@ -291,14 +291,18 @@ def _witness_hit(la, Ta, va, fa, fi, lb, Tb, vb, fb, fj, clearance, triP, triQ, 
 
 @_jit
 def _blocks_free(capA, devA, capB, devB, radA, radB, oCA, oAA, ohA, odevA, oCB, oAB, ohB,
-                 odevB, limit, mask):
+                 odevB, limit, prior, mask):
     """Block-pair test: capsules at the reference steps ``capA (L, 2, 3)`` grown by ``devA (L,)``,
     then (for pairs the capsules cannot separate) boxes ``oCA (L, 3)``, ``oAA (L, 3, 3)``,
     ``ohA (L, 3)`` grown by ``odevA (L,)``. Writes the link pairs that may be within ``limit``
-    into ``mask (La, Lb)``; True if none."""
+    into ``mask (La, Lb)``; True if none. Only the pairs of ``prior (La, Lb)`` are tested:
+    the others were culled over an enclosing block pair, which covers this one."""
     free = True
     for la in range(capA.shape[0]):
         for lb in range(capB.shape[0]):
+            if not prior[la, lb]:
+                mask[la, lb] = False
+                continue
             d = seg_dist_v(capA, la, capB, lb) - radA[la] - radB[lb] - devA[la] - devB[lb]
             near = d <= limit
             if near:
@@ -337,6 +341,7 @@ def classify_tile(i0, i1, j0, j1, capA, capB, radA, radB,
     limit = clearance + CULL_EPS_M
     mask_c = np.zeros((La, Lb), dtype=np.bool_)
     mask_f = np.zeros((La, Lb), dtype=np.bool_)
+    every = np.ones((La, Lb), dtype=np.bool_)
     pair_a = np.empty(La * Lb, dtype=np.int64)
     pair_b = np.empty(La * Lb, dtype=np.int64)
     pair_d = np.empty(La * Lb)
@@ -368,14 +373,15 @@ def classify_tile(i0, i1, j0, j1, capA, capB, radA, radB,
         for cj in range(j0 // bc, (j1 - 1) // bc + 1):
             if _blocks_free(capA[refA_c[ci]], devA_c[ci], capB[refB_c[cj]], devB_c[cj],
                             radA, radB, oCA[refA_c[ci]], oAA[refA_c[ci]], ohA, odevA_c[ci],
-                            oCB[refB_c[cj]], oAB[refB_c[cj]], ohB, odevB_c[cj], limit, mask_c):
+                            oCB[refB_c[cj]], oAB[refB_c[cj]], ohB, odevB_c[cj], limit, every,
+                            mask_c):
                 continue
             for fi in range(max(ci * bc, i0) // bf, (min((ci + 1) * bc, i1) - 1) // bf + 1):
                 for fj in range(max(cj * bc, j0) // bf, (min((cj + 1) * bc, j1) - 1) // bf + 1):
                     if _blocks_free(capA[refA_f[fi]], devA_f[fi], capB[refB_f[fj]],
                                     devB_f[fj], radA, radB, oCA[refA_f[fi]], oAA[refA_f[fi]],
                                     ohA, odevA_f[fi], oCB[refB_f[fj]], oAB[refB_f[fj]], ohB,
-                                    odevB_f[fj], limit, mask_f):
+                                    odevB_f[fj], limit, mask_c, mask_f):
                         continue
                     for i in range(max(fi * bf, i0), min((fi + 1) * bf, i1)):
                         for j in range(max(fj * bf, j0), min((fj + 1) * bf, j1)):
