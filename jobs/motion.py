@@ -78,7 +78,26 @@ def rail_track(unit, poses: np.ndarray, lo: float, hi: float, cfg: JobConfig) ->
     origin, direction = rail_axis(unit)
     s = (poses[:, :3, 3] - origin) @ direction + unit.config.rail_lead_m
     target = np.clip(s, lo, hi)
-    return np.clip(smooth(target, cfg.rail_smoothing_s / DT_S), lo, hi)
+    rail = np.clip(smooth(target, cfg.rail_smoothing_s / DT_S), lo, hi)
+    return rest_at_ends(rail, int(round(3 * cfg.rail_smoothing_s / DT_S)))
+
+
+def rest_at_ends(x: np.ndarray, window_steps: int) -> np.ndarray:
+    """``x (N,)`` blended into its end values over ``window_steps`` samples at both ends by
+    a septic smoothstep, so that it starts and ends at rest: zero velocity, acceleration and
+    jerk (the transits on either side start and end at rest, and a smoothed track keeps a
+    small residual slope at its ends). The blend moves each sample towards its end value by
+    at most the track's own change over the window (sub-millimetre at the job ends)."""
+    n = len(x)
+    w = min(window_steps, n // 4)
+    if w < 2:
+        return x
+    u = np.arange(w) / w
+    s = u**4 * (35.0 - 84.0 * u + 70.0 * u**2 - 20.0 * u**3)
+    out = np.array(x, dtype=float)
+    out[:w] = x[0] + (x[:w] - x[0]) * s
+    out[n - w:] = x[-1] + (x[n - w:] - x[-1]) * s[::-1]
+    return out
 
 
 def ik_or_raise(unit, poses, q_seed, rail, job: int, step0: int) -> np.ndarray:

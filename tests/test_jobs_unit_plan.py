@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from jobs.unit_plan import despike
+from robots.clock import DT_S
 
 LIMIT = np.full(7, 40.0)  # rad/s^3, the UR10's 4 rad/s^2 x jerk_per_acc 10
 
@@ -33,3 +36,26 @@ def test_within_the_limit_comes_back_unchanged():
     """A trajectory inside the jerk limit is returned as the same array."""
     q = _smooth()
     assert despike(q, LIMIT) is q
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(v0=st.floats(-0.02, 0.02), v1=st.floats(-0.02, 0.02), n=st.integers(300, 1200))
+def test_rest_at_ends_starts_and_ends_at_rest(v0, v1, n):
+    """A rail track with a residual slope at either end is blended to rest there (velocity,
+    acceleration and jerk zero at both ends), keeps its end values and middle, and moves no
+    sample by more than the track's own change over the window."""
+    from jobs.motion import rest_at_ends
+
+    t = np.arange(n) * DT_S
+    x = 0.3 + v0 * t + (v1 - v0) * t**2 / (2 * t[-1])  # slope v0 at the start, v1 at the end
+    w = 75
+    y = rest_at_ends(x, w)
+    ww = min(w, n // 4)
+    assert y[0] == x[0] and y[-1] == x[-1]
+    np.testing.assert_array_equal(y[ww:n - ww], x[ww:n - ww])
+    for end in (y[:3], y[::-1][:3]):  # at rest: under 1 um/s over the first two steps
+        assert np.abs(np.diff(end)).max() / DT_S < 1e-6
+    assert ww == w
+    assert np.abs(y - x).max() <= np.abs(np.diff(x)).max() * ww + 1e-15
+    jerk = np.abs(np.diff(y, 3)) / DT_S**3
+    assert jerk.max() < 10.0  # the rail's jerk limit [m/s^3] at these slopes
