@@ -70,3 +70,15 @@ def clearance_conflicts(cell_model, programs, clearance_m: float = 0.02,
                     out.append(ClearanceConflict(held.name, where, moving.name, hit.step,
                                                  hit.mesh_a, hit.mesh_b.split(":", 1)[1]))
     return tuple(out)
+
+
+def first_poses_touch(unit_a, q_a: np.ndarray, unit_b, q_b: np.ndarray,
+                      clearance_m: float) -> bool:
+    """Whether ``unit_a`` at joints ``q_a (7,)`` and ``unit_b`` at ``q_b (7,)`` come within
+    ``clearance_m`` of each other (FCL, every collision mesh of both)."""
+    from .collide import first_collision
+
+    hit = first_collision(unit_b, q_b[None], _posed_bodies(unit_a, q_a),
+                          steps=np.zeros(1, dtype=np.int64), contact=np.zeros(1, dtype=bool),
+                          clearance_m=clearance_m, self_check=False)
+    return hit is not None

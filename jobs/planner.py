@@ -130,6 +130,10 @@ def plan_group(cell_model, group: RailGroup, units, courses, zone, bounds, x_of,
                 if not _lay_with_carriage_in(units, k, plans, job_rails, programs, job_id,
                                              course_of[job_id], cfg, bodies):
                     left.append(item)
+    for k in _first_poses_in_contact(units, programs, cfg):
+        jobs, lo, hi, outward = plans[k]
+        programs[k] = plan_unit(units[k], jobs, lo, hi, outward, cfg, bodies, [],
+                                job_rails[k], from_home=True)
     if left and unreachable is None:
         robot, ply, course, job, reason = left[0]
         raise UnreachableCourseError(
@@ -143,6 +147,18 @@ def plan_group(cell_model, group: RailGroup, units, courses, zone, bounds, x_of,
             validate_program(unit, program, cell_model, group.part, cfg)
         out[ui] = program
     return out
+
+
+def _first_poses_in_contact(units, programs, cfg: JobConfig) -> list[int]:
+    """Units (indices on the rail) to start from home instead: the later unit of each pair
+    of neighbours whose first poses come within ``cfg.clearance_m`` (at least 20 mm; FCL; then the start
+    state itself collides and no schedule exists, e.g. both heads above the courses next to
+    their shared zone boundary)."""
+    from .clearance import first_poses_touch
+
+    return [k + 1 for k in range(len(units) - 1)
+            if first_poses_touch(units[k], programs[k].q[0], units[k + 1],
+                                 programs[k + 1].q[0], max(cfg.clearance_m, 0.02))]
 
 
 BOUNDARY_REACH_M = (0.2, 0.35, 0.5)  # how far a carriage may enter for a boundary course

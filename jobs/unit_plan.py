@@ -180,11 +180,13 @@ def continuation_seed(unit, q_from: np.ndarray, T_target: np.ndarray, rail_end_m
 
 def plan_unit(unit, jobs: list[tuple[int, Course]], rail_lo: float, rail_hi: float,
                outward: float, cfg: JobConfig, bodies,
-               unreachable: list | None = None, job_rail: dict | None = None) -> Program:
+               unreachable: list | None = None, job_rail: dict | None = None,
+               from_home: bool = False) -> Program:
     """``unit``'s program for its ordered ``jobs``. A course that no IK branch of the unit
     reaches raises :class:`UnreachableCourseError`, or, given the list ``unreachable``, is
     left out and recorded there as ``(robot, ply index, course index, job id, reason)``.
-    ``job_rail`` ``{job id: (rail lo, rail hi)}`` overrides the rail zone for those jobs."""
+    ``job_rail`` ``{job id: (rail lo, rail hi)}`` overrides the rail zone for those jobs.
+    ``from_home`` starts the program at the home pose whatever ``cfg.start`` says."""
     from robots.kinematics import fk_tcp
 
     laid = []
@@ -195,7 +197,8 @@ def plan_unit(unit, jobs: list[tuple[int, Course]], rail_lo: float, rail_hi: flo
     on_part = False  # the head is just above the part (after a retract)
     # a first job that lets the carriage into the neighbour's keep-out (job_rail) starts
     # from home, in the unit's own zone, so that the units' first poses stay apart
-    start_home = cfg.start == "home" or bool(jobs and jobs[0][0] in (job_rail or {}))
+    start_home = (from_home or cfg.start == "home"
+                  or bool(jobs and jobs[0][0] in (job_rail or {})))
     if start_home:
         b.add(q_cur[None], None, NO_JOB, IDLE, drop_first=False)
     tcp_now = fk_tcp(unit, q_cur)[:3, 3]

@@ -66,8 +66,7 @@ def test_ctrl_c_exits_130_and_keeps_work(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(
         [sys.executable, "-m", "sim.cli", "generate", "--robots", "2", "--no-record",
-         "--executor", "serial", "--out", str(out), "--job", "courses_per_unit=1",
-         "--job", "speed_mps=1.5", "--job", "end=stay"],
+         "--executor", "serial", "--out", str(out), "--job", "speed_mps=1.5"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     try:
         for line in proc.stdout:

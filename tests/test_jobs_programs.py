@@ -264,3 +264,17 @@ def test_cell_parts_mirror_on_the_double_sided_mould(cell, wing, tmp_path):
     assert [p.mould_side for p in parts] == [-1, 1]
     np.testing.assert_allclose(parts[1].vertices_world[:, 1], -wing.vertices_world[:, 1],
                                atol=1e-12)
+
+
+def test_neighbours_first_poses_apart_with_one_course_each(cell, wing):
+    """With one course per unit both heads would start above the courses next to their
+    shared zone boundary, forearms touching (a start state that collides: no schedule); the
+    planner starts the later unit from home instead, so the first poses stay apart."""
+    from jobs import JobConfig as Config
+    from jobs.clearance import first_poses_touch
+
+    progs = plan_programs(cell, wing, default_plybook(),
+                          Config(courses_per_unit=1, speed_mps=1.5), seed=0)
+    a, b = cell.units
+    assert not first_poses_touch(a, progs[0].q[0], b, progs[1].q[0], 0.02)
+    np.testing.assert_allclose(progs[1].q[0, 1:], b.home_q[1:])
