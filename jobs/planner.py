@@ -151,9 +151,9 @@ def plan_group(cell_model, group: RailGroup, units, courses, zone, bounds, x_of,
 
 def _first_poses_in_contact(units, programs, cfg: JobConfig) -> list[int]:
     """Units (indices on the rail) to start from home instead: the later unit of each pair
-    of neighbours whose first poses come within ``cfg.clearance_m`` (at least 20 mm; FCL; then the start
-    state itself collides and no schedule exists, e.g. both heads above the courses next to
-    their shared zone boundary)."""
+    of neighbours whose first poses come within ``cfg.clearance_m``, at least 20 mm (FCL;
+    then the start state itself collides and no schedule exists, e.g. both heads above the
+    courses next to their shared zone boundary)."""
     from .clearance import first_poses_touch
 
     return [k + 1 for k in range(len(units) - 1)
