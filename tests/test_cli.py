@@ -64,10 +64,17 @@ def test_ctrl_c_exits_130_and_keeps_work(tmp_path):
     """SIGINT during `sim generate` exits 130 with the resume hint; programs are kept."""
     out = tmp_path / "run"
     env = {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "sim.cli", "generate", "--robots", "2", "--no-record",
-         "--executor", "serial", "--out", str(out), "--job", "speed_mps=1.5"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    # A test run started in the background (`cmd &` in a script) inherits SIGINT ignored,
+    # and an ignored signal stays ignored in the child, whose Python then installs no
+    # KeyboardInterrupt handler: give the child a handled (so, after exec, default) SIGINT.
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "sim.cli", "generate", "--robots", "2", "--no-record",
+             "--executor", "serial", "--out", str(out), "--job", "speed_mps=1.5"],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    finally:
+        signal.signal(signal.SIGINT, before)
     try:
         for line in proc.stdout:
             if line.startswith("[sim generate] collision matrices"):
