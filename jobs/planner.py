@@ -132,8 +132,11 @@ def plan_group(cell_model, group: RailGroup, units, courses, zone, bounds, x_of,
                     left.append(item)
     for k in _first_poses_in_contact(units, programs, cfg):
         jobs, lo, hi, outward = plans[k]
-        programs[k] = plan_unit(units[k], jobs, lo, hi, outward, cfg, bodies, [],
-                                job_rails[k], from_home=True)
+        missed_home: list = []
+        program = plan_unit(units[k], jobs, lo, hi, outward, cfg, bodies, missed_home,
+                            job_rails[k], from_home=True)
+        if not missed_home:  # from home, every course it laid is still laid
+            programs[k] = program
     if left and unreachable is None:
         robot, ply, course, job, reason = left[0]
         raise UnreachableCourseError(
