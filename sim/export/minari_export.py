@@ -192,9 +192,7 @@ def write_minari(records: Sequence[ScenarioRecord], root: str | os.PathLike,
     """
     import minari
 
-    root = Path(root)
-    info: dict = {"path": root.name, "datasets_path_env": "MINARI_DATASETS_PATH",
-                  "datasets": {}}
+    root, info = _datasets_root(root)
     if not kinds:
         return info
     root.mkdir(parents=True, exist_ok=True)
@@ -221,6 +219,13 @@ def write_minari(records: Sequence[ScenarioRecord], root: str | os.PathLike,
     return info
 
 
+
+
+def _datasets_root(root) -> tuple[Path, dict]:
+    """``root`` as a Path, and its empty manifest entry (filled per dataset kind)."""
+    root = Path(root)
+    return root, {"path": root.name, "datasets_path_env": "MINARI_DATASETS_PATH",
+                  "datasets": {}}
 
 def _build_into(minari, root: Path, target: Path, dataset_id: str, buffers, env, env_id: str,
                 kind: str) -> tuple[int, int]:
@@ -360,9 +365,7 @@ def gather_minari(root: str | os.PathLike, folder: str | os.PathLike, shards: Se
 
     from scheduler.rl import ENV_ID, LOCAL_ENV_ID, CollisionControlEnv, EgocentricCollisionEnv
 
-    root = Path(root)
-    info: dict = {"path": root.name, "datasets_path_env": "MINARI_DATASETS_PATH",
-                  "datasets": {}}
+    root, info = _datasets_root(root)
     if not kinds:
         return info
     root.mkdir(parents=True, exist_ok=True)
