@@ -3,9 +3,12 @@ between two jobs, the park move, and the program composed from them.
 
 A *job piece* is one course with its approach and retract, planned from a canonical IK seed
 (the unit's home arm pose, carriage at the course start), so it starts at a fixed pose above
-the course start and ends at a fixed pose above its end whatever comes before or after it.
-A *start piece* brings the unit to its first job from that job's parked pose (the park move
-run backwards), a *transit piece* joins the end pose of one job to the start pose of another
+the course start and ends at a fixed pose above its end whatever comes before or after it;
+each course has one in its own direction and one reversed. With ``start = first_course``
+(the default, as in :func:`jobs.plan_unit`) a program begins at its first job's approach
+start; with ``start = home`` (or where the two units' first poses touch) a *start piece*
+brings the unit from home to its first job. A *transit piece* joins the end pose of one job
+to the start pose of another
 (a Ruckig move, lifted off the part where the direct move would touch it), a *park piece*
 leaves the part after the last job. Consecutive pieces share their joint sample, which
 :func:`compose_program` keeps once, so a program made of pieces ``p_0, p_1, ...`` has
@@ -34,7 +37,7 @@ from .program import Program
 from .timing import DT_S
 
 PIECE_KINDS = ("start", "job", "transit", "park")
-PIECES_VERSION = 1  # bump when a piece planner changes, so that stored pieces are replanned
+PIECES_VERSION = 2  # bump when a piece planner changes, so that stored pieces are replanned
 
 
 @dataclass(frozen=True, eq=False)
@@ -141,35 +144,30 @@ def course_tasks(cell_model, part, plybook, config: JobConfig | None = None
 
 
 def job_piece(unit, course: Course, job_id: int, cfg: JobConfig, bodies,
-              rail_window: tuple[float, float]) -> Piece:
-    """The job of ``course`` for ``unit``: approach, layup, retract, from the canonical seed.
+              rail_window: tuple[float, float], reverse: bool = False) -> Piece:
+    """The job of ``course`` for ``unit``: approach, layup, retract, from the canonical seed,
+    laid in the course's own direction (``reverse``: from its end to its start).
 
-    The course is laid in its own direction, else reversed, whichever is first reachable
-    with the carriage inside ``rail_window`` (m) and free of self / static collisions (the
-    roller may touch the part). Raises :class:`UnreachableCourseError` when neither is: the
-    course is not within the unit's reach.
+    The carriage stays inside ``rail_window`` (m) and the job is free of self / static
+    collisions (the roller may touch the part). Raises :class:`UnreachableCourseError` when
+    it is not: the course is not within the unit's reach in that direction. Both
+    directions are pieces of their own, so that a unit's order can lay its courses back
+    and forth as :func:`jobs.plan_unit` does (the next course begins near where the last
+    one ended), instead of every transit running back along a whole course.
     """
     from .obstacles import job_collides
     from .unit_plan import solve_job
 
     lo, hi = rail_window
-    error: UnreachableCourseError | None = None
-    for c in (course, course.reversed()):
-        seed = unit.home_q.copy()
-        seed[0] = float(np.clip(c.p[0, 0], lo, hi))
-        try:
-            poses, phase, q = solve_job(unit, c, seed, lo, hi, cfg, job_id, 0)
-        except UnreachableCourseError as exc:
-            error = error or exc
-            continue
-        if job_collides(unit, q, phase, cfg, bodies):
-            error = error or UnreachableCourseError(
-                "the job hits the unit itself or the cell in both directions",
-                robot=unit.name, job=job_id, step=0)
-            continue
-        return Piece(unit.name, "job", int(job_id), q, poses, phase.astype(np.int8))
-    assert error is not None
-    raise error
+    c = course.reversed() if reverse else course
+    seed = unit.home_q.copy()
+    seed[0] = float(np.clip(c.p[0, 0], lo, hi))
+    poses, phase, q = solve_job(unit, c, seed, lo, hi, cfg, job_id, 0)
+    if job_collides(unit, q, phase, cfg, bodies):
+        raise UnreachableCourseError(
+            f"the job hits the unit itself or the cell ({'reversed' if reverse else 'own'} "
+            "direction)", robot=unit.name, job=job_id, step=0)
+    return Piece(unit.name, "job", int(job_id), q, poses, phase.astype(np.int8))
 
 
 def _fk_piece(unit, kind: str, job_id: int, q: np.ndarray, phase: int, clean: bool) -> Piece:
@@ -190,16 +188,20 @@ def transit_piece(unit, start: Piece, end: Piece, cfg: JobConfig, bodies) -> Pie
     return _fk_piece(unit, "transit", end.job_id, q, TRANSIT, bool(ok))
 
 
-def start_piece(unit, end: Piece, outward: float, cfg: JobConfig, bodies) -> Piece:
-    """Into the start pose of ``end`` from its parked pose: the park move
-    (:func:`jobs.motion.park` from that pose) run backwards, so the unit comes in along the
-    rail with the head backed off and lowers it straight onto the approach start."""
-    from .motion import park
+def start_piece(unit, end: Piece, rail_window: tuple[float, float], cfg: JobConfig,
+                bodies) -> Piece:
+    """Into the start pose of ``end`` from home, as :func:`jobs.plan_unit` starts a program
+    from home: the home arm pose with the carriage clipped into ``rail_window`` (m), then the
+    transit of :func:`jobs.motion.plan_transit` (the direct move, else coming down onto the
+    approach start in a straight line)."""
+    from .motion import plan_transit
 
-    q = park(unit, end.q[0], outward, cfg, bodies, 0)[::-1].copy()
+    q_home = unit.home_q.copy()
+    q_home[0] = float(np.clip(q_home[0], *rail_window))
+    q, ok = plan_transit(unit, q_home, end.q[0], cfg, bodies, False, True, end.job_id, 0)
     if len(q) < 2:
-        q = np.array([end.q[0], end.q[0]])
-    return _fk_piece(unit, "start", end.job_id, q, TRANSIT, True)
+        q = np.array([q_home, end.q[0]])
+    return _fk_piece(unit, "start", end.job_id, q, TRANSIT, bool(ok))
 
 
 def park_piece(unit, start: Piece, outward: float, cfg: JobConfig, bodies) -> Piece:

@@ -59,11 +59,17 @@ class ArrayStore:
         self._pieces = [{}, {}]
         self._blocks = {}
 
+    with_start = True
+
     def reachable(self, k, j):
         return self.reach[(k, j)]
 
-    def job_piece(self, k, j):
-        return self.piece(k, f"j{j}") if self.reach[(k, j)] else None
+    def job_piece(self, k, j, reverse=False, turn=0):
+        return (self.piece(k, f"j{j}") if self.reach[(k, j)] and not (reverse or turn)
+                else None)
+
+    def job_keys(self, k, order, from_home=False):
+        return [f"j{j}" for j in order]
 
     def _where(self, k, key):
         """Where on the line a piece works: (x start, x end)."""
@@ -139,6 +145,11 @@ class RandomBlockStore:
         self._pieces = [{}, {}]
         self._blocks = {}
 
+    with_start = True
+
+    def job_keys(self, k, order, from_home=False):
+        return [f"j{j}" for j in order]
+
     def status(self, a, b):
         if self.unpacked(a, b) is None:
             return 0
@@ -188,8 +199,14 @@ def _independent_makespan(store, plan) -> int:
 
 
 def test_piece_keys_chain_jobs_transits_and_park():
-    """A unit's pieces are start, job, transit, job, ..., park in lay order."""
-    assert piece_keys((3, 1, 2)) == ["s3", "j3", "t3-1", "j1", "t1-2", "j2", "p2"]
+    """A unit's pieces are start (with ``start = home``), job, transit, job, ..., park in lay
+    order, each job in the direction the store picks."""
+    store = ArrayStore(6)
+    assert piece_keys(store, 0, (3, 1, 2)) == ["s3", "j3", "t3-1", "j1", "t1-2", "j2", "p2"]
+    store.with_start = False
+    store.job_keys = lambda k, order, home: [f"j{j}r" if j == 1 else f"j{j}" for j in order]
+    assert piece_keys(store, 0, (3, 1, 2)) == ["j3", "t3-1r", "j1r", "t1r-2", "j2", "p2"]
+    assert piece_keys(store, 1, (1,), from_home=True) == ["s1r", "j1r", "p1r"]
 
 
 def test_composed_steps_drop_shared_samples():
@@ -198,7 +215,7 @@ def test_composed_steps_drop_shared_samples():
     plan = Plan(((0, 1, 2), (3, 4, 5)))
     c = compose(store, plan)
     for k in range(2):
-        lengths = [store.piece(k, key).n_steps for key in piece_keys(plan.orders[k])]
+        lengths = [store.piece(k, key).n_steps for key in piece_keys(store, k, plan.orders[k])]
         assert c.matrix.shape[k] == sum(lengths) - (len(lengths) - 1)
 
 

@@ -31,7 +31,7 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from .evaluate import Plan, piece_keys
+from .evaluate import Plan, plan_keys
 
 INF = np.int64(1 << 40)
 
@@ -369,7 +369,7 @@ class BlockwiseEvaluator:
     def _problem(self, plan: Plan):
         from .evaluate import plan_barriers
 
-        keys = (piece_keys(plan.orders[0]), piece_keys(plan.orders[1]))
+        keys = plan_keys(self.store, plan)
         rects = []
         for bar in plan_barriers(self.store, plan):
             # cells (s_waiting > wait_step) & (s_passing < pass_step), as scheduler.with_barriers

@@ -1,8 +1,9 @@
 """The evaluator: a plan (which unit lays which course, in what order) -> its programs, its
 collision matrix composed from the stored piece-pair blocks, and its exact ``dp`` makespan.
 
-A plan's program for unit k is the piece sequence ``s c1, j c1, t c1-c2, j c2, ..., j cm,
-p cm`` (start from home, jobs and transits, park)
+A plan's program for unit k is the piece sequence ``j c1, t c1-c2, j c2, ..., j cm, p cm``
+(jobs, each in the direction the pipeline's rule picks, the transits between them, park;
+a start piece first with ``start = home``)
 (:func:`piece_keys`). Consecutive pieces share one sample, so piece ``s > 0`` contributes its
 rows ``1:``; the composed matrix is the block matrix of the stored blocks cut that way, which is
 exactly the matrix of the composed programs (every cell depends only on the two poses).
@@ -21,7 +22,7 @@ import numpy as np
 
 from robots.errors import ConfigError
 
-from .store import PieceStore, job_key, park_key, start_key, transit_key
+from .store import PieceStore, park_key, start_key, transit_key
 
 INFEASIBLE = 1 << 40  # the optimiser's value of a plan without a collision-free schedule
 
@@ -43,17 +44,34 @@ class Plan:
         return {"orders": [list(o) for o in self.orders]}
 
 
-def piece_keys(order) -> list[str]:
-    """Piece keys of one unit's program: start, jobs and the transits between them, park."""
+def piece_keys(store, k: int, order, from_home: bool | None = None) -> list[str]:
+    """Piece keys of unit k's program for ``order``: a start piece when the unit starts from
+    home (``from_home``; default ``store.with_start``), the jobs (each in the direction of
+    :meth:`PieceStore.job_keys`) and the transits between them, park."""
     if not order:
         raise ConfigError("every unit of a plan needs at least one course")
-    keys = [start_key(order[0])]
-    for n, job in enumerate(order):
+    home = store.with_start if from_home is None else from_home
+    jobs = store.job_keys(k, order, home)
+    keys = [start_key(jobs[0])] if home else []
+    for n, job in enumerate(jobs):
         if n:
-            keys.append(transit_key(order[n - 1], job))
-        keys.append(job_key(job))
-    keys.append(park_key(order[-1]))
+            keys.append(transit_key(jobs[n - 1], job))
+        keys.append(job)
+    keys.append(park_key(jobs[-1]))
     return keys
+
+
+def plan_keys(store, plan: Plan) -> tuple[list[str], list[str]]:
+    """Both units' piece keys (:func:`piece_keys`). With ``start = first_course`` a program
+    begins at its first approach point, except where the two units' first poses touch
+    (:meth:`PieceStore.first_poses_touch`): then unit 1 starts from home, as
+    :func:`jobs.plan_programs` re-plans it."""
+    if store.with_start:
+        return piece_keys(store, 0, plan.orders[0]), piece_keys(store, 1, plan.orders[1])
+    first = [store.job_keys(k, plan.orders[k][:1], False)[0] for k in range(2)]
+    home = store.first_poses_touch(first[0], first[1])
+    return (piece_keys(store, 0, plan.orders[0], False),
+            piece_keys(store, 1, plan.orders[1], home))
 
 
 def _layout(store: PieceStore, k: int, keys) -> tuple[np.ndarray, np.ndarray]:
@@ -84,9 +102,9 @@ def check_plan(store: PieceStore, plan: Plan, jobs=None) -> None:
                                   "which cannot reach it")
 
 
-def pair_list(plan: Plan) -> list[tuple[str, str]]:
+def pair_list(store, plan: Plan) -> list[tuple[str, str]]:
     """Every (unit-0 piece, unit-1 piece) pair the plan's matrix is made of."""
-    ka, kb = piece_keys(plan.orders[0]), piece_keys(plan.orders[1])
+    ka, kb = plan_keys(store, plan)
     return [(a, b) for a in ka for b in kb]
 
 
@@ -103,8 +121,7 @@ def plan_barriers(store: PieceStore, plan: Plan) -> tuple:
     if len(plies) < 2:
         return ()
     light = []
-    for k in range(2):
-        keys = piece_keys(plan.orders[k])
+    for k, keys in enumerate(plan_keys(store, plan)):
         pieces = [store.piece(k, key) for key in keys]
         job_id = np.concatenate([np.full(p.n_steps - (1 if s else 0), p.job_id, np.int64)
                                  for s, p in enumerate(pieces)])
@@ -131,7 +148,7 @@ def compose(store: PieceStore, plan: Plan, barriers: bool = True) -> Composed:
     matrix alone)."""
     from jobs.phases import LAYUP
 
-    keys = (piece_keys(plan.orders[0]), piece_keys(plan.orders[1]))
+    keys = plan_keys(store, plan)
     store.ensure([(a, b) for a in keys[0] for b in keys[1]])
     layouts = [_layout(store, k, keys[k]) for k in range(2)]
     n = [int(layouts[k][0][-1] + store.piece(k, keys[k][-1]).n_steps - layouts[k][1][-1])
@@ -188,8 +205,7 @@ def programs(store: PieceStore, plan: Plan):
     from jobs.pieces import compose_program
 
     out = []
-    for k in range(2):
-        keys = piece_keys(plan.orders[k])
+    for k, keys in enumerate(plan_keys(store, plan)):
         jobs = [(j, store.courses[j].ply_index, store.courses[j].index)
                 for j in plan.orders[k]]
         out.append(compose_program(store.units[k], [store.piece(k, key) for key in keys],
@@ -200,7 +216,6 @@ def programs(store: PieceStore, plan: Plan):
 def work_steps(store: PieceStore, plan: Plan) -> tuple[int, int]:
     """Steps of each unit's composed program minus one (its makespan alone)."""
     out = []
-    for k in range(2):
-        keys = piece_keys(plan.orders[k])
+    for k, keys in enumerate(plan_keys(store, plan)):
         out.append(sum(store.piece(k, key).n_steps - 1 for key in keys))
     return out[0], out[1]

@@ -25,8 +25,8 @@ import numpy as np
 
 from robots.errors import ConfigError
 
-from .evaluate import INFEASIBLE, Plan, check_plan, piece_keys
-from .store import PieceStore, park_key, start_key
+from .evaluate import INFEASIBLE, Plan, check_plan, plan_keys
+from .store import PieceStore, job_key, park_key, start_key
 
 
 def _ply_sorted(store: PieceStore, order) -> tuple[int, ...]:
@@ -74,12 +74,13 @@ class Bound(NamedTuple):
 def lower_bound(store: PieceStore, jobs=None, time_limit_s: float = 10.0) -> Bound:
     """A makespan no plan of the courses ``jobs`` can beat (collisions relaxed).
 
-    Unit k laying course c costs ``w[k, c]`` = the job's steps + the fewest steps of any
-    transit into it from another course unit k reaches; its first job has no transit, so
-    each unit's work is at least ``sum w - max tau`` plus its shortest start and park
-    pieces. The relaxation is the best split of these costs over the units (CP-SAT, optimal
-    or its proven bound); ``forced_work`` is the larger unit work of the courses only one
-    unit reaches.
+    Unit k laying course c costs ``w[k, c]`` = the fewest, over its directions and tool-roll
+    turns, of the job's steps + the fewest steps of any transit into it from another course
+    unit k reaches; its first job has no transit, so each unit's work is at least
+    ``sum w - max tau`` plus its shortest park piece (and start piece, with ``start =
+    home``). The relaxation is the best split of these costs over the units (CP-SAT,
+    optimal or its proven bound); ``forced_work`` is the larger unit work of the courses
+    only one unit reaches.
     """
     from ortools.sat.python import cp_model
 
@@ -92,19 +93,31 @@ def lower_bound(store: PieceStore, jobs=None, time_limit_s: float = 10.0) -> Bou
     for k in range(2):
         unit = store.units[k]
         mine = [j for j in wanted if reach[(k, j)]]
+        # every direction and tool-roll turn of each course the unit reaches: (job, piece)
+        ways = [(j, p) for j in mine for p in (store.job_piece(k, j, r, t)
+                                               for r in (False, True) for t in (0, 1, -1))
+                if p is not None]
         for j in mine:
-            start = store.job_piece(k, j).q[0]
-            others = [transit_bound_steps(unit, store.job_piece(k, i).q[-1], start)
-                      for i in mine if i != j]
-            tau = min(others) if others else 0
-            tau_max[k] = max(tau_max[k], tau)
-            w[(k, j)] = store.job_piece(k, j).n_steps - 1 + tau
-    # every unit's program has one start and one park piece: the shortest of each it could use
+            best = None
+            for p in [q for i, q in ways if i == j]:
+                others = [transit_bound_steps(unit, q.q[-1], p.q[0]) for i, q in ways if i != j]
+                tau = min(others) if others else 0
+                tau_max[k] = max(tau_max[k], tau)  # whichever direction comes first
+                cost = p.n_steps - 1 + tau
+                best = cost if best is None else min(best, cost)
+            w[(k, j)] = best
+    # every unit's program has one park piece (and one start piece with ``start = home``):
+    # the shortest of each it could use
     ends = []
     for k in range(2):
-        mine = [j for j in wanted if reach[(k, j)]]
-        ends.append(min(store.piece(k, start_key(j)).n_steps - 1 for j in mine)
-                    + min(store.piece(k, park_key(j)).n_steps - 1 for j in mine) if mine else 0)
+        keys = [job_key(j, r) for j in wanted if reach[(k, j)] for r in (False, True)
+                if store.job_piece(k, j, r) is not None]
+        if not keys:
+            ends.append(0)
+            continue
+        starts = (min(store.piece(k, start_key(a)).n_steps - 1 for a in keys)
+                  if store.with_start else 0)
+        ends.append(starts + min(store.piece(k, park_key(a)).n_steps - 1 for a in keys))
     forced = [sum(w[(k, j)] for j in wanted if reach[(k, j)] and not reach[(1 - k, j)])
               - tau_max[k] + ends[k] for k in range(2)]
     model = cp_model.CpModel()
@@ -248,7 +261,8 @@ def _neighbour(store, plan: Plan, rng, rank, max_jump, jobs_reach) -> Plan | Non
 
 def plan_clean(store: PieceStore, plan: Plan) -> bool:
     """Whether every piece of ``plan`` is free of self and static collisions."""
-    return all(store.piece(k, key).clean for k in range(2) for key in piece_keys(plan.orders[k]))
+    return all(store.piece(k, key).clean for k, keys in enumerate(plan_keys(store, plan))
+               for key in keys)
 
 
 def anneal(store: PieceStore, start: Plan | None = None, jobs=None, budget_s: float = 300.0,

@@ -10,8 +10,11 @@ pair, so any executor gives the same bits). A pair whose swept volumes never com
 clearance (the axis-aligned boxes of every link's oriented box over all steps of both
 pieces are farther apart than the clearance) stores nothing: it is free.
 
-Keys: ``s{a}`` start (home to job a), ``j{job}`` job, ``t{a}-{b}`` transit from job a to job
-b, ``p{a}`` park after job a.
+Keys: ``j{job}`` job in the course's own direction, ``j{job}r`` reversed, either with ``u`` /
+``d`` appended for the tool roll one turn up / down; with ``a``, ``b`` such job tokens
+(``12``, ``12r``, ``12ru``): ``s{a}`` start into job a (``start = home`` only),
+``t{a}-{b}`` transit from job a to job b, ``p{a}`` park after job a. :meth:`PieceStore.job_keys`
+chooses each job's direction in an order as :func:`jobs.plan_unit` does.
 On disk (``planning/`` in a run directory): ``pieces_u{k}.npz`` (``{key}.q``,
 ``{key}.T_world_tcp``, ``{key}.phase``, ``{key}.clean``), ``blocks.npz`` (bit-packed rows,
 ``np.packbits(axis=1)``, one array per stored block) and ``store.json`` (keys, shapes, free
@@ -20,6 +23,7 @@ pairs, unreachable jobs, cell counts, a digest of what determines the bits).
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import time
@@ -35,20 +39,40 @@ from robots.files import atomic_save_npz, atomic_write_json, load_npz
 AABB_EPS_M = 1e-7
 
 
-def job_key(job: int) -> str:
-    return f"j{int(job)}"
+TURNS = {0: "", 1: "u", -1: "d"}  # tool roll shifted by 2 pi x turn (the same poses)
 
 
-def transit_key(a: int, b: int) -> str:
-    return f"t{int(a)}-{int(b)}"
+def job_key(job: int, reverse: bool = False, turn: int = 0) -> str:
+    """``j{job}`` (the course in its own direction), ``j{job}r`` (reversed), with ``u`` / ``d``
+    appended when the tool roll runs one turn up / down (the same poses, another joint
+    path into and out of the job)."""
+    return f"j{int(job)}{'r' if reverse else ''}{TURNS[turn]}"
 
 
-def start_key(a: int) -> str:
-    return f"s{int(a)}"
+def transit_key(a: str, b: str) -> str:
+    """The transit from job piece ``a`` to job piece ``b`` (job keys): ``t{a}-{b}``."""
+    return f"t{a[1:]}-{b[1:]}"
 
 
-def park_key(a: int) -> str:
-    return f"p{int(a)}"
+def start_key(a: str) -> str:
+    """The start piece into job piece ``a`` (a job key)."""
+    return f"s{a[1:]}"
+
+
+def park_key(a: str) -> str:
+    """The park piece after job piece ``a`` (a job key)."""
+    return f"p{a[1:]}"
+
+
+def key_job(token: str) -> int:
+    """The job id of a job token (``12``, ``12r``, ``12ru``, ...)."""
+    return int(token.rstrip("rud"))
+
+
+def key_way(token: str) -> tuple[bool, int]:
+    """``(reverse, turn)`` of a job token."""
+    turn = 1 if token.endswith("u") else (-1 if token.endswith("d") else 0)
+    return token.rstrip("ud").endswith("r"), turn
 
 
 @dataclass
@@ -95,7 +119,9 @@ class PieceStore:
         self.bodies = collision_bodies(cell_model, tasks.part)
         self.courses = dict(tasks.courses)
         self.pieces: list[dict[str, object]] = [{}, {}]
-        self.unreachable: list[set[int]] = [set(), set()]
+        self.unreachable: list[set[str]] = [set(), set()]  # job piece keys out of reach
+        self._direction: dict[tuple[int, str | None, int], str] = {}
+        self._touch: dict[tuple[str, str], bool] = {}
         self.blocks: dict[tuple[str, str], np.ndarray | None] = {}
         self._poses: list[dict[str, np.ndarray]] = [{}, {}]
         self._aabb: list[dict[str, np.ndarray]] = [{}, {}]
@@ -121,28 +147,108 @@ class PieceStore:
             h.update(np.ascontiguousarray(course.p).tobytes())
         return h.hexdigest()
 
-    def reachable(self, k: int, job: int) -> bool:
-        """Whether unit k (0 or 1) can lay ``job`` (plans its job piece on first use)."""
-        return self.job_piece(k, job) is not None
+    @property
+    def with_start(self) -> bool:
+        """Whether programs begin with a start piece (``start = home``); else at the first
+        job's approach start (``first_course``, as :func:`jobs.plan_unit`)."""
+        return self.cfg.start == "home"
 
-    def job_piece(self, k: int, job: int):
-        """Job piece of unit k, or None when the course is out of its reach."""
+    def reachable(self, k: int, job: int) -> bool:
+        """Whether unit k (0 or 1) can lay ``job`` in either direction (plans its job pieces
+        on first use)."""
+        return any(self.job_piece(k, job, r) is not None for r in (False, True))
+
+    def job_piece(self, k: int, job: int, reverse: bool = False, turn: int = 0):
+        """Job piece of unit k in one direction (and tool-roll turn), or None when that is
+        out of its reach (or the turned roll out of its joint range)."""
         from jobs import UnreachableCourseError
         from jobs.pieces import job_piece
 
-        key = job_key(job)
+        key = job_key(job, reverse, turn)
         if key in self.pieces[k]:
             return self.pieces[k][key]
-        if job in self.unreachable[k]:
+        if key in self.unreachable[k]:
             return None
-        try:
-            piece = job_piece(self.units[k], self.courses[job], job, self.cfg, self.bodies,
-                              self.tasks.rail_windows[k])
-        except UnreachableCourseError:
-            self.unreachable[k].add(job)
-            return None
+        if turn:
+            base = self.job_piece(k, job, reverse)
+            unit = self.units[k]
+            q = None if base is None else base.q.copy()
+            if q is not None:
+                q[:, -1] += 2 * np.pi * turn
+            if q is None or q[:, -1].min() < unit.lower[-1] or q[:, -1].max() > unit.upper[-1]:
+                self.unreachable[k].add(key)
+                return None
+            piece = dataclasses.replace(base, q=q)
+        else:
+            try:
+                piece = job_piece(self.units[k], self.courses[job], job, self.cfg, self.bodies,
+                                  self.tasks.rail_windows[k], reverse)
+            except UnreachableCourseError:
+                self.unreachable[k].add(key)
+                return None
         self.pieces[k][key] = piece
         return piece
+
+    def job_keys(self, k: int, order, from_home: bool = False) -> list[str]:
+        """The job piece keys of unit k's ``order``, each course in the direction and tool
+        roll :func:`jobs.plan_unit` would take: the first one laid from the course end
+        nearest the unit's home tool point (``from_home``: as the next ones), each next one
+        with the quickest direct (Ruckig) transit from where the last ended that is free of
+        the cell, the part and the unit itself (the quickest of all when none is)."""
+        keys: list[str] = []
+        for job in order:
+            prev = keys[-1] if keys else ("home" if from_home else None)
+            memo = (k, prev, int(job))
+            if memo not in self._direction:
+                self._direction[memo] = self._choose(k, prev, int(job))
+            keys.append(self._direction[memo])
+        return keys
+
+    def _home_q(self, k: int) -> np.ndarray:
+        q = self.units[k].home_q.copy()
+        q[0] = float(np.clip(q[0], *self.tasks.rail_windows[k]))
+        return q
+
+    def _choose(self, k: int, prev: str | None, job: int) -> str:
+        from jobs.motion import ruckig_transit
+        from jobs.obstacles import transit_collides
+        from robots.kinematics import fk_tcp
+
+        unit = self.units[k]
+        if prev is None:  # the program starts at this job: no transit, no turn
+            options = [job_key(job, r) for r in (False, True)
+                       if self.job_piece(k, job, r) is not None]
+            if not options:
+                raise ConfigError(f"unit {unit.name!r} cannot reach job {job}")
+            home = fk_tcp(unit, self._home_q(k))[:3, 3]
+            course = self.courses[job]
+            cost = [float(np.linalg.norm((course.p[-1] if key_way(o[1:])[0] else course.p[0])
+                                         - home)) for o in options]
+            return options[int(np.argmin(cost))]
+        options = [job_key(job, r, t) for r in (False, True) for t in (0, 1, -1)
+                   if self.job_piece(k, job, r, t) is not None]
+        if not options:
+            raise ConfigError(f"unit {unit.name!r} cannot reach job {job}")
+        q_end = self._home_q(k) if prev == "home" else self.piece(k, prev).q[-1]
+        moves = [ruckig_transit(unit, q_end, self.pieces[k][o].q[0], self.cfg) for o in options]
+        ranked = sorted(range(len(options)), key=lambda i: len(moves[i]))  # stable: ties keep
+        for i in ranked:                                                      # the listed order
+            if not transit_collides(unit, moves[i], self.cfg, self.bodies):
+                return options[i]
+        return options[ranked[0]]
+
+    def first_poses_touch(self, key_a: str, key_b: str) -> bool:
+        """Whether unit 0 at the first pose of job piece ``key_a`` and unit 1 at that of
+        ``key_b`` come within the job config's clearance, at least 20 mm (FCL): the rule of
+        :func:`jobs.plan_programs` for starting the later unit from home."""
+        from jobs.clearance import first_poses_touch
+
+        memo = (key_a, key_b)
+        if memo not in self._touch:
+            self._touch[memo] = first_poses_touch(
+                self.units[0], self.piece(0, key_a).q[0], self.units[1],
+                self.piece(1, key_b).q[0], max(float(self.cfg.clearance_m), 0.02))
+        return self._touch[memo]
 
     def piece(self, k: int, key: str):
         """Piece ``key`` of unit k (transit and park pieces planned on first use)."""
@@ -151,19 +257,19 @@ class PieceStore:
         if key in self.pieces[k]:
             return self.pieces[k][key]
         if key.startswith("j"):
-            p = self.job_piece(k, int(key[1:]))
+            p = self.job_piece(k, key_job(key[1:]), *key_way(key[1:]))
             if p is None:
-                raise ConfigError(f"unit {self.units[k].name!r} cannot reach job {key[1:]}")
+                raise ConfigError(f"unit {self.units[k].name!r} cannot reach job piece {key}")
             return p
         if key.startswith("t"):
-            a, b = (int(x) for x in key[1:].split("-"))
-            p = transit_piece(self.units[k], self.piece(k, job_key(a)),
-                              self.piece(k, job_key(b)), self.cfg, self.bodies)
+            a, b = key[1:].split("-")
+            p = transit_piece(self.units[k], self.piece(k, "j" + a), self.piece(k, "j" + b),
+                              self.cfg, self.bodies)
         elif key.startswith("s"):
-            p = start_piece(self.units[k], self.piece(k, job_key(int(key[1:]))),
-                            self.tasks.outward[k], self.cfg, self.bodies)
+            p = start_piece(self.units[k], self.piece(k, "j" + key[1:]),
+                            self.tasks.rail_windows[k], self.cfg, self.bodies)
         elif key.startswith("p"):
-            p = park_piece(self.units[k], self.piece(k, job_key(int(key[1:]))),
+            p = park_piece(self.units[k], self.piece(k, "j" + key[1:]),
                            self.tasks.outward[k], self.cfg, self.bodies)
         else:
             raise ConfigError(f"unknown piece key {key!r}")
@@ -206,7 +312,7 @@ class PieceStore:
         na, nb = self.piece(0, ka).n_steps, self.piece(1, kb).n_steps
         self.stats.pairs_checked += 1
         free = True
-        if ka[0] == "j" and kb[0] == "j" and ka == kb:
+        if ka[0] == "j" and kb[0] == "j" and key_job(ka[1:]) == key_job(kb[1:]):
             # the same course is never laid by both units: no plan uses this pair
             self.stats.pairs_same_course += 1
         elif self.swept_free(ka, kb):
@@ -283,20 +389,20 @@ class PieceStore:
         return np.unpackbits(bits, axis=1, count=nb).view(bool)
 
     def job_pair_census(self) -> dict:
-        """The job pairs of the two units (each course within reach of each, not the same
-        course): how many the swept boxes prove free, how many are computed (and how many
-        of those collide somewhere), how many are not computed, and their cells. Computes
-        no cell (only the box test)."""
+        """The job-piece pairs of the two units (each direction of each course within reach,
+        not the same course): how many the swept boxes prove free, how many are computed
+        (and how many of those collide somewhere), how many are not computed, and their
+        cells. Computes no cell (only the box test)."""
         jobs = sorted(self.courses)
-        reach = [[j for j in jobs if self.reachable(k, j)] for k in range(2)]
+        reach = [[job_key(j, r) for j in jobs for r in (False, True)
+                  if self.job_piece(k, j, r) is not None] for k in range(2)]
         out = {"pairs": 0, "free_by_boxes": 0, "computed": 0, "computed_colliding": 0,
                "not_computed": 0, "cells": 0, "cells_free_by_boxes": 0, "cells_computed": 0,
                "cells_not_computed": 0}
-        for a in reach[0]:
-            for b in reach[1]:
-                if a == b:
+        for ka in reach[0]:
+            for kb in reach[1]:
+                if key_job(ka[1:]) == key_job(kb[1:]):
                     continue
-                ka, kb = job_key(a), job_key(b)
                 cells = self.piece(0, ka).n_steps * self.piece(1, kb).n_steps
                 out["pairs"] += 1
                 out["cells"] += cells
@@ -337,7 +443,7 @@ class PieceStore:
             "digest": self.digest(),
             "clearance_m": self.clearance_m,
             "units": [u.name for u in self.units],
-            "unreachable": [sorted(int(j) for j in s) for s in self.unreachable],
+            "unreachable": [sorted(s) for s in self.unreachable],
             "stored_blocks": [[a, b] for a, b in stored],
             "free_pairs": sorted([a, b] for (a, b), v in self.blocks.items() if v is None),
             "stats": self.stats.to_json(),
@@ -366,11 +472,11 @@ class PieceStore:
             for key in keys:
                 kind = {"j": "job", "t": "transit", "p": "park", "s": "start"}[key[0]]
                 p = Piece(self.units[k].name, kind,
-                          -1 if key[0] == "p" else int(key[1:].split("-")[-1]),
+                          -1 if key[0] == "p" else key_job(key[1:].split("-")[-1]),
                           data[f"{key}.q"], data[f"{key}.T_world_tcp"],
                           data[f"{key}.phase"].astype(np.int8), bool(data[f"{key}.clean"]))
                 self.pieces[k][key] = p
-            self.unreachable[k] = set(index["unreachable"][k])
+            self.unreachable[k] = {str(key) for key in index["unreachable"][k]}
         blocks = load_npz(d / "blocks.npz")
         for i, (a, b) in enumerate(index["stored_blocks"]):
             bits = blocks[f"b{i}"]
