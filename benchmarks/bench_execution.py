@@ -2,6 +2,7 @@
 
     python benchmarks/bench_execution.py --run runs/wingcover-2r      # a `sim generate` run
     python benchmarks/bench_execution.py --run DIR --disturbed 1000   # the issue's 1000 runs
+    python benchmarks/bench_execution.py --run DIR --stage-only       # the stage's cost only
 
 For one run directory (same process, same machine): the plain optimum vs the tie-broken one
 (waits in motion, switches, solve time), the interlocks each needs, the executable makespan
@@ -9,6 +10,15 @@ beside the grid optimum and sequential execution, the largest limit fractions of
 motion (finite differences at 4 ms) beside the programs' own, the time the timing takes, and
 N disturbed interlocked executions (slowdowns 0-30 % per 1 s segment, start delays 0-2 s,
 pauses at standstill) checked for collisions at 1 ms.
+
+The stage table (``--stage-only`` prints just it, without solving) splits the pipeline's
+executable stage on the run's own schedule into its parts, before and after this round's
+changes in one process: the interlock compiler's per-cell pass (before) vs its 8-cells-a-word
+pass; the timing (interlocked execution, brakes, brake variants); the checks (limit
+fractions, 1 ms collision re-check); the files: deflated ``executed/*.npz`` + ``csv.writer``
++ ``numpy.format_float_positional`` per URScript number (before) vs stored npz + one
+``repr`` per number shared by the CSV and the URScript (after, the same bytes in the text
+files).
 """
 
 from __future__ import annotations
@@ -18,7 +28,108 @@ import tempfile
 import time
 from pathlib import Path
 
+import numba
 import numpy as np
+
+
+@numba.njit(cache=True, nogil=True)
+def _requirements_per_cell(collision, first_b, first_a):  # pragma: no cover - compiled
+    """The interlock compiler's pass before this round: one branch per cell (baseline)."""
+    n_a, n_b = collision.shape
+    req_a = np.full(n_a, -1, dtype=np.int64)
+    req_b = np.full(n_b, -1, dtype=np.int64)
+    for i in range(n_a):
+        fb = first_b[i]
+        row = collision[i]
+        for j in range(n_b):
+            if row[j]:
+                if j < fb:
+                    req_a[i] = j
+                if i < first_a[j]:
+                    req_b[j] = i
+    return req_a, req_b
+
+
+def _files_before(out: Path, programs, units, res) -> None:
+    """The files as written before this round (deflated npz, csv.writer, positional
+    formatting per URScript number): the baseline of the files row."""
+    import csv
+    import io
+
+    from robots import fk_tcp
+    from robots.files import atomic_save_npz, atomic_write_text
+    from sim.execution.urscript import _num
+
+    t = np.arange(len(res.sigma), dtype=np.float64) * 0.004
+    for r, (prog, unit) in enumerate(zip(programs, units, strict=True)):
+        step = res.sigma[:, r].astype(np.float64)
+        q = res.q[r]
+        atomic_save_npz(out / f"robot{r}.npz", {"t": t, "q": q, "T_world_tcp": fk_tcp(unit, q),
+                                                "step": step})
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        for i in range(len(t)):
+            w.writerow([repr(float(t[i])), repr(float(step[i])),
+                        *(repr(float(x)) for x in q[i]), ""])
+        atomic_write_text(out / f"robot{r}.csv", buf.getvalue())
+        atomic_write_text(out / f"robot{r}.script", "\n".join(
+            f"fs_tick([{', '.join(_num(x) for x in row[1:])}], {_num(row[0])})" for row in q))
+
+
+def stage_table(programs, units, limits, pair_matrices, path, grid_steps: int) -> dict:
+    """The executable stage in parts, before vs after (seconds, one process)."""
+    from scheduler.interlocks import _requirements, compile_interlocks, first_steps
+    from sim.execution.limits import limit_fractions
+    from sim.execution.run import make_executable, moving_masks, write_executable
+    from sim.execution.timing import check_collisions
+
+    res = make_executable(programs, limits, pair_matrices, path)  # warm every kernel
+    rows = {}
+    before = after = 0.0
+    for (a, b), given in sorted(pair_matrices.items()):
+        m = np.ascontiguousarray(given, dtype=bool)
+        fb = first_steps(path, a, b, m.shape[0])
+        fa = first_steps(path, b, a, m.shape[1])
+        t = time.perf_counter()
+        r0 = _requirements_per_cell(m, fb, fa)
+        before += time.perf_counter() - t
+        t = time.perf_counter()
+        r1 = _requirements(m, fb, fa)
+        after += time.perf_counter() - t
+        assert all(np.array_equal(x, y) for x, y in zip(r0, r1, strict=True))
+    rows["interlock pass (all pairs)"] = (before, after)
+    t = time.perf_counter()
+    still = [~mk for mk in moving_masks(programs, limits)]
+    compile_interlocks(path, pair_matrices, still)
+    rows["interlocks (whole compiler)"] = (None, time.perf_counter() - t)
+    t = time.perf_counter()
+    res = make_executable(programs, limits, pair_matrices, path)
+    total = time.perf_counter() - t
+    t = time.perf_counter()
+    for q, lim in zip(res.q, limits, strict=True):
+        limit_fractions(q, lim)
+    check_collisions(res.sigma, pair_matrices)
+    checks = time.perf_counter() - t
+    rows["timing (make_executable minus checks)"] = (None, total - checks)
+    rows["checks (fractions, 1 ms re-check)"] = (None, checks)
+    with tempfile.TemporaryDirectory() as tmp:
+        t = time.perf_counter()
+        _files_before(Path(tmp), programs, units, res)
+        f_before = time.perf_counter() - t
+        t = time.perf_counter()
+        write_executable(tmp, programs, units, res, limits)
+        f_after = time.perf_counter() - t
+    rows["files (executed/, controller/)"] = (f_before, f_after)
+    print(f"\n{'executable stage part':<40}{'before':>10}{'after':>10}{'ratio':>8}")
+    for name, (b0, a0) in rows.items():
+        b_txt = "" if b0 is None else f"{b0:.2f}s"
+        ratio = "" if b0 is None else f"{b0 / max(a0, 1e-9):.1f}x"
+        print(f"{name:<40}{b_txt:>10}{a0:>9.2f}s{ratio:>8}")
+    stage = total + f_after
+    print(f"{'whole stage (make_executable + files)':<40}{'':>10}{stage:>9.2f}s"
+          "   (floor 5 s; excludes the solve)")
+    del grid_steps
+    return {k: v for k, v in rows.items()}
 
 
 def main(argv=None):
@@ -26,6 +137,9 @@ def main(argv=None):
     p.add_argument("--run", default="runs/wingcover-2r", help="run directory (sim generate)")
     p.add_argument("--disturbed", type=int, default=1000, help="disturbed executions")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--stage-only", action="store_true",
+                   help="only the executable stage's parts (before/after) on the run's own "
+                   "schedule.json path; no solve, no disturbed runs")
     args = p.parse_args(argv)
 
     import jobs
@@ -52,6 +166,13 @@ def main(argv=None):
     limits = limits_of(units, jerk)
     space = scheduler.CoordinationSpace(arrays.step_counts, arrays.pair_matrices,
                                         arrays.can_wait)
+    if args.stage_only:
+        sched = rundir.read_json(run_dir, rundir.SCHEDULE)
+        print(f"run {run_dir}: {' x '.join(map(str, space.step_counts))} steps, "
+              f"{len(space.pair_matrices)} pair matrices")
+        stage_table(programs, units, limits, space.pair_matrices,
+                    np.asarray(sched["path"], dtype=np.int64), int(sched["makespan_steps"]))
+        return
     algo = "dp" if space.n_robots == 2 else "astar"
     masks = moving_masks(programs, limits)
     scheduler.solve(space, algo)

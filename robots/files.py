@@ -100,29 +100,32 @@ def atomic_save_npy(path: str | os.PathLike, array: np.ndarray) -> Path:
     return atomic_write_bytes(path, buf.getvalue())
 
 
-def npz_bytes(arrays: Mapping[str, np.ndarray]) -> bytes:
+def npz_bytes(arrays: Mapping[str, np.ndarray], compress: bool = True) -> bytes:
     """Arrays as compressed ``.npz`` bytes, bit-reproducibly.
 
     ``np.savez_compressed`` stamps the current time into the zip entries; we write the zip
     ourselves with a fixed timestamp and sorted names so the same arrays give the same bytes.
+    ``compress=False`` stores the entries as they are (``np.savez``; for float data that
+    deflate barely shrinks and that is written often, e.g. 4 ms trajectories).
     """
+    method = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
     buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+    with zipfile.ZipFile(buf, "w", compression=method) as zf:
         for name in sorted(arrays):
             entry = io.BytesIO()
             np.save(entry, np.asarray(arrays[name]), allow_pickle=False)
             info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
-            info.compress_type = zipfile.ZIP_DEFLATED
+            info.compress_type = method
             info.external_attr = 0o644 << 16
             zf.writestr(info, entry.getvalue())
     return buf.getvalue()
 
 
 def atomic_save_npz(path: str | os.PathLike, arrays: Mapping[str, np.ndarray],
-                    durable: bool = True) -> Path:
+                    durable: bool = True, compress: bool = True) -> Path:
     """Save arrays as a compressed ``.npz`` atomically and bit-reproducibly (:func:`npz_bytes`;
-    ``durable`` as in :func:`atomic_write_bytes`)."""
-    return atomic_write_bytes(path, npz_bytes(arrays), durable)
+    ``durable`` as in :func:`atomic_write_bytes`; ``compress=False``: stored, not deflated)."""
+    return atomic_write_bytes(path, npz_bytes(arrays, compress), durable)
 
 
 def _read_npy_header(f, where: str) -> tuple[tuple[int, ...], np.dtype, int]:

@@ -54,6 +54,38 @@ def test_two_crossings_give_a_handful_of_interlocks():
     assert {il.waiter for il in ils} == {0, 1}
 
 
+def _requirements_reference(c, fb, fa):
+    """Per-cell numpy reference of ``scheduler.interlocks._requirements``."""
+    ii, jj = np.nonzero(c)
+    req_a = np.full(c.shape[0], -1, np.int64)
+    req_b = np.full(c.shape[1], -1, np.int64)
+    left = jj < fb[ii]
+    np.maximum.at(req_a, ii[left], jj[left])
+    above = ii < fa[jj]
+    np.maximum.at(req_b, jj[above], ii[above])
+    return req_a, req_b
+
+
+def test_interlock_requirements_read_8_cells_at_a_time_exactly():
+    """The word-skipping pass gives the per-cell answer on odd widths and unaligned views."""
+    from scheduler.interlocks import _requirements, first_steps
+
+    rng = np.random.default_rng(11)
+    for n_a, n_b, density in ((1, 1, 1.0), (7, 3, 0.5), (53, 37, 0.02), (130, 61, 0.001),
+                              (64, 64, 0.0)):
+        big = rng.random((n_a + 1, n_b + 3)) < density
+        for c in (big[:n_a, :n_b].copy(), big[1:, 3:].copy(),
+                  np.frombuffer(big.tobytes(), np.bool_, n_a * n_b, offset=1).reshape(n_a, n_b)):
+            path = np.array([[0, 0]] + [[i, j] for i, j in zip(
+                np.sort(rng.integers(0, n_a, n_a + n_b)),
+                np.sort(rng.integers(0, n_b, n_a + n_b)), strict=True)] + [[n_a - 1, n_b - 1]])
+            path = np.maximum.accumulate(path, axis=0)
+            fb, fa = first_steps(path, 0, 1, n_a), first_steps(path, 1, 0, n_b)
+            got = _requirements(c, fb, fa)
+            want = _requirements_reference(c, fb, fa)
+            assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+
+
 def test_interlocks_keep_random_disturbed_executions_collision_free():
     """Real-like matrices: 200 random disturbances (slowdowns, start delays, pauses) of the
     interlocked execution never put two robots on a collision cell."""
@@ -238,7 +270,7 @@ def test_urscript_round_trip_and_brake_branch(tmp_path):
             continue
         (b,) = back.branches
         n, start, meet, bq, _, hold = branches[0]
-        assert (b.interlock, b.tick, b.meet_tick) == (n, start, meet)
+        assert (b.interlocks, b.tick, b.meet_tick) == (n, start, meet)
         assert np.array_equal(b.q, bq[:-1])
         # the braked program: nominal up to the branch, the brake with a 100-tick wait at
         # rest, then nominal again from where both stand still
@@ -247,3 +279,115 @@ def test_urscript_round_trip_and_brake_branch(tmp_path):
         fr = limit_fractions(spliced, LIM)
         assert all(fr[k]["fraction"] <= 1.0 + 1e-6 for k in ("vel", "acc", "jerk")), fr
         assert np.abs(np.diff(bq[hold - 1:hold + 2, 0])).max() < 1e-4  # at rest at the hold
+
+
+def _shared_hold_case():
+    """Robot 0 may enter its steps 150..199 (mid-move) only once robot 1 passed its step 99
+    and robot 2 its step 79: two interlocks share robot 0's hold step."""
+    p0 = _program(0, 0.4, 0)
+    p1 = _program(0, 0.0, 400)
+    p2 = _program(0, 0.0, 380)
+    n0, n1, n2 = len(p0.q), len(p1.q), len(p2.q)
+    c01 = np.zeros((n0, n1), dtype=bool)
+    c01[150:200, 0:100] = True
+    c02 = np.zeros((n0, n2), dtype=bool)
+    c02[150:200, 0:80] = True
+    return [p0, p1, p2], {(0, 1): c01, (0, 2): c02, (1, 2): np.zeros((n1, n2), dtype=bool)}
+
+
+def _run_urscript(text: str, bit_tick: dict[int, int], max_ticks: int = 100_000):
+    """A small interpreter of what ``write_urscript`` writes: ``(q (T, 7), the ticks)`` when
+    input bit ``n`` becomes set at tick ``bit_tick[n]``. ``fs_tick`` is one tick, ``sync()``
+    one tick at the last position; ``if``/``while not`` read the bits at the current tick."""
+    from sim.execution.urscript import _BIT, _TICK
+
+    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+    out: list[list[float]] = []
+
+    def cond(expr: str, tick: int) -> bool:
+        return all(tick >= bit_tick.get(int(n), max_ticks) for n in _BIT.findall(expr))
+
+    def block(i: int, indent: int, run: bool) -> int:
+        """Run (or skip) the lines at ``indent`` from ``i``; the index after the block."""
+        while i < len(lines):
+            ln = lines[i]
+            ind = len(ln) - len(ln.lstrip())
+            s = ln.strip()
+            if ind < indent:
+                return i
+            m = _TICK.match(ln)
+            if m:
+                if run:
+                    arm = [float(x) for x in m.group(1).split(",")]
+                    out.append([float(m.group(2)), *arm])
+                i += 1
+            elif s.startswith("while not "):
+                while run and not cond(s, len(out)):
+                    out.append(out[-1])  # sync(): one tick at rest
+                    assert len(out) < max_ticks
+                i = block(i + 1, ind + 2, False)
+                i += 1  # end
+            elif s.startswith("if "):
+                take = cond(s, len(out))
+                i = block(i + 1, ind + 2, run and take)
+                assert lines[i].strip() == "else:"
+                i = block(i + 1, ind + 2, run and not take)
+                i += 1  # end
+            elif s.startswith("def ") and s.endswith("():") and "fs_tick" not in s:
+                i = block(i + 1, ind + 2, run)
+                i += 1
+            elif s.startswith("def fs_tick"):
+                i += 4  # def, write_output_float_register, servoj, end
+            else:
+                i += 1  # write_output_boolean_register, sync(), a call
+        return i
+
+    block(0, 0, True)
+    return np.array(out)
+
+
+def test_urscript_brake_branch_waits_for_every_interlock_of_its_hold_step(tmp_path):
+    """Two interlocks share robot 0's hold step (passed in motion): the brake branch reads
+    both bits and waits for both. With one partner on time and the other late, the program
+    (run by a small URScript interpreter) brakes within the limits, waits at rest until
+    the late bit too is set, and never passes the hold step before; the round trip stays
+    bit for bit."""
+    from sim.execution.urscript import brake_branches, read_urscript, write_urscript
+
+    progs, pairs = _shared_hold_case()
+    lims = [LIM] * 3
+    s = solve(CoordinationSpace(tuple(len(p.q) for p in progs), pairs), "astar",
+              moving=moving_masks(progs, lims))
+    res = make_executable(progs, lims, pairs, s.path)
+    assert res.collisions == () and res.held_in_motion == 0
+    shared = [n for n, il in enumerate(res.interlocks) if il.waiter == 0]
+    holds = {res.interlocks[n].enter_step - 1 for n in shared}
+    assert len(shared) == 2 and len(holds) == 1, res.interlocks
+    assert {res.interlocks[n].signaller for n in shared} == {1, 2}
+    (hold,) = holds
+    still = ~moving_mask(progs[0].q, LIM)
+    branches = brake_branches(0, res.sigma[:, 0], progs[0].q, still, res.variants,
+                              res.interlocks)
+    assert len(branches) == 1 and branches[0][0] == tuple(shared)
+    path = write_urscript(tmp_path / "robot0.script", 0, res.sigma[:, 0], res.q[0],
+                          res.interlocks, branches)
+    text = path.read_text()
+    a, b = shared
+    both = f"read_input_boolean_register({a}) and read_input_boolean_register({b})"
+    assert f"  if {both}:" in text and f"    while not ({both}):" in text
+    back = read_urscript(path)
+    assert np.array_equal(back.q, res.q[0])
+    (br,) = back.branches
+    assert br.interlocks == tuple(shared) and np.array_equal(br.q, branches[0][3][:-1])
+    # the nominal run: both bits set in time, the executed trajectory itself
+    q_on_time = _run_urscript(text, {a: 0, b: 0})
+    assert np.array_equal(q_on_time, res.q[0])
+    enter_x = progs[0].q[hold + 1, 0]
+    for late in (a, b):  # either partner late: the robot brakes and waits for it
+        ticks = {a: 0, b: 0, late: 900}
+        q = _run_urscript(text, ticks)
+        assert len(q) > len(res.q[0]) + 100
+        assert (q[:900, 0] < enter_x).all(), late  # not into the enter step early
+        assert q[-1, 0] == res.q[0][-1, 0]
+        fr = limit_fractions(q, LIM)
+        assert all(fr[k]["fraction"] <= 1.0 + 1e-6 for k in ("vel", "acc", "jerk")), fr

@@ -22,7 +22,6 @@ gives back the same float64 values bit for bit.
 from __future__ import annotations
 
 import csv
-import io
 from pathlib import Path
 from typing import NamedTuple
 
@@ -56,20 +55,33 @@ def _events(robot: int, step: np.ndarray, interlocks) -> list[list[str]]:
     return out
 
 
+def float_texts(a: np.ndarray) -> list[str]:
+    """``repr`` of every value of ``a`` (row-major): the shortest text that reads back as the
+    same float64 (one conversion per number, shared by the CSV and URScript writers)."""
+    return list(map(repr, np.asarray(a, dtype=np.float64).ravel().tolist()))
+
+
 def write_controller_csv(path: str | Path, robot: int, t: np.ndarray, step: np.ndarray,
-                         q: np.ndarray, joint_names, interlocks) -> Path:
-    """Write one robot's trajectory CSV (atomic); see the module text for the format."""
+                         q: np.ndarray, joint_names, interlocks,
+                         q_text: list[str] | None = None) -> Path:
+    """Write one robot's trajectory CSV (atomic); see the module text for the format.
+    ``q_text``: :func:`float_texts` of ``q`` when the caller has it already."""
     from robots.files import atomic_write_text
 
     q = np.asarray(q, dtype=np.float64)
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["t_s", "step", *joint_names, "event"])
+    n_j = q.shape[1] if q.ndim == 2 else 0
+    qt = float_texts(q) if q_text is None else q_text
+    if len(qt) != len(t) * n_j:
+        raise ValueError(f"q_text has {len(qt)} values, expected {len(t) * n_j}")
+    tt, st = float_texts(t), float_texts(step)
     events = _events(robot, np.asarray(step), interlocks)
-    for i in range(len(t)):
-        w.writerow([repr(float(t[i])), repr(float(step[i])),
-                    *(repr(float(x)) for x in q[i]), ";".join(events[i])])
-    return atomic_write_text(Path(path), buf.getvalue())
+    # csv.writer would write the same bytes: no field holds a comma, quote or newline
+    if any(c in str(name) for name in joint_names for c in ',"\r\n'):
+        raise ValueError(f"joint names {joint_names} must not hold commas, quotes or newlines")
+    head = ",".join(["t_s", "step", *joint_names, "event"])
+    rows = [",".join((tt[i], st[i], *qt[i * n_j:(i + 1) * n_j], ";".join(events[i])))
+            for i in range(len(t))]
+    return atomic_write_text(Path(path), "\n".join([head, *rows]) + "\n")
 
 
 def read_controller_csv(path: str | Path, max_bytes: int = 1 << 30) -> ControllerTrajectory:

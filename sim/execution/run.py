@@ -116,7 +116,7 @@ def write_executable(run_dir: str | Path, programs, units, result: ExecutableRes
     from robots import fk_tcp
     from robots.files import atomic_save_npz, atomic_write_json
 
-    from .export import write_controller_csv
+    from .export import float_texts, write_controller_csv
     from .urscript import brake_branches, write_urscript
 
     run_dir = Path(run_dir)
@@ -131,14 +131,15 @@ def write_executable(run_dir: str | Path, programs, units, result: ExecutableRes
             "t": t, "q": q, "T_world_tcp": fk_tcp(unit, q),
             "phase": np.asarray(prog.phase, dtype=np.int8)[occupied], "step": step,
             "joint_names": np.array(prog.joint_names, dtype=np.str_),
-        })
+        }, compress=False)  # 4 ms float samples: deflate took most of the stage, saved 1/3
+        q_text = float_texts(q)  # formatted once for both controller files
         write_controller_csv(run_dir / CONTROLLER_DIR / f"robot{r}.csv", r, t, step, q,
-                             tuple(prog.joint_names), result.interlocks)
+                             tuple(prog.joint_names), result.interlocks, q_text=q_text)
         if limits is not None and "ur10" in str(unit.config.arm_urdf).lower():
             standstill = ~moving_mask(prog.q, limits[r])
             branches = brake_branches(r, step, prog.q, standstill, kept, result.interlocks)
             write_urscript(run_dir / CONTROLLER_DIR / f"robot{r}.script", r, step, q,
-                           result.interlocks, branches, extra_waits=waits)
+                           result.interlocks, branches, extra_waits=waits, q_text=q_text)
     atomic_write_json(run_dir / INTERLOCKS, {
         "format": 1,
         "semantics": "robot `waiter` may not enter its step `enter_step` (it holds at "

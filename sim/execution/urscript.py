@@ -12,10 +12,13 @@ digital-I/O handshakes with the cell PLC:
   (``read_input_boolean_register(n)``), written by the PLC from the signaller's output bit.
   Where the trajectory holds the step at rest, it waits there
   (``while not ...: sync() end``). Where it passes the hold step in motion (its partner is
-  nominally early enough), the bit is read at the latest braking point instead: set, the
-  program goes on as executed; not set (the partner is late), it runs the brake variant of
-  ``sim.execution.timing`` (a jerk-limited brake to rest at the hold step, waiting there,
-  restart) up to the next standstill, where both branches meet again. Where that brake
+  nominally early enough), the bits are read at the latest braking point instead: the
+  bits of every interlock with that hold step (several partners, or one partner twice),
+  ``if read_input_boolean_register(a) and read_input_boolean_register(b):``. All set, the
+  program goes on as executed; any not set (a partner is late), it runs the brake variant
+  of ``sim.execution.timing`` (a jerk-limited brake to rest at the hold step, waiting there
+  until every one of those bits is set, restart) up to the next standstill, where both
+  branches meet again. Where that brake
   would have to begin before an earlier hold step the robot passes at rest, the robot
   instead also waits for the later bit on the earlier hold (``rest_waits``). So a late
   partner never makes a robot stop in one tick.
@@ -50,14 +53,17 @@ SERVOJ = "servoj(q, t=0.004, lookahead_time=0.03, gain=300)"
 _TICK = re.compile(r"^\s*fs_tick\(\[([^\]]*)\], ([^)]*)\)$")
 _SIGNAL = re.compile(r"^\s*write_output_boolean_register\((\d+), True\)$")
 _WAIT = re.compile(r"^\s*while not read_input_boolean_register\((\d+)\):$")
-_IF = re.compile(r"^\s*if read_input_boolean_register\((\d+)\):$")
+_IF = re.compile(r"^\s*if (read_input_boolean_register\(\d+\)(?: and read_input_boolean_register"
+                 r"\(\d+\))*):$")
+_BIT = re.compile(r"read_input_boolean_register\((\d+)\)")
 
 
 class URBranch(NamedTuple):
-    """A brake branch read back: the interlock, the nominal tick where it starts, and the
-    braked joint trajectory ``q (B, 7)`` up to where it meets the nominal one again."""
+    """A brake branch read back: the interlocks whose bits it reads (all of them: those
+    that share its hold step), the nominal tick where it starts, and the braked joint
+    trajectory ``q (B, 7)`` up to where it meets the nominal one again."""
 
-    interlock: int
+    interlocks: tuple
     tick: int
     q: np.ndarray
     meet_tick: int
@@ -77,13 +83,34 @@ def _num(x: float) -> str:
     return np.format_float_positional(float(x), unique=True, trim="-")
 
 
-def _tick(q: np.ndarray) -> str:
-    return f"fs_tick([{', '.join(_num(x) for x in q[1:])}], {_num(q[0])})"
+def _positional(text: str) -> str:
+    """:func:`_num` of the float whose ``repr`` is ``text`` (the same shortest digits;
+    only exponent forms need numpy's positional formatting)."""
+    if "e" in text or "n" in text:  # 1e-05, inf, nan
+        return _num(float(text))
+    return text[:-2] if text.endswith(".0") else text
+
+
+def _tick_lines(q: np.ndarray, q_text: list[str] | None = None) -> list[str]:
+    """One ``fs_tick(...)`` line per row of ``q (T, 7)`` (rail first); ``q_text``: the
+    ``repr`` of every value (``sim.execution.export.float_texts``) when known."""
+    from .export import float_texts
+
+    q = np.asarray(q, dtype=np.float64).reshape(-1, 7)
+    texts = [_positional(x) for x in (float_texts(q) if q_text is None else q_text)]
+    return [f"fs_tick([{', '.join(texts[7 * k + 1:7 * k + 7])}], {texts[7 * k]})"
+            for k in range(len(q))]
+
+
+def _all_bits(bits) -> str:
+    """URScript condition: every input bit of ``bits`` is set."""
+    return " and ".join(f"read_input_boolean_register({n})" for n in bits)
 
 
 def _crossings(step: np.ndarray, value: float) -> int | None:
-    hit = np.flatnonzero(step >= value - 1e-9)
-    return int(hit[0]) if hit.size else None
+    """The first tick where the non-decreasing ``step`` reaches ``value``."""
+    k = int(np.searchsorted(step, value - 1e-9, side="left"))
+    return k if k < len(step) else None
 
 
 def _events(robot: int, step: np.ndarray, interlocks, skip_waits=()) -> dict[int, list[str]]:
@@ -104,19 +131,19 @@ def _events(robot: int, step: np.ndarray, interlocks, skip_waits=()) -> dict[int
     return out
 
 
-def _body(lines: list[str], q: np.ndarray, events: dict[int, list[str]], first: int,
+def _body(lines: list[str], ticks: list[str], events: dict[int, list[str]], first: int,
           last: int, indent: str) -> None:
     for k in range(first, last):
         for e in events.get(k, ()):
             lines.append(indent + e)
-        lines.append(indent + _tick(q[k]))
+        lines.append(indent + ticks[k])
 
 
 def brake_branches(robot: int, step: np.ndarray, program_q: np.ndarray, standstill: np.ndarray,
                    variants, interlocks) -> list[tuple]:
-    """Where the executed trajectory passes one of its hold steps in motion: ``(interlock,
-    start tick, meet tick, braked q (B, 7), its program steps (B,), its hold tick within
-    B)``. The branch starts on
+    """Where the executed trajectory passes one of its hold steps in motion: ``(interlocks
+    (every interlock of this robot with that hold step, sorted), start tick, meet tick,
+    braked q (B, 7), its program steps (B,), its hold tick within B)``. The branch starts on
     the tick of the variant's latest braking point and ends on the first standstill step
     after the restart, where the nominal trajectory (at ``meet tick``) stands too."""
     from .timing import joint_positions
@@ -146,7 +173,7 @@ def brake_branches(robot: int, step: np.ndarray, program_q: np.ndarray, standsti
         if meet is None or meet <= start or abs(step[meet] - sig[j]) > 1e-9:
             continue
         branch = sig[prev + 1:j + 1]
-        out.append((ils[0], start, meet, joint_positions(program_q, branch), branch,
+        out.append((tuple(ils), start, meet, joint_positions(program_q, branch), branch,
                     v.rest_tick - (prev + 1)))
     kept, end = [], 0
     for b in sorted(out, key=lambda b: b[1]):
@@ -157,19 +184,22 @@ def brake_branches(robot: int, step: np.ndarray, program_q: np.ndarray, standsti
 
 
 def write_urscript(path: str | Path, robot: int, step: np.ndarray, q: np.ndarray,
-                   interlocks, branches=(), extra_waits=()) -> Path:
+                   interlocks, branches=(), extra_waits=(),
+                   q_text: list[str] | None = None) -> Path:
     """Write one UR10's URScript program (atomic); see the module text for the format.
 
     ``step (T,)`` and ``q (T, 7)``: the executed trajectory; ``branches``: from
     :func:`brake_branches`; ``extra_waits``: synthetic interlocks
     (``sim.execution.timing.rest_waits``): at a hold step it stands on, the robot also waits
-    for the bit of a later hold it could not brake for once it goes on.
+    for the bit of a later hold it could not brake for once it goes on. ``q_text``: the
+    ``repr`` of every value of ``q`` when the caller has it (``export.float_texts``).
     """
     from robots.files import atomic_write_text
 
     q = np.asarray(q, dtype=np.float64)
     step = np.asarray(step, dtype=np.float64)
-    skip = {b[0] for b in branches}
+    ticks = _tick_lines(q, q_text)
+    skip = {n for b in branches for n in b[0]}
     events = _events(robot, step, interlocks, skip)
     for x in extra_waits:
         if x.waiter != robot:
@@ -191,10 +221,10 @@ def write_urscript(path: str | Path, robot: int, step: np.ndarray, q: np.ndarray
     mine = sorted({n for n, il in enumerate(interlocks) if il.signaller == robot})
     lines += [f"  write_output_boolean_register({n}, False)" for n in mine]
     k = 0
-    for n, start, meet, bq, bsig, hold in branches:
-        _body(lines, q, events, k, start, "  ")
-        lines.append(f"  if read_input_boolean_register({n}):")
-        _body(lines, q, events, start, meet, "    ")
+    for bits, start, meet, bq, bsig, hold in branches:
+        _body(lines, ticks, events, k, start, "  ")
+        lines.append(f"  if {_all_bits(bits)}:")
+        _body(lines, ticks, events, start, meet, "    ")
         lines.append("  else:")
         # the signals this robot gives on the way, later when it brakes
         signals: dict[int, list[str]] = {}
@@ -204,15 +234,15 @@ def write_urscript(path: str | Path, robot: int, step: np.ndarray, q: np.ndarray
                 i = _crossings(bsig, il.passed_step + 1)
                 signals.setdefault(len(bq) - 1 if i is None else i, []).append(
                     f"write_output_boolean_register({m}, True)")
+        branch_ticks = _tick_lines(bq[:len(bq) - 1])
         for i in range(len(bq) - 1):
             lines += ["    " + e for e in signals.get(i, ())]
             if i == hold:
-                lines += [f"    while not read_input_boolean_register({n}):",
-                          "      sync()", "    end"]
-            lines.append("    " + _tick(bq[i]))
+                lines += [f"    while not ({_all_bits(bits)}):", "      sync()", "    end"]
+            lines.append("    " + branch_ticks[i])
         lines.append("  end")
         k = meet
-    _body(lines, q, events, k, len(q), "  ")
+    _body(lines, ticks, events, k, len(q), "  ")
     lines += ["end", f"fibresim_robot{robot}()", ""]
     return atomic_write_text(Path(path), "\n".join(lines))
 
@@ -237,7 +267,8 @@ def read_urscript(path: str | Path, max_bytes: int = 1 << 30) -> URProgram:
     branches = []
     mode = "top"  # top | then | else
     branch_q: list[list[float]] = []
-    branch_il = branch_tick = -1
+    branch_il: tuple = ()
+    branch_tick = -1
     pending: list[str] = []
     for n, line in enumerate(path.read_text().splitlines(), start=1):
         s = line.strip()
@@ -262,7 +293,8 @@ def read_urscript(path: str | Path, max_bytes: int = 1 << 30) -> URProgram:
             continue
         m = _IF.match(line)
         if m:
-            mode, branch_il, branch_tick = "then", int(m.group(1)), len(nominal)
+            bits = tuple(int(x) for x in _BIT.findall(m.group(1)))
+            mode, branch_il, branch_tick = "then", bits, len(nominal)
             continue
         if s == "else:" and mode == "then":
             mode = "else"
