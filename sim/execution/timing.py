@@ -199,8 +199,9 @@ def brake_variant(plan: RobotPlan, q: np.ndarray, limits: JointLimits,
     # the path's own curvature adds to the parameter's acceleration and jerk: measure the
     # braked joints (finite differences, as everywhere) and brake more gently until they
     # are within the limits (or no worse than the plan itself there)
+    standstill = ~moving_mask(q, limits)
     for _ in range(8):
-        variant = _braked(plan, q, limits, hold, v0, acc, jerk)
+        variant = _braked(plan, q, limits, hold, v0, acc, jerk, standstill)
         lo = max(int(np.floor(variant.tau_start)) - 4, 0)
         hi = variant.join_tick + 5
         worst = _window_fraction(q, variant.plan.sigma[lo:hi], limits)
@@ -223,8 +224,9 @@ def _window_fraction(q: np.ndarray, sigma: np.ndarray, limits: JointLimits) -> f
 
 
 def _braked(plan: RobotPlan, q: np.ndarray, limits: JointLimits, hold: int, v0: float,
-            acc: float, jerk: float) -> BrakeVariant:
-    """:func:`brake_variant` with the path parameter's acceleration and jerk limits."""
+            acc: float, jerk: float, standstill: np.ndarray | None = None) -> BrakeVariant:
+    """:func:`brake_variant` with the path parameter's acceleration and jerk limits
+    (``standstill``: ``~moving_mask(q, limits)`` when the caller has it)."""
     sig = plan.sigma
     n = len(q)
     pos, dur, dist = _brake(v0, acc, jerk)
@@ -244,21 +246,22 @@ def _braked(plan: RobotPlan, q: np.ndarray, limits: JointLimits, hold: int, v0: 
     # returns to is sampled at its own ticks (program samples, not the spline between them)
     frac = (tau_e - dur_t) % 1.0
     j = 1
-    join = None
-    while True:
-        u = j - frac
-        if u < dur_t:
-            new.append(hold + dist - scale * pos(dur - u * DT_S))
-        else:
-            join = rest_tick + j if join is None else join
-            tau = float(np.round(tau_e + (u - dur_t), 9))
-            if tau >= len(sig) - 1:
-                new.append(float(sig[-1]))
-                break
-            new.append(_sigma_at(sig, tau))
+    while j - frac < dur_t:  # the restart: the braking profile reversed in time
+        new.append(hold + dist - scale * pos(dur - (j - frac) * DT_S))
         j += 1
+    join = rest_tick + j
+    # then the plan itself, delayed: sampled at its plan times tau_e + (u - dur_t), all at
+    # once (one interpolation, not one per tick: that made each brake O(L^2))
+    last = len(sig) - 1
+    count = max(int(np.ceil(last - (tau_e + ((j - frac) - dur_t)))) + 2, 1)
+    u = np.arange(j, j + count, dtype=np.float64) - frac
+    tau = np.round(tau_e + (u - dur_t), 9)
+    tau = tau[:int(np.searchsorted(tau >= last, True))]  # up to the first at the plan's end
+    new.extend(np.interp(tau, np.arange(len(sig), dtype=np.float64), sig).tolist())
+    new.append(float(sig[-1]))
     out = np.minimum(np.maximum.accumulate(np.array(new)), n - 1.0)
-    standstill = ~moving_mask(q, limits)
+    if standstill is None:
+        standstill = ~moving_mask(q, limits)
     ints = np.abs(out - np.round(out)) < 1e-9
     at_rest = np.zeros(len(out), dtype=bool)
     at_rest[ints] = standstill[np.round(out[ints]).astype(np.int64)]
