@@ -73,15 +73,15 @@ def _visit(i, j, fb, first_a, req_a, req_b):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
-def _requirements_packed(flat, words, off, n_a, n_b, first_b, first_a):  # pragma: no cover
-    """:func:`_requirements` on the matrix's bytes ``flat (n_a * n_b,)`` (row-major), read
-    8 cells at a time from ``words`` (the same memory as uint64, ``words[w]`` holding the
-    bytes ``off + 8 w ...``): a word of 8 free cells is skipped in one test, so a sparse
-    matrix costs one pass at memory speed instead of one branch per cell."""
+def _requirements_packed(flat, words, off, rows, n_a, n_b, first_b, first_a):  # pragma: no cover
+    """:func:`_requirements` on the matrix's bytes ``flat (n_a * n_b,)`` (row-major), for
+    the rows ``rows`` (those holding a collision cell, ascending), read 8 cells at a time
+    from ``words`` (the same memory as uint64, ``words[w]`` holding the bytes
+    ``off + 8 w ...``): a word of 8 free cells is skipped in one test."""
     req_a = np.full(n_a, -1, dtype=np.int64)
     req_b = np.full(n_b, -1, dtype=np.int64)
     nw = words.shape[0]
-    for i in range(n_a):
+    for i in rows:
         fb = first_b[i]
         row = i * n_b
         end = row + n_b
@@ -116,7 +116,10 @@ def _requirements(collision: np.ndarray, first_b: np.ndarray, first_a: np.ndarra
     off = (-flat.ctypes.data) % 8  # the first byte on an 8-byte boundary
     n_words = max(len(flat) - off, 0) // 8
     words = flat[off:off + 8 * n_words].view(np.uint64)
-    return _requirements_packed(flat, words, off, n_a, n_b,
+    # numpy's vectorised any() finds the rows with a collision cell at memory speed (a
+    # whole ply: 1 row in 10); only those are read cell by cell
+    rows = np.flatnonzero(m.any(axis=1)) if m.size else np.zeros(0, np.int64)
+    return _requirements_packed(flat, words, off, rows.astype(np.int64), n_a, n_b,
                                 np.asarray(first_b, np.int64), np.asarray(first_a, np.int64))
 
 

@@ -391,3 +391,38 @@ def test_urscript_brake_branch_waits_for_every_interlock_of_its_hold_step(tmp_pa
         assert q[-1, 0] == res.q[0][-1, 0]
         fr = limit_fractions(q, LIM)
         assert all(fr[k]["fraction"] <= 1.0 + 1e-6 for k in ("vel", "acc", "jerk")), fr
+
+
+def test_two_independent_pairs_are_tie_broken_group_by_group():
+    """4 units, two independent pairs: each pair gets its own 2-D tie-break (the whole 4-D
+    space is far above the n-robot tie-break's limit, where the plain optimum used to be
+    taken, waiting in motion); the optimum is kept, no wait falls in motion, and the
+    execution needs no brake, stays collision-free and within the limits."""
+    from scheduler.tiebreak import path_cost
+    from sim.execution.run import TIE_BREAK_MAX_CELLS_ND, solve_tie_broken
+
+    p0, p1 = _program(60, 0.3, 0), _program(0, 0.3, 60)
+    n0, n1 = len(p0.q), len(p1.q)
+    c = np.zeros((n0, n1), dtype=bool)
+    c[150:200, 0:n1 - 80] = True  # robot 0 may enter 150..199 once robot 1 passed n1 - 81
+    progs, lims = [p0, p1, p0, p1], [LIM] * 4
+    free = np.zeros((n0, n1), dtype=bool)
+    pairs = {(0, 1): c, (2, 3): c, (0, 2): np.zeros((n0, n0), bool), (0, 3): free,
+             (1, 2): free.T.copy(), (1, 3): np.zeros((n1, n1), bool)}
+    space = CoordinationSpace((n0, n1, n0, n1), pairs)
+    assert space.n_cells > TIE_BREAK_MAX_CELLS_ND
+    masks = moving_masks(progs, lims)
+    plain = solve(space, "astar")
+    assert path_cost(plain.path, space.step_counts, masks)[1] > 0  # the plain one does
+    s = solve_tie_broken(space, progs, lims, "astar")
+    assert s.makespan_steps == plain.makespan_steps
+    assert s.waits_in_motion == 0 == path_cost(s.path, space.step_counts, masks)[1]
+    assert s.groups == ((0, 1), (2, 3))
+    pair = solve(c, moving=masks[:2])
+    assert np.array_equal(s.path[:len(pair.path), :2], pair.path)
+    res = make_executable(progs, lims, pairs, s.path)
+    assert res.collisions == () and res.held_in_motion == 0
+    assert res.brakes == ((), (), (), ())
+    assert len(res.sigma) - 1 == s.makespan_steps
+    assert all(fr[k]["fraction"] <= 1.0 + 1e-6 for fr in res.fractions
+               for k in ("vel", "acc", "jerk"))

@@ -18,7 +18,14 @@ from typing import NamedTuple
 import numpy as np
 
 from .limits import DT_S, JointLimits, limit_fractions, moving_mask, unit_limits
-from .timing import check_collisions, execute, interlock_brakes, joint_positions, rest_waits
+from .timing import (
+    check_collisions,
+    execute,
+    interlock_brakes,
+    joint_positions,
+    program_spline,
+    rest_waits,
+)
 
 EXECUTED_DIR = "executed"
 INTERLOCKS = "interlocks.json"
@@ -137,7 +144,8 @@ def write_executable(run_dir: str | Path, programs, units, result: ExecutableRes
                              tuple(prog.joint_names), result.interlocks, q_text=q_text)
         if limits is not None and "ur10" in str(unit.config.arm_urdf).lower():
             standstill = ~moving_mask(prog.q, limits[r])
-            branches = brake_branches(r, step, prog.q, standstill, kept, result.interlocks)
+            branches = brake_branches(r, step, prog.q, standstill, kept, result.interlocks,
+                                      program_spline(prog.q))
             write_urscript(run_dir / CONTROLLER_DIR / f"robot{r}.script", r, step, q,
                            result.interlocks, branches, extra_waits=waits, q_text=q_text)
     atomic_write_json(run_dir / INTERLOCKS, {
@@ -168,8 +176,23 @@ TIE_BREAK_MAX_CELLS_ND = 2e7  # the n-robot tie-break (lexicographic A*) is exac
 
 def solve_tie_broken(space, programs, limits, algo: str):
     """The schedule with the tie-break (waits at standstill, fewest switches); the plain
-    optimum when the tie-break's tables would not fit, or for 3 or more robots in spaces
-    above ``TIE_BREAK_MAX_CELLS_ND`` cells (3 x 1000 robots: minutes instead of seconds)."""
+    optimum when the tie-break's tables would not fit, or for a group of 3 or more robots
+    above ``TIE_BREAK_MAX_CELLS_ND`` cells (3 x 1000 robots: minutes instead of seconds).
+
+    With 3 or more robots the independent groups (``scheduler.groups``) are tie-broken one
+    by one, each in its own space (two pairs of 4 units: two 2-D tie-breaks), and merged;
+    the merge keeps the optimum (the slowest group's), and every group's waits stay where
+    its own tie-break put them (a finished robot waits at its last step)."""
+    if space.n_robots > 2:
+        from scheduler.groups import interaction_groups
+
+        groups = interaction_groups(space)
+        if len(groups) > 1:
+            return _solve_groups_tie_broken(space, groups, programs, limits, algo)
+    return _solve_one_tie_broken(space, programs, limits, algo)
+
+
+def _solve_one_tie_broken(space, programs, limits, algo: str):
     import scheduler
     from scheduler import SpaceTooLargeError
 
@@ -180,6 +203,40 @@ def solve_tie_broken(space, programs, limits, algo: str):
                                moving=moving_masks(programs, limits))
     except SpaceTooLargeError:
         return scheduler.solve(space, algo=algo, allow_infeasible=True)
+
+
+def _solve_groups_tie_broken(space, groups, programs, limits, algo: str):
+    """:func:`solve_tie_broken` group by group, merged by ``scheduler.groups.solve_groups``."""
+    import dataclasses
+
+    import scheduler
+    from scheduler.groups import solve_groups
+    from scheduler.schedule import make_schedule
+    from scheduler.tiebreak import path_cost
+
+    t0 = time.perf_counter()
+    pending = [g for g in groups if len(g) > 1]
+    solved = []
+
+    def solve_group(sub):
+        robots = pending[len(solved)]
+        if sub.step_counts != tuple(space.step_counts[r] for r in robots):  # pragma: no cover
+            raise RuntimeError(f"groups solved out of order: {groups}")
+        sched = _solve_one_tie_broken(sub, [programs[r] for r in robots],
+                                      [limits[r] for r in robots],
+                                      "dp" if len(robots) == 2 else algo)
+        solved.append(sched)
+        if not sched.feasible:
+            return None, sched.visited, sched.farthest_state
+        return sched.path, sched.visited, None
+
+    path, visited, far = solve_groups(space, groups, solve_group)
+    if path is None:  # the plain solver names the farthest state and the error
+        return scheduler.solve(space, algo=algo, allow_infeasible=True)
+    sched = make_schedule(space, path, algo=algo, solve_seconds=time.perf_counter() - t0,
+                          visited=visited, groups=groups)
+    _, waits, switches = path_cost(path, space.step_counts, moving_masks(programs, limits))
+    return dataclasses.replace(sched, waits_in_motion=int(waits), switches=int(switches))
 
 
 def run_executable(run_dir: str | Path, algo: str | None = None) -> dict:

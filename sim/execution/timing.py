@@ -602,11 +602,19 @@ def execute(programs_q: Sequence[np.ndarray], phases: Sequence[np.ndarray],
 
 
 # ------------------------------------------------------------------------------ sampling
-def joint_positions(q: np.ndarray, sigma: np.ndarray) -> np.ndarray:
-    """``q (T, 7)`` at fractional program steps ``sigma (T,)``: the samples themselves at
-    integer steps, a C2 cubic spline through them in between."""
+def program_spline(q: np.ndarray):
+    """The C2 cubic spline through the program's samples ``q (n, 7)`` at integer steps
+    (None for fewer than 2 samples), for :func:`joint_positions`."""
     from scipy.interpolate import CubicSpline
 
+    q = np.asarray(q, dtype=np.float64)
+    return CubicSpline(np.arange(len(q), dtype=np.float64), q, axis=0) if len(q) >= 2 else None
+
+
+def joint_positions(q: np.ndarray, sigma: np.ndarray, spline=None) -> np.ndarray:
+    """``q (T, 7)`` at fractional program steps ``sigma (T,)``: the samples themselves at
+    integer steps, a C2 cubic spline through them in between (``spline``: that of
+    :func:`program_spline` of ``q`` when the caller has it)."""
     q = np.asarray(q, dtype=np.float64)
     s = np.asarray(sigma, dtype=np.float64)
     out = np.empty((len(s), q.shape[1]))
@@ -616,7 +624,7 @@ def joint_positions(q: np.ndarray, sigma: np.ndarray) -> np.ndarray:
         if len(q) < 2:
             out[~ints] = q[0]
         else:
-            spline = CubicSpline(np.arange(len(q), dtype=np.float64), q, axis=0)
+            spline = program_spline(q) if spline is None else spline
             out[~ints] = spline(s[~ints])
     return out
 
@@ -646,5 +654,5 @@ def derivative_fractions(q: np.ndarray, limits: JointLimits) -> dict:
 
 __all__ = ["BrakeVariant", "Executed", "RobotPlan", "add_brake", "at_rest_on", "base_plan",
            "brake_variant", "check_collisions", "derivative_fractions", "derivatives",
-           "execute", "interlock_brakes", "joint_positions", "rest_segments", "rest_waits",
-           "simulate"]
+           "execute", "interlock_brakes", "joint_positions", "program_spline", "rest_segments",
+           "rest_waits", "simulate"]

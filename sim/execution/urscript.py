@@ -97,7 +97,11 @@ def _tick_lines(q: np.ndarray, q_text: list[str] | None = None) -> list[str]:
     from .export import float_texts
 
     q = np.asarray(q, dtype=np.float64).reshape(-1, 7)
-    texts = [_positional(x) for x in (float_texts(q) if q_text is None else q_text)]
+    texts = [x[:-2] if x.endswith(".0") else x
+             for x in (float_texts(q) if q_text is None else q_text)]
+    joined = " ".join(texts)
+    if "e" in joined or "n" in joined:  # the rare exponent forms (1e-05), inf, nan
+        texts = [_positional(x) if ("e" in x or "n" in x) else x for x in texts]
     return [f"fs_tick([{', '.join(texts[7 * k + 1:7 * k + 7])}], {texts[7 * k]})"
             for k in range(len(q))]
 
@@ -140,13 +144,18 @@ def _body(lines: list[str], ticks: list[str], events: dict[int, list[str]], firs
 
 
 def brake_branches(robot: int, step: np.ndarray, program_q: np.ndarray, standstill: np.ndarray,
-                   variants, interlocks) -> list[tuple]:
+                   variants, interlocks, spline=None) -> list[tuple]:
     """Where the executed trajectory passes one of its hold steps in motion: ``(interlocks
     (every interlock of this robot with that hold step, sorted), start tick, meet tick,
     braked q (B, 7), its program steps (B,), its hold tick within B)``. The branch starts on
     the tick of the variant's latest braking point and ends on the first standstill step
-    after the restart, where the nominal trajectory (at ``meet tick``) stands too."""
-    from .timing import joint_positions
+    after the restart, where the nominal trajectory (at ``meet tick``) stands too.
+    ``spline``: ``timing.program_spline(program_q)`` when the caller has it (one per
+    program, not one per branch)."""
+    from .timing import joint_positions, program_spline
+
+    if spline is None:
+        spline = program_spline(program_q)
 
     out = []
     for r, v in variants:
@@ -165,15 +174,17 @@ def brake_branches(robot: int, step: np.ndarray, program_q: np.ndarray, standsti
         prev = int(np.searchsorted(sig, step[start - 1] - 1e-9)) if start > 0 else -1
         if start == 0 or prev >= len(sig) or abs(sig[prev] - step[start - 1]) > 1e-9:
             continue
-        j = v.join_tick
-        while j < len(sig) - 1 and not (abs(sig[j] - round(sig[j])) < 1e-9
-                                         and standstill[int(round(sig[j]))]):
-            j += 1
+        # the first standstill step the restarted plan stands on (from its join tick on)
+        tail = sig[v.join_tick:len(sig) - 1]
+        near = np.round(tail)
+        ok = (np.abs(tail - near) < 1e-9) & standstill[
+            np.clip(near.astype(np.int64), 0, len(standstill) - 1)]
+        j = v.join_tick + (int(np.argmax(ok)) if ok.any() else len(tail))
         meet = _crossings(step, sig[j])
         if meet is None or meet <= start or abs(step[meet] - sig[j]) > 1e-9:
             continue
         branch = sig[prev + 1:j + 1]
-        out.append((tuple(ils), start, meet, joint_positions(program_q, branch), branch,
+        out.append((tuple(ils), start, meet, joint_positions(program_q, branch, spline), branch,
                     v.rest_tick - (prev + 1)))
     kept, end = [], 0
     for b in sorted(out, key=lambda b: b[1]):
