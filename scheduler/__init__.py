@@ -3,6 +3,7 @@
 Light on import (numpy and numba only; no torch): ``scheduler.rl`` is imported on demand.
 """
 
+from .barriers import barrier_tiles as barrier_tiles
 from .barriers import with_barriers as with_barriers
 from .dp import cost_to_go_2d as cost_to_go_2d
 from .errors import NoScheduleError as NoScheduleError
@@ -24,3 +25,4 @@ from .schedule import weighted_cost as weighted_cost
 from .solve import ALGOS as ALGOS
 from .solve import solve as solve
 from .space import CoordinationSpace as CoordinationSpace
+from .tiled import TiledMatrix as TiledMatrix

@@ -13,8 +13,12 @@ def as_collision_matrix(matrix: object, what: str = "collision matrix") -> np.nd
     """``matrix`` as a C-contiguous ``bool (n1, n2)`` array (True = collision), or a clear error.
 
     Accepts bool arrays and integer arrays holding only 0 and 1; refuses floats, other shapes,
-    empty axes.
+    empty axes. A :class:`~scheduler.tiled.TiledMatrix` (checked when built) passes as it is.
     """
+    from .tiled import TiledMatrix
+
+    if isinstance(matrix, TiledMatrix):
+        return matrix
     arr = np.asarray(matrix)
     if arr.ndim != 2:
         raise ScheduleInputError(f"{what}: expected a 2-D array (n1, n2), got shape {arr.shape}")

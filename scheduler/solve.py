@@ -8,7 +8,12 @@ from typing import Any
 
 import numpy as np
 
-from .errors import NoScheduleError, ScheduleInputError, UnsupportedOptionError
+from .errors import (
+    NoScheduleError,
+    ScheduleInputError,
+    SpaceTooLargeError,
+    UnsupportedOptionError,
+)
 from .groups import interaction_groups, solve_groups
 from .schedule import Schedule, make_schedule, path_problem
 from .space import CoordinationSpace
@@ -101,7 +106,16 @@ def solve(
         raise UnsupportedOptionError(
             f"{algo} is a 2-D graph solver; for {k} robots use dp, astar or dijkstra"
         )
+    tiled = [key for key, m in space.pair_matrices.items() if not isinstance(m, np.ndarray)]
+    if tiled and (k != 2 or algo != "dp"):
+        raise UnsupportedOptionError(
+            f"pair {tiled[0]} is a tiled matrix (only its tiles outside the ply barriers are "
+            f"stored): only dp on 2 robots solves it, not {algo} on {k} robots")
     if moving is not None:
+        if tiled:  # the tie-break's tables are one byte per cell of the whole matrix
+            raise SpaceTooLargeError(
+                f"the tie-break needs {space.n_cells / 2**30:.1f} GiB of tables for the tiled "
+                f"{'x'.join(map(str, space.step_counts))} space; solve without moving masks")
         return _solve_tie(space, algo, moving, allow_infeasible, max_bytes)
     _load_kernels(algo, k == 2)
     t0 = time.perf_counter()
@@ -142,8 +156,12 @@ def _solve_exact(space: CoordinationSpace, algo: str, band, drop_collision_verti
     representation = ""
     if algo == "dp":
         from .dp import dp_2d, dp_nd, dp_nd_table_bytes
+        from .tiled import TiledMatrix, dp_tiled
 
-        if k == 2:
+        if k == 2 and isinstance(space.matrix, TiledMatrix):
+            path, _, far = dp_tiled(space.matrix, *space.can_wait)
+            visited = space.matrix.stored_cells()
+        elif k == 2:
             path, _, far = dp_2d(space.matrix, *space.can_wait)
             visited = space.n_cells
         elif dp_nd_table_bytes(space.step_counts) <= max_bytes:

@@ -160,10 +160,21 @@ def _same_file(a: str | Path, b: Path) -> bool:
         return False
 
 
-def check_work(config: GenerateConfig, names, steps, todo_pairs) -> None:
+def check_work(config: GenerateConfig, names, steps, todo_pairs, skips=None) -> None:
     """Refuse (unless ``config.force``) when the collision matrices still to compute would
-    take longer than :func:`max_work_s` at the measured rate."""
-    cells = sum(steps[a] * steps[b] for a, b in todo_pairs)
+    take longer than :func:`max_work_s` at the measured rate (tiles left out by the ply
+    barriers, ``skips[(a, b)]``, do not count)."""
+    from sim.collision.matrix import DEFAULT_TILE
+
+    def todo_cells(a, b) -> int:
+        skip = (skips or {}).get((a, b))
+        if skip is None:
+            return steps[a] * steps[b]
+        rows = np.minimum(DEFAULT_TILE, steps[a] - np.arange(skip.shape[0]) * DEFAULT_TILE)
+        cols = np.minimum(DEFAULT_TILE, steps[b] - np.arange(skip.shape[1]) * DEFAULT_TILE)
+        return int((rows[:, None] * cols[None, :] * ~skip).sum())
+
+    cells = sum(todo_cells(a, b) for a, b in todo_pairs)
     seconds = cells / CELLS_PER_S[config.method]
     if seconds <= max_work_s() or config.force or not todo_pairs:
         return
@@ -201,17 +212,36 @@ def _write_static(run_dir: Path, cell_model, part) -> list[str]:
     return names
 
 
-def _pair_digest(config: GenerateConfig, links_a, T_a, links_b, T_b) -> str:
+def _pair_digest(config: GenerateConfig, links_a, T_a, links_b, T_b,
+                 skip_tiles: np.ndarray | None = None) -> str:
     """sha256 of everything a pair matrix depends on: geometry and poses (the tile digest),
-    clearance, method and the versions of :data:`BITS_PACKAGES`."""
+    clearance, method, the versions of :data:`BITS_PACKAGES` and, for a tiled pair, which
+    tiles the ply barriers leave out."""
+    import hashlib
+
     from sim.collision.tiles import PairProblem
 
     problem = PairProblem(links_a, np.ascontiguousarray(T_a, dtype=np.float64), links_b,
                           np.ascontiguousarray(T_b, dtype=np.float64),
                           float(config.clearance_m), config.method)
-    return _sha256_json({"format": "fibresim-pair/1", "problem": problem.digest(),
-                         "clearance_m": float(config.clearance_m), "method": config.method,
-                         "versions": package_versions(BITS_PACKAGES)})
+    key = {"format": "fibresim-pair/1", "problem": problem.digest(),
+           "clearance_m": float(config.clearance_m), "method": config.method,
+           "versions": package_versions(BITS_PACKAGES)}
+    if skip_tiles is not None:
+        key["skipped_tiles"] = [list(skip_tiles.shape), hashlib.sha256(
+            np.packbits(skip_tiles.reshape(-1)).tobytes()).hexdigest()]
+    return _sha256_json(key)
+
+
+def skipped_tiles(steps, barriers, a: int, b: int) -> np.ndarray | None:
+    """The tiles of pair ``(a, b)`` that the collision stage leaves out: those every cell of
+    which a ply barrier blocks (``scheduler.barrier_tiles``); None when there is none (the
+    pair is then computed and stored whole, as a single-ply job's)."""
+    from scheduler import barrier_tiles
+    from sim.collision.matrix import DEFAULT_TILE
+
+    skip = barrier_tiles((steps[a], steps[b]), barriers, a, b, DEFAULT_TILE)
+    return skip if skip.any() else None
 
 
 class _FileDigests:
@@ -240,12 +270,15 @@ class _FileDigests:
 
 
 def _collision_stage(run_dir: Path, config: GenerateConfig, cell_model, programs,
-                     progress: bool, hashes: _FileDigests, known: dict | None = None):
+                     progress: bool, hashes: _FileDigests, known: dict | None = None,
+                     barriers=()):
     """Every pairwise collision matrix (tile-checkpointed under ``checkpoints/``) and each
     robot's largest per-step motion bound [m]. ``known``: pair matrices already made (the
     job-level planner composes them from its piece-pair blocks, bit-identical to a fresh
     computation) are written as they are. The matrices' digests (and with them their resume
-    records) are left to ``hashes``."""
+    records) are left to ``hashes``. ``barriers``: the ply barriers; tiles wholly inside
+    the cells they block are not computed (:func:`skipped_tiles`) and such a pair is a
+    :class:`scheduler.TiledMatrix` (stored as ``pair_{a}_{b}.tiles.npz``)."""
     import warnings
 
     from robots import fk_links
@@ -255,10 +288,13 @@ def _collision_stage(run_dir: Path, config: GenerateConfig, cell_model, programs
     poses = [fk_links(unit, prog.q) for unit, prog in zip(cell_model.units, programs)]
     links = [prepare_links(unit.collision_links, unit.name) for unit in cell_model.units]
     steps = [len(p.t) for p in programs]
-    matrices, digests, todo = {}, {}, []
+    matrices, digests, todo, skips = {}, {}, [], {}
     for a in range(n):
         for b in range(a + 1, n):
-            digests[(a, b)] = _pair_digest(config, links[a], poses[a], links[b], poses[b])
+            skips[(a, b)] = None if known and (a, b) in known else \
+                skipped_tiles(steps, barriers, a, b)
+            digests[(a, b)] = _pair_digest(config, links[a], poses[a], links[b], poses[b],
+                                           skips[(a, b)])
             if known and (a, b) in known:
                 out = rundir.write_pair_matrix(run_dir, a, b, known[(a, b)])
                 hashes.add(rundir.pair_file(a, b), out,
@@ -272,7 +308,7 @@ def _collision_stage(run_dir: Path, config: GenerateConfig, cell_model, programs
                 matrices[(a, b)] = m
             else:
                 todo.append((a, b))
-    check_work(config, [u.name for u in cell_model.units], steps, todo)
+    check_work(config, [u.name for u in cell_model.units], steps, todo, skips)
     for a, b in todo:
         ckpt = rundir.checkpoint_dir(run_dir, a, b)
         record = rundir.resume_record(run_dir, a, b)
@@ -290,9 +326,10 @@ def _collision_stage(run_dir: Path, config: GenerateConfig, cell_model, programs
                 checkpoint_dir=ckpt, restart=restart,
                 progress=progress, names=(cell_model.units[a].name,
                                           cell_model.units[b].name),
+                skip_tiles=skips[(a, b)],
             )
         out = rundir.write_pair_matrix(run_dir, a, b, m)
-        hashes.add(rundir.pair_file(a, b), out,
+        hashes.add(rundir.stored_pair_file(run_dir, a, b), out,
                    then=lambda sha, a=a, b=b: rundir.write_resume_record(
                        run_dir, a, b, digests[(a, b)], sha))
         matrices[(a, b)] = m
@@ -384,18 +421,21 @@ def _generate_locked(config: GenerateConfig, run_dir: Path, progress: bool) -> R
     t0 = _stage(progress, f"collision matrices: steps {steps}, clearance "
                 f"{config.clearance_m} m, method {config.method}, executor {config.executor}")
     hashes = _FileDigests()
+    # plies in order across units (jobs.barriers): the tiles wholly inside the cells they
+    # block are not computed, and their cells are added to the pair matrices to schedule
+    barriers = jobs.ply_barriers(programs, job_config.plies)
     matrices, bounds, digests = _collision_stage(run_dir, config, cell_model, programs,
-                                                 progress, hashes, known)
+                                                 progress, hashes, known, barriers)
     timings["collision_s"] = time.perf_counter() - t0
 
     if config.dense:
-        space_dense = scheduler.CoordinationSpace(steps, matrices).dense()
+        space_dense = scheduler.CoordinationSpace(steps, _dense_if_small(matrices)).dense()
         rundir.write_dense(run_dir, space_dense)
 
     t0 = _stage(progress, "schedule")
-    # plies in order across units (jobs.barriers): blocked cells added to the pair matrices
-    barriers = jobs.ply_barriers(programs, job_config.plies)
-    sched_matrices = scheduler.with_barriers(steps, matrices, barriers)
+    # tiled pairs are scheduled dense when small (as `sim schedule` reads them), else tiled
+    sched_matrices = scheduler.with_barriers(steps, _dense_if_small(matrices), barriers)
+    tiled = [k for k, m in sched_matrices.items() if isinstance(m, scheduler.TiledMatrix)]
     space = scheduler.CoordinationSpace(steps, sched_matrices,
                                         tuple(p.can_wait for p in programs))
     algo = "dp" if len(steps) == 2 else "astar"
@@ -407,7 +447,13 @@ def _generate_locked(config: GenerateConfig, run_dir: Path, progress: bool) -> R
     timings["solve_s"] = sched_json["solve_seconds"]
     # Wall-clock figures live in timings.json, so that the same config gives the same bytes.
     sched_json["solve_seconds"] = None
-    if schedule.feasible:  # timed trajectories, interlocks, controller CSVs (sim.execution)
+    if tiled:
+        sched_json["tiled_pairs"] = [pair_key(a, b) for a, b in tiled]
+        sched_json["executable_skipped"] = (
+            "the pair matrices are tiled (too large to hold dense): the schedule is dp's "
+            "exact optimum without the tie-break, and the executable stage (interlocks, "
+            "timed trajectories, controller files) is not run")
+    elif schedule.feasible:  # timed trajectories, interlocks, controller CSVs (sim.execution)
         fields, timings["executable_s"] = executable_stage(
             run_dir, programs, cell_model.units, limits, sched_matrices, schedule.path,
             schedule.makespan_steps)
@@ -446,6 +492,37 @@ def _generate_locked(config: GenerateConfig, run_dir: Path, progress: bool) -> R
             f"{run_dir} --json`, or change the jobs (e.g. --job start=home) or the clearance"
         )
     return RunResult(run_dir, manifest, sched_json, _rounded(timings))
+
+
+def _dense_if_small(matrices: dict) -> dict:
+    """Tiled pair matrices of at most ``rundir.DENSE_READ_CELLS`` cells as dense bool arrays
+    (tiles not computed read True), the rest as they are."""
+    from scheduler import TiledMatrix
+
+    out = {}
+    for key, m in matrices.items():
+        small = isinstance(m, TiledMatrix) and m.shape[0] * m.shape[1] <= \
+            rundir.DENSE_READ_CELLS
+        out[key] = m.dense(rundir.DENSE_READ_CELLS) if small else m
+    return out
+
+
+def _pair_stats(matrix) -> dict:
+    """``shape`` and ``collision_fraction`` of a pair matrix; a tiled one also says how it is
+    stored: the fraction is over the computed cells (tiles not computed are True by a ply
+    barrier's rule, not by geometry)."""
+    from scheduler import TiledMatrix
+
+    if not isinstance(matrix, TiledMatrix):
+        return {"shape": list(matrix.shape), "collision_fraction": float(matrix.mean())}
+    computed = matrix.stored_cells()
+    return {"shape": list(matrix.shape),
+            "collision_fraction": matrix.true_stored_cells() / max(1, computed),
+            "storage": "tiles", "tile": matrix.tile,
+            "computed_cells": computed,
+            "skipped_cells": matrix.shape[0] * matrix.shape[1] - computed,
+            "skipped_rule": "every cell of a skipped tile is blocked by a ply barrier "
+                            "(jobs.barriers); it reads True by that rule, not by geometry"}
 
 
 def _blocking_contacts(cell_model, programs, matrices, far) -> str:
@@ -546,8 +623,7 @@ def _manifest(run_dir: Path, config: GenerateConfig, key: dict, digests: dict, j
         mb = float(bounds[b].max()) if len(bounds[b]) else 0.0
         combined = ma + mb
         pairs[pair_key(a, b)] = {
-            "shape": list(m.shape),
-            "collision_fraction": float(m.mean()),
+            **_pair_stats(m),
             "max_step_motion_m": [ma, mb],
             "between_step_safe": bool(config.clearance_m >= combined),
             "inputs_sha256": digests[(a, b)],

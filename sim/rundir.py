@@ -10,6 +10,13 @@ Layout (written by `sim generate`, read by `sim schedule`, `sim audit`, `sim rec
 - ``programs/robot{k}.npz``: :func:`jobs.save_program` files (:class:`jobs.Program`).
 - ``collision/pair_{a}_{b}.npy``: bool ``(T_a, T_b)``, True = closer than the clearance;
   optional ``collision/dense.npy``; per-tile checkpoints under ``checkpoints/pair_{a}_{b}/``.
+  A pair whose ply barriers block whole tiles (multi-ply jobs) is stored instead as
+  ``collision/pair_{a}_{b}.tiles.npz`` (:data:`TILES_FORMAT`): ``shape``, ``tile``,
+  ``offsets int64 (R, C)`` (byte offset of each computed tile in ``bits``, -1 for a tile
+  not computed), ``bits uint8`` (each computed tile ``np.packbits`` of its row-major
+  cells) and ``bits_sha256``. A tile not computed lies wholly inside the cells the ply
+  barriers block (:func:`scheduler.barrier_tiles`): its cells read True *by rule*, not
+  by geometry (no collision check was run there). :func:`load_pair_matrix` reads either.
 - ``schedule.json``: :meth:`scheduler.Schedule.to_json` (``path``, ``makespan_steps``, ...).
 - ``static/{name}.stl`` (rails, mould, part) and ``courses.npz`` (``course_{i}`` ``(N, 3)``
   world-frame polylines of the laid courses, ``robot_of_course_{i}``).
@@ -52,7 +59,12 @@ DENSE = "collision/dense.npy"
 ROBOTS_DIR = "robots"
 CHECKPOINTS_DIR = "checkpoints"
 LOCK = ".lock"  # robots.files.run_dir_lock: one writer at a time
-_PAIR = re.compile(r"^pair_(\d+)_(\d+)\.npy$")
+_PAIR = re.compile(r"^pair_(\d+)_(\d+)(\.npy|\.tiles\.npz)$")
+TILES_FORMAT = "fibresim-pair-tiles/1"
+# Tiled pairs up to this many cells are read as dense bool matrices (1 byte per cell), so
+# every reader (schedule, record, audit, review) works on them unchanged; larger ones stay
+# tiled (scheduler.TiledMatrix: dp solves them, the tie-break and executable stage do not).
+DENSE_READ_CELLS = 1 << 30
 _PROGRAM = re.compile(r"^robot(\d+)\.npz$")
 
 
@@ -76,6 +88,11 @@ def urdf_file(k: int) -> str:
 def pair_file(a: int, b: int) -> str:
     """Relative path of the collision matrix of robots ``a < b``."""
     return f"collision/{pair_key(a, b)}.npy"
+
+
+def pair_tiles_file(a: int, b: int) -> str:
+    """Relative path of the tiled collision matrix of robots ``a < b`` (multi-ply jobs)."""
+    return f"collision/{pair_key(a, b)}.tiles.npz"
 
 
 def checkpoint_dir(run_dir: Path, a: int, b: int) -> Path:
@@ -112,9 +129,40 @@ def write_program(run_dir: Path, k: int, program) -> Path:
     return path
 
 
-def write_pair_matrix(run_dir: Path, a: int, b: int, matrix: np.ndarray) -> Path:
-    """Write the bool ``(T_a, T_b)`` collision matrix of robots ``a < b``."""
-    return atomic_save_npy(Path(run_dir) / pair_file(a, b), matrix)
+def write_pair_matrix(run_dir: Path, a: int, b: int, matrix) -> Path:
+    """Write the bool ``(T_a, T_b)`` collision matrix of robots ``a < b`` (a
+    :class:`scheduler.TiledMatrix` as ``pair_{a}_{b}.tiles.npz``; the other format's file of
+    the pair, if any, is removed)."""
+    import hashlib
+
+    from scheduler import TiledMatrix
+
+    run_dir = Path(run_dir)
+    if isinstance(matrix, TiledMatrix):
+        out = atomic_save_npz(run_dir / pair_tiles_file(a, b), {
+            "format": np.array(TILES_FORMAT),
+            "shape": np.asarray(matrix.shape, dtype=np.int64),
+            "tile": np.asarray(matrix.tile, dtype=np.int64),
+            "offsets": matrix.offsets,
+            "bits": matrix.bits,
+            "bits_sha256": np.frombuffer(hashlib.sha256(matrix.bits.tobytes()).digest(),
+                                         dtype=np.uint8),
+        })
+        other = run_dir / pair_file(a, b)
+    else:
+        out = atomic_save_npy(run_dir / pair_file(a, b), matrix)
+        other = run_dir / pair_tiles_file(a, b)
+    if other.is_file() and not other.is_symlink():
+        other.unlink()
+    return out
+
+
+def stored_pair_file(run_dir: str | Path, a: int, b: int) -> str:
+    """The relative path under which pair ``(a, b)``'s matrix is stored (``.npy``, else the
+    ``.tiles.npz``; the ``.npy`` name when neither exists)."""
+    tiles = pair_tiles_file(a, b)
+    return tiles if (Path(run_dir) / tiles).is_file() and not \
+        (Path(run_dir) / pair_file(a, b)).is_file() else pair_file(a, b)
 
 
 def write_dense(run_dir: Path, tensor: np.ndarray) -> Path:
@@ -262,10 +310,11 @@ def pair_indices(run_dir: str | Path) -> list[tuple[int, int]]:
     if not collision_dir.is_dir():
         raise InputFileError(f"{Path(run_dir)}: not a run directory (no collision/ folder); run "
                              "`sim generate` first")
-    pairs = sorted((int(m.group(1)), int(m.group(2))) for p in collision_dir.iterdir()
-                   if (m := _PAIR.match(p.name)))
+    pairs = sorted({(int(m.group(1)), int(m.group(2))) for p in collision_dir.iterdir()
+                    if (m := _PAIR.match(p.name))})
     if not pairs:
-        raise InputFileError(f"{collision_dir}: no pair_{{a}}_{{b}}.npy collision matrices")
+        raise InputFileError(f"{collision_dir}: no pair_{{a}}_{{b}}.npy (or .tiles.npz) "
+                             "collision matrices")
     for a, b in pairs:
         if a >= b:
             raise InputFileError(f"{collision_dir / pair_file(a, b)}: expected a < b in "
@@ -273,9 +322,55 @@ def pair_indices(run_dir: str | Path) -> list[tuple[int, int]]:
     return pairs
 
 
+def load_pair_tiles(run_dir: str | Path, a: int, b: int):
+    """The :class:`scheduler.TiledMatrix` of ``collision/pair_{a}_{b}.tiles.npz`` (format,
+    layout and the bits' sha256 checked; :class:`InputFileError` naming the file)."""
+    import hashlib
+
+    from scheduler import SchedulerError, TiledMatrix
+
+    path = run_file(run_dir, pair_tiles_file(a, b))
+    arrays = load_npz(path, required=("format", "shape", "tile", "offsets", "bits",
+                                      "bits_sha256"))
+    if arrays["format"].dtype.kind != "U" or str(arrays["format"]) != TILES_FORMAT:
+        raise InputFileError(f"{path}: format {arrays['format']!r}, expected {TILES_FORMAT}")
+    bits = arrays["bits"]
+    if bits.dtype != np.uint8 or bits.ndim != 1 or arrays["offsets"].dtype != np.int64 \
+            or arrays["shape"].shape != (2,) or arrays["tile"].shape != ():
+        raise InputFileError(f"{path}: bits must be 1-D uint8, offsets int64, shape (2,) and "
+                             "tile a scalar")
+    if hashlib.sha256(bits.tobytes()).digest() != arrays["bits_sha256"].tobytes():
+        raise InputFileError(f"{path}: the tiles' bits fail their checksum; run `sim "
+                             "generate` again into a fresh directory")
+    try:
+        return TiledMatrix(tuple(int(x) for x in arrays["shape"]), int(arrays["tile"]),
+                           arrays["offsets"], bits)
+    except SchedulerError as exc:
+        raise InputFileError(f"{path}: {exc}") from None
+
+
+def load_pair_computed(run_dir: str | Path, a: int, b: int) -> np.ndarray | None:
+    """``bool (T_a, T_b)``: the cells of pair ``(a, b)`` a collision check computed (None: all
+    of them, a plain ``.npy`` matrix); the others are True by a ply barrier's rule."""
+    if stored_pair_file(run_dir, a, b) == pair_file(a, b):
+        return None
+    return load_pair_tiles(run_dir, a, b).computed_mask(DENSE_READ_CELLS)
+
+
 def load_pair_matrix(run_dir: str | Path, a: int, b: int,
-                     shape: tuple[int, int] | None = None) -> np.ndarray:
-    """The bool ``(T_a, T_b)`` matrix of robots ``a < b``, checked against ``shape``."""
+                     shape: tuple[int, int] | None = None,
+                     dense_max_cells: int = DENSE_READ_CELLS):
+    """The bool ``(T_a, T_b)`` matrix of robots ``a < b``, checked against ``shape``. A tiled
+    pair comes dense (tiles not computed read True) up to ``dense_max_cells`` cells, as a
+    :class:`scheduler.TiledMatrix` above."""
+    if stored_pair_file(run_dir, a, b) != pair_file(a, b):
+        tiled = load_pair_tiles(run_dir, a, b)
+        where = run_file(run_dir, pair_tiles_file(a, b))
+        if shape is not None and tiled.shape != tuple(shape):
+            raise InputFileError(f"{where}: shape {tiled.shape} does not match the programs' "
+                                 f"step counts {tuple(shape)}")
+        cells = tiled.shape[0] * tiled.shape[1]
+        return tiled.dense(cells) if cells <= dense_max_cells else tiled
     path = run_file(run_dir, pair_file(a, b))
     matrix = load_npy(path)
     if matrix.dtype != np.bool_ or matrix.ndim != 2:
@@ -308,12 +403,17 @@ def write_resume_record(run_dir: Path, a: int, b: int, key: str,
 def reusable_pair_matrix(run_dir: Path, a: int, b: int, key: str,
                          shape: tuple[int, int]) -> np.ndarray | None:
     """The finished matrix of pair ``(a, b)`` when its resume record names ``key`` and the
-    file's bytes (a regular file, no symlink) match the recorded sha256; else None."""
-    out = refuse_symlinks(run_dir, pair_file(a, b))
+    file's bytes (a regular file, no symlink) match the recorded sha256; else None. A tiled
+    pair comes as its :class:`scheduler.TiledMatrix`."""
+    relative = stored_pair_file(run_dir, a, b)
+    out = refuse_symlinks(run_dir, relative)
     record = resume_record(run_dir, a, b)
     if (record is None or record.get("key") != key or not out.is_file()
             or record.get("matrix_sha256") != sha256_file(out)):
         return None
+    if relative != pair_file(a, b):
+        m = load_pair_tiles(run_dir, a, b)
+        return m if m.shape == tuple(shape) else None
     m = load_npy(out)
     return m if m.dtype == bool and m.shape == tuple(shape) else None
 

@@ -68,11 +68,16 @@ class AuditReport:
         }
 
 
-def sample_cells(matrix: np.ndarray, samples: int, seed: int) -> np.ndarray:
+def sample_cells(matrix: np.ndarray, samples: int, seed: int,
+                 computed: np.ndarray | None = None) -> np.ndarray:
     """``(N, 2)`` cells: a third colliding, a third free, a third on region boundaries (where
-    errors would show), topped up uniformly; no cell twice."""
+    errors would show), topped up uniformly; no cell twice. ``computed``: optional bool mask
+    of the cells a collision check computed (a tiled pair's other cells are True by a ply
+    barrier's rule, not by geometry, and are never sampled)."""
     rng = np.random.default_rng(seed)
     m = np.asarray(matrix, dtype=bool)
+    if computed is not None:
+        return _sample_computed(rng, m, samples, np.asarray(computed, dtype=bool))
     boundary = np.zeros_like(m)
     boundary[:-1] |= m[:-1] != m[1:]
     boundary[1:] |= m[:-1] != m[1:]
@@ -84,6 +89,26 @@ def sample_cells(matrix: np.ndarray, samples: int, seed: int) -> np.ndarray:
         k = min(len(pool), samples // 3)
         chosen.extend(rng.choice(pool, size=k, replace=False).tolist())
     rest = np.setdiff1d(np.arange(m.size), chosen)
+    k = min(len(rest), samples - len(chosen))
+    chosen.extend(rng.choice(rest, size=k, replace=False).tolist())
+    return np.stack(np.unravel_index(np.sort(np.asarray(chosen, dtype=np.int64)), m.shape), 1)
+
+
+def _sample_computed(rng, m: np.ndarray, samples: int, computed: np.ndarray) -> np.ndarray:
+    """:func:`sample_cells` among the ``computed`` cells only (boundaries within them)."""
+    boundary = np.zeros_like(m)
+    both = computed[:-1] & computed[1:]
+    boundary[:-1] |= (m[:-1] != m[1:]) & both
+    boundary[1:] |= (m[:-1] != m[1:]) & both
+    both = computed[:, :-1] & computed[:, 1:]
+    boundary[:, :-1] |= (m[:, :-1] != m[:, 1:]) & both
+    boundary[:, 1:] |= (m[:, :-1] != m[:, 1:]) & both
+    chosen: list[int] = []
+    for pool in (np.flatnonzero(m & ~boundary & computed),
+                 np.flatnonzero(~m & ~boundary & computed), np.flatnonzero(boundary)):
+        k = min(len(pool), samples // 3)
+        chosen.extend(rng.choice(pool, size=k, replace=False).tolist())
+    rest = np.setdiff1d(np.flatnonzero(computed), chosen)
     k = min(len(rest), samples - len(chosen))
     chosen.extend(rng.choice(rest, size=k, replace=False).tolist())
     return np.stack(np.unravel_index(np.sort(np.asarray(chosen, dtype=np.int64)), m.shape), 1)
@@ -196,9 +221,11 @@ def _hull_margin_m(p, client: int) -> float:
 def audit_pair(urdf_a: str | Path, q_a: np.ndarray, joint_names_a, urdf_b: str | Path,
                q_b: np.ndarray, joint_names_b, matrix: np.ndarray, clearance_m: float,
                samples: int = 100, seed: int = 0, tolerance_m: float = DEFAULT_TOLERANCE_M,
-               pair: tuple[int, int] = (0, 1)) -> AuditReport:
+               pair: tuple[int, int] = (0, 1), computed: np.ndarray | None = None
+               ) -> AuditReport:
     """Re-check ``samples`` cells of ``matrix (Ta, Tb)`` with PyBullet. ``q_a (Ta, dof)`` in the
-    order of ``joint_names_a`` (joint names of ``urdf_a``), likewise for b."""
+    order of ``joint_names_a`` (joint names of ``urdf_a``), likewise for b. ``computed``:
+    the cells that were computed (see :func:`sample_cells`), default all."""
     import pybullet as p
 
     q_a, q_b, m = np.asarray(q_a, float), np.asarray(q_b, float), np.asarray(matrix, bool)
@@ -217,7 +244,7 @@ def audit_pair(urdf_a: str | Path, q_a: np.ndarray, joint_names_a, urdf_b: str |
         reach = clearance_m + _SEARCH_M
         cells = []
         last_i = -1
-        for i, j in sample_cells(m, samples, seed):
+        for i, j in sample_cells(m, samples, seed, computed):
             if i != last_i:
                 unit_a.place(q_a[i])
                 last_i = i
@@ -235,8 +262,9 @@ def audit_pair(urdf_a: str | Path, q_a: np.ndarray, joint_names_a, urdf_b: str |
 def audit_run(run_dir: str | Path, samples: int = 100, seed: int = 0,
               clearance_m: float | None = None,
               tolerance_m: float = DEFAULT_TOLERANCE_M) -> list[AuditReport]:
-    """Audit every ``collision/pair_{a}_{b}.npy`` of a run directory (:mod:`sim.rundir`); the
-    clearance comes from ``manifest.json`` unless given."""
+    """Audit every ``collision/pair_{a}_{b}.npy`` (or ``.tiles.npz``: computed cells only) of
+    a run directory (:mod:`sim.rundir`); the clearance comes from ``manifest.json`` unless
+    given."""
     from sim import rundir
 
     run = Path(run_dir)
@@ -254,5 +282,5 @@ def audit_run(run_dir: str | Path, samples: int = 100, seed: int = 0,
         matrix = rundir.load_pair_matrix(run, a, b)
         (ua, qa, na), (ub, qb, nbn) = programs
         reports.append(audit_pair(ua, qa, na, ub, qb, nbn, matrix, clearance_m, samples, seed,
-                                  tolerance_m, (a, b)))
+                                  tolerance_m, (a, b), rundir.load_pair_computed(run, a, b)))
     return reports

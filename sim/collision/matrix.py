@@ -14,7 +14,7 @@ import math
 import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -23,6 +23,9 @@ from .executors import EXECUTORS, run_local, run_ray, run_serial
 from .geometry import LinkSet, check_poses, prepare_links
 from .motion_bound import between_steps
 from .tiles import METHODS, PairProblem, Tile, tile_grid, unpack_tile
+
+if TYPE_CHECKING:
+    from scheduler.tiled import TiledMatrix
 
 DEFAULT_TILE = 512
 DENSE_MAX_BYTES = 2 << 30
@@ -66,7 +69,8 @@ def collision_matrix(links_a: Sequence[Any] | LinkSet, T_world_link_a: np.ndarra
                      workers: int | None = None, ray_address: str | None = None,
                      packed: bool = False, restart: bool = False,
                      names: tuple[str, str] = ("robot a", "robot b"),
-                     ) -> np.ndarray | PackedMatrix:
+                     skip_tiles: np.ndarray | None = None,
+                     ) -> np.ndarray | PackedMatrix | TiledMatrix:
     """Collision matrix of robot a against robot b.
 
     ``links_*``: collision meshes (objects with ``vertices (V, 3)`` m, ``faces (F, 3)``, in the
@@ -77,7 +81,10 @@ def collision_matrix(links_a: Sequence[Any] | LinkSet, T_world_link_a: np.ndarra
     (default all), "ray" (``ray_address`` or a private local instance), "serial"/None in
     this process. ``checkpoint_dir``: finished tiles are kept there and reused on the next
     call with the same inputs. Warns (:class:`BetweenStepsWarning`) when the clearance is
-    smaller than the robots' combined per-step motion.
+    smaller than the robots' combined per-step motion. ``skip_tiles``: ``bool (R, C)`` over
+    the grid of ``tile x tile`` tiles, True for tiles not to compute (every cell of them is
+    blocked by rule, e.g. by a ply barrier: ``scheduler.barrier_tiles``); the result is then
+    a :class:`scheduler.TiledMatrix` holding the other tiles (skipped ones read True).
     """
     _check_options(clearance_m, method, executor, tile)
     A, B = _links(links_a, names[0]), _links(links_b, names[1])
@@ -89,27 +96,46 @@ def collision_matrix(links_a: Sequence[Any] | LinkSet, T_world_link_a: np.ndarra
                       stacklevel=2)
     problem = PairProblem(A, TA, B, TB, float(clearance_m), method)
     return _run_problem(problem, executor, tile, checkpoint_dir, progress, workers,
-                        ray_address, packed, restart, f"{names[0]} x {names[1]}")
+                        ray_address, packed, restart, f"{names[0]} x {names[1]}", skip_tiles)
 
 
 def _run_problem(problem: PairProblem, executor: str | None, tile: int,
                  checkpoint_dir: str | Path | None, progress: bool, workers: int | None,
-                 ray_address: str | None, packed: bool, restart: bool, label: str):
+                 ray_address: str | None, packed: bool, restart: bool, label: str,
+                 skip_tiles: np.ndarray | None = None):
     from tqdm import tqdm
 
     n_a, n_b = problem.shape
     tiles = tile_grid(n_a, n_b, tile)
-    bits = np.zeros((n_a, (n_b + 7) // 8), dtype=np.uint8)
+    if skip_tiles is not None:
+        from scheduler.tiled import TiledMatrix, stored_offsets, tile_grid_shape
+
+        grid = tile_grid_shape((n_a, n_b), tile)
+        skip = np.asarray(skip_tiles, dtype=bool)
+        if skip.shape != grid:
+            raise CollisionInputError(f"skip_tiles must be {grid} (the tile grid), got "
+                                      f"{skip.shape}")
+        # the result's storage, filled tile by tile (no dense matrix of the whole pair)
+        offsets, nbytes = stored_offsets((n_a, n_b), tile, ~skip)
+        tiled = TiledMatrix((n_a, n_b), tile, offsets, np.zeros(nbytes, dtype=np.uint8))
+        tiles = [t for t in tiles if not skip.reshape(-1)[t.index]]
+        cols = grid[1]
+
+        def place(t: Tile, tile_bits: np.ndarray) -> None:
+            off = tiled.offsets[t.index // cols, t.index % cols]
+            tiled.bits[off:off + tile_bits.size] = tile_bits
+    else:
+        bits = np.zeros((n_a, (n_b + 7) // 8), dtype=np.uint8)
+
+        def place(t: Tile, tile_bits: np.ndarray) -> None:
+            rows = np.packbits(unpack_tile(tile_bits, t.shape), axis=1)
+            bits[t.i0:t.i1, t.j0 // 8:t.j0 // 8 + rows.shape[1]] = rows
     checkpoint = None
     if checkpoint_dir is not None:
         from .checkpoint import TileCheckpoint
 
         checkpoint = TileCheckpoint(checkpoint_dir, problem.digest(), (n_a, n_b), tile,
                                     restart=restart)
-
-    def place(t: Tile, tile_bits: np.ndarray) -> None:
-        rows = np.packbits(unpack_tile(tile_bits, t.shape), axis=1)
-        bits[t.i0:t.i1, t.j0 // 8:t.j0 // 8 + rows.shape[1]] = rows
 
     todo = []
     done_cells = 0
@@ -120,7 +146,8 @@ def _run_problem(problem: PairProblem, executor: str | None, tile: int,
         else:
             place(t, old)
             done_cells += t.shape[0] * t.shape[1]
-    bar = tqdm(total=n_a * n_b, initial=done_cells, unit="cells", unit_scale=True,
+    total = sum(t.shape[0] * t.shape[1] for t in tiles)
+    bar = tqdm(total=total, initial=done_cells, unit="cells", unit_scale=True,
                desc=f"collision {label} ({problem.method})", disable=not progress,
                smoothing=0.1, dynamic_ncols=True)
 
@@ -143,6 +170,8 @@ def _run_problem(problem: PairProblem, executor: str | None, tile: int,
                     run_ray(problem, todo, on_done, workers, ray_address)
     finally:
         bar.close()
+    if skip_tiles is not None:
+        return tiled
     result = PackedMatrix(bits, (n_a, n_b))
     return result if packed else result.unpack()
 

@@ -1,0 +1,404 @@
+"""A collision matrix stored as bit-packed tiles, some of them not stored at all.
+
+A whole part (every ply, 2 units: 149 063 x 128 085 steps) has a 19 G-cell pair matrix, but
+the ply barriers (:func:`scheduler.with_barriers`) block every cell where one unit is inside
+ply m and the other still inside an earlier ply: only a staircase of ply-by-ply blocks can
+ever be visited. :class:`TiledMatrix` keeps the matrix as a grid of ``tile x tile`` tiles;
+a stored tile holds its cells bit-packed, a tile that is not stored (``offsets == -1``) is
+True in every cell *by rule* (each of its cells is blocked by an ordering constraint, not
+by geometry). Memory is one bit per stored cell.
+
+:func:`dp_tiled` is ``scheduler.dp``'s exact 2-D pass over such a matrix (same moves, same
+tie order: the diagonal, then robot 0 alone, then robot 1 alone; so the same path as
+``dp_2d`` on the dense matrix), with its back-pointers (2 bits per cell) also stored per
+stored tile only. Plain arrays only: the scheduler knows nothing of where tiles come from.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from .errors import ScheduleInputError, SpaceTooLargeError
+
+INF = np.int32(1 << 30)
+DENSE_MAX_CELLS = 2 << 30  # dense() refuses above this (1 byte per cell)
+
+
+def tile_shape(shape: tuple[int, int], tile: int, r: int, c: int) -> tuple[int, int]:
+    """Rows and columns of tile ``(r, c)`` of a ``shape`` matrix cut into ``tile`` squares."""
+    return (min(tile, shape[0] - r * tile), min(tile, shape[1] - c * tile))
+
+
+def tile_grid_shape(shape: tuple[int, int], tile: int) -> tuple[int, int]:
+    return (-(-int(shape[0]) // tile), -(-int(shape[1]) // tile))
+
+
+@dataclass(frozen=True)
+class TiledMatrix:
+    """A bool ``shape (n1, n2)`` matrix as a grid of ``tile x tile`` tiles.
+
+    ``offsets int64 (R, C)``: where tile ``(r, c)``'s bits start in ``bits`` (bytes), or -1:
+    tile not stored, every cell True by rule. ``bits uint8 (B,)``: each stored tile is
+    ``np.packbits`` of its row-major bool cells (the collision checkpoints' tile format),
+    tiles in row-major grid order. Checked on construction.
+    """
+
+    shape: tuple[int, int]
+    tile: int
+    offsets: np.ndarray
+    bits: np.ndarray
+
+    def __post_init__(self) -> None:
+        shape = (int(self.shape[0]), int(self.shape[1]))
+        tile = int(self.tile)
+        if shape[0] < 1 or shape[1] < 1 or tile < 1:
+            raise ScheduleInputError(f"tiled matrix: bad shape {shape} or tile {tile}")
+        offsets = np.ascontiguousarray(self.offsets, dtype=np.int64)
+        bits = np.ascontiguousarray(self.bits, dtype=np.uint8).reshape(-1)
+        grid = tile_grid_shape(shape, tile)
+        if offsets.shape != grid:
+            raise ScheduleInputError(f"tiled matrix {shape}, tile {tile}: offsets must be "
+                                     f"{grid}, got {offsets.shape}")
+        expect = stored_offsets(shape, tile, offsets >= 0)
+        if not np.array_equal(expect[0], offsets) or expect[1] != bits.size:
+            raise ScheduleInputError(f"tiled matrix {shape}, tile {tile}: offsets and bits "
+                                     f"({bits.size} bytes) do not describe the stored tiles "
+                                     "in row-major order")
+        object.__setattr__(self, "shape", shape)
+        object.__setattr__(self, "tile", tile)
+        object.__setattr__(self, "offsets", offsets)
+        object.__setattr__(self, "bits", bits)
+
+    # ------------------------------------------------------------------ building
+    @classmethod
+    def from_tiles(cls, shape: tuple[int, int], tile: int, stored: np.ndarray,
+                   tile_bits) -> TiledMatrix:
+        """From ``stored bool (R, C)`` and ``tile_bits(r, c) -> packed uint8`` per stored tile."""
+        offsets, total = stored_offsets(shape, tile, np.asarray(stored, bool))
+        bits = np.zeros(total, dtype=np.uint8)
+        for r, c in np.argwhere(offsets >= 0):
+            h, w = tile_shape(shape, tile, r, c)
+            n = (h * w + 7) // 8
+            packed = np.asarray(tile_bits(int(r), int(c)), dtype=np.uint8).reshape(-1)
+            if packed.size != n:
+                raise ScheduleInputError(f"tile ({r}, {c}): {packed.size} bytes, expected {n}")
+            bits[offsets[r, c]:offsets[r, c] + n] = packed
+        return cls(shape, tile, offsets, bits)
+
+    @classmethod
+    def from_dense(cls, matrix: np.ndarray, tile: int,
+                   stored: np.ndarray | None = None) -> TiledMatrix:
+        """The tiles of a dense bool matrix (``stored``: which tiles to keep; default all)."""
+        m = np.ascontiguousarray(matrix, dtype=bool)
+        grid = tile_grid_shape(m.shape, tile)
+        keep = np.ones(grid, bool) if stored is None else np.asarray(stored, bool)
+        return cls.from_tiles(m.shape, tile, keep, lambda r, c: np.packbits(
+            m[r * tile:(r + 1) * tile, c * tile:(c + 1) * tile].ravel()))
+
+    # ------------------------------------------------------------------ reading
+    @property
+    def dtype(self):
+        return np.dtype(np.bool_)
+
+    @property
+    def ndim(self) -> int:
+        return 2
+
+    @property
+    def stored(self) -> np.ndarray:
+        """``bool (R, C)``: which tiles are stored."""
+        return self.offsets >= 0
+
+    def stored_cells(self) -> int:
+        """Cells in stored tiles (the cells that were computed)."""
+        return int(_stored_cells(self.shape, self.tile, self.stored))
+
+    def true_stored_cells(self) -> int:
+        """True cells among the stored ones (the padding bits of each tile are zero)."""
+        return int(np.unpackbits(self.bits).sum())
+
+    def tile_bool(self, r: int, c: int) -> np.ndarray | None:
+        """Tile ``(r, c)`` as bool ``(h, w)``, None when not stored."""
+        off = int(self.offsets[r, c])
+        if off < 0:
+            return None
+        h, w = tile_shape(self.shape, self.tile, r, c)
+        return np.unpackbits(self.bits[off:off + (h * w + 7) // 8],
+                             count=h * w).reshape(h, w).view(bool)
+
+    def computed_mask(self, max_cells: int = DENSE_MAX_CELLS) -> np.ndarray:
+        """``bool (n1, n2)``: True on the cells of stored tiles."""
+        self._check_dense(max_cells)
+        t = self.tile
+        return np.repeat(np.repeat(self.stored, t, axis=0), t, axis=1)[
+            :self.shape[0], :self.shape[1]].copy()
+
+    def dense(self, max_cells: int = DENSE_MAX_CELLS) -> np.ndarray:
+        """The full bool matrix (cells of tiles not stored are True); refused above
+        ``max_cells`` cells with :class:`SpaceTooLargeError`."""
+        self._check_dense(max_cells)
+        out = np.ones(self.shape, dtype=bool)
+        t = self.tile
+        for r, c in np.argwhere(self.stored):
+            out[r * t:(r + 1) * t, c * t:(c + 1) * t] = self.tile_bool(r, c)
+        return out
+
+    def _check_dense(self, max_cells: int) -> None:
+        cells = self.shape[0] * self.shape[1]
+        if cells > max_cells:
+            raise SpaceTooLargeError(
+                f"a dense {self.shape[0]} x {self.shape[1]} matrix needs {cells / 2**30:.1f} "
+                f"GiB (limit {max_cells / 2**30:.1f} GiB); read it as tiles (TiledMatrix)")
+
+    def __array__(self, dtype=None, copy=None):
+        out = self.dense()
+        return out if dtype is None else out.astype(dtype)
+
+    def cells(self, i, j) -> np.ndarray:
+        """Cells at index arrays ``i``, ``j`` (broadcast; negative indices from the end)."""
+        i, j = np.broadcast_arrays(np.asarray(i, dtype=np.int64), np.asarray(j, dtype=np.int64))
+        n1, n2 = self.shape
+        i = np.where(i < 0, i + n1, i)
+        j = np.where(j < 0, j + n2, j)
+        if i.size and (i.min() < 0 or i.max() >= n1 or j.min() < 0 or j.max() >= n2):
+            raise IndexError(f"index out of bounds for a {n1} x {n2} matrix")
+        out = _lookup(self.offsets, self.bits, self.tile, n1, n2, i.reshape(-1), j.reshape(-1))
+        return out.reshape(i.shape)
+
+    def __getitem__(self, key):
+        if not (isinstance(key, tuple) and len(key) == 2):
+            raise TypeError("TiledMatrix: index with [i, j] (ints, int arrays or slices)")
+        ki, kj = key
+        si, sj = isinstance(ki, slice), isinstance(kj, slice)
+        i = np.arange(self.shape[0])[ki] if si else ki
+        j = np.arange(self.shape[1])[kj] if sj else kj
+        if si and sj:
+            i, j = np.ix_(i, j)
+        out = self.cells(i, j)
+        return bool(out) if out.ndim == 0 else out
+
+    def any(self) -> bool:
+        return bool((~self.stored).any() or self.bits.any())
+
+    def with_rectangles(self, rects) -> TiledMatrix:
+        """A copy with every cell of the rectangles ``(i0, i1, j0, j1)`` (half-open) True."""
+        bits = self.bits.copy()
+        t = self.tile
+        for rect in rects:
+            i0, j0 = max(int(rect[0]), 0), max(int(rect[2]), 0)
+            i1, j1 = min(int(rect[1]), self.shape[0]), min(int(rect[3]), self.shape[1])
+            if i0 >= i1 or j0 >= j1:
+                continue
+            for r in range(i0 // t, (i1 - 1) // t + 1):
+                for c in range(j0 // t, (j1 - 1) // t + 1):
+                    off = int(self.offsets[r, c])
+                    if off < 0:
+                        continue
+                    h, w = tile_shape(self.shape, t, r, c)
+                    n = (h * w + 7) // 8
+                    cells = np.unpackbits(bits[off:off + n], count=h * w).reshape(h, w)
+                    cells[max(i0 - r * t, 0):i1 - r * t, max(j0 - c * t, 0):j1 - c * t] = 1
+                    bits[off:off + n] = np.packbits(cells.ravel())
+        return TiledMatrix(self.shape, t, self.offsets, bits)
+
+
+def _stored_cells(shape, tile, stored) -> int:
+    rows = np.minimum(tile, shape[0] - np.arange(stored.shape[0]) * tile)
+    cols = np.minimum(tile, shape[1] - np.arange(stored.shape[1]) * tile)
+    return int((rows[:, None] * cols[None, :] * stored).sum())
+
+
+def stored_offsets(shape, tile, stored) -> tuple[np.ndarray, int]:
+    """The layout of :class:`TiledMatrix` for the tiles ``stored bool (R, C)``: row-major
+    byte offsets of the stored tiles (-1 elsewhere) and the total byte count."""
+    rows = np.minimum(tile, int(shape[0]) - np.arange(stored.shape[0]) * tile)
+    cols = np.minimum(tile, int(shape[1]) - np.arange(stored.shape[1]) * tile)
+    nbytes = ((rows[:, None] * cols[None, :] + 7) // 8) * stored
+    flat = nbytes.reshape(-1).astype(np.int64)
+    starts = np.concatenate([[0], np.cumsum(flat)[:-1]]).reshape(stored.shape)
+    return np.where(stored, starts, -1).astype(np.int64), int(flat.sum())
+
+
+@numba.njit(cache=True, nogil=True)
+def _lookup(offsets, bits, tile, n1, n2, i, j):  # pragma: no cover - compiled
+    out = np.empty(i.shape[0], dtype=np.bool_)
+    for k in range(i.shape[0]):
+        out[k] = _cell(offsets, bits, tile, n1, n2, i[k], j[k])
+    return out
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _cell(offsets, bits, tile, n1, n2, i, j):  # pragma: no cover - compiled
+    r = i // tile
+    c = j // tile
+    off = offsets[r, c]
+    if off < 0:
+        return True
+    w = min(tile, n2 - c * tile)
+    idx = (i - r * tile) * w + (j - c * tile)
+    return (bits[off + (idx >> 3)] >> (7 - (idx & 7))) & 1 == 1
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _back_slot(boff, tile, n2, i, j):  # pragma: no cover - compiled
+    """(byte, shift) of cell (i, j)'s 2-bit back-pointer; byte < 0 when not stored."""
+    r = i // tile
+    c = j // tile
+    off = boff[r, c]
+    if off < 0:
+        return -1, 0
+    w = min(tile, n2 - c * tile)
+    idx = (i - r * tile) * w + (j - c * tile)
+    return off + (idx >> 2), 2 * (idx & 3)
+
+
+@numba.njit(cache=True, nogil=True)
+def _dp_tiled_kernel(offsets, bits, tile, n1, n2, wait0, wait1, boff, back):  # pragma: no cover
+    """``scheduler.dp.dp_2d_blocks_kernel`` (f = 1, unbounded) on a tiled matrix: the same
+    comparisons in the same order, so the same costs and back-pointers; each row sweeps
+    only its reachable window (and the chain of robot-1-only moves past it)."""
+    prev = np.full(n2, INF, dtype=np.int32)
+    cur = np.full(n2, INF, dtype=np.int32)
+    plo = 0
+    phi = n2 - 1
+    for i in range(n1):
+        w0 = wait0[i]
+        start = plo
+        stop = n2
+        if i > 0:
+            stop = min(n2, phi + 2)
+        if start > 0:
+            cur[start - 1] = INF
+        left = INF
+        for j in range(start, stop):
+            code = 0
+            val = INF
+            if not _cell(offsets, bits, tile, n1, n2, i, j):
+                if i == 0 and j == 0:
+                    val = 0
+                else:
+                    best = INF
+                    if i > 0:
+                        if j > 0:
+                            d = prev[j - 1]
+                            if d < best:
+                                best = d
+                                code = 3
+                        if wait1[j]:
+                            d = prev[j]
+                            if d < best:
+                                best = d
+                                code = 1
+                    if j > 0 and w0:
+                        if left < best:
+                            best = left
+                            code = 2
+                    if best < INF:
+                        val = best + 1
+            cur[j] = val
+            left = val
+            if code != 0:
+                byte, shift = _back_slot(boff, tile, n2, i, j)
+                back[byte] |= np.uint8(code << shift)
+        end = stop
+        if left < INF and w0:  # the chain of robot-1-only moves past the window
+            while end < n2 and not _cell(offsets, bits, tile, n1, n2, i, end):
+                left += 1
+                cur[end] = left
+                byte, shift = _back_slot(boff, tile, n2, i, end)
+                back[byte] |= np.uint8(2 << shift)
+                end += 1
+        cur[end:] = INF
+        hi = -1
+        for q in range(end - 1, start - 1, -1):
+            if cur[q] < INF:
+                hi = q
+                break
+        if hi < 0:
+            return INF, i - 1
+        lo = hi
+        for q in range(start, hi + 1):
+            if cur[q] < INF:
+                lo = q
+                break
+        prev, cur = cur, prev
+        plo = lo
+        phi = hi
+    return prev[n2 - 1], n1 - 1
+
+
+@numba.njit(cache=True, nogil=True)
+def _trace_tiled(boff, back, tile, n1, n2, length):  # pragma: no cover - compiled
+    path = np.empty((length, 2), dtype=np.int64)
+    i = n1 - 1
+    j = n2 - 1
+    for s in range(length - 1, -1, -1):
+        path[s, 0] = i
+        path[s, 1] = j
+        if s == 0:
+            break
+        byte, shift = _back_slot(boff, tile, n2, i, j)
+        code = (back[byte] >> shift) & 3
+        if code & 1:
+            i -= 1
+        if code & 2:
+            j -= 1
+    return path
+
+
+@numba.njit(cache=True, nogil=True)
+def _farthest_tiled(offsets, bits, boff, back, tile, n1, n2, last_row):  # pragma: no cover
+    """Reachable cell with the largest i + j among rows <= ``last_row`` (reachable: has a
+    back-pointer, or is the free origin)."""
+    bi = -1
+    bj = -1
+    best = -1
+    if not _cell(offsets, bits, tile, n1, n2, 0, 0):
+        bi, bj, best = 0, 0, 0
+    for i in range(min(last_row, n1 - 1) + 1):
+        for j in range(n2 - 1, -1, -1):
+            if i + j <= best:
+                break
+            byte, shift = _back_slot(boff, tile, n2, i, j)
+            if byte >= 0 and ((back[byte] >> shift) & 3) != 0:
+                best = i + j
+                bi = i
+                bj = j
+                break
+    return bi, bj
+
+
+def back_offsets(matrix: TiledMatrix) -> tuple[np.ndarray, int]:
+    """Byte offsets of each stored tile's 2-bit back-pointers and their total size."""
+    stored = matrix.stored
+    shape, tile = matrix.shape, matrix.tile
+    rows = np.minimum(tile, shape[0] - np.arange(stored.shape[0]) * tile)
+    cols = np.minimum(tile, shape[1] - np.arange(stored.shape[1]) * tile)
+    nbytes = (((rows[:, None] * cols[None, :] + 3) // 4) * stored).reshape(-1).astype(np.int64)
+    starts = np.concatenate([[0], np.cumsum(nbytes)[:-1]]).reshape(stored.shape)
+    return np.where(stored, starts, -1).astype(np.int64), int(nbytes.sum())
+
+
+def dp_tiled(matrix: TiledMatrix, wait0: np.ndarray, wait1: np.ndarray):
+    """Optimal 2-D schedule on a tiled matrix: ``(path int64 (S, 2) or None, makespan or -1,
+    farthest (i, j) or None)``, as :func:`scheduler.dp.dp_2d` gives on ``matrix.dense()``.
+    Memory: 2 bits per stored cell for the back-pointers, two cost rows."""
+    n1, n2 = matrix.shape
+    w0 = np.ascontiguousarray(wait0, dtype=np.bool_)
+    w1 = np.ascontiguousarray(wait1, dtype=np.bool_)
+    if w0.shape != (n1,) or w1.shape != (n2,):
+        raise ScheduleInputError(f"dp_tiled: wait masks {w0.shape}, {w1.shape} do not match "
+                                 f"the matrix {matrix.shape}")
+    boff, nback = back_offsets(matrix)
+    back = np.zeros(nback, dtype=np.uint8)
+    cost, last_row = _dp_tiled_kernel(matrix.offsets, matrix.bits, matrix.tile, n1, n2,
+                                      w0, w1, boff, back)
+    if cost >= int(INF):
+        fi, fj = _farthest_tiled(matrix.offsets, matrix.bits, boff, back, matrix.tile, n1, n2,
+                                 int(last_row))
+        return None, -1, (None if fi < 0 else (int(fi), int(fj)))
+    path = _trace_tiled(boff, back, matrix.tile, n1, n2, int(cost) + 1)
+    return path, int(cost), (n1 - 1, n2 - 1)

@@ -1,0 +1,89 @@
+"""Tiled matrices: storage, barrier tiles, and the exact dp over them against the dense dp."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import scheduler
+from scheduler import CoordinationSpace, TiledMatrix, barrier_tiles, with_barriers
+from scheduler.barriers import barrier_rows
+from scheduler.dp import dp_2d
+from scheduler.tiled import dp_tiled
+
+
+def _barriers(rng, n1, n2, k):
+    """Staircase barriers of k plies per robot, as jobs.ply_barriers makes them."""
+    cuts = [np.sort(rng.choice(np.arange(1, n - 1), size=2 * k - 2, replace=False))
+            for n in (n1, n2)]
+    out = []
+    for m in range(1, k):  # ply m: robot r waits at its approach, the other passes its done
+        for w, p in ((0, 1), (1, 0)):
+            wait = int(cuts[w][2 * m - 1])
+            done = int(cuts[p][2 * m - 2])
+            out.append((w, wait, p, done))
+    return out
+
+
+def test_round_trip_and_lookup():
+    """A tiled matrix gives back its dense cells; tiles not stored read True."""
+    rng = np.random.default_rng(0)
+    m = rng.random((37, 29)) < 0.3
+    stored = rng.random((5, 4)) < 0.7
+    t = TiledMatrix.from_dense(m, 8, stored)
+    dense = t.dense()
+    mask = t.computed_mask()
+    assert np.array_equal(dense[mask], m[mask]) and dense[~mask].all()
+    assert t.stored_cells() == int(mask.sum())
+    i, j = rng.integers(0, 37, 50), rng.integers(0, 29, 50)
+    assert np.array_equal(t[i, j], dense[i, j])
+    assert np.array_equal(t[:, 0], dense[:, 0]) and np.array_equal(t[-1, :], dense[-1, :])
+    assert t[3, 4] == dense[3, 4]
+    with pytest.raises(scheduler.ScheduleInputError):
+        TiledMatrix(t.shape, t.tile, t.offsets, t.bits[:-1])
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 10_000), st.integers(20, 90), st.integers(20, 90), st.integers(1, 4),
+       st.sampled_from([8, 16]))
+def test_barrier_tiles_are_exactly_the_blocked_tiles(seed, n1, n2, plies, tile):
+    """A tile is skipped iff with_barriers blocks every one of its cells."""
+    rng = np.random.default_rng(seed)
+    bars = _barriers(rng, n1, n2, plies) if plies > 1 else []
+    blocked = with_barriers((n1, n2), {(0, 1): np.zeros((n1, n2), bool)}, bars)[(0, 1)]
+    lo, hi = barrier_rows((n1, n2), bars, 0, 1)
+    cols = np.arange(n2)
+    assert np.array_equal(blocked, ~((cols >= lo[:, None]) & (cols < hi[:, None])))
+    skip = barrier_tiles((n1, n2), bars, 0, 1, tile)
+    for r in range(skip.shape[0]):
+        for c in range(skip.shape[1]):
+            assert skip[r, c] == blocked[r * tile:(r + 1) * tile, c * tile:(c + 1) * tile].all()
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 10_000), st.integers(2, 80), st.integers(2, 80), st.integers(1, 4),
+       st.floats(0.0, 0.35), st.booleans())
+def test_dp_tiled_equals_dense_dp(seed, n1, n2, plies, density, masks):
+    """On barrier-blocked matrices dp_tiled gives dp_2d's path, makespan and farthest state."""
+    rng = np.random.default_rng(seed)
+    m = rng.random((n1, n2)) < density
+    m[0, 0] = m[-1, -1] = False
+    bars = _barriers(rng, n1, n2, plies) if plies > 1 and min(n1, n2) > 2 * plies else []
+    dense = with_barriers((n1, n2), {(0, 1): m}, bars)[(0, 1)]
+    skip = barrier_tiles((n1, n2), bars, 0, 1, 8)
+    tiled = with_barriers((n1, n2), {(0, 1): TiledMatrix.from_dense(m, 8, ~skip)}, bars)[(0, 1)]
+    assert np.array_equal(tiled.dense(), dense)
+    w0 = rng.random(n1) < 0.8 if masks else np.ones(n1, bool)
+    w1 = rng.random(n2) < 0.8 if masks else np.ones(n2, bool)
+    w0[-1] = w1[-1] = True
+    want = dp_2d(dense, w0, w1)
+    got = dp_tiled(tiled, w0, w1)
+    assert got[1] == want[1] and got[2] == want[2]
+    if want[0] is None:
+        assert got[0] is None
+    else:
+        assert np.array_equal(got[0], want[0])
+        space = CoordinationSpace((n1, n2), {(0, 1): tiled}, (w0, w1))
+        sched = scheduler.solve(space, allow_infeasible=True)
+        assert sched.makespan_steps == want[1]
+        assert scheduler.path_problem(space, sched.path) is None
