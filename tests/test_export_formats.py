@@ -180,3 +180,32 @@ def test_shards_load_without_fibresim(tmp_path):
         m = r.matrices[0]
         expected = [matrix_digest(m), list(m.shape), 0, r.makespan_steps]
         assert got[r.scenario_id] == [expected, expected]
+
+
+def test_batched_expert_episodes_equal_stepped_ones():
+    """The egocentric expert episode built from one batched view equals stepping the env."""
+    from scheduler import reallike_matrix
+    from scheduler.rl import EgocentricCollisionEnv
+    from sim.export.minari_export import optimal_actions, play_episode
+
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        m = reallike_matrix(rng, int(rng.integers(80, 300)), int(rng.integers(80, 300)))
+        actions = optimal_actions(m)
+        if actions is None:
+            continue
+        env = EgocentricCollisionEnv()
+        buf = play_episode(env, m, actions, {"window": [0, 0, *m.shape]}, 7)
+        obs, info = env.reset(seed=7, options={"matrix": m})
+        stepped = [(obs, 0.0, False, False, info)]
+        for a in actions:
+            stepped.append(env.step(int(a)))
+        for key in ("window", "goal"):
+            want = np.stack([s[0][key] for s in stepped])
+            assert buf.observations[key].dtype == want.dtype
+            np.testing.assert_array_equal(buf.observations[key], want)
+        assert buf.rewards == [s[1] for s in stepped[1:]]
+        assert buf.terminations == [s[2] for s in stepped[1:]]
+        assert buf.truncations == [s[3] for s in stepped[1:]]
+        np.testing.assert_array_equal(buf.infos["position"],
+                                      np.array([s[4]["position"] for s in stepped]))

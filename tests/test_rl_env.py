@@ -193,3 +193,38 @@ def test_whole_matrix_reach_fast_path_equals_region_kernel(seed):
     b, gb = slow.observe(pos)
     np.testing.assert_array_equal(a, b)
     np.testing.assert_array_equal(ga, gb)
+
+
+def _region_reach_reference(m: np.ndarray, p, side: int) -> np.ndarray:
+    """Marks of the ``side x side`` region ahead of ``p`` by their definition: free and a
+    monotone free path to the goal or out of the region while inside the matrix."""
+    n1, n2 = m.shape
+    h, w = min(side, n1 - p[0]), min(side, n2 - p[1])
+    reach = np.zeros((h, w), dtype=bool)
+    for a in range(h - 1, -1, -1):
+        for c in range(w - 1, -1, -1):
+            i, j = p[0] + a, p[1] + c
+            if m[i, j]:
+                continue
+            ok = (i, j) == (n1 - 1, n2 - 1)
+            for da, dc in ((1, 0), (0, 1), (1, 1)):
+                if i + da < n1 and j + dc < n2:
+                    ok |= a + da >= h or c + dc >= w or bool(reach[a + da, c + dc])
+            reach[a, c] = ok
+    return reach
+
+
+@given(st.integers(0, 10_000))
+def test_region_reach_kernel_marks_what_the_definition_marks(seed):
+    """Scale 1 of the per-state exact region (region wider than the window) is the definition's."""
+    rng = np.random.default_rng(seed)
+    m = rng.random((int(rng.integers(20, 90)), int(rng.integers(20, 90)))) < rng.uniform(0.05, 0.5)
+    side = int(rng.integers(8, 40))
+    view = MatrixView(m, ViewSpec(window=8, scales=(1,), relative=(), exact_reach=0.0))
+    view._reach_side = side  # a region narrower than the matrix: its far edge is open
+    view._reach_integral = None  # the per-state region kernel, not the whole-matrix pass
+    pos = np.stack([rng.integers(0, m.shape[0], 12), rng.integers(0, m.shape[1], 12)], axis=1)
+    window, _ = view.observe(pos)
+    for p, wv in zip(pos, window, strict=True):
+        ref = _region_reach_reference(m, p, side)[:8, :8]
+        np.testing.assert_array_equal(wv[1, :ref.shape[0], :ref.shape[1]] == 255, ref)

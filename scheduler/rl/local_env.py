@@ -89,6 +89,13 @@ class EgocentricCollisionEnv(gym.Env):
         window, goal = self._view.observe(self._pos[None])
         return {"window": window[0], "goal": np.clip(goal[0], -1.0, 1.0)}
 
+    def observe_states(self, pos: np.ndarray) -> dict[str, np.ndarray]:
+        """The observations of many states ``pos int (B, 2)`` of the current matrix at once
+        (``window (B, 2S, k, k)``, ``goal (B, 5)``): what :meth:`step` returns at each, in one
+        batched view (for replaying known paths, e.g. the dataset's expert episodes)."""
+        window, goal = self._view.observe(pos)
+        return {"window": window, "goal": np.clip(goal, -1.0, 1.0)}
+
     def _info(self, outcome: int = 0) -> dict[str, Any]:
         info: dict[str, Any] = {
             "n1": self.matrix.shape[0],

@@ -118,31 +118,40 @@ def _exact_reach_kernel(collision, pos, side, scales, k, out):  # pragma: no cov
     keep the value already in ``out``."""
     n1, n2 = collision.shape
     reach = np.zeros((side + 1, side + 1), dtype=np.uint8)
-    integral = np.zeros((side + 1, side + 1), dtype=np.int64)
+    # suffix sums: below[a, c] = marked cells in rows >= a, columns >= c of the region, built
+    # in the same backward pass as the marks (one sweep of the region per state)
+    suffix = np.zeros((side + 1, side + 1), dtype=np.int32)
     for b in range(pos.shape[0]):
         i0 = pos[b, 0]
         j0 = pos[b, 1]
         h = min(side, n1 - i0)
         w = min(side, n2 - j0)
+        # one padding row (h) and column (w) hold what a move out of the region finds: 1
+        # where the region ends inside the matrix (optimistic), 0 past the matrix's edge; the
+        # corner (h, w) is read by the cell (h-1, w-1) only, so it also stands for the goal
+        below = 1 if h < n1 - i0 else 0
+        right = 1 if w < n2 - j0 else 0
+        for c in range(w):
+            reach[h, c] = below
+            suffix[h, c] = 0
+        for a in range(h + 1):
+            reach[a, w] = right
+            suffix[a, w] = 0
+        goal_in = h == n1 - i0 and w == n2 - j0
+        reach[h, w] = 1 if goal_in or (below and right) else 0
         for a in range(h - 1, -1, -1):
-            for c in range(w - 1, -1, -1):
-                ok = 0
-                if not collision[i0 + a, j0 + c]:
-                    if i0 + a == n1 - 1 and j0 + c == n2 - 1:
-                        ok = 1
-                    for da, dc in ((1, 0), (0, 1), (1, 1)):
-                        a2 = a + da
-                        c2 = c + dc
-                        if ok or i0 + a2 >= n1 or j0 + c2 >= n2:
-                            continue
-                        if a2 >= h or c2 >= w or reach[a2, c2]:
-                            ok = 1
-                reach[a, c] = ok
-        for a in range(h):
-            row = 0
-            for c in range(w):
-                row += reach[a, c]
-                integral[a + 1, c + 1] = integral[a, c + 1] + row
+            row = collision[i0 + a]  # uint8 view of the bool matrix
+            nxt = reach[a + 1]
+            cur = reach[a]
+            s_nxt = suffix[a + 1]
+            s_cur = suffix[a]
+            run = 0
+            v = np.int64(cur[w])
+            for c in range(w - 1, -1, -1):  # branch-free: the chain runs through v
+                v = (np.int64(nxt[c]) | v | np.int64(nxt[c + 1])) & (np.int64(row[j0 + c]) ^ 1)
+                cur[c] = v
+                run += v
+                s_cur[c] = s_nxt[c] + run
         for si in range(scales.shape[0]):
             s = scales[si]
             for a in range(k):
@@ -157,8 +166,8 @@ def _exact_reach_kernel(collision, pos, side, scales, k, out):  # pragma: no cov
                     c1 = min(c0 + s, w)
                     if r1 - r0 < s and r0 + s <= n1 - i0 or c1 - c0 < s and c0 + s <= n2 - j0:
                         continue  # block leaves the region inside the matrix: keep coarse mark
-                    cnt = (integral[r1, c1] - integral[r0, c1] - integral[r1, c0]
-                           + integral[r0, c0])
+                    cnt = (suffix[r0, c0] - suffix[r1, c0] - suffix[r0, c1]
+                           + suffix[r1, c1])
                     out[b, si, a, c] = (cnt * 255) // ((r1 - r0) * (c1 - c0))
 
 
@@ -247,7 +256,8 @@ class MatrixView:
         if self._reach_integral is not None:
             _global_reach_kernel(self._reach_integral, pos, scales, k, out[:, n_s:])
         else:
-            _exact_reach_kernel(self.collision, pos, self._reach_side, scales, k, out[:, n_s:])
+            _exact_reach_kernel(self.collision.view(np.uint8), pos, self._reach_side, scales, k,
+                                out[:, n_s:])
         r1 = (n1 - 1 - pos[:, 0]).astype(np.float64)
         r2 = (n2 - 1 - pos[:, 1]).astype(np.float64)
         goal = np.stack(

@@ -68,7 +68,7 @@ def downscale_or(matrix: np.ndarray, factor: int) -> np.ndarray:
     return padded.reshape(m1, factor, m2, factor).any(axis=(1, 3))
 
 
-def _optimal_actions(matrix: np.ndarray) -> np.ndarray | None:
+def optimal_actions(matrix: np.ndarray) -> np.ndarray | None:
     """Env actions (0 right = robot 0 runs, 1 down = robot 1 runs, 2 diagonal) of the optimum."""
     from scheduler import NoScheduleError, solve
 
@@ -122,10 +122,12 @@ def source_windows(record: ScenarioRecord, rng: np.random.Generator,
     return out
 
 
-def _play(env, matrix: np.ndarray, actions: np.ndarray, options: dict, episode_id: int):
+def play_episode(env, matrix: np.ndarray, actions: np.ndarray, options: dict, episode_id: int):
     """Step ``env`` through ``actions`` on ``matrix``; an ``EpisodeBuffer`` (or None)."""
     from minari.data_collector.episode_buffer import EpisodeBuffer
 
+    if hasattr(env, "observe_states"):
+        return _play_batched(env, matrix, actions, options, episode_id)
     obs, info = env.reset(seed=episode_id, options={"matrix": matrix})
     observations = [obs]
     rewards, terms, truncs, positions = [], [], [], [info["position"]]
@@ -160,6 +162,44 @@ def _play(env, matrix: np.ndarray, actions: np.ndarray, options: dict, episode_i
     )
 
 
+def _play_batched(env, matrix: np.ndarray, actions: np.ndarray, options: dict,
+                  episode_id: int):
+    """What :func:`play_episode` gives for the egocentric environment, with the observations of the
+    whole path made in one batched view instead of one per step (the same arrays: the
+    environment's own step rule, rewards and observation function)."""
+    from minari.data_collector.episode_buffer import EpisodeBuffer
+
+    from scheduler.rl.local_env import OUTCOME_GOAL, local_step
+
+    env.reset(seed=episode_id, options={"matrix": matrix})
+    pos = np.zeros(2, dtype=np.int64)
+    positions, rewards, outcome = [pos], [], 0
+    for a in actions:
+        pos, reward, outcome = local_step(matrix, pos, int(a), env.reward_table)
+        positions.append(pos)
+        rewards.append(float(reward))
+        if outcome:
+            break
+    if outcome != OUTCOME_GOAL or len(rewards) != len(actions):
+        raise DatasetFileError(  # the expert must reach the goal: anything else is a bug
+            f"expert episode {episode_id} ({options}): ended with outcome {outcome} after "
+            f"{len(rewards)} of {len(actions)} steps"
+        )
+    path = np.asarray(positions, dtype=np.int64)
+    terms = [False] * (len(rewards) - 1) + [True]
+    return EpisodeBuffer(
+        id=episode_id,
+        seed=episode_id,
+        options={k: v for k, v in options.items()},
+        observations=env.observe_states(path),
+        actions=np.asarray(actions, dtype=np.int64),
+        rewards=rewards,
+        terminations=terms,
+        truncations=[False] * len(rewards),
+        infos={"position": path},
+    )
+
+
 def _episodes(kind: str, records: Sequence[ScenarioRecord], seed: int):
     from scheduler.rl import CollisionControlEnv, EgocentricCollisionEnv
 
@@ -177,10 +217,10 @@ def _episodes(kind: str, records: Sequence[ScenarioRecord], seed: int):
             n1, n2 = record.matrices[0].shape
             windows = [(record.matrices[0], {"window": [0, 0, n1, n2], "scale": 1})]
         for matrix, extra in windows:
-            actions = _optimal_actions(matrix)
+            actions = optimal_actions(matrix)
             if actions is None:
                 continue
-            buffers.append(_play(env, matrix, actions, {**base, **extra}, len(buffers)))
+            buffers.append(play_episode(env, matrix, actions, {**base, **extra}, len(buffers)))
     return env, buffers
 
 
@@ -356,35 +396,99 @@ def _load_shard_buffers(path: Path, first_id: int) -> list:
     return out
 
 
+class MinariGatherer:
+    """The Minari datasets of ``kinds`` under ``root``, built from the shards' episode files
+    while the export runs: :meth:`append` takes shard 0, 1, ... in order (episode ids
+    renumbered from 0) into datasets in a staging folder under ``root``, :meth:`finish` renames
+    them into place (a reader never sees a half-written dataset) and returns the manifest
+    entry; :meth:`abort` drops the staging folder. The same datasets as
+    :func:`write_minari` on all records."""
+
+    def __init__(self, root: str | os.PathLike, folder: str | os.PathLike,
+                 kinds: Sequence[str] = MINARI_KINDS) -> None:
+        self.root, self.info = _datasets_root(root)
+        self.folder = Path(folder)
+        self.kinds = tuple(kinds)
+        self.shards = 0
+        self._episodes = dict.fromkeys(self.kinds, 0)
+        self._datasets: dict[str, object] = {}
+        self._staging: Path | None = None
+
+    def append(self, shard: int) -> None:
+        """Add the episodes of ``shard`` (the next one in order) to the datasets."""
+        if shard != self.shards:
+            raise DatasetFileError(f"Minari gather: shard {shard} given, {self.shards} expected")
+        self.shards += 1
+        if not self.kinds:
+            return
+        import minari
+
+        from scheduler.rl import ENV_ID, LOCAL_ENV_ID, CollisionControlEnv, EgocentricCollisionEnv
+
+        if self._staging is None:
+            self.root.mkdir(parents=True, exist_ok=True)
+            self._staging = Path(tempfile.mkdtemp(prefix=".minari-staging-", dir=self.root))
+        for kind in self.kinds:
+            buffers = _load_shard_buffers(shard_episodes_path(self.folder, shard, kind),
+                                          self._episodes[kind])
+            if not buffers:
+                continue
+            self._episodes[kind] += len(buffers)
+            dataset = self._datasets.get(kind)
+            if dataset is not None:
+                dataset.update_dataset_from_buffer(buffers)
+                continue
+            env = CollisionControlEnv(n_max=SOURCE_N_MAX) if kind == "source40" \
+                else EgocentricCollisionEnv()
+            env_id = ENV_ID if kind == "source40" else LOCAL_ENV_ID
+            with minari_datasets_path(self._staging), warnings.catch_warnings():
+                # minari warns about unset optional metadata (permalink, author email, ...)
+                warnings.simplefilter("ignore")
+                self._datasets[kind] = _create(minari, MINARI_DATASET_IDS[kind], buffers, env,
+                                               env_id, kind)
+
+    def finish(self) -> dict:
+        """Rename the finished datasets into place; the manifest entry."""
+        from scheduler.rl import ENV_ID, LOCAL_ENV_ID
+
+        try:
+            for kind in self.kinds:
+                dataset_id = MINARI_DATASET_IDS[kind]
+                target = self.root / dataset_id
+                dataset = self._datasets.get(kind)
+                if dataset is None:
+                    if target.exists():
+                        shutil.rmtree(target)
+                    self.info["datasets"][dataset_id] = {"kind": kind, "episodes": 0,
+                                                         "steps": 0}
+                    continue
+                episodes, steps = int(dataset.total_episodes), int(dataset.total_steps)
+                replace_dir(self._staging / dataset_id, target)
+                self.info["datasets"][dataset_id] = {
+                    "kind": kind, "env_id": ENV_ID if kind == "source40" else LOCAL_ENV_ID,
+                    "episodes": episodes, "steps": steps}
+        finally:
+            self.abort()
+        return self.info
+
+    def abort(self) -> None:
+        """Drop the staging folder (the datasets in place are untouched)."""
+        self._datasets.clear()
+        if self._staging is not None:
+            shutil.rmtree(self._staging, ignore_errors=True)
+            self._staging = None
+
+
 def gather_minari(root: str | os.PathLike, folder: str | os.PathLike, shards: Sequence[int],
                   kinds: Sequence[str] = MINARI_KINDS) -> dict:
-    """The Minari datasets of ``kinds`` under ``root`` from the shards' episode files (in shard
-    order, episode ids renumbered from 0): the same datasets as :func:`write_minari` on all
-    records, built aside and renamed into place. Returns the manifest entry."""
-    import minari
-
-    from scheduler.rl import ENV_ID, LOCAL_ENV_ID, CollisionControlEnv, EgocentricCollisionEnv
-
-    root, info = _datasets_root(root)
-    if not kinds:
-        return info
-    root.mkdir(parents=True, exist_ok=True)
-    for kind in kinds:
-        dataset_id = MINARI_DATASET_IDS[kind]
-        target = root / dataset_id
-        buffers: list = []
+    """The Minari datasets of ``kinds`` under ``root`` from the episode files of shards
+    ``0 .. len(shards) - 1`` (all at once; :class:`MinariGatherer` does it as shards arrive).
+    Returns the manifest entry."""
+    gatherer = MinariGatherer(root, folder, kinds)
+    try:
         for s in sorted(shards):
-            buffers += _load_shard_buffers(shard_episodes_path(folder, s, kind), len(buffers))
-        if not buffers:
-            if target.exists():
-                shutil.rmtree(target)
-            info["datasets"][dataset_id] = {"kind": kind, "episodes": 0, "steps": 0}
-            continue
-        env = CollisionControlEnv(n_max=SOURCE_N_MAX) if kind == "source40" \
-            else EgocentricCollisionEnv()
-        env_id = ENV_ID if kind == "source40" else LOCAL_ENV_ID
-        episodes, steps = _build_into(minari, root, target, dataset_id, buffers, env, env_id,
-                                      kind)
-        info["datasets"][dataset_id] = {"kind": kind, "env_id": env_id, "episodes": episodes,
-                                        "steps": steps}
-    return info
+            gatherer.append(s)
+    except BaseException:
+        gatherer.abort()
+        raise
+    return gatherer.finish()

@@ -12,10 +12,12 @@ Layout of an export folder::
                            draws without a schedule or with an unreachable pose
 
 Work runs on the one executor layer (:mod:`sim.executors`: serial, spawned process pool, Ray).
-A worker computes a scenario and writes its file itself; once the first ``count`` accepted
-scenarios are known, each worker writes whole shards (every format, from the scenario files)
-and the shard's expert episodes, and returns the manifest entries; the driver only merges them
-(and gathers the episodes into the Minari datasets).
+A worker computes a scenario and writes its file itself. As soon as a shard's scenarios are
+known (every lower draw decided), a worker writes that whole shard (every format, from the
+scenario files) and the shard's expert episodes, and returns the manifest entries, while the
+other workers go on computing scenarios; the driver only merges the entries and appends each
+shard's episodes, in shard order, to the Minari datasets it builds aside (so its work overlaps
+the workers' instead of following it).
 
 Scenario ``i`` is a pure function of ``(distribution, seed, i)``; the dataset holds the first
 ``count`` distinct, feasible scenarios in index order, whatever the executor, the number of
@@ -30,6 +32,7 @@ import dataclasses
 import json
 import os
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
@@ -38,6 +41,7 @@ from robots.files import atomic_write_bytes, atomic_write_json, package_versions
 
 from . import formats
 from .errors import DatasetFileError, ExportConfigError
+from .minari_export import MinariGatherer
 from .scenario_record import (
     ScenarioRecord,
     load_scenario_record,
@@ -277,6 +281,17 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
     exhausted = False
     pool: TaskPool | None = None
     workers = config.workers or max(1, min(os.cpu_count() or 1, 8))
+    # draws in index order while undecided ("?"), then "ok" or "rejected"; `final` holds the
+    # accepted ids before the first undecided draw: those are the dataset's first scenarios
+    # whatever finishes later, so their shards are written while the rest is computed
+    order: deque[list] = deque()
+    status: dict[int, str] = {}
+    final: list[str] = []
+    shard_results: dict[int, dict] = {}
+    n_shards = -(-config.count // config.shard_size)
+    submitted_shards = 0
+    undecided = 0  # scenario tasks in flight
+    gatherer = MinariGatherer(out / "minari", out / MINARI_EPISODES, config.minari)
 
     def get_pool() -> TaskPool:
         nonlocal pool
@@ -284,13 +299,38 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
             pool = TaskPool(config.executor, _run_task, workers, config.address)
         return pool
 
+    def submit_ready_shards() -> None:
+        """Submit every shard whose scenarios are now known (all lower draws decided)."""
+        nonlocal submitted_shards
+        while order and status[order[0][0]] != "?":
+            index, sid = order.popleft()
+            if status[index] == "ok" and len(final) < config.count:
+                final.append(sid)
+        while submitted_shards < n_shards:
+            s = submitted_shards
+            chunk = final[s * config.shard_size:(s + 1) * config.shard_size]
+            if len(chunk) < min(config.shard_size, config.count - s * config.shard_size):
+                return
+            get_pool().submit((s, "shard"), {"out": str(out), "shard": s, "scenario_ids": chunk,
+                                             "formats": list(config.formats),
+                                             "minari": list(config.minari),
+                                             "seed": config.seed})
+            submitted_shards += 1
+
+    def take_shard(s: int, result: dict) -> None:
+        """Keep a shard's manifest entries; gather the Minari episodes of every shard up to
+        the first one still missing."""
+        shard_results[s] = result
+        while gatherer.shards in shard_results and gatherer.shards < n_shards:
+            gatherer.append(gatherer.shards)  # in shard order, while the workers compute
+
     bar = tqdm(total=config.count, unit="scenario", desc="sim export", disable=not progress,
                dynamic_ncols=True, smoothing=0.1)
     interrupted = True
     try:
-        while len(accepted) < config.count:
+        while len(accepted) < config.count or len(shard_results) < n_shards:
             # keep the pool busy with the next draws, but never ask for more than needed
-            while not exhausted and len(accepted) + (len(pool) if pool else 0) < config.count \
+            while not exhausted and len(accepted) + undecided < config.count \
                     and (pool is None or len(pool) < pool.capacity):
                 try:
                     index, scenario = next(draws)
@@ -298,18 +338,24 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
                     exhausted = True
                     break
                 state = _cached(out, scenario.scenario_id, index)
+                order.append([index, scenario.scenario_id])
                 if state == "ok":
                     accepted[index] = scenario.scenario_id
+                    status[index] = "ok"
                     reused += 1
                     bar.update(1)
                 elif state == "rejected":
+                    status[index] = "rejected"
                     rejected += 1
                 else:
+                    status[index] = "?"
+                    undecided += 1
                     get_pool().submit((index, scenario.scenario_id),
                                       {"index": index, "scenario": scenario.to_json(),
                                        "method": config.method, "out": str(out)})
+            submit_ready_shards()
             if pool is None or len(pool) == 0:
-                if exhausted:
+                if len(accepted) < config.count and exhausted:
                     raise ExportConfigError(
                         f"scenario distribution: only {len(accepted)} distinct feasible "
                         f"scenarios in {limit} draws "
@@ -317,21 +363,21 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
                         f"{rejected} rejected); widen the distribution"
                     )
                 continue
-            (index, sid), (_, status, _) = pool.next_result()
-            if status == "ok":
+            key, result = pool.next_result()
+            if key[1] == "shard":
+                take_shard(key[0], result)
+                continue
+            index, sid = key
+            undecided -= 1
+            if result[1] == "ok":
                 accepted[index] = sid
+                status[index] = "ok"
                 computed += 1
                 bar.update(1)
             else:
+                status[index] = "rejected"
                 rejected += 1
             bar.set_postfix(computed=computed, reused=reused, rejected=rejected, refresh=False)
-        ids = [accepted[i] for i in sorted(accepted)][: config.count]
-        shard_ids = [ids[s:s + config.shard_size] for s in range(0, len(ids), config.shard_size)]
-        tasks = [((s, "shard"), {"out": str(out), "shard": s, "scenario_ids": chunk,
-                                 "formats": list(config.formats),
-                                 "minari": list(config.minari), "seed": config.seed})
-                 for s, chunk in enumerate(shard_ids)]
-        results = {key[0]: res for key, res in get_pool().map_unordered(tasks)}
         interrupted = False
     except ExecutorError as exc:
         raise ExecutorError(f"sim export: {exc}") from None
@@ -339,9 +385,12 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
         bar.close()
         if pool is not None:
             pool.close(interrupted)
+        if interrupted:
+            gatherer.abort()
 
-    manifest, stats = merge_shards(out, [results[s] for s in range(len(shard_ids))], ids,
-                                   config, counter["duplicates"], rejected)
+    ids = final[: config.count]
+    manifest, stats = merge_shards(out, [shard_results[s] for s in range(n_shards)], ids,
+                                   config, counter["duplicates"], rejected, gatherer.finish())
     seconds = time.perf_counter() - t0
     atomic_write_json(out / "timing.json", {
         "computed": computed, "reused": reused, "seconds": round(seconds, 3),
@@ -353,9 +402,11 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
 
 
 def merge_shards(out: Path, results: list[dict], ids: list[str], config: ExportConfig,
-                 duplicates: int, rejected: int) -> tuple[dict, dict]:
+                 duplicates: int, rejected: int, minari_info: dict | None = None
+                 ) -> tuple[dict, dict]:
     """The driver's part: the shards' manifest entries (by format, then shard), stale shards
-    removed, the Minari datasets gathered from the shards' episodes, stats and manifest."""
+    removed, stats and manifest; the Minari datasets gathered from the shards' episodes unless
+    ``minari_info`` says they already are (:class:`~.minari_export.MinariGatherer`)."""
     from .minari_export import gather_minari
 
     shards = [entry for fmt in config.formats for r in results for entry in r["shards"]
@@ -364,8 +415,9 @@ def merge_shards(out: Path, results: list[dict], ids: list[str], config: ExportC
     for stale in (out / formats.SHARD_DIR).glob("shard-*"):
         if f"{formats.SHARD_DIR}/{stale.name}" not in wanted:
             stale.unlink()
-    minari_info = gather_minari(out / "minari", out / MINARI_EPISODES,
-                                [r["shard"] for r in results], config.minari)
+    if minari_info is None:
+        minari_info = gather_minari(out / "minari", out / MINARI_EPISODES,
+                                    [r["shard"] for r in results], config.minari)
     rows = [row for r in results for row in r["stats_rows"]]
     stats = dataset_stats([_StatRecord.of(row) for row in rows])
     atomic_write_json(out / "stats.json", stats)
