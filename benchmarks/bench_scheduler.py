@@ -7,8 +7,9 @@
     (source Table 5.1); (2) 100 source matrices 500 x 480: four algorithms x four graph
     representations, c = 10 (Table 5.2); (3) one real-like 1761 x 1649 matrix with ~50 %
     collisions, c = 100, plus dp and networkx's A* as the external peer (Table 5.3);
-    (4) n robots: implicit A* on 3 x 1000 and 4 x 300; (5) floors: dp <= 5 ms on 1761 x 1649,
-    15 000 x 15 000 under 2 s and 1.5 GB peak RSS (measured in a fresh child process).
+    (4) n robots: implicit A* on 3 x 1000 and 4 x 300; (5) floors: dp <= 2 ms on 1761 x 1649
+    (#11: long detours too), 15 000 x 15 000 under 2 s and 1.5 GB peak RSS (measured in a
+    fresh child process).
 Times include building the graph, as in the source. The source's figures come from its
 Python implementation on its own machine; ratios are printed as source / ours.
 """
@@ -250,80 +251,92 @@ def _unbounded_dp(collision, w0, w1):
     return farthest_2d(collision, back)
 
 
-def _dp_before_coarse(collision, w0, w1):
-    """dp_2d before the block-grid bound: a pass bounded by a fixed slack of (n1 + n2) / 16
-    steps, then the unbounded pass when that fails (the reference of the detour row)."""
-    from scheduler.dp import INF, dp_2d_kernel, trace_2d
+_COARSE = 4  # the previous dp's block side
+_COARSE_FIRST_CELLS = 50_000_000
+
+
+def _block_waits(wait0, wait1, f):
+    """The wait masks of the previous dp's ``f x f`` block grid."""
+    out = []
+    for w in (wait0, wait1):
+        m = -(-len(w) // f)
+        padded = np.ones(m * f, dtype=np.bool_)
+        padded[:len(w)] = w
+        out.append(padded.reshape(m, f).all(axis=1))
+    return out[0], out[1]
+
+
+def _coarse_bound_before(collision, wait0, wait1):
+    """The previous dp's bound from the conservative 4 x 4 block grid (or None)."""
+    from scheduler.dp import INF, dp_2d_blocks_kernel
+
+    f = _COARSE
+    w0, w1 = _block_waits(wait0, wait1, f)
+    m1, m2 = len(w0), len(w1)
+    if collision[:f, :f].any() or collision[(m1 - 1) * f:, (m2 - 1) * f:].any():
+        return None
+    back = np.zeros((m1, (m2 + 3) // 4), dtype=np.uint8)
+    cost = int(INF)
+    slack = max(16, (m1 + m2) // 16)
+    if slack < min(m1, m2) - 1:
+        cost = int(dp_2d_blocks_kernel(collision, w0, w1, back, max(m1, m2) - 1 + slack, f))
+    if cost >= int(INF):
+        back[:] = 0
+        cost = int(dp_2d_blocks_kernel(collision, w0, w1, back, int(INF), f))
+    if cost >= int(INF):
+        return None
+    return _COARSE * cost + 2 * _COARSE
+
+
+def dp_before(collision, wait0, wait1):
+    """``dp_2d`` before this round (main 7377edb): back-pointer passes (2 bits per cell, one
+    scalar cell at a time), bounded by the 4 x 4 block grid's makespan first up to 50 M
+    cells, by a slack of (n1 + n2) / 16 first above; then unbounded. The reference of the
+    before/after rows: same makespan and path as ``dp_2d`` now."""
+    from scheduler.dp import INF, dp_2d_kernel, farthest_2d, trace_2d
 
     n1, n2 = collision.shape
     back = np.zeros((n1, (n2 + 3) // 4), dtype=np.uint8)
-    cost = int(dp_2d_kernel(collision, w0, w1, back, max(n1, n2) - 1 + (n1 + n2) // 16))
+    cost = int(INF)
+    slack = max(16, (n1 + n2) // 16)
+    coarse_first = n1 * n2 <= _COARSE_FIRST_CELLS
+    for kind in ("coarse", "narrow") if coarse_first else ("narrow", "coarse"):
+        if kind == "coarse":
+            guess = _coarse_bound_before(collision, wait0, wait1) if min(n1, n2) >= 256 \
+                else None
+            bound = -1 if guess is None else guess
+        else:
+            bound = max(n1, n2) - 1 + slack if slack < min(n1, n2) - 1 else -1
+        if bound >= 0:
+            cost = int(dp_2d_kernel(collision, wait0, wait1, back, bound))
+            if cost < int(INF):
+                break
+            back[:] = 0
     if cost >= int(INF):
-        back[:] = 0
-        cost = int(dp_2d_kernel(collision, w0, w1, back, int(INF)))
-    return trace_2d(back, n1, n2, cost + 1)
-
-
-def _coarse_2d(collision, wait0, wait1, f):
-    """The previous dp's block grid, built as a matrix: a block collides when any of its
-    cells does (four cells read as one 32-bit word), waits as in ``block_waits``."""
-    from scheduler.dp import block_waits
-
-    n1, n2 = collision.shape
-    m1, m2 = -(-n1 // f), -(-n2 // f)
-    rows = np.zeros((m1, m2 * f), dtype=np.bool_)  # OR of each block's rows (strided views)
-    full = n1 // f * f
-    np.logical_or(collision[0:full:f], collision[1:full:f], out=rows[:n1 // f, :n2])
-    np.logical_or(rows[:n1 // f, :n2], collision[2:full:f], out=rows[:n1 // f, :n2])
-    np.logical_or(rows[:n1 // f, :n2], collision[3:full:f], out=rows[:n1 // f, :n2])
-    if full < n1:
-        rows[-1, :n2] = collision[full:].any(axis=0)
-    return (rows.view(np.uint32) != 0, *block_waits(wait0, wait1, f))
-
-
-def _dp_narrow_then_coarse(collision, w0, w1):
-    """dp_2d before the block grid came first: the fixed-slack pass, then (when it fails) a
-    pass bounded by the 4 x 4 block grid's makespan (the grid solved unbounded), then the
-    unbounded pass (the reference of the detour rows)."""
-    from scheduler.dp import INF, dp_2d_kernel, trace_2d
-
-    n1, n2 = collision.shape
-    back = np.zeros((n1, (n2 + 3) // 4), dtype=np.uint8)
-    bound = max(n1, n2) - 1 + (n1 + n2) // 16
-    cost = int(dp_2d_kernel(collision, w0, w1, back, bound))
+        cost = int(dp_2d_kernel(collision, wait0, wait1, back, int(INF)))
     if cost >= int(INF):
-        back[:] = 0
-        c, cw0, cw1 = _coarse_2d(collision, w0, w1, 4)
-        cb = np.zeros((c.shape[0], (c.shape[1] + 3) // 4), dtype=np.uint8)
-        coarse = int(dp_2d_kernel(c, cw0, cw1, cb, int(INF)))
-        if coarse < int(INF) and 4 * coarse + 8 > bound:
-            cost = int(dp_2d_kernel(collision, w0, w1, back, 4 * coarse + 8))
-            if cost >= int(INF):
-                back[:] = 0
-    if cost >= int(INF):
-        cost = int(dp_2d_kernel(collision, w0, w1, back, int(INF)))
-    return trace_2d(back, n1, n2, cost + 1)
+        fi, fj = farthest_2d(collision, back)
+        return None, -1, None if fi < 0 else (int(fi), int(fj))
+    return trace_2d(back, n1, n2, cost + 1), cost, (n1 - 1, n2 - 1)
 
 
 def dp_detour_before_after():
     """dp_2d on 1761 x 1649, 50 % blobs, corridors of long detours (waypoints up to 4 %,
     15 % and 30 % of the side off the diagonal), same process, interleaved, medians and
-    bests of 25: the first fixed-slack dp (then unbounded), the previous dp (fixed slack,
-    then the block grid's bound), dp now (the block grid's bound first, its own grid solved
-    with a narrow pass first), and one unbounded pass."""
+    bests of 25: dp before this round (``dp_before``), dp now, and one unbounded
+    back-pointer pass."""
     from scheduler._checks import wait_masks
     from scheduler.dp import dp_2d
 
-    print(f"  {'dp, 1761 x 1649, 50 %':<30}{'first':>10}{'previous':>11}{'now':>10}"
-          f"{'now/prev':>9}{'unbounded':>11}{'optimum':>9}   (medians; bests below)")
+    print(f"  {'dp, 1761 x 1649, 50 %':<30}{'before':>10}{'now':>10}{'before/now':>11}"
+          f"{'unbounded':>11}{'optimum':>9}{'diagonal':>9}   (medians; bests below)")
     for detour in (0.04, 0.15, 0.3):
         m = reallike_matrix(np.random.default_rng(1761), 1761, 1649, 0.5, detour=detour)
         w = wait_masks(None, m.shape)
         after = dp_2d(m, *w)
-        assert np.array_equal(after[0], _dp_before_coarse(m, *w))  # results unchanged
-        assert np.array_equal(after[0], _dp_narrow_then_coarse(m, *w))
-        runs = {"first": lambda m=m, w=w: _dp_before_coarse(m, *w),
-                "previous": lambda m=m, w=w: _dp_narrow_then_coarse(m, *w),
+        before = dp_before(m, *w)
+        assert after[1] == before[1] and np.array_equal(after[0], before[0])  # unchanged
+        runs = {"before": lambda m=m, w=w: dp_before(m, *w),
                 "now": lambda m=m, w=w: dp_2d(m, *w),
                 "unbounded": lambda m=m, w=w: _unbounded_dp(m, *w)}
         ts = {k: [] for k in runs}
@@ -333,9 +346,9 @@ def dp_detour_before_after():
         med = {k: float(np.median(v)) * 1e3 for k, v in ts.items()}
         best = {k: float(min(v)) * 1e3 for k, v in ts.items()}
         for label, d in ((f"detours up to {detour:.0%} of the side", med), ("  best", best)):
-            print(f"  {label:<30}{d['first']:>8.2f}ms{d['previous']:>9.2f}ms{d['now']:>8.2f}ms"
-                  f"{d['now'] / d['previous']:>9.2f}{d['unbounded']:>9.2f}ms"
-                  f"{after[1] if d is med else '':>9}")
+            print(f"  {label:<30}{d['before']:>8.2f}ms{d['now']:>8.2f}ms"
+                  f"{d['before'] / d['now']:>11.1f}{d['unbounded']:>9.2f}ms"
+                  f"{after[1] if d is med else '':>9}{max(m.shape) - 1 if d is med else '':>9}")
 
 
 def dp_bounded_vs_unbounded(real_matrix):
@@ -391,8 +404,8 @@ def floors(real_matrix):
         ts.append(t)
     med, best = float(np.median(ts)), float(min(ts))
     print(f"  dp on 1761 x 1649 (solve(), incl. checks and baselines): median "
-          f"{med * 1e3:.2f} ms, best {best * 1e3:.2f} ms (floor 5 ms: "
-          f"{'met' if med <= 0.005 else 'best met' if best <= 0.005 else 'MISSED'})")
+          f"{med * 1e3:.2f} ms, best {best * 1e3:.2f} ms (floor 2 ms: "
+          f"{'met' if med <= 0.002 else 'best met' if best <= 0.002 else 'MISSED'})")
     from scheduler._checks import wait_masks
     from scheduler.dp import dp_2d
 

@@ -225,90 +225,320 @@ def farthest_2d(collision, back):  # pragma: no cover - compiled
     return bi, bj
 
 
-def block_waits(wait0: np.ndarray, wait1: np.ndarray, f: int) -> tuple[np.ndarray, np.ndarray]:
-    """The wait masks of the ``f x f`` block grid: a robot may wait in a block only where it
-    may wait at every step of it. With blocks that collide when any of their cells does
-    (``dp_2d_blocks_kernel``), the grid is conservative: a schedule through it maps to a
-    free schedule of the fine grid, of at most ``f`` times its makespan plus ``2 f``."""
-    out = []
-    for w in (wait0, wait1):
-        m = -(-len(w) // f)
-        padded = np.ones(m * f, dtype=np.bool_)
-        padded[:len(w)] = w
-        out.append(padded.reshape(m, f).all(axis=1))
-    return out[0], out[1]
+# The 2-D dp proper: rows of g = (moves so far) - i as uint16, computed a row at a time with
+# vectorised loops, each row kept only over its window of reachable cells.
+#
+# g counts the moves in which robot 0 waited (robot 1 ran alone): the diagonal and the
+# robot-0-only moves leave it unchanged, a robot-1-only move adds one, so a row is
+# ``min(diagonal, robot-0 move)`` taken from the row above (one vectorised min over the row),
+# then a left-to-right pass for the robot-1 moves. That pass is sequential, but it changes a
+# cell only where its left neighbour plus one beats what came from above, which is rare (the
+# cells under the lower edge of a collision region): a vectorised pass marks those columns
+# and only the chains they start are followed. g <= j < 2^16 - 1, so the rows are uint16 and
+# 0xFFFF is "unreachable". The values are kept (2 bytes per cell of the windows), and the path
+# is traced from them with the moves' order of preference (both run, then robot 0 alone, then
+# robot 1 alone): the path of the back-pointer pass, bit for bit.
+G_INF = np.uint16(0xFFFF)
+G_MAX_STEPS = 0xFFFE  # robot 1's step count up to which g fits uint16
+_UNBOUNDED = 1 << 62
+_SMALL_CELLS = 1 << 24  # up to this size one unbounded pass (about 1 ms per 3 M cells)
+_FIRST_SLACK = 64  # larger matrices: bounded passes, slack 64, 512, 4096, ... then unbounded
+_SLACK_GROWTH = 8
 
 
-_COARSE = 4  # block side of the coarse pass that estimates the bound
-_COARSE_FIRST_CELLS = 50_000_000  # up to this size the block grid's bound comes first
+@numba.njit(cache=True, nogil=True)
+def _from_above(prev, cur, row, m1, s, e):  # pragma: no cover - compiled
+    """Columns [s, e) of a row from the row above: both run, or robot 0 runs alone (robot 1
+    waits at j: ``m1[j]`` 0 where it may, 0xFFFF where not); a colliding cell is 0xFFFF.
+    ``prev[j + 1]`` / ``cur[j + 1]`` hold column j."""
+    # views from 0: numba's wraparound check on a possibly negative index would keep the
+    # loop from vectorising
+    diag = prev[s:e]
+    up = prev[s + 1:e + 1]
+    mask = m1[s:e]
+    cells = row[s:e]
+    out = cur[s + 1:e + 1]
+    for q in range(e - s):
+        out[q] = min(diag[q], up[q] | mask[q]) | (np.uint16(0) - cells[q])
 
 
-def coarse_bound(collision: np.ndarray, wait0: np.ndarray, wait1: np.ndarray) -> int | None:
-    """A bound on the optimal makespan from the conservative ``4 x 4`` block grid (1/16 of
-    the cells), or None when that grid has no schedule (narrow corridors). Only a guess for
-    the bounded pass: the bounded pass is exact whenever it reaches the goal, so a bound
-    below the optimum costs a second pass, never a different result."""
-    f = _COARSE
-    w0, w1 = block_waits(wait0, wait1, f)
-    m1, m2 = len(w0), len(w1)
-    n1, n2 = collision.shape
-    if collision[:f, :f].any() or collision[(m1 - 1) * f:, (m2 - 1) * f:].any():
-        return None
-    back = np.zeros((m1, (m2 + 3) // 4), dtype=np.uint8)
-    # the block grid's own optimum, its blocks tested as they are swept (a bounded pass
-    # reads only its band of the matrix): a narrow bounded pass first (exact when it
-    # reaches the goal), the unbounded one when it fails
-    cost = int(INF)
-    slack = max(16, (m1 + m2) // 16)
-    if slack < min(m1, m2) - 1:
-        cost = int(dp_2d_blocks_kernel(collision, w0, w1, back, max(m1, m2) - 1 + slack, f))
-    if cost >= int(INF):
-        back[:] = 0
-        cost = int(dp_2d_blocks_kernel(collision, w0, w1, back, int(INF), f))
-    if cost >= int(INF):
-        return None
-    return _COARSE * cost + 2 * _COARSE
+@numba.njit(cache=True, nogil=True)
+def _mark_improvements(cur, row, flags, s, e):  # pragma: no cover - compiled
+    """``flags[j] = 1`` for j in [s + 1, e) where column j is free and its left neighbour
+    plus one robot-1 move beats it (the chains of robot-1 moves start there); returns
+    whether any column was marked."""
+    if e <= s + 1:
+        return False
+    one = np.uint16(1)
+    lefts = cur[s + 1:e]
+    heres = cur[s + 2:e + 1]
+    cells = row[s + 1:e]
+    out = flags[s + 1:e]
+    seen = np.uint8(0)
+    for q in range(e - s - 1):
+        left = lefts[q]
+        here = np.uint16(heres[q] & np.uint16(cells[q] - one))  # 0 where it collides
+        mark = np.uint8((left < here) & (np.uint16(left + one) != here))
+        out[q] = mark
+        seen |= mark
+    return seen != 0
 
 
-def dp_2d(collision: np.ndarray, wait0: np.ndarray, wait1: np.ndarray):
-    """Optimal 2-D schedule: ``(path int64 (S, 2) or None, makespan or -1, farthest (i, j))``.
+@numba.njit(cache=True, nogil=True)
+def _follow_chains(cur, row, flags, s, e):  # pragma: no cover - compiled
+    """The robot-1 moves inside [s, e): from each marked column, while they improve (the
+    marks are read eight at a time and cleared)."""
+    words = flags.view(np.uint64)
+    w = (s + 1) >> 3
+    last = (e - 1) >> 3
+    q = s + 1
+    while w <= last:
+        if words[w] == 0:
+            w += 1
+            continue
+        q = max(w << 3, q)
+        qe = min((w << 3) + 8, e)
+        while q < qe:
+            if flags[q]:
+                v = np.int64(cur[q]) + 1
+                while q < e and row[q] == 0 and v < cur[q + 1]:
+                    cur[q + 1] = np.uint16(v)
+                    v += 1
+                    q += 1
+            else:
+                q += 1
+        words[w] = 0
+        w += 1
+        while w < (q >> 3):  # words a chain ran over
+            words[w] = 0
+            w += 1
 
-    Inputs must already be checked (``as_collision_matrix``, ``wait_masks``).
+
+@numba.njit(cache=True, nogil=True)
+def _extend(cur, row, e, n2):  # pragma: no cover - compiled
+    """Robot-1 moves past the window, from column e - 1 while free; returns the new end."""
+    v = np.int64(cur[e]) + 1
+    j = e
+    while j < n2 and v < 0xFFFF and row[j] == 0:
+        cur[j + 1] = np.uint16(v)
+        v += 1
+        j += 1
+    return j
+
+
+@numba.njit(cache=True, nogil=True)
+def _copy(src, dst):  # pragma: no cover - compiled
+    """dst[:] = src[:] as one vectorised loop (numba's slice assignment is several times
+    slower)."""
+    for q in range(src.shape[0]):
+        dst[q] = src[q]
+
+
+@numba.njit(cache=True, nogil=True)
+def dp_2d_windows_kernel(collision, wait0, wait1, bound, capacity):  # pragma: no cover
+    """Forward pass: ``(rows, lo (n1,), hi (n1,), off (n1 + 1,), buf uint16)``.
+
+    Row i's g values for columns ``lo[i]..hi[i]`` are ``buf[off[i]:off[i + 1]]`` (0xFFFF:
+    unreachable or colliding); ``rows < n1`` when row ``rows`` has no reachable cell. A row's
+    window is trimmed at both ends to the cells whose cost plus the lower bound
+    ``max(n1-1-i, n2-1-j)`` on their remaining makespan is at most ``bound``; every cell of a
+    schedule of makespan <= bound passes, so when the goal's cost is <= bound it and the
+    traced path are those of the unbounded pass. ``capacity``: first size of ``buf`` (it
+    grows by doubling). Needs ``n2 <= G_MAX_STEPS``.
     """
     n1, n2 = collision.shape
+    cells = collision.view(np.uint8)
+    inf = G_INF
+    m1 = np.empty(n2, dtype=np.uint16)
+    for j in range(n2):
+        m1[j] = 0 if wait1[j] else inf
+    prev = np.full(n2 + 2, inf, dtype=np.uint16)  # prev[j + 1] holds column j
+    cur = np.full(n2 + 2, inf, dtype=np.uint16)
+    flags = np.zeros(((n2 + 16) >> 3) << 3, dtype=np.uint8)
+    lo = np.zeros(n1, dtype=np.int64)
+    hi = np.full(n1, -1, dtype=np.int64)
+    off = np.zeros(n1 + 1, dtype=np.int64)
+    buf = np.empty(max(capacity, 16), dtype=np.uint16)
+    plo = 0
+    phi = -1
+    for i in range(n1):
+        row = cells[i]
+        if i == 0:
+            s = 0
+            e = 1
+            cur[0] = inf
+            cur[1] = inf if row[0] else 0
+        else:
+            s = plo
+            e = min(phi + 2, n2)
+            cur[s] = inf  # column s - 1
+            _from_above(prev, cur, row, m1, s, e)
+        end = e
+        if wait0[i]:
+            if _mark_improvements(cur, row, flags, s, e):
+                _follow_chains(cur, row, flags, s, e)
+            end = _extend(cur, row, e, n2)
+        a = s
+        b = end - 1
+        while a <= b:
+            g = cur[a + 1]
+            if g != inf and np.int64(g) + i + max(n1 - 1 - i, n2 - 1 - a) <= bound:
+                break
+            a += 1
+        while b >= a:
+            g = cur[b + 1]
+            if g != inf and np.int64(g) + i + max(n1 - 1 - i, n2 - 1 - b) <= bound:
+                break
+            b -= 1
+        if a > b:
+            return i, lo, hi, off, buf
+        need = off[i] + b - a + 1
+        if need > buf.shape[0]:
+            grown = np.empty(max(need, 2 * buf.shape[0]), dtype=np.uint16)
+            _copy(buf[:off[i]], grown[:off[i]])
+            buf = grown
+        _copy(cur[a + 1:b + 2], buf[off[i]:need])
+        lo[i] = a
+        hi[i] = b
+        off[i + 1] = need
+        cur[a] = inf  # the next row reads columns a - 1 .. b + 1 of this one
+        cur[b + 2] = inf
+        prev, cur = cur, prev
+        plo = a
+        phi = b
+    return n1, lo, hi, off, buf
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _g_at(lo, hi, off, buf, i, j):  # pragma: no cover - compiled
+    if j < lo[i] or j > hi[i]:
+        return np.int64(0xFFFF)
+    return np.int64(buf[off[i] + j - lo[i]])
+
+
+@numba.njit(cache=True, nogil=True)
+def trace_windows_2d(lo, hi, off, buf, wait1, n1, n2, length):  # pragma: no cover
+    """The path (int64 (length, 2)) back from the goal: at each cell the first of (both ran,
+    robot 0 ran, robot 1 ran) whose predecessor's cost is one less (same g for the first
+    two), the order in which the back-pointer pass breaks ties."""
+    path = np.empty((length, 2), dtype=np.int64)
+    i = n1 - 1
+    j = n2 - 1
+    for s in range(length - 1, -1, -1):
+        path[s, 0] = i
+        path[s, 1] = j
+        if s == 0:
+            break
+        g = _g_at(lo, hi, off, buf, i, j)
+        if i > 0 and j > 0 and _g_at(lo, hi, off, buf, i - 1, j - 1) == g:
+            i -= 1
+            j -= 1
+        elif i > 0 and wait1[j] and _g_at(lo, hi, off, buf, i - 1, j) == g:
+            i -= 1
+        else:
+            j -= 1
+    return path
+
+
+def _goal_cost(rows: int, lo, hi, off, buf, n1: int, n2: int) -> int:
+    """The goal's makespan from a windowed pass, or -1 when it was not reached."""
+    if rows < n1 or hi[n1 - 1] != n2 - 1:
+        return -1
+    g = int(buf[off[n1] - 1])
+    return -1 if g == int(G_INF) else g + n1 - 1
+
+
+def _farthest_windows(rows: int, lo, hi) -> tuple[int, int] | None:
+    """Reachable cell with the largest i + j (the first such row) of an unbounded pass, whose
+    windows end at a reachable cell."""
+    if rows == 0:
+        return None
+    score = np.arange(rows) + hi[:rows]
+    i = int(np.argmax(score))
+    return i, int(hi[i])
+
+
+def _pure_parallel_free(collision: np.ndarray) -> bool:
+    """Both robots run from the start until one has finished: every cell of it is free (a
+    finished robot may always wait)."""
+    n1, n2 = collision.shape
+    k = min(n1, n2)
+    idx = np.arange(k)
+    if collision[idx, idx].any():
+        return False
+    return not (collision[k - 1:, n2 - 1].any() if n1 >= n2 else collision[n1 - 1, k - 1:].any())
+
+
+def dp_2d_bounds(collision: np.ndarray) -> list[int]:
+    """The bounds of the windowed passes of :func:`dp_2d`, tightest first (the last one,
+    unbounded, always reaches the goal when a schedule exists)."""
+    n1, n2 = collision.shape
+    if n1 * n2 <= _SMALL_CELLS:
+        return [_UNBOUNDED]
+    low = max(n1, n2) - 1
+    if _pure_parallel_free(collision):
+        return [low]  # a schedule of the lower bound exists: the tightest band holds it
+    out = []
+    slack = _FIRST_SLACK
+    while slack < n1 + n2:
+        out.append(low + slack)
+        slack *= _SLACK_GROWTH
+    return [*out, _UNBOUNDED]
+
+
+def dp_2d_windows(collision: np.ndarray, wait0: np.ndarray, wait1: np.ndarray,
+                  bounds: Sequence[int]):
+    """:func:`dp_2d` by windowed passes bounded by each of ``bounds`` in turn, until one
+    reaches the goal; the last should be unbounded (``1 << 62``) so that infeasibility is
+    proven and the farthest state found."""
+    n1, n2 = collision.shape
+    low = max(n1, n2) - 1
+    rows, lo, hi = 0, None, None
+    for bound in bounds:
+        width = n2 if bound >= n1 + n2 else min(n2, 2 * (bound - low) + abs(n1 - n2) + 64)
+        rows, lo, hi, off, buf = dp_2d_windows_kernel(collision, wait0, wait1, int(bound),
+                                                      n1 * width)
+        cost = _goal_cost(rows, lo, hi, off, buf, n1, n2)
+        if 0 <= cost <= bound:
+            return trace_windows_2d(lo, hi, off, buf, wait1, n1, n2, cost + 1), cost, (
+                n1 - 1, n2 - 1)
+        del buf
+    if bounds and bounds[-1] >= _UNBOUNDED:
+        return None, -1, _farthest_windows(rows, lo, hi)
+    return None, -1, None
+
+
+def _dp_2d_backpointers(collision: np.ndarray, wait0: np.ndarray, wait1: np.ndarray):
+    """:func:`dp_2d` for robot-1 step counts above ``G_MAX_STEPS``: the back-pointer pass
+    (2 bits per cell), bounded by a slack of (n1 + n2) / 16 first, then unbounded."""
+    n1, n2 = collision.shape
     back = np.zeros((n1, (n2 + 3) // 4), dtype=np.uint8)
-    # Bounded passes first, each exact whenever it reaches the goal (see ``dp_2d_kernel``),
-    # so the result is that of the unbounded pass whatever the bounds. On large matrices the
-    # bound is the 4 x 4 block grid's makespan (``coarse_bound``, 1/16 of the cells): that
-    # grid's schedules map to free fine ones, so the bound is never below the optimum and
-    # the pass bounded by it reaches the goal, long detours or not. Otherwise (small
-    # matrices, or corridors the block grid closes) a pass with a slack of (n1 + n2) / 16
-    # steps over the lower bound max(n1, n2) - 1; when that fails too, the unbounded pass,
-    # which also proves infeasibility and gives the farthest state. Above _COARSE_FIRST_CELLS
-    # (whole plies: few collisions, but the block grid is a full read of the matrix and a
-    # quarter of its size) the narrow pass comes first and the block grid only after it.
     cost = int(INF)
     slack = max(16, (n1 + n2) // 16)
-    coarse_first = n1 * n2 <= _COARSE_FIRST_CELLS
-    for kind in ("coarse", "narrow") if coarse_first else ("narrow", "coarse"):
-        if kind == "coarse":
-            guess = coarse_bound(collision, wait0, wait1) if min(n1, n2) >= 256 else None
-            bound = -1 if guess is None else guess
-        else:
-            bound = max(n1, n2) - 1 + slack if slack < min(n1, n2) - 1 else -1
-        if bound >= 0:
-            cost = int(dp_2d_kernel(collision, wait0, wait1, back, bound))
-            if cost < int(INF):
-                break
+    if slack < min(n1, n2) - 1:
+        cost = int(dp_2d_kernel(collision, wait0, wait1, back, max(n1, n2) - 1 + slack))
+        if cost >= int(INF):
             back[:] = 0
     if cost >= int(INF):
         cost = int(dp_2d_kernel(collision, wait0, wait1, back, int(INF)))
     if cost >= int(INF):
         fi, fj = farthest_2d(collision, back)
-        far = None if fi < 0 else (int(fi), int(fj))
-        return None, -1, far
-    path = trace_2d(back, n1, n2, cost + 1)
-    return path, cost, (n1 - 1, n2 - 1)
+        return None, -1, None if fi < 0 else (int(fi), int(fj))
+    return trace_2d(back, n1, n2, cost + 1), cost, (n1 - 1, n2 - 1)
+
+
+def dp_2d(collision: np.ndarray, wait0: np.ndarray, wait1: np.ndarray):
+    """Optimal 2-D schedule: ``(path int64 (S, 2) or None, makespan or -1, farthest (i, j))``.
+
+    Inputs must already be checked (``as_collision_matrix``, ``wait_masks``). Up to
+    ``_SMALL_CELLS`` cells one unbounded windowed pass; above, passes bounded by the lower
+    bound plus a growing slack (just the lower bound when the pure-parallel schedule is free),
+    each exact whenever it reaches the goal, then unbounded. Memory: 2 bytes per cell of the
+    windows. Ties prefer the move in which most robots run, as in the back-pointer pass.
+    """
+    if collision.shape[1] > G_MAX_STEPS:
+        return _dp_2d_backpointers(collision, wait0, wait1)
+    return dp_2d_windows(collision, wait0, wait1, dp_2d_bounds(collision))
 
 
 # --------------------------------------------------------------------------------------------

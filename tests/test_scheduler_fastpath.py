@@ -7,7 +7,16 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from scheduler import CoordinationSpace, path_problem, reallike_matrix, solve
-from scheduler.dp import INF, coarse_bound, dp_2d, dp_2d_kernel, farthest_2d, trace_2d
+from scheduler.dp import (
+    G_MAX_STEPS,
+    INF,
+    dp_2d,
+    dp_2d_bounds,
+    dp_2d_kernel,
+    dp_2d_windows,
+    farthest_2d,
+    trace_2d,
+)
 from scheduler.schedule import (
     diagonal_free,
     diagonal_path,
@@ -71,19 +80,67 @@ def test_bounded_dp_on_reallike_and_detour_matrices():
 @settings(max_examples=12, deadline=None)
 @given(st.integers(256, 420), st.integers(256, 420), st.sampled_from([0.04, 0.15, 0.3]),
        st.booleans(), st.integers(0, 2**31 - 1))
-def test_coarse_bound_keeps_the_unbounded_path(n1, n2, detour, masked, seed):
-    """Matrices large enough for the block-grid bound, with long detours and wait masks:
-    the same makespan, path and farthest state as the unbounded pass."""
+def test_long_detours_keep_the_unbounded_path(n1, n2, detour, masked, seed):
+    """Real-like matrices with long detours and wait masks: the same makespan, path and
+    farthest state as the back-pointer pass, also through bounded windowed passes."""
     rng = np.random.default_rng(seed)
     collision = reallike_matrix(rng, n1, n2, 0.5, detour=detour)
     w0 = rng.random(n1) < 0.97 if masked else np.ones(n1, dtype=bool)
     w1 = rng.random(n2) < 0.97 if masked else np.ones(n2, dtype=bool)
     w0[-1] = w1[-1] = True
     _assert_same(collision, w0, w1)
-    guess = coarse_bound(collision, w0, w1)
-    cost = dp_2d(collision, w0, w1)[1]
-    if guess is not None:  # the block grid's schedule maps onto a fine one: an upper bound
-        assert cost >= 0 and guess >= cost
+    ref = _unbounded_dp(collision, w0, w1)
+    low = max(n1, n2) - 1
+    got = dp_2d_windows(collision, w0, w1, [low, low + 16, low + 128, 1 << 62])
+    assert got[1] == ref[1] and got[2] == ref[2]
+    if ref[0] is not None:
+        np.testing.assert_array_equal(got[0], ref[0])
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.integers(1, 60), st.integers(1, 60), st.sampled_from([0.05, 0.2, 0.35, 0.5]),
+       st.booleans(), st.booleans(), st.lists(st.integers(0, 40), max_size=3),
+       st.integers(0, 2**31 - 1))
+def test_windowed_passes_match_the_backpointer_pass(n1, n2, density, masked, clear_ends, slacks,
+                                                    seed):
+    """Windowed passes bounded by any slacks, then unbounded: the back-pointer pass's result;
+    a bound below the optimum reaches no goal (never a wrong one)."""
+    rng = np.random.default_rng(seed)
+    collision = rng.random((n1, n2)) < density
+    if clear_ends:
+        collision[0, 0] = collision[-1, -1] = False
+    w0 = rng.random(n1) < 0.8 if masked else np.ones(n1, dtype=bool)
+    w1 = rng.random(n2) < 0.8 if masked else np.ones(n2, dtype=bool)
+    w0[-1] = w1[-1] = True
+    ref = _unbounded_dp(collision, w0, w1)
+    low = max(n1, n2) - 1
+    got = dp_2d_windows(collision, w0, w1, [low + s for s in sorted(slacks)] + [1 << 62])
+    assert got[1] == ref[1] and got[2] == ref[2]
+    if ref[0] is not None:
+        np.testing.assert_array_equal(got[0], ref[0])
+    for s in slacks:
+        alone = dp_2d_windows(collision, w0, w1, [low + s])
+        if ref[1] >= 0 and low + s >= ref[1]:
+            np.testing.assert_array_equal(alone[0], ref[0])
+        else:
+            assert alone[0] is None and alone[1] == -1
+
+
+def test_bounds_of_large_matrices():
+    """Large matrices get bounded passes (just the lower bound when the pure-parallel schedule
+    is free), small ones a single unbounded pass; robot-1 step counts above the uint16 range
+    use the back-pointer pass, with the same result."""
+    assert dp_2d_bounds(np.zeros((300, 200), dtype=bool)) == [1 << 62]
+    big = np.zeros((5000, 4000), dtype=bool)
+    assert dp_2d_bounds(big) == [4999]
+    big[10, 10] = True
+    bounds = dp_2d_bounds(big)
+    assert bounds[0] == 4999 + 64 and bounds[-1] == 1 << 62 and bounds == sorted(bounds)
+    wide = np.zeros((3, G_MAX_STEPS + 5), dtype=bool)
+    wide[1, : G_MAX_STEPS // 2] = True
+    ones = (np.ones(3, dtype=bool), np.ones(wide.shape[1], dtype=bool))
+    _assert_same(wide, *ones)
+    assert dp_2d(wide, *ones)[1] == wide.shape[1] - 1
 
 
 @settings(max_examples=60)
