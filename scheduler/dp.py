@@ -1,10 +1,14 @@
 """Exact dynamic programming over the monotone coordination DAG (numba).
 
 Cells are visited in lexicographic order, so every predecessor of a cell is final when the cell
-is reached: one pass gives the exact minimum makespan (every move lasts one 4 ms step). Memory
-stays small: two rolling cost rows (slabs in n-D) and bit-packed back-pointers (2 bits per cell
-in 2-D, k bits per cell for k robots), so a 15 000 x 15 000 matrix needs its 225 MB input plus
-56 MB of back-pointers. Ties prefer the move in which most robots run.
+is reached: one pass gives the exact minimum makespan (every move lasts one 4 ms step).
+
+2-D (``dp_2d``): vectorised rows of uint16 values over each row's window of reachable cells
+(2 bytes per cell of the windows; see ``dp_2d_windows_kernel``), the path traced from the
+values; large matrices first by passes bounded near the lower bound. The back-pointer pass (2
+bits per cell, one cell at a time) remains for robot-1 step counts above 65534. n-D: two
+rolling cost slabs and k bits of back-pointers per cell. Ties prefer the move in which most
+robots run.
 
 Move codes: bit r set = robot r advances one step. In 2-D: 1 = robot 0 runs (robot 1 waits),
 2 = robot 1 runs (robot 0 waits), 3 = both run (the diagonal).
