@@ -58,13 +58,15 @@ def train_step_times(repeats: int) -> list[tuple[str, int, float]]:
     return rows
 
 
-def qmap_iteration_split(iterations: int, per_grid: int, network: str = "qmap"
-                         ) -> dict[str, float]:
+def qmap_iteration_split(iterations: int, per_grid: int, network: str = "qmap",
+                         manual_backward: bool = True) -> dict[str, float]:
     """Seconds per part of one Q-map Double DQN iteration at batch 128 (the training loop's
     own calls): epsilon-greedy action, environment step + replay add, replay sampling, loss
     forward, backward, optimiser step. ``per_grid = 0`` is the per-transition baseline (the
     observation replay and three full-grid passes per transition, as before the fix).
-    ``network``: ``qmap`` or ``scan`` (both give a whole Q-map per pass)."""
+    ``network``: ``qmap`` or ``scan`` (both give a whole Q-map per pass); for ``scan``,
+    ``manual_backward=False`` takes autograd through the scan instead of its hand-written
+    backward (the baseline)."""
     from scheduler.rl.replay import GridReplay
 
     cfg = DDQNConfig(network=network, margin_weight=1.0, matrix_family="families",
@@ -72,7 +74,10 @@ def qmap_iteration_split(iterations: int, per_grid: int, network: str = "qmap"
     env = CollisionControlEnv(matrices=TrainingFamilies(), expert_labels=True)
     obs, info = env.reset(seed=0)
     torch.manual_seed(0)
-    agent = DoubleDQN(cfg, build_network(cfg))
+    net = build_network(cfg)
+    if network == "scan":
+        net.manual_backward = manual_backward
+    agent = DoubleDQN(cfg, net)
     grid = per_grid > 0
     buf = GridReplay(5000, 40) if grid else ReplayBuffer(5000, obs, packed=True)
     rng = np.random.default_rng(0)
@@ -182,13 +187,21 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=20)
     ap.add_argument("--split-only", action="store_true",
                     help="only the Q-map iteration split (baseline vs grouped)")
+    ap.add_argument("--scan-split-only", action="store_true",
+                    help="only the scan network's iteration split (autograd vs hand-written "
+                    "backward)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     print(f"torch {torch.__version__}, {args.threads} thread(s)\n")
-    splits = [("per transition (before)", qmap_iteration_split(3, 0)),
-              ("grouped, 1 per grid (uniform)", qmap_iteration_split(3, 1)),
-              ("grouped, 32 per grid (default)", qmap_iteration_split(20, 32)),
-              ("scan network, grouped, 32 per grid", qmap_iteration_split(10, 32, "scan"))]
+    scan = [("scan, 32 per grid, autograd backward", qmap_iteration_split(10, 32, "scan", False)),
+            ("scan, 32 per grid, hand-written backward", qmap_iteration_split(10, 32, "scan"))]
+    if args.scan_split_only:  # the baseline row first: the ratios are against it
+        splits = scan + [(label + " (again)", qmap_iteration_split(10, 32, "scan", manual))
+                         for (label, _), manual in zip(scan, (False, True), strict=True)]
+    else:
+        splits = [("per transition (before)", qmap_iteration_split(3, 0)),
+                  ("grouped, 1 per grid (uniform)", qmap_iteration_split(3, 1)),
+                  ("grouped, 32 per grid (default)", qmap_iteration_split(20, 32)), *scan]
     names = [n for n in splits[0][1] if n != "cpu"]
     print(f"machine load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     print("Q-map Double DQN iteration, batch 128, ms   " + "  ".join(f"{n[:9]:>9s}" for n in names)
@@ -201,7 +214,7 @@ def main() -> None:
     print("  (CPU ms: this process's CPU time per iteration, one thread: what an idle core "
           "would take; the wall columns include the waits of a shared machine)")
     print()
-    if args.split_only:
+    if args.split_only or args.scan_split_only:
         return
     rows = train_step_times(args.repeats)
     base = rows[0][2]

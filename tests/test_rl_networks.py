@@ -110,3 +110,28 @@ def test_scan_tiny_pretraining_run(tmp_path, capsys):
     m = source_random_matrix(np.random.default_rng(0))
     path, info = policy_solve(m, policy_path=out / "policy_last.pt", shield=True)
     assert info["success"] and path[-1].tolist() == [m.shape[0] - 1, m.shape[1] - 1]
+
+
+def test_scan_hand_written_backward_is_the_gradient():
+    """The scan's hand-written backward passes gradcheck and equals autograd on ScanQNet."""
+    from scheduler.rl.networks import ScanQNet, scan_states
+
+    torch.manual_seed(0)
+    p, b, c, h = 5, 2, 3, 4
+    args = (torch.randn(b, p * p, h, dtype=torch.float64), torch.randn(c, dtype=torch.float64),
+            torch.randn(3 * h, c, dtype=torch.float64), torch.randn(c, h, dtype=torch.float64),
+            torch.randn(c, dtype=torch.float64))
+    args = tuple(a.requires_grad_() for a in args)
+    assert torch.autograd.gradcheck(lambda *a: scan_states(*a, p), args)
+    net = ScanQNet(n_max=12)
+    grid = torch.from_numpy(np.random.default_rng(0).random((3, 12, 12)) < 0.3)
+    grads = []
+    for manual in (True, False):
+        net.zero_grad()
+        net.manual_backward = manual
+        q, aux = net.q_and_aux(grid)
+        ((q * torch.linspace(-1, 1, q.numel()).reshape(q.shape)).sum() + aux.square().sum()
+         ).backward()
+        grads.append([prm.grad.clone() for prm in net.parameters()])
+    for g_manual, g_auto in zip(*grads, strict=True):
+        torch.testing.assert_close(g_manual, g_auto, rtol=1e-4, atol=1e-5)

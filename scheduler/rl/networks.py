@@ -102,23 +102,26 @@ class QMapNet(GridQMap):
 
 
 @torch.jit.script
-def _scan(pre: torch.Tensor, outside: torch.Tensor, w_rec: torch.Tensor, w_out: torch.Tensor,
-          b_out: torch.Tensor, p: int) -> torch.Tensor:
+def _scan_forward(pre: torch.Tensor, outside: torch.Tensor, w_rec_s: torch.Tensor,
+                  w_out_t: torch.Tensor, b_out: torch.Tensor, p: int, keep: bool
+                  ) -> tuple[torch.Tensor, list[torch.Tensor], list[torch.Tensor],
+                             list[torch.Tensor]]:
     """The scan of :class:`ScanQNet`: ``pre (B, P*P, H)`` -> states ``(B, P*P, C)``, cells in
     anti-diagonal-major order (diagonal d = i + j ascending, then i ascending).
 
-    Each diagonal holds only its own cells; a diagonal's states are kept with one outside
-    state at each end, so the three successors of a cell are three slices. TorchScript: about
-    1000 small ops per pass, whose Python overhead would otherwise dominate.
+    ``w_rec_s (3C, H)``: the W1 columns of ``[down | right | both]`` stacked along the input;
+    ``w_out_t (H, C)``, ``b_out (C,)``: W2 and b2. Each diagonal holds only its own cells; a
+    diagonal's states are kept with one outside state at each end, so the three successors
+    of a cell are three slices. With ``keep``, each diagonal's input ``z``, hidden ``u`` and
+    state ``h`` are returned for :func:`_scan_backward`. TorchScript: about 1000 small ops
+    per pass, whose Python overhead would otherwise dominate.
     """
     b = pre.shape[0]
     hd = pre.shape[2]
     c = outside.shape[0]
     one = outside.expand(b, 1, c)
-    # the W1 columns of [down | right | both] stacked along the input: (3C, H)
-    w_rec_s = torch.cat([w_rec[:hd].t(), w_rec[hd:2 * hd].t(), w_rec[2 * hd:].t()], dim=0)
     w_rec_b = w_rec_s.expand(b, 3 * c, hd)
-    w_out_b = w_out.t().expand(b, hd, c)
+    w_out_b = w_out_t.expand(b, hd, c)
     # e1, e2: diagonals d+1, d+2 over indices lo - 1 .. hi + 1 (both ends outside)
     e1 = torch.cat([one, one], dim=1)
     e2 = e1
@@ -126,6 +129,8 @@ def _scan(pre: torch.Tensor, outside: torch.Tensor, w_rec: torch.Tensor, w_out: 
     lo2 = p
     start = p * p
     diags: list[torch.Tensor] = []
+    zs: list[torch.Tensor] = []
+    us: list[torch.Tensor] = []
     for k in range(2 * p - 1):
         d = 2 * p - 2 - k
         lo = max(0, d - p + 1)
@@ -137,12 +142,111 @@ def _scan(pre: torch.Tensor, outside: torch.Tensor, w_rec: torch.Tensor, w_out: 
         u = torch.relu(torch.baddbmm(pre[:, start:start + n], z, w_rec_b))
         h = torch.tanh(torch.baddbmm(b_out.expand(b, n, c), u, w_out_b))
         diags.append(h)
+        if keep:
+            zs.append(z)
+            us.append(u)
         e2 = e1
         lo2 = lo1
         e1 = torch.cat([one, h, one], dim=1)
         lo1 = lo
+    hs = diags.copy()
     diags.reverse()
-    return torch.cat(diags, dim=1)
+    return torch.cat(diags, dim=1), zs, us, hs
+
+
+@torch.jit.script
+def _scan_backward(grad: torch.Tensor, zs: list[torch.Tensor], us: list[torch.Tensor],
+                   hs: list[torch.Tensor], w_rec_s: torch.Tensor, w_out_t: torch.Tensor,
+                   p: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor,
+                                    torch.Tensor]:
+    """Gradients of :func:`_scan_forward`'s states (``grad (B, P*P, C)``) with respect to
+    ``(pre, outside, w_rec_s, w_out_t, b_out)``: the diagonals in reverse, each passing its
+    state's gradient to the slices of the two diagonals it read (one scripted loop instead of
+    some 1000 autograd nodes)."""
+    b = grad.shape[0]
+    c = grad.shape[2]
+    hd = w_out_t.shape[0]
+    n_diag = 2 * p - 1
+    g_pre = torch.zeros(b, p * p, hd, dtype=grad.dtype)
+    g_out = torch.zeros(c, dtype=grad.dtype)
+    g_ws = torch.zeros_like(w_rec_s)
+    g_wo = torch.zeros_like(w_out_t)
+    g_bo = torch.zeros(c, dtype=grad.dtype)
+    # gradient of each extended diagonal [outside, h, outside]; index 0 and 1: the two
+    # all-outside diagonals before the first
+    ge: list[torch.Tensor] = [torch.zeros(b, 2, c, dtype=grad.dtype),
+                              torch.zeros(b, 2, c, dtype=grad.dtype)]
+    los: list[int] = [p, p]
+    starts: list[int] = []
+    start = p * p
+    for k in range(n_diag):
+        d = 2 * p - 2 - k
+        lo = max(0, d - p + 1)
+        n = min(d, p - 1) - lo + 1
+        start -= n
+        starts.append(start)
+        los.append(lo)
+        ge.append(torch.zeros(b, n + 2, c, dtype=grad.dtype))
+    w_s_t = w_rec_s.t()
+    w_o_tt = w_out_t.t()
+    for k in range(n_diag - 1, -1, -1):
+        h = hs[k]
+        u = us[k]
+        z = zs[k]
+        n = h.shape[1]
+        start = starts[k]
+        gek = ge[k + 2]
+        gh = grad[:, start:start + n] + gek[:, 1:n + 1]
+        g_out += gek[:, 0].sum(0) + gek[:, n + 1].sum(0)
+        ga2 = gh * (1.0 - h * h)
+        g_bo += ga2.sum((0, 1))
+        g_wo += torch.mm(u.reshape(-1, hd).t(), ga2.reshape(-1, c))
+        ga1 = torch.matmul(ga2, w_o_tt) * (u > 0).to(grad.dtype)
+        g_pre[:, start:start + n] = ga1
+        g_ws += torch.mm(z.reshape(-1, 3 * c).t(), ga1.reshape(-1, hd))
+        gz = torch.matmul(ga1, w_s_t)
+        lo = los[k + 2]
+        o_r = lo - los[k + 1] + 1
+        o_b = lo - los[k] + 2
+        e1g = ge[k + 1]
+        e2g = ge[k]
+        e1g[:, o_r + 1:o_r + 1 + n] += gz[:, :, :c]
+        e1g[:, o_r:o_r + n] += gz[:, :, c:2 * c]
+        e2g[:, o_b:o_b + n] += gz[:, :, 2 * c:]
+    g_out += ge[0].sum((0, 1)) + ge[1].sum((0, 1))
+    return g_pre, g_out, g_ws, g_wo, g_bo
+
+
+class _Scan(torch.autograd.Function):
+    """The scan with its hand-written backward (:func:`_scan_backward`)."""
+
+    @staticmethod
+    def forward(ctx, pre, outside, w_rec_s, w_out_t, b_out, p: int):
+        h, zs, us, hs = _scan_forward(pre, outside, w_rec_s, w_out_t, b_out, p, True)
+        ctx.saved = (zs, us, hs, w_rec_s, w_out_t, p)
+        return h
+
+    @staticmethod
+    def backward(ctx, grad):
+        zs, us, hs, w_rec_s, w_out_t, p = ctx.saved
+        g = _scan_backward(grad.contiguous(), zs, us, hs, w_rec_s, w_out_t, p)
+        return (*g, None)
+
+
+def scan_states(pre: torch.Tensor, outside: torch.Tensor, w_rec: torch.Tensor,
+                w_out: torch.Tensor, b_out: torch.Tensor, p: int,
+                manual_backward: bool = True) -> torch.Tensor:
+    """The scan's states ``(B, P*P, C)`` from the layers' weights (``w_rec (3H, C)`` of the
+    successors' Linear, ``w_out (C, H)``, ``b_out (C,)``): with a gradient wanted, the
+    hand-written backward (``manual_backward``, about half the CPU of a training iteration)
+    or autograd through the scripted forward; the same forward ops either way."""
+    hd = pre.shape[2]
+    w_rec_s = torch.cat([w_rec[:hd].t(), w_rec[hd:2 * hd].t(), w_rec[2 * hd:].t()], dim=0)
+    w_out_t = w_out.t()
+    if manual_backward and torch.is_grad_enabled() and any(
+            t.requires_grad for t in (pre, outside, w_rec, w_out, b_out)):
+        return _Scan.apply(pre, outside, w_rec_s, w_out_t, b_out, p)
+    return _scan_forward(pre, outside, w_rec_s, w_out_t, b_out, p, False)[0]
 
 
 class ScanQNet(GridQMap):
@@ -166,6 +270,9 @@ class ScanQNet(GridQMap):
     gives two read-outs used only as training targets (a feasibility logit and the remaining
     makespan / P).
     """
+
+    #: gradients by the scan's hand-written backward (False: autograd, the baseline)
+    manual_backward = True
 
     def __init__(self, n_max: int = 40, channels: int = 16, hidden: int = 32) -> None:
         super().__init__()
@@ -201,7 +308,8 @@ class ScanQNet(GridQMap):
         x = torch.cat([collision.to(torch.float32).reshape(b, 1, p * p),
                        self.coords[None].expand(b, -1, -1)], dim=1)  # (B, 3, P*P)
         pre = self.inp(x[:, :, self.diag_order].permute(0, 2, 1))  # (B, P*P, H)
-        h = _scan(pre, self.outside, self.rec.weight, self.out.weight, self.out.bias, p)
+        h = scan_states(pre, self.outside, self.rec.weight, self.out.weight, self.out.bias, p,
+                        self.manual_backward)
         return h[:, self.diag_inverse].reshape(b, p, p, self.channels)
 
     def _q_from_states(self, h: torch.Tensor) -> torch.Tensor:
