@@ -319,11 +319,15 @@ def _follow_chains(cur, row, flags, s, e):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
-def _extend(cur, row, e, n2):  # pragma: no cover - compiled
-    """Robot-1 moves past the window, from column e - 1 while free; returns the new end."""
+def _extend(cur, row, e, n1, n2, i, bound):  # pragma: no cover - compiled
+    """Robot-1 moves past the window, from column e - 1 while free and within ``bound``
+    (along them g grows by one per column and the lower bound on the remaining makespan
+    falls by at most one, so past the first cell over the bound all are); returns the new
+    end."""
     v = np.int64(cur[e]) + 1
     j = e
-    while j < n2 and v < 0xFFFF and row[j] == 0:
+    while j < n2 and v < 0xFFFF and row[j] == 0 and \
+            v + i + max(n1 - 1 - i, n2 - 1 - j) <= bound:
         cur[j + 1] = np.uint16(v)
         v += 1
         j += 1
@@ -381,7 +385,7 @@ def dp_2d_windows_kernel(collision, wait0, wait1, bound, capacity):  # pragma: n
         if wait0[i]:
             if _mark_improvements(cur, row, flags, s, e):
                 _follow_chains(cur, row, flags, s, e)
-            end = _extend(cur, row, e, n2)
+            end = _extend(cur, row, e, n1, n2, i, bound)
         a = s
         b = end - 1
         while a <= b:

@@ -196,6 +196,9 @@ def _solve_tie(space: CoordinationSpace, algo: str, moving, allow_infeasible: bo
         raise UnsupportedOptionError(
             f"the tie-break (moving masks) is part of dp and astar, not of {algo}")
     masks = moving_masks(moving, space.step_counts)
+    shortcut = _pure_parallel_tie(space, algo, masks)
+    if shortcut is not None:
+        return shortcut
     plain = solve(space, algo, allow_infeasible=True, max_bytes=max_bytes)
     if not plain.feasible:
         if not allow_infeasible:
@@ -227,6 +230,29 @@ def _solve_tie(space: CoordinationSpace, algo: str, moving, allow_infeasible: bo
     sched = make_schedule(space, path, algo=algo, solve_seconds=elapsed, visited=visited,
                           groups=plain.groups)
     return dataclasses.replace(sched, waits_in_motion=int(cost[1]), switches=int(cost[2]))
+
+
+def _pure_parallel_tie(space: CoordinationSpace, algo: str, masks) -> Schedule | None:
+    """The tie-break's optimum without a search when the pure-parallel schedule (every robot
+    runs from the start until it has finished) is free: its cost (max(n) - 1, 0, 0) is the
+    lower bound of every term (no schedule is shorter; it never waits, so it has no wait in
+    motion and no switch), and it is the only schedule with no switch (a robot that waits
+    while unfinished must switch to run again), so every exact solver returns it. O(sum n)
+    instead of a pass over the band of optimal cells (a whole ply: 2 x 10^8 cells)."""
+    from .schedule import diagonal_free, diagonal_path
+    from .tiebreak import path_cost
+
+    t0 = time.perf_counter()
+    if not diagonal_free(space):
+        return None
+    path = diagonal_path(space.step_counts)
+    cost = path_cost(path, space.step_counts, masks)
+    if cost != (max(space.step_counts) - 1, 0, 0):  # pragma: no cover - would be a bug
+        raise RuntimeError(f"pure-parallel schedule costs {cost}")
+    groups = interaction_groups(space) if space.n_robots > 2 else None
+    sched = make_schedule(space, path, algo=algo, solve_seconds=time.perf_counter() - t0,
+                          visited=len(path), groups=groups)
+    return dataclasses.replace(sched, waits_in_motion=0, switches=0)
 
 
 _LOADED: set[tuple[str, object]] = set()

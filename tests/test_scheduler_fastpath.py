@@ -170,3 +170,28 @@ def test_solve_on_the_reallike_matrix_matches_the_unbounded_pass():
     assert s.makespan_steps == cost
     np.testing.assert_array_equal(s.path, ref)
     assert s.weighted_cost == 2 * (1761 + 1649 - 2) - 3 * (1761 + 1649 - 2 - cost)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(1, 80), st.integers(1, 80), st.sampled_from([0.1, 0.3, 0.5]),
+       st.booleans(), st.integers(0, 2**31 - 1))
+def test_pure_parallel_tiebreak_equals_the_tiebreak_pass(n1, n2, density, masked, seed):
+    """A free pure-parallel schedule is the tie-break's answer without a search: the same path
+    and cost as the tie-break pass over the band (which it skips)."""
+    from scheduler.schedule import diagonal_path
+    from scheduler.tiebreak import dp_2d_tie
+
+    rng = np.random.default_rng(seed)
+    collision = rng.random((n1, n2)) < density
+    path = diagonal_path((n1, n2))
+    collision[path[:, 0], path[:, 1]] = False
+    w0 = rng.random(n1) < 0.6 if masked else np.ones(n1, dtype=bool)
+    w1 = rng.random(n2) < 0.6 if masked else np.ones(n2, dtype=bool)
+    moving = (rng.random(n1) < 0.7, rng.random(n2) < 0.7)
+    space = CoordinationSpace((n1, n2), {(0, 1): collision}, (w0, w1))
+    got = solve(space, "dp", moving=moving)
+    ref_path, ref_cost = dp_2d_tie(space.matrix, *space.can_wait, *moving, max(n1, n2) - 1)
+    assert (got.makespan_steps, got.waits_in_motion, got.switches) == ref_cost
+    assert ref_cost == (max(n1, n2) - 1, 0, 0)
+    np.testing.assert_array_equal(got.path, ref_path)
+    assert solve(space, "astar", moving=moving).path.tolist() == got.path.tolist()
