@@ -129,7 +129,36 @@ def stage_table(programs, units, limits, pair_matrices, path, grid_steps: int) -
     print(f"{'whole stage (make_executable + files)':<40}{'':>10}{stage:>9.2f}s"
           "   (floor 5 s; excludes the solve)")
     del grid_steps
-    return {k: v for k, v in rows.items()}
+    if len(programs) > 2:
+        _scaling_row(programs, units, limits, pair_matrices, path, stage)
+    return dict(rows)
+
+
+def _scaling_row(programs, units, limits, pair_matrices, path, stage_all: float) -> None:
+    """With 3+ units: the same stage on the first interacting pair alone (its own columns
+    of the schedule), so that two independent pairs can be compared with one."""
+    from scheduler import CoordinationSpace
+    from scheduler.groups import interaction_groups
+    from sim.execution.run import make_executable, write_executable
+
+    space = CoordinationSpace(tuple(len(p.q) for p in programs), pair_matrices)
+    groups = [g for g in interaction_groups(space) if len(g) == 2]
+    if not groups:
+        return
+    a, b = groups[0]
+    sub = path[:, [a, b]]
+    ends = np.flatnonzero((sub == sub[-1]).all(axis=1))
+    sub = sub[:int(ends[0]) + 1]
+    pm = {(0, 1): pair_matrices[(a, b)]}
+    progs, lims, us = [programs[a], programs[b]], [limits[a], limits[b]], [units[a], units[b]]
+    with tempfile.TemporaryDirectory() as tmp:
+        t = time.perf_counter()
+        res = make_executable(progs, lims, pm, sub)
+        write_executable(tmp, progs, us, res, lims)
+        one = time.perf_counter() - t
+    print(f"{'the pair (%d, %d) alone (same stage)' % (a, b):<40}{'':>10}{one:>9.2f}s"
+          f"   all {len(programs)} units / this pair: {stage_all / max(one, 1e-9):.2f}x "
+          f"(groups {interaction_groups(space)})")
 
 
 def main(argv=None):

@@ -454,10 +454,11 @@ def _generate_locked(config: GenerateConfig, run_dir: Path, progress: bool) -> R
             "exact optimum without the tie-break, and the executable stage (interlocks, "
             "timed trajectories, controller files) is not run")
     elif schedule.feasible:  # timed trajectories, interlocks, controller CSVs (sim.execution)
-        fields, timings["executable_s"] = executable_stage(
+        fields, seconds = executable_stage(
             run_dir, programs, cell_model.units, limits, sched_matrices, schedule.path,
             schedule.makespan_steps)
         sched_json.update(fields)
+        timings.update(seconds)  # executable_s: the whole stage, files included
     rundir.write_json(run_dir, SCHEDULE, sched_json)
     timings["schedule_s"] = time.perf_counter() - t0
 

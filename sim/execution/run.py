@@ -163,12 +163,17 @@ def limits_of(units, jerk_per_acc: float) -> tuple[JointLimits, ...]:
 
 
 def executable_stage(run_dir: str | Path, programs, units, limits, pair_matrices,
-                     path: np.ndarray, grid_steps: int) -> tuple[dict, float]:
+                     path: np.ndarray, grid_steps: int) -> tuple[dict, dict]:
     """Compute, check and write the executable coordination of a run: ``(fields for
-    schedule.json, wall seconds of the timing)``."""
+    schedule.json, wall seconds {"executable_s": the whole stage (interlocks, timing,
+    brake variants, limit fractions, the 1 ms re-check, every file written),
+    "executable_timing_s": interlocks + timing + brake variants alone})``."""
+    t0 = time.perf_counter()
     result = make_executable(programs, limits, pair_matrices, path)
     write_executable(run_dir, programs, units, result, limits)
-    return summary(result, grid_steps), result.seconds
+    fields = summary(result, grid_steps)
+    return fields, {"executable_s": time.perf_counter() - t0,
+                    "executable_timing_s": result.seconds}
 
 
 TIE_BREAK_MAX_CELLS_ND = 2e7  # the n-robot tie-break (lexicographic A*) is exact but slow
