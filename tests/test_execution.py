@@ -426,3 +426,16 @@ def test_two_independent_pairs_are_tie_broken_group_by_group():
     assert len(res.sigma) - 1 == s.makespan_steps
     assert all(fr[k]["fraction"] <= 1.0 + 1e-6 for fr in res.fractions
                for k in ("vel", "acc", "jerk"))
+
+
+def test_urscript_numbers_from_repr_are_numpy_positional():
+    """The URScript writer's numbers, made from each value's ``repr`` once, are exactly
+    ``numpy.format_float_positional(unique=True)`` (the shortest digits), exponents too."""
+    from sim.execution.urscript import _num, _positional
+
+    rng = np.random.default_rng(5)
+    xs = np.concatenate([rng.standard_normal(3000) * 10.0 ** rng.integers(-12, 8, 3000),
+                         [0.0, -0.0, 1.0, -2.0, 1e-5, 1e16, 123456789012345678.0, 0.004 * 3]])
+    for x in xs.tolist():
+        assert _positional(repr(x)) == _num(x), x
+        assert float(_positional(repr(x))) == x

@@ -13,7 +13,7 @@ digital-I/O handshakes with the cell PLC:
   Where the trajectory holds the step at rest, it waits there
   (``while not ...: sync() end``). Where it passes the hold step in motion (its partner is
   nominally early enough), the bits are read at the latest braking point instead: the
-  bits of every interlock with that hold step (several partners, or one partner twice),
+  bits of every interlock with that hold step (one per partner it waits for there),
   ``if read_input_boolean_register(a) and read_input_boolean_register(b):``. All set, the
   program goes on as executed; any not set (a partner is late), it runs the brake variant
   of ``sim.execution.timing`` (a jerk-limited brake to rest at the hold step, waiting there
