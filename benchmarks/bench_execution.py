@@ -13,9 +13,10 @@ pauses at standstill) checked for collisions at 1 ms.
 
 The stage table (``--stage-only`` prints just it, without solving) splits the pipeline's
 executable stage on the run's own schedule into its parts, before and after this round's
-changes in one process: the interlock compiler's per-cell pass (before) vs its 8-cells-a-word
-pass; the timing (interlocked execution, brakes, brake variants); the checks (limit
-fractions, 1 ms collision re-check); the files: deflated ``executed/*.npz`` + ``csv.writer``
+changes in one process: the interlock compiler's per-cell pass over every row (before) vs
+the same pass over the rows holding a collision cell, found by numpy first (after); the
+timing (interlocked execution, brakes, brake variants); the checks (limit fractions, 1 ms
+collision re-check); the files: deflated ``executed/*.npz`` + ``csv.writer``
 + ``numpy.format_float_positional`` per URScript number (before) vs stored npz + one
 ``repr`` per number shared by the CSV and the URScript (after, the same bytes in the text
 files).
@@ -76,8 +77,19 @@ def _files_before(out: Path, programs, units, res) -> None:
             f"fs_tick([{', '.join(_num(x) for x in row[1:])}], {_num(row[0])})" for row in q))
 
 
+class _Clock:
+    """Wall and CPU seconds of this process since it was made (CPU: the work itself, less
+    dependent on the shared machine's load than wall time)."""
+
+    def __init__(self):
+        self.wall, self.cpu = time.perf_counter(), time.process_time()
+
+    def read(self) -> tuple[float, float]:
+        return time.perf_counter() - self.wall, time.process_time() - self.cpu
+
+
 def stage_table(programs, units, limits, pair_matrices, path, grid_steps: int) -> dict:
-    """The executable stage in parts, before vs after (seconds, one process)."""
+    """The executable stage in parts, before vs after (wall and CPU seconds, one process)."""
     from scheduler.interlocks import _requirements, compile_interlocks, first_steps
     from sim.execution.limits import limit_fractions
     from sim.execution.run import make_executable, moving_masks, write_executable
@@ -85,56 +97,57 @@ def stage_table(programs, units, limits, pair_matrices, path, grid_steps: int) -
 
     res = make_executable(programs, limits, pair_matrices, path)  # warm every kernel
     rows = {}
-    before = after = 0.0
+    before = after = np.zeros(2)
     for (a, b), given in sorted(pair_matrices.items()):
         m = np.ascontiguousarray(given, dtype=bool)
         fb = first_steps(path, a, b, m.shape[0])
         fa = first_steps(path, b, a, m.shape[1])
-        t = time.perf_counter()
+        c = _Clock()
         r0 = _requirements_per_cell(m, fb, fa)
-        before += time.perf_counter() - t
-        t = time.perf_counter()
+        before = before + c.read()
+        c = _Clock()
         r1 = _requirements(m, fb, fa)
-        after += time.perf_counter() - t
+        after = after + c.read()
         assert all(np.array_equal(x, y) for x, y in zip(r0, r1, strict=True))
-    rows["interlock pass (all pairs)"] = (before, after)
-    t = time.perf_counter()
+    rows["interlock pass (all pairs)"] = (tuple(before), tuple(after))
+    c = _Clock()
     still = [~mk for mk in moving_masks(programs, limits)]
     compile_interlocks(path, pair_matrices, still)
-    rows["interlocks (whole compiler)"] = (None, time.perf_counter() - t)
-    t = time.perf_counter()
+    rows["interlocks (whole compiler)"] = (None, c.read())
+    c = _Clock()
     res = make_executable(programs, limits, pair_matrices, path)
-    total = time.perf_counter() - t
-    t = time.perf_counter()
+    total = np.array(c.read())
+    c = _Clock()
     for q, lim in zip(res.q, limits, strict=True):
         limit_fractions(q, lim)
     check_collisions(res.sigma, pair_matrices)
-    checks = time.perf_counter() - t
-    rows["timing (make_executable minus checks)"] = (None, total - checks)
-    rows["checks (fractions, 1 ms re-check)"] = (None, checks)
+    checks = np.array(c.read())
+    rows["timing (make_executable minus checks)"] = (None, tuple(total - checks))
+    rows["checks (fractions, 1 ms re-check)"] = (None, tuple(checks))
     with tempfile.TemporaryDirectory() as tmp:
-        t = time.perf_counter()
+        c = _Clock()
         _files_before(Path(tmp), programs, units, res)
-        f_before = time.perf_counter() - t
-        t = time.perf_counter()
+        f_before = c.read()
+        c = _Clock()
         write_executable(tmp, programs, units, res, limits)
-        f_after = time.perf_counter() - t
+        f_after = c.read()
     rows["files (executed/, controller/)"] = (f_before, f_after)
-    print(f"\n{'executable stage part':<40}{'before':>10}{'after':>10}{'ratio':>8}")
+    print(f"\n{'executable stage part':<40}{'before wall/CPU':>17}{'after wall/CPU':>17}"
+          f"{'ratio (CPU)':>12}")
     for name, (b0, a0) in rows.items():
-        b_txt = "" if b0 is None else f"{b0:.2f}s"
-        ratio = "" if b0 is None else f"{b0 / max(a0, 1e-9):.1f}x"
-        print(f"{name:<40}{b_txt:>10}{a0:>9.2f}s{ratio:>8}")
+        b_txt = "" if b0 is None else f"{b0[0]:.2f}/{b0[1]:.2f}s"
+        ratio = "" if b0 is None else f"{b0[1] / max(a0[1], 1e-9):.1f}x"
+        print(f"{name:<40}{b_txt:>17}{a0[0]:>10.2f}/{a0[1]:.2f}s{ratio:>12}")
     stage = total + f_after
-    print(f"{'whole stage (make_executable + files)':<40}{'':>10}{stage:>9.2f}s"
-          "   (floor 5 s; excludes the solve)")
+    print(f"{'whole stage (make_executable + files)':<40}{'':>17}{stage[0]:>10.2f}/"
+          f"{stage[1]:.2f}s   (floor 5 s; excludes the solve)")
     del grid_steps
     if len(programs) > 2:
         _scaling_row(programs, units, limits, pair_matrices, path, stage)
     return dict(rows)
 
 
-def _scaling_row(programs, units, limits, pair_matrices, path, stage_all: float) -> None:
+def _scaling_row(programs, units, limits, pair_matrices, path, stage_all) -> None:
     """With 3+ units: the same stage on the first interacting pair alone (its own columns
     of the schedule), so that two independent pairs can be compared with one."""
     from scheduler import CoordinationSpace
@@ -152,13 +165,13 @@ def _scaling_row(programs, units, limits, pair_matrices, path, stage_all: float)
     pm = {(0, 1): pair_matrices[(a, b)]}
     progs, lims, us = [programs[a], programs[b]], [limits[a], limits[b]], [units[a], units[b]]
     with tempfile.TemporaryDirectory() as tmp:
-        t = time.perf_counter()
+        c = _Clock()
         res = make_executable(progs, lims, pm, sub)
         write_executable(tmp, progs, us, res, lims)
-        one = time.perf_counter() - t
-    print(f"{'the pair (%d, %d) alone (same stage)' % (a, b):<40}{'':>10}{one:>9.2f}s"
-          f"   all {len(programs)} units / this pair: {stage_all / max(one, 1e-9):.2f}x "
-          f"(groups {interaction_groups(space)})")
+        one = c.read()
+    print(f"{'the pair (%d, %d) alone (same stage)' % (a, b):<40}{'':>17}{one[0]:>10.2f}/"
+          f"{one[1]:.2f}s   all {len(programs)} units / this pair (CPU): "
+          f"{stage_all[1] / max(one[1], 1e-9):.2f}x (groups {interaction_groups(space)})")
 
 
 def main(argv=None):

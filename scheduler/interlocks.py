@@ -64,44 +64,22 @@ def first_steps(path: np.ndarray, a: int, b: int, n_a: int) -> np.ndarray:
     return p[np.minimum(first, len(p) - 1), b]
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def _visit(i, j, fb, first_a, req_a, req_b):  # pragma: no cover - compiled
-    if j < fb:
-        req_a[i] = j
-    if i < first_a[j]:
-        req_b[j] = i
-
-
 @numba.njit(cache=True, nogil=True)
-def _requirements_packed(flat, words, off, rows, n_a, n_b, first_b, first_a):  # pragma: no cover
-    """:func:`_requirements` on the matrix's bytes ``flat (n_a * n_b,)`` (row-major), for
-    the rows ``rows`` (those holding a collision cell, ascending), read 8 cells at a time
-    from ``words`` (the same memory as uint64, ``words[w]`` holding the bytes
-    ``off + 8 w ...``): a word of 8 free cells is skipped in one test."""
+def _requirements_rows(collision, rows, first_b, first_a):  # pragma: no cover - compiled
+    """:func:`_requirements` over the rows ``rows`` (those holding a collision cell,
+    ascending), one branch per cell (a loop LLVM compiles to about 1 ns per cell)."""
+    n_a, n_b = collision.shape
     req_a = np.full(n_a, -1, dtype=np.int64)
     req_b = np.full(n_b, -1, dtype=np.int64)
-    nw = words.shape[0]
     for i in rows:
         fb = first_b[i]
-        row = i * n_b
-        end = row + n_b
-        p = row
-        while p < end and (p < off or (p - off) % 8 != 0):
-            if flat[p]:
-                _visit(i, p - row, fb, first_a, req_a, req_b)
-            p += 1
-        w = (p - off) // 8
-        while p + 8 <= end and w < nw:
-            if words[w] != 0:
-                for c in range(p, p + 8):
-                    if flat[c]:
-                        _visit(i, c - row, fb, first_a, req_a, req_b)
-            p += 8
-            w += 1
-        while p < end:
-            if flat[p]:
-                _visit(i, p - row, fb, first_a, req_a, req_b)
-            p += 1
+        row = collision[i]
+        for j in range(n_b):
+            if row[j]:
+                if j < fb:
+                    req_a[i] = j
+                if i < first_a[j]:
+                    req_b[j] = i
     return req_a, req_b
 
 
@@ -109,18 +87,18 @@ def _requirements(collision: np.ndarray, first_b: np.ndarray, first_a: np.ndarra
                   ) -> tuple[np.ndarray, np.ndarray]:
     """One row-major pass: ``req_a (n_a,)``, per step i of robot a the largest collision
     column j < first_b(i) (a may enter i only once b has passed it), and ``req_b (n_b,)``,
-    per step j of robot b the largest collision row i < first_a(j); -1 when none."""
+    per step j of robot b the largest collision row i < first_a(j); -1 when none.
+
+    Only the rows holding a collision cell are read cell by cell; numpy's vectorised
+    ``any`` and row maxima find them first at memory speed (a pair that never collides, as
+    units on other rails: one pass; a whole ply: 1 row in 10)."""
     m = np.ascontiguousarray(collision, dtype=np.bool_)
     n_a, n_b = m.shape
-    flat = m.reshape(-1).view(np.uint8)
-    off = (-flat.ctypes.data) % 8  # the first byte on an 8-byte boundary
-    n_words = max(len(flat) - off, 0) // 8
-    words = flat[off:off + 8 * n_words].view(np.uint64)
-    # numpy's vectorised any() finds the rows with a collision cell at memory speed (a
-    # whole ply: 1 row in 10); only those are read cell by cell
-    rows = np.flatnonzero(m.any(axis=1)) if m.size else np.zeros(0, np.int64)
-    return _requirements_packed(flat, words, off, rows.astype(np.int64), n_a, n_b,
-                                np.asarray(first_b, np.int64), np.asarray(first_a, np.int64))
+    if not m.any():
+        return np.full(n_a, -1, dtype=np.int64), np.full(n_b, -1, dtype=np.int64)
+    rows = np.flatnonzero(m.view(np.uint8).max(axis=1)).astype(np.int64)
+    return _requirements_rows(m, rows, np.asarray(first_b, np.int64),
+                              np.asarray(first_a, np.int64))
 
 
 def _compress(req: np.ndarray, first_b: np.ndarray, standstill: np.ndarray | None,

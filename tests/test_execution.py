@@ -66,8 +66,9 @@ def _requirements_reference(c, fb, fa):
     return req_a, req_b
 
 
-def test_interlock_requirements_read_8_cells_at_a_time_exactly():
-    """The word-skipping pass gives the per-cell answer on odd widths and unaligned views."""
+def test_interlock_requirements_skip_free_rows_exactly():
+    """The pass over the rows with a collision cell gives the per-cell answer (odd widths,
+    free rows and free matrices, unaligned and read-only views)."""
     from scheduler.interlocks import _requirements, first_steps
 
     rng = np.random.default_rng(11)
