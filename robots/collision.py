@@ -12,6 +12,7 @@ bounding box mapped by its pose, a conservative bound), then runs FCL's narrow p
 
 from __future__ import annotations
 
+import threading
 import weakref
 from typing import NamedTuple
 
@@ -156,23 +157,40 @@ def _box_gap(a: np.ndarray, b: np.ndarray) -> float:
     return float(box_gaps(a, b))
 
 
-def _placed(body: MeshBody, T: np.ndarray):
-    """One FCL object of ``body`` at the world pose ``T (4, 4)`` (its BVH cached; no box
-    corners: this is the narrow phase's hot path)."""
+_PLACED = threading.local()  # per thread: {MeshBody: [FCL object, FCL object]}
+
+
+def _placed(body: MeshBody, T: np.ndarray, slot: int = 0):
+    """The FCL object of ``body`` in ``slot`` (0 or 1: two poses of one mesh), moved to the
+    world pose ``T (4, 4)``. The narrow phase's hot path: an object is made once per body,
+    slot and thread and then only moved (making one walks every vertex for its local box,
+    0.1-0.4 ms for an arm link, against 10 us for a move); no box corners."""
     import fcl
 
-    return fcl.CollisionObject(fcl_geometry(body), fcl.Transform(T[:3, :3], T[:3, 3]))
+    cache = getattr(_PLACED, "objects", None)
+    if cache is None:
+        cache = _PLACED.objects = weakref.WeakKeyDictionary()
+    objects = cache.get(body)
+    if objects is None:
+        objects = cache[body] = [None, None]
+    tf = fcl.Transform(T[:3, :3], T[:3, 3])
+    obj = objects[slot]
+    if obj is None:
+        obj = objects[slot] = fcl.CollisionObject(fcl_geometry(body), tf)
+    else:
+        obj.setTransform(tf)
+    return obj
 
 
 def mesh_distance(a: MeshBody, T_a: np.ndarray, b: MeshBody, T_b: np.ndarray) -> float:
     """FCL distance [m] between two posed meshes; 0.0 when they touch or intersect."""
-    return objects_distance(_placed(a, T_a), _placed(b, T_b))
+    return objects_distance(_placed(a, T_a), _placed(b, T_b, 1))
 
 
 def meshes_closer_than(a: MeshBody, T_a: np.ndarray, b: MeshBody, T_b: np.ndarray,
                        clearance_m: float) -> bool:
     """Whether two posed meshes touch (clearance 0) or come closer than ``clearance_m``."""
-    oa, ob = _placed(a, T_a), _placed(b, T_b)
+    oa, ob = _placed(a, T_a), _placed(b, T_b, 1)
     if clearance_m <= 0.0:
         return objects_closer_than(oa, ob, 0.0)
     return objects_distance(oa, ob) < clearance_m
