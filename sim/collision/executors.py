@@ -10,7 +10,10 @@ interruption loses no finished tile.
 
 from __future__ import annotations
 
+import dataclasses
+import tempfile
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -41,13 +44,38 @@ def _run_tile(tile: tuple) -> np.ndarray:
     return _WORKER.compute(Tile(*tile))
 
 
+def _init_worker_from_files(problem: PairProblem, path_a: str, path_b: str) -> None:
+    """:func:`_init_worker` with the poses read from the ``.npy`` files the parent wrote."""
+    _init_worker(dataclasses.replace(problem, T_a=np.load(path_a, allow_pickle=False),
+                                     T_b=np.load(path_b, allow_pickle=False)))
+
+
 def _run(kind: str, problem: PairProblem, tiles: Sequence[Tile],
          on_done: Callable[[Tile, np.ndarray], None], workers: int | None,
          address: str | None = None) -> None:
     if kind == "local" or (kind == "ray" and workers):
         workers = min(workers or default_workers(), len(tiles))
-    pool = TaskPool(kind, _run_tile, workers, address, initializer=_init_worker,
-                    initargs=(problem,))
+    if kind != "local":
+        _run_pool(kind, tiles, on_done, workers, address, _init_worker, (problem,))
+        return
+    # A spawned worker gets its initializer's arguments pickled through a pipe, one worker
+    # after the other: the poses of a whole ply (about 120 MB) took seconds per worker.
+    # They go through one temporary .npy file per robot instead (read from the page cache).
+    with tempfile.TemporaryDirectory(prefix="fibresim-poses-") as tmp:
+        paths = []
+        for name, T in (("T_a", problem.T_a), ("T_b", problem.T_b)):
+            paths.append(str(Path(tmp) / f"{name}.npy"))
+            np.save(paths[-1], T, allow_pickle=False)
+        light = dataclasses.replace(problem, T_a=problem.T_a[:0], T_b=problem.T_b[:0])
+        _run_pool(kind, tiles, on_done, workers, address, _init_worker_from_files,
+                  (light, *paths))
+
+
+def _run_pool(kind: str, tiles: Sequence[Tile],
+              on_done: Callable[[Tile, np.ndarray], None], workers: int | None,
+              address: str | None, initializer, initargs: tuple) -> None:
+    pool = TaskPool(kind, _run_tile, workers, address, initializer=initializer,
+                    initargs=initargs)
     interrupted = True
     try:
         for tile, bits in pool.map_unordered((Tile(*t), tuple(t)) for t in tiles):

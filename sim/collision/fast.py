@@ -85,17 +85,62 @@ def _block_max(x: np.ndarray, block: int) -> np.ndarray:
     return out
 
 
+def block_refs(n_steps: int, block: int) -> np.ndarray:
+    """The reference step (block middle, clipped to the last step) of every block of
+    ``block`` steps: ``(B,) int``."""
+    n_blocks = -(-n_steps // block)
+    return np.minimum(np.arange(n_blocks) * block + block // 2, n_steps - 1)
+
+
 def block_deviation(P0: np.ndarray, P1: np.ndarray, block: int) -> tuple[np.ndarray, np.ndarray]:
     """Per block of ``block`` steps and link: the reference step (block middle) and the largest
     distance of either capsule endpoint from its reference position. ``P0, P1 (T, L, 3)`` ->
     ``ref (B,) int``, ``dev (B, L)`` m."""
     T = P0.shape[0]
     n_blocks = -(-T // block)
-    ref = np.minimum(np.arange(n_blocks) * block + block // 2, T - 1)
+    ref = block_refs(T, block)
     of = np.minimum(np.arange(T) // block, n_blocks - 1)
     d0 = np.linalg.norm(P0 - P0[ref[of]], axis=-1)
     d1 = np.linalg.norm(P1 - P1[ref[of]], axis=-1)
     return ref, _block_max(np.maximum(d0, d1), block)
+
+
+@_jit
+def _pose_deviation(T, points, ref, block, out):
+    """``out (B, L)``: per block of ``block`` steps and link, the largest distance of any of
+    the link-frame ``points (L, K, 3)`` posed by ``T (T, L, 4, 4)`` from its position at the
+    block's reference step ``ref (B,)``: ``|(R_t - R_ref) p + t_t - t_ref|``."""
+    n_blocks = ref.shape[0]
+    out[:, :] = 0.0
+    for t in range(T.shape[0]):
+        b = min(t // block, n_blocks - 1)
+        r = ref[b]
+        for m in range(T.shape[1]):
+            worst = out[b, m]
+            for k in range(points.shape[1]):
+                d2 = 0.0
+                for i in range(3):
+                    d = T[t, m, i, 3] - T[r, m, i, 3]
+                    for j in range(3):
+                        d += (T[t, m, i, j] - T[r, m, i, j]) * points[m, k, j]
+                    d2 += d * d
+                worst = max(worst, d2)
+            out[b, m] = worst
+    for b in range(n_blocks):
+        for m in range(T.shape[1]):
+            out[b, m] = np.sqrt(out[b, m])
+
+
+def pose_deviation(T: np.ndarray, points: np.ndarray, ref: np.ndarray, block: int) -> np.ndarray:
+    """Per block of ``block`` steps and link: the largest distance of any link-frame point
+    ``points (L, K, 3)`` posed by ``T (T, L, 4, 4)`` from its position at the block's
+    reference step ``ref (B,)`` -> ``dev (B, L)`` m (one pass, no posed copies). Rounding
+    differs from posing first by ulps, far inside ``CULL_EPS_M``."""
+    out = np.empty((len(ref), T.shape[1]))
+    _pose_deviation(np.ascontiguousarray(T, dtype=np.float64),
+                    np.ascontiguousarray(points, dtype=np.float64),
+                    np.ascontiguousarray(ref, dtype=np.int64), int(block), out)
+    return out
 
 
 def corner_deviation(C: np.ndarray, ref: np.ndarray, block: int) -> np.ndarray:

@@ -128,7 +128,11 @@ def _run_problem(problem: PairProblem, executor: str | None, tile: int,
         bits = np.zeros((n_a, (n_b + 7) // 8), dtype=np.uint8)
 
         def place(t: Tile, tile_bits: np.ndarray) -> None:
-            rows = np.packbits(unpack_tile(tile_bits, t.shape), axis=1)
+            h, w = t.shape
+            if w % 8 == 0:  # the row-major packed tile is already its rows, packed
+                rows = tile_bits.reshape(h, w // 8)
+            else:
+                rows = np.packbits(unpack_tile(tile_bits, t.shape), axis=1)
             bits[t.i0:t.i1, t.j0 // 8:t.j0 // 8 + rows.shape[1]] = rows
     checkpoint = None
     if checkpoint_dir is not None:

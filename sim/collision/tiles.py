@@ -15,7 +15,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .geometry import LinkSet, world_capsules, world_obb_corners, world_obbs
+from .geometry import LinkSet, obb_corners, world_capsules, world_obbs
 from .motion_bound import cumulative_link_motion
 
 METHODS = ("fast", "brute")
@@ -93,13 +93,16 @@ class TileWorker:
             caps = []
             for links, T in ((problem.links_a, problem.T_a), (problem.links_b, problem.T_b)):
                 P0, P1 = world_capsules(links, T)
-                coarse = fast.block_deviation(P0, P1, fast.BLOCK_COARSE)
-                fine = fast.block_deviation(P0, P1, fast.BLOCK_FINE)
+                ends = np.stack([links.cap_p0, links.cap_p1], axis=1)  # (L, 2, 3)
+                coarse, fine = (fast.block_refs(len(T), block)
+                                for block in (fast.BLOCK_COARSE, fast.BLOCK_FINE))
+                coarse = (coarse, fast.pose_deviation(T, ends, coarse, fast.BLOCK_COARSE))
+                fine = (fine, fast.pose_deviation(T, ends, fine, fast.BLOCK_FINE))
                 C, Ax = world_obbs(links, T)
-                corners = world_obb_corners(links, T)
+                corners = obb_corners(links)
                 boxes = (C, Ax, np.ascontiguousarray(links.obb_half),
-                         fast.corner_deviation(corners, coarse[0], fast.BLOCK_COARSE),
-                         fast.corner_deviation(corners, fine[0], fast.BLOCK_FINE))
+                         fast.pose_deviation(T, corners, coarse[0], fast.BLOCK_COARSE),
+                         fast.pose_deviation(T, corners, fine[0], fast.BLOCK_FINE))
                 caps.append((np.ascontiguousarray(np.stack([P0, P1], axis=2)), coarse, fine,
                              boxes, cumulative_link_motion(links, T)))
             self._caps = caps
