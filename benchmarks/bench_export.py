@@ -2,16 +2,20 @@
 
 Measures, in one process on this machine:
 
-1. the per-scenario cost in a single process, split into geometry (cell, programs, collision
-   matrices) and the exact solve + record, over ``--count`` scenarios;
-2. the whole `sim export` on the local process pool with ``--workers`` workers (fresh folder),
-   i.e. the throughput including process start-up, shards, Minari and manifest;
-3. the driver-side cost of writing the dataset (shards + Minari + manifest) per scenario.
+1. the per-draw cost in a single process, split into the cell + programs, the collision
+   matrices, and the exact solve + record, over ``--count`` scenarios (rejected draws are
+   charged to the accepted ones);
+2. what a worker spends per scenario writing its shard (Parquet, HDF5, the Minari expert
+   episodes) and what the driver spends per scenario (appending a shard's episodes to the
+   Minari datasets, stats and manifest): the driver's part runs while the workers compute;
+3. whole `sim export` runs (fresh folders) on the executors and worker counts of ``--runs``,
+   with the first shard's sha256 (equal in every run: same seed, same bytes).
 
-From these it projects the wall time of 10 000 scenarios on k workers: per-scenario compute /
-(k x the parallel efficiency measured in step 2) plus the serial driver-side writing.
+From these it projects the wall time of 10 000 scenarios on k workers: each scenario costs a
+worker its compute + shard writing, the driver's per-scenario part overlaps the workers', so
+the rate is bounded by k / (compute + writing) and by 1 / (driver part).
 
-    python benchmarks/bench_export.py --count 8 --parts wingcover,coupon --workers 2
+    python benchmarks/bench_export.py --count 4 --runs local:1,local:2,ray:1,ray:2
 """
 
 from __future__ import annotations
@@ -31,13 +35,13 @@ def main() -> None:
     parser.add_argument("--parts", default="wingcover,coupon")
     parser.add_argument("--robots", type=int, default=2)
     parser.add_argument("--courses-per-robot", type=int, default=2)
-    parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--starts", default="home")
     parser.add_argument("--ends", default="home")
     parser.add_argument("--rail-inset", default="0.9,1.3")
     parser.add_argument("--step-stride", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--target", type=int, default=10_000)
+    parser.add_argument("--cluster", type=int, default=64, help="cores of the projected cluster")
     parser.add_argument("--runs", default="local:1,local:2,ray:1,ray:2",
                         help="whole exports to time, EXECUTOR:WORKERS (default local:1,local:2,"
                         "ray:1,ray:2; this 2-core machine runs at most 2 workers)")
@@ -46,8 +50,9 @@ def main() -> None:
     from robots.errors import FibreSimError
     from sim.export import ExportConfig, ScenarioDistribution, export_dataset
     from sim.export.geometry import scenario_arrays
-    from sim.export.runner import write_dataset
-    from sim.export.scenario_record import make_scenario_record
+    from sim.export.minari_export import MinariGatherer
+    from sim.export.runner import MINARI_EPISODES, SCENARIO_DIR, merge_shards, shard_task
+    from sim.export.scenario_record import make_scenario_record, save_scenario_record
     from sim.export.scenarios import unique_scenarios
 
     lo, hi = (float(x) for x in args.rail_inset.split(","))
@@ -59,38 +64,63 @@ def main() -> None:
                                         rail_inset_m=(lo, hi), step_stride=args.step_stride)
     scenarios = unique_scenarios(distribution, args.seed, args.count)
 
-    # 1. per-scenario cost in one process
-    geometry_s, solve_s, records, cells = [], [], [], []
+    # 1. per-draw cost in one process
+    stages = {"cell + programs": [], "matrices": [], "solve + record": []}
+    draws_s, records, cells = [], [], []
     for index, scenario in scenarios:
         t0 = time.perf_counter()
-        t1 = t0
+        timings: dict = {}
         try:
-            counts, pairs, waits, safe = scenario_arrays(scenario)
+            counts, pairs, waits, safe = scenario_arrays(scenario, timings=timings)
             t1 = time.perf_counter()
-            record = make_scenario_record(scenario.scenario_id, index, scenario.to_json(), counts,
-                                 pairs, waits, safe)
+            record = make_scenario_record(scenario.scenario_id, index, scenario.to_json(),
+                                          counts, pairs, waits, safe)
+            timings["solve + record"] = time.perf_counter() - t1
         except FibreSimError as exc:  # a rejected draw still costs its time; report, go on
             print(f"  scenario {index}: rejected ({type(exc).__name__}: {str(exc)[:100]})")
-            geometry_s.append(time.perf_counter() - t0)
-            continue
-        t2 = time.perf_counter()
-        geometry_s.append(t1 - t0)
-        solve_s.append(t2 - t1)
-        records.append(record)
-        cells.append(sum(m.size for m in record.matrices))
-    # rejected draws cost time too: charge it to the accepted ones
-    per_scenario = (sum(geometry_s) + sum(solve_s)) / max(len(records), 1)
+        else:
+            records.append(record)
+            cells.append(sum(m.size for m in record.matrices))
+        draws_s.append(time.perf_counter() - t0)
+        for k, values in stages.items():
+            values.append(timings.get(k, 0.0))
+    n_ok = max(len(records), 1)
+    compute = sum(draws_s) / n_ok  # rejected draws charged to the accepted ones
 
     tmp = Path(tempfile.mkdtemp(prefix="bench_export_"))
     try:
-        # 3. driver-side writing (shards in both formats + Minari + manifest)
-        config = ExportConfig(count=max(len(records), 1), seed=args.seed,
-                              distribution=distribution, formats=("parquet", "hdf5"))
+        # 2. a worker's shard writing and the driver's part, per scenario
+        out = tmp / "write"
+        (out / SCENARIO_DIR).mkdir(parents=True)
+        for r in records:
+            save_scenario_record(r, out / SCENARIO_DIR / f"{r.scenario_id}.npz")
+        ids = [r.scenario_id for r in records]
+        config = ExportConfig(count=n_ok, seed=args.seed, distribution=distribution,
+                              formats=("parquet", "hdf5"), shard_size=2)
+        writing = dict.fromkeys(("parquet", "hdf5", "source40", "egocentric"), 0.0)
+        results = []
+        for s, start in enumerate(range(0, len(ids), 2)):
+            chunk = ids[start:start + 2]
+            for part in writing:
+                fmts = [part] if part in ("parquet", "hdf5") else []
+                minari = [] if fmts else [part]
+                t0 = time.perf_counter()
+                shard_task({"out": str(out), "shard": s, "scenario_ids": chunk,
+                            "formats": fmts, "minari": minari, "seed": args.seed})
+                writing[part] += (time.perf_counter() - t0) / n_ok
+            results.append(shard_task({"out": str(out), "shard": s, "scenario_ids": chunk,
+                                       "formats": ["parquet", "hdf5"],
+                                       "minari": ["source40", "egocentric"],
+                                       "seed": args.seed}))
+        write_s = sum(writing.values())
         t0 = time.perf_counter()
-        write_dataset(tmp / "write", records, config, 0, 0)
-        write_s = (time.perf_counter() - t0) / max(len(records), 1)
+        gatherer = MinariGatherer(out / "minari", out / MINARI_EPISODES, config.minari)
+        for s in range(len(results)):
+            gatherer.append(s)
+        merge_shards(out, results, ids, config, 0, 0, gatherer.finish())
+        driver_s = (time.perf_counter() - t0) / n_ok
 
-        # 2. whole exports (fresh folders): per-worker scenarios and shards, merged manifest
+        # 3. whole exports (fresh folders)
         runs = []
         for item in args.runs.split(","):
             kind, workers = item.split(":")
@@ -99,60 +129,50 @@ def main() -> None:
                                       executor=kind, workers=int(workers))
             r = export_dataset(run_config, tmp / item.replace(":", "-"), progress=False)
             runs.append((kind, int(workers), r, r.manifest["shards"][0]["sha256"]))
-            if kind == "local" and int(workers) == args.workers:
-                result = r
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+    load = os.getloadavg()[0]
+    print(f"\nsim export benchmark: {len(records)} of {len(draws_s)} draws accepted, parts "
+          f"{args.parts}, {args.robots} robots, {args.courses_per_robot} course(s) per robot, "
+          f"start {args.starts}, end {args.ends}, step stride {args.step_stride}; "
+          f"machine load average {load:.1f} on {os.cpu_count()} cores")
+    if cells:
+        print(f"  matrix cells per scenario: median {statistics.median(cells):.0f}, "
+              f"max {max(cells)}")
+    print("  draws in order, s: " + ", ".join(f"{g:.1f}" for g in draws_s)
+          + " (the first of a process also builds the link trees)")
+    print(f"\n{'per accepted scenario, one process':<52}{'s':>9}{'share':>8}")
+    per_stage = {k: sum(v) / n_ok for k, v in stages.items()}
+    rows = [*per_stage.items(),
+            *((f"worker writes its shard: {k}", v) for k, v in writing.items())]
+    worker_s = compute + write_s
+    for name, sec in rows:
+        print(f"  {name:<50}{sec:>9.3f}{sec / worker_s:>8.1%}")
+    print(f"  {'= a worker per scenario':<50}{worker_s:>9.3f}")
+    print(f"  {'driver per scenario (Minari append, manifest)':<50}{driver_s:>9.3f}"
+          "   (overlaps the workers)")
 
     print(f"\nwhole export of {args.count} scenarios (parquet + Minari), fresh folder")
     print(f"{'executor':<10}{'workers':>8}{'s':>10}{'per min':>10}{'vs 1 worker':>13}"
           f"{'vs 7.2/min':>12}  first shard sha256")
-    one = {}
+    one: dict = {}
     for kind, workers, r, sha in runs:
         rate = 60.0 * r.computed / r.seconds
-        one.setdefault(kind, rate if workers == 1 else None)
+        if workers == 1:
+            one[kind] = rate
         base1 = one.get(kind)
         print(f"{kind:<10}{workers:>8}{r.seconds:>10.1f}{rate:>10.2f}"
               f"{(rate / base1 if base1 else float('nan')):>13.2f}{rate / 7.2:>12.2f}  {sha[:12]}")
-    print("  geometry per draw, in draw order (the first builds the link trees): "
-          + ", ".join(f"{g:.1f}" for g in geometry_s) + " s")
-    hours = args.target * per_scenario / 64 / 3600
-    print(f"  projected {args.target} scenarios on a 64-core Ray cluster at the measured "
-          f"per-scenario cost ({per_scenario:.1f} s, one core each): {hours:.2f} h (ideal)")
+    print(f"  same first shard in every run: {len({sha for *_, sha in runs}) == 1}")
 
-    serial_rate = 60.0 / (per_scenario + write_s)
-    pool_rate = 60.0 * result.computed / result.seconds
-    efficiency = pool_rate / (serial_rate * args.workers)
-    n_draws = len(geometry_s)
-    print(f"\nsim export benchmark: {len(records)} of {n_draws} draws accepted, parts "
-          f"{args.parts}, {args.robots} robots, {args.courses_per_robot} course(s) per robot, "
-          f"start {args.starts}, end {args.ends}, step stride {args.step_stride}")
-    if cells:
-        print(f"  matrix cells per scenario: median {statistics.median(cells):.0f}, "
-              f"max {max(cells)}")
-    print(f"{'stage':<48}{'s':>10}{'per min':>10}{'ratio':>8}")
-    base = per_scenario + write_s
-    rows = [
-        ("per draw: cell + programs + matrices", statistics.mean(geometry_s)),
-        ("per accepted: exact solve + record", statistics.mean(solve_s) if solve_s else 0.0),
-        ("per accepted: writing (2 formats, Minari)", write_s),
-        ("per accepted, one process (rejects charged)", base),
-        (f"per accepted, local pool of {args.workers} (whole export)", 60.0 / pool_rate),
-    ]
-    for name, sec in rows:
-        rate = 60.0 / sec if sec > 0 else float("inf")
-        print(f"{name:<48}{sec:>10.3f}{rate:>10.1f}{sec / base:>8.2f}")
-    print(f"  local pool speed-up {efficiency * args.workers:.2f} on {args.workers} workers "
-          f"(efficiency {efficiency:.2f}; machine load average {os.getloadavg()[0]:.1f})")
-    print(f"\nprojected wall time for {args.target} scenarios on k independent workers: "
-          "compute / k (ideal; scenarios share nothing) and / (k x the measured efficiency),"
-          " plus the driver's serial writing:")
-    print(f"{'workers k':>10}{'ideal h':>10}{'measured h':>12}")
-    for k in (1, 2, 8, 32, 128, 512):
-        eff = 1.0 if k == 1 else min(efficiency, 1.0)
-        ideal = args.target * (per_scenario / k + write_s)
-        measured = args.target * (per_scenario / (k * eff) + write_s)
-        print(f"{k:>10}{ideal / 3600:>10.2f}{measured / 3600:>12.2f}")
+    print(f"\nprojected wall time for {args.target} scenarios on k cores: a worker per "
+          f"scenario {worker_s:.1f} s, the driver {driver_s:.2f} s per scenario alongside")
+    print(f"{'cores k':>10}{'scen/min':>10}{'hours':>8}  bound")
+    for k in sorted({1, 2, 8, 32, args.cluster, 128}):
+        rate = min(k / worker_s, 1.0 / driver_s)  # scenarios per second
+        bound = "workers" if k / worker_s <= 1.0 / driver_s else "driver"
+        print(f"{k:>10}{60 * rate:>10.1f}{args.target / rate / 3600:>8.2f}  {bound}")
 
 
 if __name__ == "__main__":

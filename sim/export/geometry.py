@@ -105,20 +105,29 @@ def _prepared_links(unit, robot: str):
     return _LINK_CACHE[key]
 
 
-def scenario_arrays(scenario: Scenario, method: str = "fast"):
+def scenario_arrays(scenario: Scenario, method: str = "fast", timings: dict | None = None):
     """``(step_counts, {(a, b): bool (n_a, n_b)}, can_wait)`` of a scenario, and per pair
     whether the clearance covers both robots' largest motion between two steps.
+
+    ``timings`` (a dict), when given, gets the seconds of ``"cell + programs"`` and
+    ``"matrices"`` (poses, link trees, corner checks, matrices, between-step bound).
 
     Raises :class:`ScenarioRejected` (a robot without a course, start or goal in collision),
     ``robots.UnreachableError`` and the jobs package's ``ProgramError`` subclasses (a program
     that leaves the joint limits or hits the static cell); the exporter records such draws as
     rejected.
     """
+    import time
+
     from robots import fk_links
     from sim.collision import between_steps, collision_matrix
 
+    t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="fibresim_export_") as work:
         cell_model, programs = scenario_programs(scenario, work)
+    t1 = time.perf_counter()
+    if timings is not None:
+        timings["cell + programs"] = t1 - t0
     for k, p in enumerate(programs):
         if p.can_wait.all():
             raise ScenarioRejected(f"robot{k} got no course (program of {len(p.t)} steps "
@@ -150,4 +159,6 @@ def scenario_arrays(scenario: Scenario, method: str = "fast"):
     counts = tuple(len(idx) for idx in keep)
     waits = tuple(np.asarray(p.can_wait[idx], dtype=np.bool_) for p, idx in zip(programs, keep,
                                                                                strict=True))
+    if timings is not None:
+        timings["matrices"] = time.perf_counter() - t1
     return counts, matrices, waits, safe
