@@ -61,6 +61,9 @@ class ArrayStore:
 
     with_start = True
 
+    def junction_ok(self, k, a, b):
+        return True  # synthetic pieces: no joint limits
+
     def reachable(self, k, j):
         return self.reach[(k, j)]
 
@@ -149,6 +152,9 @@ class RandomBlockStore:
 
     def job_keys(self, k, order, from_home=False):
         return [f"j{j}" for j in order]
+
+    def junction_ok(self, k, a, b):
+        return True  # synthetic pieces: no joint limits
 
     def status(self, a, b):
         if self.unpacked(a, b) is None:
@@ -501,3 +507,52 @@ def test_sim_generate_optimised_plan(tmp_path):
     laid = sorted(itertools.chain(*plan["optimised"]["orders"]))
     assert laid == sorted(itertools.chain(*plan["default"]["orders"])) and len(laid) == 2
     assert plan["optimised"]["makespan_steps"] <= plan["default"]["makespan_steps"]
+
+
+def test_job_keys_round_trip_direction_and_turn():
+    """Job piece keys carry the direction and the tool-roll turn, and parse back."""
+    from sim.planning.store import job_key, key_job, key_way, park_key, transit_key
+
+    for job, rev, turn in itertools.product((0, 7, 42), (False, True), (0, 1, -1)):
+        key = job_key(job, rev, turn)
+        assert key_job(key[1:]) == job and key_way(key[1:]) == (rev, turn)
+    assert transit_key("j3ru", "j4") == "t3ru-4" and park_key("j5d") == "p5d"
+
+
+def test_sweep_plans_lay_every_course_once_within_reach():
+    """The sweep starts hand the busier unit's boundary courses over, every course laid once
+    by a unit that reaches it, the receiving unit inside-out."""
+    from sim.planning.optimise import sweep_plans
+
+    store = ArrayStore(10, seed=3, overlap=4)
+    start = default_plan(store)
+    reach = {(k, j): store.reachable(k, j) for k in range(2) for j in range(10)}
+    plans = sweep_plans(store, start, reach)
+    assert len(plans) == 2  # the busier unit has 2 courses the other reaches
+    for size, plan in enumerate(plans, start=1):
+        check_plan(store, plan)
+        moved = [len(set(plan.orders[k]) - set(start.orders[k])) for k in range(2)]
+        assert sorted(moved) == [0, size]
+
+
+def test_transit_bound_below_ruckig_time_optimal():
+    """The jerk-limited transit bound is never above the time-optimal Ruckig move between
+    the same rest poses of a real unit, and within one step of it (a tight bound)."""
+    import tempfile
+
+    import jobs
+    import robots
+    from jobs.motion import ruckig_transit
+    from sim.planning.optimise import transit_bound_steps
+
+    cfg = jobs.JobConfig()
+    rng = np.random.default_rng(5)
+    with tempfile.TemporaryDirectory() as d:
+        unit = robots.build_cell(robots.preset_cell(2), d).units[0]
+        for _ in range(60):
+            q0 = unit.home_q + rng.normal(0, 1, 7) * rng.choice([0.001, 0.05, 1.0])
+            q1 = q0 + rng.normal(0, 1, 7) * rng.choice([0.001, 0.05, 1.0, 3.0])
+            steps = len(ruckig_transit(unit, q0, q1, cfg)) - 1
+            bound = transit_bound_steps(unit, q0, q1, cfg.jerk_per_acc)
+            assert steps - 1 <= bound <= steps
+            assert transit_bound_steps(unit, q0, q1) <= bound

@@ -194,7 +194,8 @@ def evaluate(store: PieceStore, plan: Plan) -> Evaluation:
     c = compose(store, plan)
     space = scheduler.CoordinationSpace(c.matrix.shape, {(0, 1): c.matrix}, c.can_wait)
     sched = scheduler.solve(space, algo="dp", allow_infeasible=True)
-    clean = all(store.piece(k, key).clean for k in range(2) for key in c.keys[k])
+    clean = all(store.piece(k, key).clean for k in range(2) for key in c.keys[k]) and all(
+        store.junction_ok(k, a, b) for k in range(2) for a, b in zip(c.keys[k], c.keys[k][1:]))
     return Evaluation(plan, int(sched.makespan_steps), bool(sched.feasible),
                       tuple(int(x) for x in c.matrix.shape), int(sched.sequential_steps), clean,
                       sched)

@@ -50,16 +50,42 @@ def default_plan(store: PieceStore, jobs=None) -> Plan:
     return Plan(tuple(orders))
 
 
-def transit_bound_steps(unit, q0: np.ndarray, q1: np.ndarray) -> int:
+def transit_bound_steps(unit, q0: np.ndarray, q1: np.ndarray,
+                        jerk_per_acc: float | None = None) -> int:
     """Fewest 4 ms steps of any rest-to-rest move ``q0 -> q1`` within the unit's velocity and
-    acceleration limits (per joint: triangle or trapezoid profile; the slowest joint)."""
+    acceleration limits, and with ``jerk_per_acc`` its jerk limit (``jerk_per_acc`` x the
+    acceleration limit, what validation checks; None: no jerk limit): per joint the
+    time-optimal 1-D profile (trapezoid / triangle, or its S-curve), the slowest joint."""
     from jobs.timing import DT_S
 
     d = np.abs(np.asarray(q1, float) - np.asarray(q0, float))
-    v, a = unit.vel_limit, unit.acc_limit
-    tri = d <= v * v / a
-    t = np.where(tri, 2.0 * np.sqrt(d / a), d / v + v / a)
+    v, a = np.asarray(unit.vel_limit, float), np.asarray(unit.acc_limit, float)
+    if jerk_per_acc is None:
+        tri = d <= v * v / a
+        t = np.where(tri, 2.0 * np.sqrt(d / a), d / v + v / a)
+    else:
+        t = np.array([_s_curve_time(float(x), float(vv), float(aa), float(aa * jerk_per_acc))
+                      for x, vv, aa in zip(d, v, a, strict=True)])
     return int(math.floor(float(t.max()) / DT_S * (1 - 1e-9)))
+
+
+def _s_curve_time(d: float, v: float, a: float, j: float) -> float:
+    """Least time [s] of a rest-to-rest move over ``d`` with |velocity| <= v, |acceleration|
+    <= a, |jerk| <= j (the symmetric time-optimal S-curve)."""
+    if d <= 0.0:
+        return 0.0
+    a_top = min(a, math.sqrt(v * j))  # the peak acceleration on the way to full speed
+
+    def ramp(vp: float, ap: float) -> float:  # time from rest to vp with peak accel ap
+        return vp / ap + ap / j
+
+    if d >= v * ramp(v, a_top):  # reaches full speed: ramp up, cruise, ramp down
+        return 2.0 * ramp(v, a_top) + (d - v * ramp(v, a_top)) / v
+    # no cruise: peak velocity vp with d = vp * ramp(vp)
+    vp = 0.5 * a * (-(a / j) + math.sqrt((a / j) ** 2 + 4.0 * d / a))
+    if vp >= a * a / j:  # the peak acceleration a is reached
+        return 2.0 * ramp(vp, a)
+    return 4.0 * (d / (2.0 * j)) ** (1.0 / 3.0)  # pure jerk ramps
 
 
 class Bound(NamedTuple):
@@ -74,13 +100,13 @@ class Bound(NamedTuple):
 def lower_bound(store: PieceStore, jobs=None, time_limit_s: float = 10.0) -> Bound:
     """A makespan no plan of the courses ``jobs`` can beat (collisions relaxed).
 
-    Unit k laying course c costs ``w[k, c]`` = the fewest, over its directions and tool-roll
-    turns, of the job's steps + the fewest steps of any transit into it from another course
-    unit k reaches; its first job has no transit, so each unit's work is at least
-    ``sum w - max tau`` plus its shortest park piece (and start piece, with ``start =
-    home``). The relaxation is the best split of these costs over the units (CP-SAT,
-    optimal or its proven bound); ``forced_work`` is the larger unit work of the courses
-    only one unit reaches.
+    Unit k laying course c costs ``w[k, c]`` = the fewest, over its directions and
+    tool-roll turns, of the job's steps + the fewest steps of any transit into it from
+    another course unit k reaches (:func:`transit_bound_steps`, jerk-limited); its first
+    job has no transit, so each unit's work is at least ``sum w - max tau`` plus its
+    shortest park piece (and start piece, with ``start = home``). The relaxation is the
+    best split of these costs over the units (CP-SAT, optimal or its proven bound);
+    ``forced_work`` is the larger unit work of the courses only one unit reaches.
     """
     from ortools.sat.python import cp_model
 
@@ -89,6 +115,7 @@ def lower_bound(store: PieceStore, jobs=None, time_limit_s: float = 10.0) -> Bou
     for j in wanted:
         if not (reach[(0, j)] or reach[(1, j)]):
             raise ConfigError(f"job {j} is out of reach of both units")
+    jerk = getattr(store.cfg, "jerk_per_acc", None)
     w, tau_max = {}, [0, 0]
     for k in range(2):
         unit = store.units[k]
@@ -100,7 +127,8 @@ def lower_bound(store: PieceStore, jobs=None, time_limit_s: float = 10.0) -> Bou
         for j in mine:
             best = None
             for p in [q for i, q in ways if i == j]:
-                others = [transit_bound_steps(unit, q.q[-1], p.q[0]) for i, q in ways if i != j]
+                others = [transit_bound_steps(unit, q.q[-1], p.q[0], jerk)
+                          for i, q in ways if i != j]
                 tau = min(others) if others else 0
                 tau_max[k] = max(tau_max[k], tau)  # whichever direction comes first
                 cost = p.n_steps - 1 + tau
@@ -229,10 +257,30 @@ def _x_rank(store: PieceStore) -> dict[int, int]:
 
 def _neighbour(store, plan: Plan, rng, rank, max_jump, jobs_reach) -> Plan | None:
     orders = [list(plan.orders[0]), list(plan.orders[1])]
-    move = rng.integers(4)
+    move = rng.integers(5)
     k = int(rng.integers(2))
     o = orders[k]
-    if move == 0 and len(o) >= 2:  # swap two courses
+    if move == 4:  # a block of boundary courses to the other unit, next to its nearest one
+        other = orders[1 - k]
+        inner = float(store.tasks.bounds_m[1])
+        x = dict(zip([j for j, _ in store.tasks.courses], store.tasks.x_m, strict=True))
+        movable = sorted((c for c in o if jobs_reach[(1 - k, c)]),
+                         key=lambda c: (abs(x[c] - inner), c))
+        size = 1 + int(rng.integers(min(3, len(movable)))) if movable else 0
+        if not size or len(o) - size < 1:
+            return None
+        block = movable[:size]
+        for c in block:
+            o.remove(c)
+        near = min(range(len(other)), key=lambda i: (abs(x[other[i]] - inner), i))
+        at = near + int(rng.integers(2))  # before or after it
+        if rng.random() < 0.5:
+            block = block[::-1]
+        other[at:at] = block
+        move = -1
+    if move == -1:
+        pass
+    elif move == 0 and len(o) >= 2:  # swap two courses
         i, j = rng.choice(len(o), 2, replace=False)
         o[i], o[j] = o[j], o[i]
     elif move == 1 and len(o) >= 2:  # move one course elsewhere
@@ -259,10 +307,44 @@ def _neighbour(store, plan: Plan, rng, rank, max_jump, jobs_reach) -> Plan | Non
     return new
 
 
+def sweep_plans(store: PieceStore, plan: Plan, reach, sizes=(1, 2, 3)) -> list[Plan]:
+    """Plans that hand the ``s`` (of ``sizes``) courses of ``plan``'s busier unit nearest the
+    shared zone boundary (within the other's reach) to the other unit, which then lays its
+    courses inside-out (from the boundary away) while the busier one keeps ``plan``'s order:
+    the two units sweep the same way along the rail and meet nowhere. Single-ply plans only
+    (empty otherwise)."""
+    from .evaluate import work_steps
+
+    if len({store.courses[j].ply_index for o in plan.orders for j in o}) > 1:
+        return []
+    t = store.tasks
+    inner = float(t.bounds_m[1])
+    x = dict(zip([j for j, _ in t.courses], t.x_m, strict=True))
+    busy = int(np.argmax(work_steps(store, plan)))
+    order = list(plan.orders[busy])
+    movable = sorted((c for c in order if reach[(1 - busy, c)]),
+                     key=lambda c: (abs(x[c] - inner), c))
+    out = []
+    for size in sizes:
+        if size > len(movable) or size >= len(order):
+            continue
+        given = set(movable[:size])
+        mine = tuple(c for c in order if c not in given)
+        theirs = tuple(sorted(list(plan.orders[1 - busy]) + sorted(given),
+                              key=lambda c: (abs(x[c] - inner), c)))
+        orders = [None, None]
+        orders[busy], orders[1 - busy] = mine, theirs
+        out.append(Plan(tuple(orders)))
+    return out
+
+
 def plan_clean(store: PieceStore, plan: Plan) -> bool:
-    """Whether every piece of ``plan`` is free of self and static collisions."""
+    """Whether every piece of ``plan`` is free of self and static collisions, and every
+    junction of two pieces within the joint limits (:meth:`PieceStore.junction_ok`)."""
     return all(store.piece(k, key).clean for k, keys in enumerate(plan_keys(store, plan))
-               for key in keys)
+               for key in keys) and all(
+        store.junction_ok(k, a, b) for k, keys in enumerate(plan_keys(store, plan))
+        for a, b in itertools.pairwise(keys))
 
 
 def anneal(store: PieceStore, start: Plan | None = None, jobs=None, budget_s: float = 300.0,
@@ -273,8 +355,11 @@ def anneal(store: PieceStore, start: Plan | None = None, jobs=None, budget_s: fl
     seconds or ``max_evaluations`` candidate plans, whichever ends first (the temperature
     follows the evaluation count when ``max_evaluations`` is given, so a run that ends by
     its count is the same for the same seed). Moves: swap, move, reverse a segment, and
-    (``reassign``) give a course to the other unit within reach; consecutive courses of a
-    unit at most ``max_jump`` apart in rail order (that bounds the transits to plan).
+    (``reassign``) give a course to the other unit within reach, or a block of up to 3
+    courses nearest the zone boundary, put next to its own course nearest the boundary;
+    consecutive courses of a unit at most ``max_jump`` apart in rail order (that bounds the
+    transits to plan). With ``reassign`` the search first solves the :func:`sweep_plans`
+    of ``start`` exactly and goes on from the best.
 
     A candidate is valued by the block-wise dp over the blocks known so far
     (:meth:`~sim.planning.blockwise.BlockwiseEvaluator.upper`): exact when it needs no
@@ -318,6 +403,18 @@ def anneal(store: PieceStore, start: Plan | None = None, jobs=None, budget_s: fl
     history = [(time.perf_counter() - t0, best)]
     t_best = history[0][0]
     n_eval = 1
+    if reassign:  # structured starts: the busier unit hands boundary courses over
+        for cand in sweep_plans(store, plan, reach):
+            if time.perf_counter() - t0 >= budget_s:
+                break
+            val = solved(cand)
+            n_eval += 1
+            if val < cur:
+                plan, cur = cand, val
+            if val < best:
+                best, best_plan = val, cand
+                t_best = time.perf_counter() - t0
+                history.append((t_best, best))
     temp0 = max(1.0, 0.02 * min(cur, INFEASIBLE - 1))
     bar = tqdm(total=max_evaluations, desc="plan anneal", disable=not progress,
                dynamic_ncols=True, unit="plans")

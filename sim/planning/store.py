@@ -122,6 +122,7 @@ class PieceStore:
         self.unreachable: list[set[str]] = [set(), set()]  # job piece keys out of reach
         self._direction: dict[tuple[int, str | None, int], str] = {}
         self._touch: dict[tuple[str, str], bool] = {}
+        self._junction: dict[tuple[int, str, str], bool] = {}
         self.blocks: dict[tuple[str, str], np.ndarray | None] = {}
         self._poses: list[dict[str, np.ndarray]] = [{}, {}]
         self._aabb: list[dict[str, np.ndarray]] = [{}, {}]
@@ -236,6 +237,24 @@ class PieceStore:
             if not transit_collides(unit, moves[i], self.cfg, self.bodies):
                 return options[i]
         return options[ranked[0]]
+
+    def junction_ok(self, k: int, key_a: str, key_b: str) -> bool:
+        """Whether unit k's joints stay within their velocity, acceleration and jerk limits
+        (the finite differences :func:`jobs.validate_program` checks) across the junction
+        of piece ``key_a`` followed by ``key_b``: each piece is within them on its own, but
+        two ramps meeting at one shared sample can add up to a little over the jerk limit."""
+        from jobs.timing import DT_S
+
+        memo = (k, key_a, key_b)
+        if memo not in self._junction:
+            unit = self.units[k]
+            q = np.concatenate([self.piece(k, key_a).q[-4:], self.piece(k, key_b).q[1:4]])
+            limits = (unit.vel_limit * (1 + 1e-6), unit.acc_limit * (1 + 1e-3),
+                      unit.acc_limit * self.cfg.jerk_per_acc * (1 + 1e-3))
+            self._junction[memo] = all(
+                bool((np.abs(np.diff(q, n, axis=0)) / DT_S**n <= lim).all())
+                for n, lim in zip((1, 2, 3), limits, strict=True))
+        return self._junction[memo]
 
     def first_poses_touch(self, key_a: str, key_b: str) -> bool:
         """Whether unit 0 at the first pose of job piece ``key_a`` and unit 1 at that of
