@@ -190,7 +190,13 @@ def main(argv=None):
     from scheduler.interlocks import compile_interlocks
     from scheduler.tiebreak import path_cost
     from sim import rundir
-    from sim.execution.run import limits_of, make_executable, moving_masks, summary
+    from sim.execution.run import (
+        limits_of,
+        make_executable,
+        moving_masks,
+        solve_tie_broken,
+        summary,
+    )
     from sim.execution.timing import check_collisions, simulate
 
     run_dir = Path(args.run)
@@ -217,13 +223,14 @@ def main(argv=None):
         return
     algo = "dp" if space.n_robots == 2 else "astar"
     masks = moving_masks(programs, limits)
+    # the pipeline's tie-break: group by group for 3+ units (sim.execution.run)
     scheduler.solve(space, algo)
-    scheduler.solve(space, algo, moving=masks)  # compile / load the kernels
+    solve_tie_broken(space, programs, limits, algo)  # compile / load the kernels
     t = time.perf_counter()
     plain = scheduler.solve(space, algo)
     t_plain = time.perf_counter() - t
     t = time.perf_counter()
-    tie = scheduler.solve(space, algo, moving=masks)
+    tie = solve_tie_broken(space, programs, limits, algo)
     t_tie = time.perf_counter() - t
     print(f"run {run_dir}: {' x '.join(map(str, space.step_counts))} steps")
     print(f"\n{'schedule':<12}{'makespan':>10}{'waits in motion':>17}{'switches':>10}"
