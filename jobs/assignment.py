@@ -16,10 +16,20 @@ from .parts import Part, place_on_mould
 
 @dataclass(frozen=True)
 class RailGroup:
-    """Units on one rail working one part (its courses)."""
+    """Units on one rail working one part (its courses).
+
+    When several rails work the same placed part (a part on a mould face that points up, e.g.
+    the fuselage half-shell on its mandrel), ``facing_bases_m (G, 3)`` holds one arm base
+    position per such rail (its first unit's, at home) and ``facing_index`` this rail's row:
+    the group lays the surface points whose normal faces its arm base most (largest cosine
+    between the normal and the direction to the base, both across the rail), so the rails
+    share the part in bands that meet where two bases are faced equally. Otherwise both are
+    None and the layup window is the part's ``max_tilt_deg`` cone."""
 
     unit_indices: tuple[int, ...]  # sorted by home rail position
     part: Part
+    facing_bases_m: np.ndarray | None = None
+    facing_index: int | None = None
 
 
 def rail_axis(unit) -> tuple[np.ndarray, np.ndarray]:
@@ -35,15 +45,45 @@ def rail_groups(cell_model, part: Part) -> list[RailGroup]:
     for i, unit in enumerate(cell_model.units):
         by_rail.setdefault(unit.rail_name, []).append(i)
     groups = []
+    placed: dict[int, Part] = {}  # one placement per mould face, shared by its rails
     for on_rail in by_rail.values():
         indices = sorted(on_rail, key=lambda i: cell_model.units[i].home_q[0])
         unit_part = part
         if part.mould_side != 0:
             side = cell.unit_side(indices[0])
-            if side != part.mould_side:
-                unit_part = place_on_mould(part, side, cell.mould)
+            if side not in placed:
+                on_face = place_on_mould(part, side, cell.mould)
+                same = side == part.mould_side and np.allclose(on_face.T_world_part,
+                                                               part.T_world_part)
+                placed[side] = part if same else on_face
+            unit_part = placed[side]
         groups.append(RailGroup(tuple(indices), unit_part))
-    return groups
+    shared = [g for g in groups if sum(h.part is g.part for h in groups) > 1]
+    if not shared:
+        return groups
+    bases = np.array([arm_base_position(cell_model, g.unit_indices[0]) for g in shared])
+    return [RailGroup(g.unit_indices, g.part, bases,
+                      next(j for j, h in enumerate(shared) if h is g))
+            if any(g is h for h in shared) else g for g in groups]
+
+
+def arm_base_position(cell_model, unit_index: int) -> np.ndarray:
+    """World position ``(3,)`` of unit ``unit_index``'s arm base at its home rail position."""
+    unit = cell_model.units[unit_index]
+    rail = cell_model.config.rail(unit.config.rail)
+    return np.array([unit.config.home_rail_m, rail.y_m, unit.config.arm_base_height_m(rail)])
+
+
+def facing_group(points: np.ndarray, normals: np.ndarray, bases: np.ndarray,
+                 direction: np.ndarray) -> np.ndarray:
+    """Index ``(N,)`` of the arm base in ``bases (G, 3)`` that each surface point ``(N, 3)``
+    with unit normal ``(N, 3)`` faces most, measured across the rail ``direction (3,)``."""
+    d = bases[None, :, :] - points[:, None, :]
+    d -= (d @ direction)[..., None] * direction
+    n = normals - (normals @ direction)[:, None] * direction
+    cos = np.einsum("ngk,nk->ng", d, n) / (np.linalg.norm(d, axis=2)
+                                           * np.linalg.norm(n, axis=1)[:, None] + 1e-12)
+    return np.argmax(cos, axis=1)
 
 
 def cell_parts(cell_model, part: Part) -> tuple[Part, ...]:
@@ -77,15 +117,20 @@ def split_zones(x: np.ndarray, lengths: np.ndarray, n_units: int, mode: str,
 
 
 def cut_courses(courses: list[Course], part: Part, cfg: JobConfig, origin: np.ndarray,
-                 direction: np.ndarray, inner_bounds) -> list[Course]:
+                 direction: np.ndarray, inner_bounds, group: RailGroup | None = None
+                 ) -> list[Course]:
     """Course pieces inside the layup window (normal within ``max_tilt_deg`` of the part's
-    layup direction) and on one side of every zone boundary; pieces shorter than
-    ``min_course_length_m`` are dropped."""
+    layup direction; for a ``group`` sharing its part with other rails, the band whose
+    normals face its arm base most, :func:`facing_group`) and on one side of every zone
+    boundary; pieces shorter than ``min_course_length_m`` are dropped."""
     axis = part.T_world_part[:3, 2]
     cos_max = math.cos(math.radians(cfg.max_tilt_deg))
     out = []
     for c in courses:
-        ok = c.n @ axis >= cos_max
+        if group is not None and group.facing_bases_m is not None:
+            ok = facing_group(c.p, c.n, group.facing_bases_m, direction) == group.facing_index
+        else:
+            ok = c.n @ axis >= cos_max
         x = (c.p - origin) @ direction
         side = np.searchsorted(np.asarray(inner_bounds, dtype=float), x)
         label = np.where(ok, side, -1)

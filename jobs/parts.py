@@ -27,6 +27,10 @@ Library (dimensions are the defaults of the constructors):
   half-shell) are supported by the chart, but a half-shell stands a radius proud of the
   face, too close to the preset rail for a UR10 to fold onto; on the double-sided mould the
   units of the other rail lay its mirror image on the other face (worked from both sides).
+- ``fuselage_half``: a whole fuselage half-shell, 180 degrees of arc, radius 1.0 m (a
+  business-jet barrel, 2 m across) and 3.0 m long, laid crown up on the ``fuselage``
+  layout's mandrel (``robots.fuselage_cell``) by 4 units: per side a floor-rail unit lays
+  the side band and a gantry unit the crown band.
 - ``coupon``: a flat 0.6 m x 0.4 m plate, for fast tests.
 - a mesh file (STL/OBJ/PLY): the top (+z after the given rotation) of the mesh is the layup
   surface, charted as a height field over its bounding box.
@@ -43,7 +47,7 @@ import numpy as np
 
 from .errors import PartError, PartFileError
 
-PART_NAMES = ("wingcover", "fuselage", "coupon")
+PART_NAMES = ("wingcover", "fuselage", "fuselage_half", "coupon")
 MESH_SUFFIXES = (".stl", ".obj", ".ply")
 
 
@@ -445,6 +449,12 @@ def fuselage(T_world_part: np.ndarray | None = None, **dims: float) -> Part:
                    T_world_part)
 
 
+def fuselage_half(T_world_part: np.ndarray | None = None, **dims: float) -> Part:
+    """A fuselage half-shell (module docstring): radius 1.0 m, 3.0 m long, 180 degrees."""
+    dims = {"radius_m": 1.0, "length_m": 3.0, "arc_deg": 180.0, **dims}
+    return dataclasses.replace(fuselage(T_world_part, **dims), name="fuselage_half")
+
+
 def coupon(T_world_part: np.ndarray | None = None, **dims: float) -> Part:
     """A small flat plate (default 0.6 m x 0.4 m) for fast tests."""
     surface = _build(PlateSurface, "coupon", dims)
@@ -540,7 +550,8 @@ def make_part(name: str, T_world_part: np.ndarray | None = None, **options) -> P
     ``options`` are the dimensions of a library part (e.g. ``span_m=5.0``) or, for a mesh
     file, ``rpy_deg`` and ``scale``.
     """
-    builders = {"wingcover": wingcover, "fuselage": fuselage, "coupon": coupon}
+    builders = {"wingcover": wingcover, "fuselage": fuselage, "fuselage_half": fuselage_half,
+                "coupon": coupon}
     if name in builders:
         return builders[name](T_world_part, **options)
     if Path(name).suffix.lower() in MESH_SUFFIXES:

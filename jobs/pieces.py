@@ -120,7 +120,8 @@ def course_tasks(cell_model, part, plybook, config: JobConfig | None = None
         span = (group.part.vertices_world - origin) @ direction
         _, bounds = split_zones(xs, lengths, len(units), cfg.assignment, float(span.min()),
                                 float(span.max()))
-        pieces = cut_courses(planned, group.part, cfg, origin, direction, bounds[1:-1])
+        pieces = cut_courses(planned, group.part, cfg, origin, direction, bounds[1:-1],
+                             group)
         if not pieces:
             raise CourseError(f"part {group.part.name!r}: no course piece of at least "
                               f"{cfg.min_course_length_m} m in the layup window")

@@ -227,7 +227,8 @@ def plan_programs(cell_model, part: Part, plybook: PlyBook, config: JobConfig | 
         _, bounds = split_zones(xs, lengths, len(units), cfg.assignment,
                                  float(span.min()), float(span.max()))
         # cut courses where they leave the layup window and at the zone boundaries
-        pieces = cut_courses(planned, group.part, cfg, origin, direction, bounds[1:-1])
+        pieces = cut_courses(planned, group.part, cfg, origin, direction, bounds[1:-1],
+                             group)
         if not pieces:
             raise CourseError(f"part {group.part.name!r}: no course piece of at least "
                               f"{cfg.min_course_length_m} m lies within "

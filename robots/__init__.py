@@ -17,6 +17,7 @@ from .config import MouldConfig as MouldConfig
 from .config import RailConfig as RailConfig
 from .config import T_world_mould_face as T_world_mould_face
 from .config import UnitConfig as UnitConfig
+from .config import fuselage_cell as fuselage_cell
 from .config import one_rail_cell as one_rail_cell
 from .config import preset_cell as preset_cell
 from .errors import ConfigError as ConfigError

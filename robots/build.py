@@ -22,7 +22,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .config import CellConfig, T_world_mould, UnitConfig
+from .config import GANTRY_BEAM_DEPTH_M, CellConfig, T_world_mould, UnitConfig
 from .errors import RobotModelError
 from .files import atomic_write_bytes
 from .model import CellModel, KinematicChain, MeshBody, UnitModel
@@ -162,12 +162,14 @@ def compose_unit_urdf(cell: CellConfig, index: int, workdir: str | os.PathLike) 
     # The riser sits ``riser_setback_m`` behind the arm axis (away from where the arm faces),
     # so an arm reaching down in front of its pedestal clears it; the base plate overhangs.
     back = -unit.riser_setback_m * np.array([np.cos(unit.facing_rad), np.sin(unit.facing_rad)])
-    boxes = [("carriage", (cx, cy, cz), (0.0, 0.0, gap + cz / 2)),
-             ("riser", (rx, ry, rz), (back[0], back[1], gap + cz + rz / 2))]
+    # on an overhead rail the carriage runs under the beam and the riser hangs from it
+    up = -1.0 if rail.overhead else 1.0
+    boxes = [("carriage", (cx, cy, cz), (0.0, 0.0, up * (gap + cz / 2))),
+             ("riser", (rx, ry, rz), (back[0], back[1], up * (gap + cz + rz / 2)))]
     carriage_mat = material("carriage_grey", (0.35, 0.38, 0.42, 1.0))
     links.append(yd.Link(
         name="carriage",
-        inertial=yd.Inertial(origin=_origin((0.0, 0.0, gap + cz / 2)), mass=200.0,
+        inertial=yd.Inertial(origin=_origin((0.0, 0.0, up * (gap + cz / 2))), mass=200.0,
                              inertia=np.diag([20.0, 20.0, 20.0])),
         visuals=[yd.Visual(name=n, origin=_origin(c), geometry=yd.Geometry(box=yd.Box(np.array(s))),
                            material=carriage_mat) for n, s, c in boxes],
@@ -181,7 +183,7 @@ def compose_unit_urdf(cell: CellConfig, index: int, workdir: str | os.PathLike) 
         limit=yd.Limit(effort=5000.0, velocity=unit.rail_vel_m_s, lower=lo, upper=hi)))
     joints.append(yd.Joint(
         name="arm_mount", type="fixed", parent="carriage", child=unit.arm_base_link,
-        origin=_origin((0.0, 0.0, gap + cz + rz), unit.facing_rad)))
+        origin=unit.T_carriage_mount(rail)))
     # The arm, its meshes copied beside the URDF and referenced relatively.
     arm_mat = material("arm_blue", (0.30, 0.50, 0.80, 1.0))
     for name in link_names:
@@ -374,9 +376,22 @@ def static_bodies(cell: CellConfig) -> tuple[MeshBody, ...]:
     bodies = []
     for rail in cell.rails:
         length = rail.x_max_m - rail.x_min_m
-        box = trimesh.creation.box(extents=(length, rail.width_m, rail.height_m))
-        box.apply_translation(((rail.x_min_m + rail.x_max_m) / 2, rail.y_m, rail.height_m / 2))
-        bodies.append(MeshBody(rail.name, box.vertices, box.faces))
+        mid = (rail.x_min_m + rail.x_max_m) / 2
+        if not rail.overhead:
+            box = trimesh.creation.box(extents=(length, rail.width_m, rail.height_m))
+            box.apply_translation((mid, rail.y_m, rail.height_m / 2))
+            bodies.append(MeshBody(rail.name, box.vertices, box.faces))
+            continue
+        # a gantry beam above height_m, on two square posts just beyond its ends
+        d = GANTRY_BEAM_DEPTH_M
+        top = rail.height_m + d
+        beam = trimesh.creation.box(extents=(length + 2 * d, rail.width_m, d))
+        beam.apply_translation((mid, rail.y_m, rail.height_m + d / 2))
+        posts = [trimesh.creation.box(extents=(d, d, top)) for _ in range(2)]
+        posts[0].apply_translation((rail.x_min_m - d / 2, rail.y_m, top / 2))
+        posts[1].apply_translation((rail.x_max_m + d / 2, rail.y_m, top / 2))
+        gantry = trimesh.util.concatenate([beam, *posts])
+        bodies.append(MeshBody(rail.name, gantry.vertices, gantry.faces))
     mould = cell.mould
     T = T_world_mould(mould)
     box = trimesh.creation.box(extents=mould.size_m, transform=T)

@@ -46,6 +46,10 @@ def _convert(value, hint, where: str):
         if not math.isfinite(float(value)):
             raise ConfigError(f"{where}: must be finite, got {value!r}")
         return float(value)
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where}: expected true or false, got {value!r}")
+        return value
     if hint is str:
         if not isinstance(value, str):
             raise ConfigError(f"{where}: expected a string, got {value!r}")

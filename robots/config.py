@@ -77,7 +77,15 @@ class HeadConfig:
 
 @dataclass(frozen=True)
 class RailConfig:
-    """A straight floor rail along world ``x`` at ``y = y_m``."""
+    """A straight rail along world ``x`` at ``y = y_m``.
+
+    A floor rail (the default) is a track of ``width_m`` whose top is ``height_m`` above the
+    floor; its carriages ride on top and their arms stand upright. An ``overhead`` rail is a
+    gantry beam (``width_m`` wide, :data:`GANTRY_BEAM_DEPTH_M` deep) whose underside is
+    ``height_m`` above the floor, on two posts beyond its ends; its carriages run under the
+    beam and their arms hang from the carriage, base upside down (a ceiling mount, a fixed
+    joint in the unit's URDF).
+    """
 
     name: str
     y_m: float
@@ -85,6 +93,10 @@ class RailConfig:
     x_max_m: float
     height_m: float = 0.12
     width_m: float = 0.6
+    overhead: bool = False
+
+
+GANTRY_BEAM_DEPTH_M = 0.3  # depth of an overhead rail's beam (and side of its square posts)
 
 
 @dataclass(frozen=True)
@@ -119,10 +131,33 @@ class UnitConfig:
     rail_acc_m_s2: float = 1.0
     arm_acc_rad_s2: float = 4.0
     head: HeadConfig = field(default_factory=HeadConfig)
+    # the arm base's pose relative to its default mount (on top of the riser, base up; on an
+    # overhead rail under the hanging riser, base down): a fixed bracket, e.g. the arm bolted
+    # to the riser's side face (the fuselage layout's gantry units)
+    mount_xyz_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    mount_rpy_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def T_carriage_mount(self, rail: RailConfig) -> np.ndarray:
+        """Pose (4, 4) of the arm base in the carriage frame (the rail joint's frame, on the
+        rail's top, or on an overhead rail its underside): the default mount (riser top,
+        base up, x along ``facing_rad``; overhead: riser bottom, base down) composed with
+        ``mount_xyz_m`` / ``mount_rpy_rad``."""
+        drop = self.carriage_gap_m + self.carriage_size_m[2] + self.riser_size_m[2]
+        c, s = math.cos(self.facing_rad), math.sin(self.facing_rad)
+        T = np.eye(4)
+        T[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+        T[2, 3] = drop
+        if rail.overhead:
+            T[:3, :3] = T[:3, :3] @ np.diag([1.0, -1.0, -1.0])
+            T[2, 3] = -drop
+        extra = np.eye(4)
+        extra[:3, :3] = rpy_matrix(self.mount_rpy_rad)
+        extra[:3, 3] = self.mount_xyz_m
+        return T @ extra
 
     def arm_base_height_m(self, rail: RailConfig) -> float:
-        """World ``z`` of the arm base (top of the riser) [m]."""
-        return rail.height_m + self.carriage_gap_m + self.carriage_size_m[2] + self.riser_size_m[2]
+        """World ``z`` of the arm base origin [m] (see :meth:`T_carriage_mount`)."""
+        return rail.height_m + float(self.T_carriage_mount(rail)[2, 3])
 
 
 @dataclass(frozen=True)
@@ -158,7 +193,14 @@ class CellConfig:
                           f"{[r.name for r in self.rails]}")
 
     def unit_side(self, unit_index: int) -> int:
-        """Which mould face unit ``unit_index`` works on: -1 (towards -y) or +1."""
+        """Which mould face unit ``unit_index`` works on: -1 (towards -y) or +1.
+
+        A face whose normal points up (a mould lying as a mandrel or table, e.g. the
+        ``fuselage`` layout) is worked from every rail; otherwise each rail works the
+        upright face on its side of the mould."""
+        for side in (-1, 1):
+            if T_world_mould_face(self.mould, side)[2, 2] > 0.7:
+                return side
         unit = self.units[unit_index]
         mould_y = self.mould.centre_m[1]
         return -1 if self.rail(unit.rail).y_m < mould_y else 1
@@ -281,7 +323,7 @@ _HOME_ARM_Q_OTHER_SHOULDER = (0.6061 - math.pi, -math.pi + 1.1101, -2.7430,
                               math.pi - 1.5087, 0.9647, 0.0)
 
 
-LAYOUTS = ("upright", "one_rail")
+LAYOUTS = ("upright", "one_rail", "fuselage")
 
 
 def preset_cell(n_robots: int, layout: str = "upright") -> CellConfig:
@@ -292,12 +334,15 @@ def preset_cell(n_robots: int, layout: str = "upright") -> CellConfig:
     other side of the mould; 3 puts two units on rail_0 and one on rail_1, 4 puts two on
     each. Rails are 10 m long, so each unit can follow its half of a 6 m span while the two
     carriages stay apart. ``"one_rail"``: all units on rail_0 along the upright mould
-    (:func:`one_rail_cell`).
+    (:func:`one_rail_cell`). ``"fuselage"``: 4 units around a fuselage half-shell on a
+    mandrel, two floor rails and two overhead gantry rails (:func:`fuselage_cell`).
     """
     if layout not in LAYOUTS:
         raise ConfigError(f"preset_cell: layout {layout!r} is not one of {LAYOUTS}")
     if layout == "one_rail":
         return one_rail_cell(n_robots)
+    if layout == "fuselage":
+        return fuselage_cell(n_robots)
     if n_robots not in (2, 3, 4):
         raise ConfigError(f"preset_cell: n_robots must be 2, 3 or 4, got {n_robots!r}")
     rail_y = 1.05
@@ -344,3 +389,113 @@ def one_rail_cell(n_robots: int) -> CellConfig:
         for k, h in enumerate(homes))
     return CellConfig(name=f"one_rail_{n_robots}", rails=rails, units=units)
 
+
+
+# Fuselage layout: a fuselage half-shell (crown up, axis along world x) on a mandrel lying on
+# the floor, its rims at z = FUSELAGE_RIM_Z_M. Each side of the barrel is worked by two
+# units: one on a floor rail lays the side band (the half of the quarter hoop next to the
+# rim), one on an overhead gantry rail lays the crown band. One floor-mounted UR10 row
+# covers about 54 degrees of such a hoop on one IK branch, so the quarter hoop (90 degrees)
+# is split between the two rows. The gantry unit hangs a short column from its carriage and
+# has its arm bolted to the column's outer side face (base axis horizontal, pointing away
+# from the barrel's mid-plane): its pose relative to the crown band is the floor unit's
+# relative to the side band turned 90 degrees about the barrel axis, so the same IK branch
+# (the same home joints) covers it.
+FUSELAGE_RADIUS_M = 1.0
+FUSELAGE_LENGTH_M = 3.0
+FUSELAGE_RIM_Z_M = 0.9
+FUSELAGE_FLOOR_RAIL_Y_M = 1.8
+FUSELAGE_FLOOR_RISER_M = 1.1
+FUSELAGE_GANTRY_UNDERSIDE_M = 3.2
+FUSELAGE_GANTRY_COLUMN_M = (0.25, 0.25, 0.36)
+FUSELAGE_GANTRY_CARRIAGE_M = (0.6, 0.4, 0.25)
+# the floor units' home (head 0.25 m off the side band's middle, 67.5 degrees from the
+# crown, course direction along x), found by IK; mirrored sides differ by half a turn of
+# the tool roll
+_HOME_ARM_Q_SIDE_BAND = (-0.607, -0.2847, 2.6377, 1.2557, -1.0158, -0.2597)
+_HOME_ARM_Q_SIDE_BAND_MIRROR = (-0.607, -0.2847, 2.6377, 1.2557, -1.0158, 2.8819)
+
+
+def fuselage_cell(n_robots: int) -> CellConfig:
+    """The fuselage half-shell cell (the ``fuselage`` layout); 4 units only.
+
+    The mould is a mandrel lying along world x: a box rolled by -90 degrees so that its
+    ``-y`` face points up and carries the half-shell crown up, rims at
+    ``z = FUSELAGE_RIM_Z_M`` (the box is narrower than the shell, inside it). Robot order:
+    robot0 on rail_0 (floor, ``y = -FUSELAGE_FLOOR_RAIL_Y_M``, riser
+    ``FUSELAGE_FLOOR_RISER_M``) lays the ``-y`` side band; robot1 on gantry_0 (overhead,
+    ``y < 0``) the ``-y`` crown band; robot2 on gantry_1 the ``+y`` crown band; robot3 on
+    rail_1 the ``+y`` side band. Which band a surface point belongs to is decided by the job
+    layer (the arm base its normal faces most, ``jobs.assignment``). A gantry unit's arm
+    base is the floor unit's of the other side turned by 90 degrees about the barrel axis
+    (:data:`FUSELAGE_RIM_Z_M` high, ``y = 0``), its column hangs from the carriage beside it.
+    """
+    if n_robots != 4:
+        raise ConfigError(f"fuselage_cell: the fuselage half-shell layout has 4 units (two "
+                          f"per side of the barrel), got n_robots={n_robots!r}; use "
+                          "--robots 4, or the upright layout for 2-3 units")
+    thickness = FUSELAGE_RIM_Z_M
+    width = 2 * FUSELAGE_RADIUS_M - 0.6
+    mould = MouldConfig(centre_m=(0.0, 0.0, FUSELAGE_RIM_Z_M - thickness / 2),
+                        size_m=(FUSELAGE_LENGTH_M + 0.4, thickness, width),
+                        rpy_rad=(-math.pi / 2, 0.0, 0.0), stand_height_m=0.0)
+    half = FUSELAGE_LENGTH_M / 2 + 1.0
+    x_lo, x_hi = -half - 0.5, half + 0.5
+    travel = (-half + 0.5, half - 0.5)
+    floor_rails = (RailConfig("rail_0", -FUSELAGE_FLOOR_RAIL_Y_M, x_lo, x_hi),
+                   RailConfig("rail_1", FUSELAGE_FLOOR_RAIL_Y_M, x_lo, x_hi))
+    floor = [UnitConfig(name="", rail=r.name, home_rail_m=0.0, rail_travel_m=travel,
+                        facing_rad=math.pi / 2 if r.y_m < 0 else -math.pi / 2,
+                        riser_size_m=(0.25, 0.25, FUSELAGE_FLOOR_RISER_M),
+                        home_arm_q_rad=q)
+             for r, q in zip(floor_rails, (_HOME_ARM_Q_SIDE_BAND,
+                                           _HOME_ARM_Q_SIDE_BAND_MIRROR), strict=True)]
+    # gantry unit g works the crown band on the side of floor unit 1 - g: the floor unit's
+    # base pose turned by -+90 degrees about the barrel axis
+    gantry_rails, gantry = [], []
+    cx, cy, cz = FUSELAGE_GANTRY_CARRIAGE_M
+    for g, (src, src_rail) in enumerate(zip(floor[::-1], floor_rails[::-1], strict=True)):
+        turn = -math.pi / 2 if src_rail.y_m < 0 else math.pi / 2
+        R_turn = rpy_matrix((turn, 0.0, 0.0))
+        axis = np.array([0.0, 0.0, FUSELAGE_RIM_Z_M])
+        T_src = np.eye(4)
+        T_src[:3, 3] = (0.0, src_rail.y_m, src_rail.height_m)
+        T_src = T_src @ src.T_carriage_mount(src_rail)
+        T_want = np.eye(4)
+        T_want[:3, :3] = R_turn @ T_src[:3, :3]
+        T_want[:3, 3] = R_turn @ (T_src[:3, 3] - axis) + axis
+        side = 1.0 if T_want[1, 3] > 0 else -1.0
+        # the column's outer face 25 mm inside the base (a mounting plate)
+        rail_y = side * (abs(float(T_want[1, 3])) - 0.025 - FUSELAGE_GANTRY_COLUMN_M[1] / 2)
+        rail = RailConfig(f"gantry_{g}", round(rail_y, 9),
+                          x_lo, x_hi, height_m=FUSELAGE_GANTRY_UNDERSIDE_M, width_m=0.3,
+                          overhead=True)
+        unit = UnitConfig(name="", rail=rail.name, home_rail_m=0.0, rail_travel_m=travel,
+                          facing_rad=0.0, home_arm_q_rad=src.home_arm_q_rad,
+                          carriage_size_m=(cx, cy, cz), riser_size_m=FUSELAGE_GANTRY_COLUMN_M,
+                          riser_setback_m=0.0)
+        T_rail = np.eye(4)
+        T_rail[:3, 3] = (0.0, rail.y_m, rail.height_m)
+        T_default = T_rail @ unit.T_carriage_mount(rail)
+        T_rel = np.linalg.inv(T_default) @ T_want
+        unit = replace(unit, mount_xyz_m=tuple(float(v) for v in np.round(T_rel[:3, 3], 9)),
+                       mount_rpy_rad=tuple(float(v) for v in np.round(
+                           matrix_rpy(T_rel[:3, :3]), 12)))
+        gantry_rails.append(rail)
+        gantry.append(unit)
+    # robot order around the barrel: -y side band, -y crown, +y crown, +y side band
+    order = [(floor[0], floor_rails[0]), (gantry[0], gantry_rails[0]),
+             (gantry[1], gantry_rails[1]), (floor[1], floor_rails[1])]
+    units = tuple(replace(u, name=f"robot{k}") for k, (u, _) in enumerate(order))
+    rails = tuple(r for _, r in order)
+    return CellConfig(name="fuselage_4", rails=rails, units=units, mould=mould)
+
+
+def matrix_rpy(R: np.ndarray) -> tuple[float, float, float]:
+    """Roll, pitch, yaw (fixed x, y, z; :func:`rpy_matrix`'s convention) of a rotation
+    ``(3, 3)``."""
+    R = np.asarray(R, dtype=float)
+    pitch = -math.asin(max(-1.0, min(1.0, R[2, 0])))
+    if abs(R[2, 0]) < 1 - 1e-12:
+        return math.atan2(R[2, 1], R[2, 2]), pitch, math.atan2(R[1, 0], R[0, 0])
+    return math.atan2(-R[1, 2], R[1, 1]), pitch, 0.0

@@ -10,11 +10,16 @@ HELP = "build the cell, plan the programs, compute the collision matrices, sched
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of `sim generate` (mirrors `sim.pipeline.GenerateConfig`)."""
     parser.add_argument("--robots", type=int, default=2, help="number of layup units (2-4)")
-    parser.add_argument("--layout", default="upright", choices=["upright", "one_rail"],
+    parser.add_argument("--layout", default=None,
+                        choices=["upright", "one_rail", "fuselage"],
                         help="preset cell: upright (the upright mould, 3-4 units on two rails; "
-                        "default) or one_rail (all units on one rail, e.g. 3 in a row)")
+                        "the default), one_rail (all units on one rail, e.g. 3 in a row) or "
+                        "fuselage (4 units around a fuselage half-shell on a mandrel: two "
+                        "floor rails, two overhead gantry rails; the default for --part "
+                        "fuselage_half)")
     parser.add_argument("--part", default="wingcover",
-                        help="wingcover | fuselage | coupon | path to a mesh file (STL/OBJ/PLY)")
+                        help="wingcover | fuselage | fuselage_half | coupon | path to a mesh "
+                        "file (STL/OBJ/PLY)")
     parser.add_argument("--out", default=None, help="run directory (default runs/<part>-<N>r)")
     parser.add_argument("--seed", type=int, default=0,
                         help="the run's one seed: same seed and config, same bytes (default 0)")
@@ -94,7 +99,8 @@ def run(args: argparse.Namespace) -> int:
     if args.courses is not None:
         options += (("courses_per_unit", args.courses),)
     config = GenerateConfig(
-        robots=args.robots, layout=args.layout, part=args.part, seed=args.seed,
+        robots=args.robots, part=args.part, seed=args.seed,
+        layout=args.layout or ("fuselage" if args.part == "fuselage_half" else "upright"),
         clearance_m=args.clearance_m,
         method=args.method, executor=args.executor, address=args.address, workers=args.workers,
         cell_toml=args.cell, full_ply=args.full_ply, dense=args.dense,
