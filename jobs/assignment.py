@@ -116,6 +116,28 @@ def split_zones(x: np.ndarray, lengths: np.ndarray, n_units: int, mode: str,
     return zone, bounds
 
 
+def absorb_slivers(label: np.ndarray, s_m: np.ndarray, min_length_m: float) -> np.ndarray:
+    """``label (N,)`` (which band each sample of a course at arc lengths ``s_m (N,)`` is in)
+    with every run shorter than ``min_length_m`` given to its longer neighbouring run, so a
+    course that only grazes a band is laid by the band next to it instead of being dropped
+    as a sliver (every rail computes the same labels, so the pieces still tile the course)."""
+    label = np.asarray(label).copy()
+    while True:
+        cuts = np.flatnonzero(np.diff(label) != 0) + 1
+        runs = np.split(np.arange(len(label)), cuts)
+        if len(runs) < 2:
+            return label
+        lengths = [float(s_m[r[-1]] - s_m[r[0]]) + (float(s_m[r[-1] + 1] - s_m[r[-1]])
+                                                    if r[-1] + 1 < len(s_m) else 0.0)
+                   for r in runs]
+        k = int(np.argmin(lengths))
+        if lengths[k] >= min_length_m:
+            return label
+        nbrs = [j for j in (k - 1, k + 1) if 0 <= j < len(runs)]
+        j = max(nbrs, key=lambda j: (lengths[j], -j))
+        label[runs[k]] = label[runs[j][0]]
+
+
 def cut_courses(courses: list[Course], part: Part, cfg: JobConfig, origin: np.ndarray,
                  direction: np.ndarray, inner_bounds, group: RailGroup | None = None
                  ) -> list[Course]:
@@ -128,7 +150,8 @@ def cut_courses(courses: list[Course], part: Part, cfg: JobConfig, origin: np.nd
     out = []
     for c in courses:
         if group is not None and group.facing_bases_m is not None:
-            ok = facing_group(c.p, c.n, group.facing_bases_m, direction) == group.facing_index
+            band = facing_group(c.p, c.n, group.facing_bases_m, direction)
+            ok = absorb_slivers(band, c.s_m, cfg.min_course_length_m) == group.facing_index
         else:
             ok = c.n @ axis >= cos_max
         x = (c.p - origin) @ direction

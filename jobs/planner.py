@@ -101,6 +101,10 @@ def plan_group(cell_model, group: RailGroup, units, courses, zone, bounds, x_of,
         outward = 0.0
         if len(units) > 1:
             outward = -1.0 if k == 0 else (1.0 if k == len(units) - 1 else 0.0)
+        elif group.facing_bases_m is not None:
+            # alone on a rail that shares the part with others (the fuselage layout): park
+            # beyond an end of the part, the first half of the rails at -x, the rest at +x
+            outward = -1.0 if 2 * group.facing_index < len(group.facing_bases_m) else 1.0
         plans.append((jobs, lo, hi, outward))
     programs, missed = [], []
     job_rails: list[dict] = [{} for _ in units]  # per unit: {job id: (rail lo, hi)}

@@ -409,6 +409,7 @@ FUSELAGE_FLOOR_RISER_M = 1.1
 FUSELAGE_GANTRY_UNDERSIDE_M = 3.2
 FUSELAGE_GANTRY_COLUMN_M = (0.25, 0.25, 0.36)
 FUSELAGE_GANTRY_CARRIAGE_M = (0.6, 0.4, 0.25)
+FUSELAGE_HOME_X_M = 0.75
 # the floor units' home (head 0.25 m off the side band's middle, 67.5 degrees from the
 # crown, course direction along x), found by IK; mirrored sides differ by half a turn of
 # the tool roll
@@ -486,7 +487,11 @@ def fuselage_cell(n_robots: int) -> CellConfig:
     # robot order around the barrel: -y side band, -y crown, +y crown, +y side band
     order = [(floor[0], floor_rails[0]), (gantry[0], gantry_rails[0]),
              (gantry[1], gantry_rails[1]), (floor[1], floor_rails[1])]
-    units = tuple(replace(u, name=f"robot{k}") for k, (u, _) in enumerate(order))
+    # the -y pair starts over the -x half of the barrel, the +y pair over the +x half (each
+    # unit's courses are picked nearest its home first, so the two pairs start apart)
+    homes = (-FUSELAGE_HOME_X_M, -FUSELAGE_HOME_X_M, FUSELAGE_HOME_X_M, FUSELAGE_HOME_X_M)
+    units = tuple(replace(u, name=f"robot{k}", home_rail_m=h)
+                  for k, ((u, _), h) in enumerate(zip(order, homes, strict=True)))
     rails = tuple(r for _, r in order)
     return CellConfig(name="fuselage_4", rails=rails, units=units, mould=mould)
 

@@ -39,7 +39,8 @@ def test_fuselage_cell_roundtrips_and_mounts(shell_cell, tmp_path):
         R = robots.config.rpy_matrix((turn, 0.0, 0.0))
         Tf, Tg = _base_pose(shell_cell, floor), _base_pose(shell_cell, gantry)
         np.testing.assert_allclose(Tg[:3, :3], R @ Tf[:3, :3], atol=1e-9)
-        np.testing.assert_allclose(Tg[:3, 3], R @ (Tf[:3, 3] - axis) + axis, atol=1e-9)
+        # across the rails (x is the home rail position)
+        np.testing.assert_allclose(Tg[1:3, 3], (R @ (Tf[:3, 3] - axis) + axis)[1:], atol=1e-9)
         assert shell_cell.units[gantry].home_q[1:] == pytest.approx(
             shell_cell.units[floor].home_q[1:])
     with pytest.raises(robots.ConfigError, match="4 units"):
