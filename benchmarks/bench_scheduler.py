@@ -2,6 +2,8 @@
 
     python benchmarks/bench_scheduler.py            # full run (about 3-5 minutes on 2 cores)
     python benchmarks/bench_scheduler.py --quick    # 10 matrices per table, no networkx
+    python benchmarks/bench_scheduler.py --detours-only       # dp before/after, long detours
+    python benchmarks/bench_scheduler.py --whole-ply [RUN_DIR]  # whole-ply solve stage (6)
 
 (1) 100 source matrices 37 x 40: Dijkstra on an adjacency matrix vs adjacency lists vs dp
     (source Table 5.1); (2) 100 source matrices 500 x 480: four algorithms x four graph
@@ -427,13 +429,98 @@ def floors(real_matrix):
     return med, r
 
 
+def _run_dir_problem(run_dir):
+    """A run directory's 2-D problem through the one run-directory reader: ``(matrix, can_wait,
+    moving)``, the moving masks as ``sim schedule --executable`` computes them."""
+    import tempfile
+    from pathlib import Path
+
+    import jobs
+    import robots
+    from sim import rundir
+    from sim.execution.run import limits_of, moving_masks
+
+    arrays = rundir.load_run_arrays(run_dir)
+    if len(arrays.step_counts) != 2:
+        raise SystemExit(f"{run_dir}: {len(arrays.step_counts)} robots; the row needs 2")
+    programs = [rundir.load_run_program(run_dir, k) for k in rundir.robot_indices(run_dir)]
+    job = rundir.read_json(run_dir, rundir.MANIFEST).get("job_config") or {}
+    jerk = float(job.get("jerk_per_acc", jobs.JobConfig().jerk_per_acc))
+    cell = robots.load_cell_toml(rundir.run_file(run_dir, rundir.CELL_TOML))
+    with tempfile.TemporaryDirectory(prefix="bench-scheduler-") as tmp:
+        limits = limits_of(robots.build_cell(cell, Path(tmp)).units, jerk)
+    return arrays.pair_matrices[(0, 1)], arrays.can_wait, moving_masks(programs, limits)
+
+
+def whole_ply_rows(run_dir=None, repeat=3):
+    """The whole-ply solve stage before (main 7377edb: ``dp_before``, then the tie-break pass
+    over the band bounded by its optimum) vs now (``solve(..., moving=...)``: ``dp_2d``, or
+    no search when the pure-parallel schedule is free), same process, medians of ``repeat``
+    (one run of each before-row: they take tens of seconds). ``run_dir``: a whole-ply run
+    (e.g. ply 0, wing cover, 2 units); None: a synthetic 40348 x 34985 matrix with 0.3 %
+    collisions whose pure-parallel schedule is blocked (the general case)."""
+    import resource
+
+    from scheduler.dp import dp_2d
+    from scheduler.tiebreak import dp_2d_tie
+
+    if run_dir is not None:
+        m, can_wait, moving = _run_dir_problem(run_dir)
+        name = f"{run_dir}"
+    else:
+        rng = np.random.default_rng(40348)
+        m = reallike_matrix(rng, 40348, 34985, 0.003, detour=0.01)
+        k = np.arange(20000, 20040)
+        m[k, k] = True  # a conflict on the diagonal: robot 0 or 1 must yield once
+        can_wait = (rng.random(40348) < 0.4, rng.random(34985) < 0.45)
+        moving = (rng.random(40348) < 0.997, rng.random(34985) < 0.997)
+        name = "synthetic, diagonal blocked"
+    space = CoordinationSpace(m.shape, {(0, 1): m}, can_wait)
+    w0, w1 = space.can_wait
+    solve(np.zeros((4, 4), bool), moving=(np.ones(4, bool), np.ones(4, bool)))
+    print(f"\n(6) whole-ply solve stage: {name}, {m.shape[0]} x {m.shape[1]} "
+          f"({m.size / 1e9:.2f} G cells, {m.mean():.2%} collisions), medians of {repeat}")
+    before_plain, t_bp = timed(lambda: dp_before(m, w0, w1))
+    t_now = [timed(lambda: dp_2d(m, w0, w1))[1] for _ in range(repeat)]
+    now_plain = dp_2d(m, w0, w1)
+    assert now_plain[1] == before_plain[1] and np.array_equal(now_plain[0], before_plain[0])
+    print(f"  {'plain dp (makespan, path)':<36}{'before':>9}{'now':>9}{'before/now':>11}"
+          f"{'makespan':>10}{'lower bound':>12}")
+    print(f"  {'':<36}{t_bp:>8.2f}s{np.median(t_now):>8.2f}s{t_bp / np.median(t_now):>11.1f}"
+          f"{now_plain[1]:>10}{max(m.shape) - 1:>12}")
+    (tie_path, tie_cost), t_bt = timed(lambda: dp_2d_tie(space.matrix, w0, w1, *moving,
+                                                         before_plain[1]))
+    t_bt += t_bp  # the tie-break pass came after the plain pass
+    runs = [timed(lambda: solve(space, "dp", moving=moving)) for _ in range(repeat)]
+    now = runs[-1][0]
+    assert (now.makespan_steps, now.waits_in_motion, now.switches) == tie_cost
+    assert np.array_equal(now.path, tie_path)
+    t_tn = float(np.median([t for _, t in runs]))
+    print(f"  {'tie-break solve (T, W, S)':<36}{t_bt:>8.2f}s{t_tn:>8.2f}s{t_bt / t_tn:>11.1f}"
+          f"{f'{tie_cost}':>22}")
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"  peak RSS of this process {peak_mb:.0f} MB (the matrix, the before-rows' tables)")
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="10 matrices per table, no networkx")
     p.add_argument("--matrices", type=int, default=None, help="matrices per table (default 100)")
     p.add_argument("--no-networkx", action="store_true")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--detours-only", action="store_true",
+                   help="only the dp before/after rows on the long-detour matrices")
+    p.add_argument("--whole-ply", nargs="?", const="synthetic", default=None, metavar="RUN_DIR",
+                   help="only the whole-ply solve-stage rows: a run directory's matrix, or a "
+                        "synthetic one of that size")
     args = p.parse_args(argv)
+    if args.detours_only or args.whole_ply:
+        warm_up()
+        if args.detours_only:
+            dp_detour_before_after()
+        if args.whole_ply:
+            whole_ply_rows(None if args.whole_ply == "synthetic" else args.whole_ply)
+        return
     n_mats = args.matrices or (10 if args.quick else 100)
     t_all = time.perf_counter()
     warm_up()

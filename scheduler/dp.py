@@ -269,23 +269,15 @@ def _from_above(prev, cur, row, m1, s, e):  # pragma: no cover - compiled
 @numba.njit(cache=True, nogil=True)
 def _mark_improvements(cur, row, flags, s, e):  # pragma: no cover - compiled
     """``flags[j] = 1`` for j in [s + 1, e) where column j is free and its left neighbour
-    plus one robot-1 move beats it (the chains of robot-1 moves start there); returns
-    whether any column was marked."""
+    plus one robot-1 move beats it (the chains of robot-1 moves start there)."""
     if e <= s + 1:
-        return False
-    one = np.uint16(1)
+        return
     lefts = cur[s + 1:e]
     heres = cur[s + 2:e + 1]
     cells = row[s + 1:e]
     out = flags[s + 1:e]
-    seen = np.uint8(0)
-    for q in range(e - s - 1):
-        left = lefts[q]
-        here = np.uint16(heres[q] & np.uint16(cells[q] - one))  # 0 where it collides
-        mark = np.uint8((left < here) & (np.uint16(left + one) != here))
-        out[q] = mark
-        seen |= mark
-    return seen != 0
+    for q in range(e - s - 1):  # no reduction in the loop: it would halve its speed
+        out[q] = (np.int32(lefts[q]) + np.int32(1) < np.int32(heres[q])) & (cells[q] == 0)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -383,8 +375,8 @@ def dp_2d_windows_kernel(collision, wait0, wait1, bound, capacity):  # pragma: n
             _from_above(prev, cur, row, m1, s, e)
         end = e
         if wait0[i]:
-            if _mark_improvements(cur, row, flags, s, e):
-                _follow_chains(cur, row, flags, s, e)
+            _mark_improvements(cur, row, flags, s, e)
+            _follow_chains(cur, row, flags, s, e)
             end = _extend(cur, row, e, n1, n2, i, bound)
         a = s
         b = end - 1
