@@ -246,8 +246,8 @@ G_INF = np.uint16(0xFFFF)
 G_MAX_STEPS = 0xFFFE  # robot 1's step count up to which g fits uint16
 _UNBOUNDED = 1 << 62
 _SMALL_CELLS = 1 << 24  # up to this size one unbounded pass (about 1 ms per 3 M cells)
-_FIRST_SLACK = 64  # larger matrices: bounded passes, slack 64, 512, 4096, ... then unbounded
-_SLACK_GROWTH = 8
+_FIRST_SLACK = 64  # larger matrices: bounded passes, slack 64, 256, 1024, ... then unbounded
+_SLACK_GROWTH = 4  # the last pass at most 4x the slack needed, all passes 4/3 of it
 
 
 @numba.njit(cache=True, nogil=True)
@@ -469,15 +469,77 @@ def _pure_parallel_free(collision: np.ndarray) -> bool:
     return not (collision[k - 1:, n2 - 1].any() if n1 >= n2 else collision[n1 - 1, k - 1:].any())
 
 
-def dp_2d_bounds(collision: np.ndarray) -> list[int]:
-    """The bounds of the windowed passes of :func:`dp_2d`, tightest first (the last one,
-    unbounded, always reaches the goal when a schedule exists)."""
+_COARSE = 4  # block side of the grid whose makespan bounds the fine pass (small matrices)
+_COARSE_MIN_SIDE = 64
+
+
+def block_waits(wait0: np.ndarray, wait1: np.ndarray, f: int) -> tuple[np.ndarray, np.ndarray]:
+    """The wait masks of the ``f x f`` block grid: a robot may wait in a block only where it
+    may wait at every step of it."""
+    out = []
+    for w in (wait0, wait1):
+        m = -(-len(w) // f)
+        padded = np.ones(m * f, dtype=np.bool_)
+        padded[:len(w)] = w
+        out.append(padded.reshape(m, f).all(axis=1))
+    return out[0], out[1]
+
+
+@numba.njit(cache=True, nogil=True)
+def _block_grid_4(collision):  # pragma: no cover - compiled
+    """``bool (ceil(n1/4), ceil(n2/4))``: a block collides when any of its 4 x 4 cells does
+    (four rows OR-ed, then four columns read as one 32-bit word; views from 0 vectorise)."""
     n1, n2 = collision.shape
-    if n1 * n2 <= _SMALL_CELLS:
-        return [_UNBOUNDED]
+    cells = collision.view(np.uint8)
+    m1 = (n1 + 3) // 4
+    m2 = (n2 + 3) // 4
+    acc = np.zeros(4 * m2, dtype=np.uint8)
+    words = acc.view(np.uint32)
+    out = np.empty((m1, m2), dtype=np.bool_)
+    for b in range(m1):
+        acc[:] = 0
+        dst = acc[:n2]
+        for i in range(4 * b, min(4 * b + 4, n1)):
+            src = cells[i]
+            for q in range(n2):
+                dst[q] |= src[q]
+        row = out[b]
+        for q in range(m2):
+            row[q] = words[q] != 0
+    return out
+
+
+def coarse_upper_bound(collision: np.ndarray, wait0: np.ndarray, wait1: np.ndarray
+                       ) -> int | None:
+    """An upper bound on the optimal makespan from the conservative ``4 x 4`` block grid (a
+    block collides when any of its cells does; waits as in :func:`block_waits`): a schedule
+    through it maps to a free fine one of at most 4 times its makespan plus 8. None when
+    that grid has no schedule (narrow corridors)."""
+    f = _COARSE
+    blocks = _block_grid_4(collision)
+    w0, w1 = block_waits(wait0, wait1, f)
+    m1, m2 = blocks.shape
+    rows, lo, hi, off, buf = dp_2d_windows_kernel(blocks, w0, w1, _UNBOUNDED, m1 * m2)
+    cost = _goal_cost(rows, lo, hi, off, buf, m1, m2)  # the makespan alone: no trace
+    return None if cost < 0 else f * cost + 2 * f
+
+
+def dp_2d_bounds(collision: np.ndarray, wait0: np.ndarray | None = None,
+                 wait1: np.ndarray | None = None) -> list[int]:
+    """The bounds of the windowed passes of :func:`dp_2d`, tightest first (the last one,
+    unbounded, always reaches the goal when a schedule exists; a bound that is known to
+    be at least the optimum ends the list). The lower bound when the pure-parallel schedule
+    is free; up to ``_SMALL_CELLS`` cells the block grid's makespan (with the masks); above,
+    the lower bound plus a growing slack (the block grid would read the whole matrix)."""
+    n1, n2 = collision.shape
     low = max(n1, n2) - 1
     if _pure_parallel_free(collision):
         return [low]  # a schedule of the lower bound exists: the tightest band holds it
+    if n1 * n2 <= _SMALL_CELLS:
+        if min(n1, n2) < _COARSE_MIN_SIDE or wait0 is None or wait1 is None:
+            return [_UNBOUNDED]
+        guess = coarse_upper_bound(collision, wait0, wait1)
+        return [_UNBOUNDED] if guess is None or guess >= n1 + n2 else [guess, _UNBOUNDED]
     out = []
     slack = _FIRST_SLACK
     while slack < n1 + n2:
@@ -530,15 +592,14 @@ def _dp_2d_backpointers(collision: np.ndarray, wait0: np.ndarray, wait1: np.ndar
 def dp_2d(collision: np.ndarray, wait0: np.ndarray, wait1: np.ndarray):
     """Optimal 2-D schedule: ``(path int64 (S, 2) or None, makespan or -1, farthest (i, j))``.
 
-    Inputs must already be checked (``as_collision_matrix``, ``wait_masks``). Up to
-    ``_SMALL_CELLS`` cells one unbounded windowed pass; above, passes bounded by the lower
-    bound plus a growing slack (just the lower bound when the pure-parallel schedule is free),
-    each exact whenever it reaches the goal, then unbounded. Memory: 2 bytes per cell of the
+    Inputs must already be checked (``as_collision_matrix``, ``wait_masks``). Windowed passes
+    bounded by :func:`dp_2d_bounds` (each exact whenever it reaches the goal), then
+    unbounded. Memory: 2 bytes per cell of the
     windows. Ties prefer the move in which most robots run, as in the back-pointer pass.
     """
     if collision.shape[1] > G_MAX_STEPS:
         return _dp_2d_backpointers(collision, wait0, wait1)
-    return dp_2d_windows(collision, wait0, wait1, dp_2d_bounds(collision))
+    return dp_2d_windows(collision, wait0, wait1, dp_2d_bounds(collision, wait0, wait1))
 
 
 # --------------------------------------------------------------------------------------------

@@ -127,10 +127,16 @@ def test_windowed_passes_match_the_backpointer_pass(n1, n2, density, masked, cle
 
 
 def test_bounds_of_large_matrices():
-    """Large matrices get bounded passes (just the lower bound when the pure-parallel schedule
-    is free), small ones a single unbounded pass; robot-1 step counts above the uint16 range
-    use the back-pointer pass, with the same result."""
-    assert dp_2d_bounds(np.zeros((300, 200), dtype=bool)) == [1 << 62]
+    """Just the lower bound when the pure-parallel schedule is free; small matrices the block
+    grid's makespan (an upper bound), large ones a growing slack; robot-1 step counts above
+    the uint16 range use the back-pointer pass, with the same result."""
+    assert dp_2d_bounds(np.zeros((300, 200), dtype=bool)) == [299]
+    m = reallike_matrix(np.random.default_rng(3), 300, 200, 0.4, detour=0.2)
+    ones = (np.ones(300, dtype=bool), np.ones(200, dtype=bool))
+    bounds = dp_2d_bounds(m, *ones)
+    assert bounds[-1] == 1 << 62 and len(bounds) <= 2
+    if len(bounds) == 2:
+        assert bounds[0] >= dp_2d(m, *ones)[1]
     big = np.zeros((5000, 4000), dtype=bool)
     assert dp_2d_bounds(big) == [4999]
     big[10, 10] = True
