@@ -247,6 +247,7 @@ G_MAX_STEPS = 0xFFFE  # robot 1's step count up to which g fits uint16
 _UNBOUNDED = 1 << 62
 _SMALL_CELLS = 1 << 24  # up to this size one unbounded pass (about 1 ms per 3 M cells)
 _FIRST_SLACK = 64  # larger matrices: bounded passes, slack 64, 256, 1024, ... then unbounded
+WINDOW_CELLS_LIMIT = 1 << 29  # 1 GiB of uint16 values; beyond, the back-pointer pass
 _SLACK_GROWTH = 4  # the last pass at most 4x the slack needed, all passes 4/3 of it
 
 
@@ -335,7 +336,7 @@ def _copy(src, dst):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
-def dp_2d_windows_kernel(collision, wait0, wait1, bound, capacity):  # pragma: no cover
+def dp_2d_windows_kernel(collision, wait0, wait1, bound, capacity, limit):  # pragma: no cover
     """Forward pass: ``(rows, lo (n1,), hi (n1,), off (n1 + 1,), buf uint16)``.
 
     Row i's g values for columns ``lo[i]..hi[i]`` are ``buf[off[i]:off[i + 1]]`` (0xFFFF:
@@ -344,7 +345,8 @@ def dp_2d_windows_kernel(collision, wait0, wait1, bound, capacity):  # pragma: n
     ``max(n1-1-i, n2-1-j)`` on their remaining makespan is at most ``bound``; every cell of a
     schedule of makespan <= bound passes, so when the goal's cost is <= bound it and the
     traced path are those of the unbounded pass. ``capacity``: first size of ``buf`` (it
-    grows by doubling). Needs ``n2 <= G_MAX_STEPS``.
+    grows by doubling); ``rows = -1`` when the windows would need more than ``limit``
+    cells. Needs ``n2 <= G_MAX_STEPS``.
     """
     n1, n2 = collision.shape
     cells = collision.view(np.uint8)
@@ -358,7 +360,7 @@ def dp_2d_windows_kernel(collision, wait0, wait1, bound, capacity):  # pragma: n
     lo = np.zeros(n1, dtype=np.int64)
     hi = np.full(n1, -1, dtype=np.int64)
     off = np.zeros(n1 + 1, dtype=np.int64)
-    buf = np.empty(max(capacity, 16), dtype=np.uint16)
+    buf = np.empty(max(min(capacity, limit), 16), dtype=np.uint16)
     plo = 0
     phi = -1
     for i in range(n1):
@@ -394,7 +396,9 @@ def dp_2d_windows_kernel(collision, wait0, wait1, bound, capacity):  # pragma: n
             return i, lo, hi, off, buf
         need = off[i] + b - a + 1
         if need > buf.shape[0]:
-            grown = np.empty(max(need, 2 * buf.shape[0]), dtype=np.uint16)
+            if need > limit:
+                return -1, lo, hi, off, buf
+            grown = np.empty(min(max(need, 2 * buf.shape[0]), limit), dtype=np.uint16)
             _copy(buf[:off[i]], grown[:off[i]])
             buf = grown
         _copy(cur[a + 1:b + 2], buf[off[i]:need])
@@ -519,7 +523,8 @@ def coarse_upper_bound(collision: np.ndarray, wait0: np.ndarray, wait1: np.ndarr
     blocks = _block_grid_4(collision)
     w0, w1 = block_waits(wait0, wait1, f)
     m1, m2 = blocks.shape
-    rows, lo, hi, off, buf = dp_2d_windows_kernel(blocks, w0, w1, _UNBOUNDED, m1 * m2)
+    rows, lo, hi, off, buf = dp_2d_windows_kernel(blocks, w0, w1, _UNBOUNDED, m1 * m2,
+                                                  m1 * m2)
     cost = _goal_cost(rows, lo, hi, off, buf, m1, m2)  # the makespan alone: no trace
     return None if cost < 0 else f * cost + 2 * f
 
@@ -559,7 +564,9 @@ def dp_2d_windows(collision: np.ndarray, wait0: np.ndarray, wait1: np.ndarray,
     for bound in bounds:
         width = n2 if bound >= n1 + n2 else min(n2, 2 * (bound - low) + abs(n1 - n2) + 64)
         rows, lo, hi, off, buf = dp_2d_windows_kernel(collision, wait0, wait1, int(bound),
-                                                      n1 * width)
+                                                      n1 * width, WINDOW_CELLS_LIMIT)
+        if rows < 0:  # the windows would outgrow the limit: 2 bits per cell instead
+            return _dp_2d_backpointers(collision, wait0, wait1)
         cost = _goal_cost(rows, lo, hi, off, buf, n1, n2)
         if 0 <= cost <= bound:
             return trace_windows_2d(lo, hi, off, buf, wait1, n1, n2, cost + 1), cost, (

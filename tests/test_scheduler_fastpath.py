@@ -201,3 +201,17 @@ def test_pure_parallel_tiebreak_equals_the_tiebreak_pass(n1, n2, density, masked
     assert ref_cost == (max(n1, n2) - 1, 0, 0)
     np.testing.assert_array_equal(got.path, ref_path)
     assert solve(space, "astar", moving=moving).path.tolist() == got.path.tolist()
+
+
+def test_windows_over_the_memory_limit_fall_back_to_back_pointers(monkeypatch):
+    """Windows that would outgrow WINDOW_CELLS_LIMIT give way to the back-pointer pass (2 bits
+    per cell), with the same path."""
+    from scheduler import dp
+
+    m = reallike_matrix(np.random.default_rng(11), 300, 280, 0.5, detour=0.2)
+    ones = (np.ones(300, dtype=bool), np.ones(280, dtype=bool))
+    ref = _unbounded_dp(m, *ones)
+    monkeypatch.setattr(dp, "WINDOW_CELLS_LIMIT", 1000)
+    got = dp.dp_2d_windows(m, *ones, [1 << 62])
+    assert got[1] == ref[1]
+    np.testing.assert_array_equal(got[0], ref[0])
