@@ -556,3 +556,33 @@ def test_transit_bound_below_ruckig_time_optimal():
             bound = transit_bound_steps(unit, q0, q1, cfg.jerk_per_acc)
             assert steps - 1 <= bound <= steps
             assert transit_bound_steps(unit, q0, q1) <= bound
+
+
+def test_composed_matrix_bit_identical_with_transits(tiny_run):
+    """Two short courses per unit: the default plan's programs (jobs in the directions the
+    rule takes, transits between them, unit 1 from home where the first poses touch)
+    composed from the pieces, and their matrix from the blocks, equal a fresh collision
+    matrix bit for bit."""
+    import robots
+    from sim.collision import collision_matrix
+    from sim.planning.evaluate import plan_keys, programs
+    from sim.planning.run import PlanConfig, open_store
+
+    config = PlanConfig(courses=4, course_length_m=0.06, workers=1,
+                        job_options=(("park_lift_m", 0.03),))
+    store, tmp = open_store(tiny_run, config, progress=False)
+    try:
+        plan = default_plan(store)
+        keys = plan_keys(store, plan)
+        assert all(any(key[0] == "t" for key in ks) for ks in keys)
+        composed = compose(store, plan, barriers=False).matrix
+        progs = programs(store, plan)
+        units = store.units
+        fresh = collision_matrix(units[0].collision_links, robots.fk_links(units[0], progs[0].q),
+                                 units[1].collision_links, robots.fk_links(units[1], progs[1].q),
+                                 store.clearance_m, executor="serial", progress=False)
+        assert composed.shape == fresh.shape
+        assert np.array_equal(composed, fresh)
+        assert fresh.any(), "pick courses that interact, or the test proves little"
+    finally:
+        tmp.cleanup()
