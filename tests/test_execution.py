@@ -440,3 +440,33 @@ def test_urscript_numbers_from_repr_are_numpy_positional():
     for x in xs.tolist():
         assert _positional(repr(x)) == _num(x), x
         assert float(_positional(repr(x))) == x
+
+
+def test_review_exits_4_on_a_limit_violation_the_timing_added(tmp_path, capsys):
+    """`sim review` reports the executed motion's limit violations from schedule.json: one
+    the timing added is a violation (exit 4), one inherited from the program is not."""
+    import json
+
+    from sim import rundir
+    from sim.cli import main
+    from sim.recording.demo import write_demo_run
+
+    run = write_demo_run(tmp_path / "demo", n_steps=(30, 26))
+    sched = json.loads((run / "schedule.json").read_text())
+    added = {"robot": 0, "kind": "jerk", "fraction": 1.7, "joint": 2, "tick": 12,
+             "inherited": False}
+    inherited = dict(added, robot=1, fraction=1.2, inherited=True)
+    sched.update({"executable_makespan_s": sched["makespan_steps"] * 0.004,
+                  "executable_makespan_steps": sched["makespan_steps"], "interlocks": 1,
+                  "limit_fractions": {"vel": 0.5, "acc": 0.5, "jerk": 1.7},
+                  "limit_violations": [inherited, added], "executed_collisions": 0})
+    rundir.write_json(run, rundir.SCHEDULE, sched)
+    if "files_sha256" in json.loads((run / "manifest.json").read_text()):
+        rundir.update_digests(run, (rundir.SCHEDULE,))
+    rrd = tmp_path / "scheduled.rrd"
+    assert main(["record", str(run), "--out", str(rrd), "--quiet"]) == 0
+    capsys.readouterr()
+    assert main(["review", str(rrd), "--json"]) == 4
+    review = json.loads(capsys.readouterr().out)
+    assert review["executable"]["limit_fractions"]["jerk"] == 1.7
+    assert [v["limit"] for v in review["violations"] if v.get("limit")] == [added]
