@@ -9,6 +9,7 @@ checked against brute force on the sampled cells. Then the 15000 x 15000 case is
 
     nice -n 10 python benchmarks/bench_collision.py [--n 2500] [--brute-samples 400]
     nice -n 10 python benchmarks/bench_collision.py --real   # the `sim generate` default cell
+    nice -n 10 python benchmarks/bench_collision.py --setup 40000   # worker set-up rows
 
 ``--real`` times the project's default scenario instead (``robots.preset_cell(2)``, the
 ``wingcover`` part, ``jobs.plan_programs`` with seed 0: about 3277 x 3067 steps of two
@@ -74,6 +75,68 @@ def real_scenario(samples: int, clearance: float) -> None:
           f"{agree}")
 
 
+def setup_rows(steps: int) -> None:
+    """Per-worker set-up on whole-ply-sized poses (the default programs repeated to
+    ``steps`` steps per robot), in one process: the block deviations as of main 7377edb
+    (posed corner copies, numpy norms) against one numba pass over the poses, and the
+    poses handed to a spawned worker pickled (7377edb) against written as ``.npy``."""
+    import pickle
+    import tempfile
+
+    import jobs
+    import robots
+    from robots import fk_links
+    from sim.collision import fast, prepare_links
+    from sim.collision.geometry import obb_corners, world_capsules, world_obb_corners
+    from sim.collision.tiles import PairProblem
+
+    cm = robots.build_cell(robots.preset_cell(2), tempfile.mkdtemp(prefix="bench_cell_"))
+    progs = jobs.plan_programs(cm, jobs.make_part("wingcover"), jobs.default_plybook(),
+                               jobs.JobConfig(), seed=0)
+    T = [np.ascontiguousarray(np.resize(fk_links(u, p.q), (steps, *fk_links(u, p.q).shape[1:])))
+         for u, p in zip(cm.units, progs, strict=True)]
+    links = [prepare_links(u.collision_links, u.name) for u in cm.units]
+
+    def old() -> None:
+        for L, P in zip(links, T, strict=True):
+            P0, P1 = world_capsules(L, P)
+            refs = [fast.block_deviation(P0, P1, b)[0] for b in (fast.BLOCK_COARSE,
+                                                                fast.BLOCK_FINE)]
+            C = world_obb_corners(L, P)
+            for ref, b in zip(refs, (fast.BLOCK_COARSE, fast.BLOCK_FINE), strict=True):
+                fast.corner_deviation(C, ref, b)
+
+    def new() -> None:
+        for L, P in zip(links, T, strict=True):
+            ends = np.stack([L.cap_p0, L.cap_p1], axis=1)
+            for b in (fast.BLOCK_COARSE, fast.BLOCK_FINE):
+                ref = fast.block_refs(len(P), b)
+                fast.pose_deviation(P, ends, ref, b)
+                fast.pose_deviation(P, obb_corners(L), ref, b)
+
+    new()  # compile / load the kernel
+    rows = []
+    for name, fn in (("block deviations, 7377edb (numpy)", old),
+                     ("block deviations, now (numba pass)", new)):
+        t0 = time.process_time()
+        fn()
+        rows.append((name, time.process_time() - t0))
+    problem = PairProblem(links[0], T[0], links[1], T[1], 0.01, "fast")
+    t0 = time.process_time()
+    size = len(pickle.dumps(problem))
+    rows.append((f"poses pickled per worker ({size / 2**20:.0f} MB), 7377edb",
+                 time.process_time() - t0))
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.process_time()
+        np.save(Path(tmp) / "a.npy", T[0])
+        np.save(Path(tmp) / "b.npy", T[1])
+        rows.append(("poses written once as .npy, now", time.process_time() - t0))
+    print(f"\n== worker set-up, {steps} x {steps} steps (CPU s, one process)")
+    for k, (name, sec) in enumerate(rows):
+        base = rows[k - k % 2][1]
+        print(f"{name:<48} {sec:7.2f} s  {base / sec:6.1f}x")
+
+
 def main() -> None:
     from sim.collision import BetweenStepsWarning, collision_matrix, prepare_links
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
@@ -92,8 +155,14 @@ def main() -> None:
     parser.add_argument("--run-15000", action="store_true")
     parser.add_argument("--real", action="store_true",
                         help="time the project's default 2-robot wingcover scenario instead")
+    parser.add_argument("--setup", type=int, default=0, metavar="STEPS",
+                        help="only the per-worker set-up rows at STEPS steps per robot "
+                             "(40000: a whole ply)")
     args = parser.parse_args()
     warnings.simplefilter("ignore", BetweenStepsWarning)
+    if args.setup:
+        setup_rows(args.setup)
+        return
     if args.real:
         real_scenario(args.brute_samples, args.clearance)
         return

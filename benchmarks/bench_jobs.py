@@ -86,6 +86,55 @@ def bench_ik(cell) -> None:
           f"{per_pb / per_ours:>7.1f}x faster")
 
 
+def _first_collision_7377edb(unit, q, bodies, *, steps, contact, contact_links=frozenset(),
+                             contact_bodies=frozenset(), clearance_m=0.0):
+    """jobs.collide.first_collision as of main 7377edb (the in-process baseline): world
+    boxes from the 8 mapped corners (numpy), no oriented-box cull, a new FCL object per
+    mesh and query (its constructor walks every vertex)."""
+    import fcl
+
+    from robots.collision import allowed_self_pairs, box_gaps, fcl_geometry, local_corners
+
+    def placed(body, T):
+        return fcl.CollisionObject(fcl_geometry(body), fcl.Transform(T[:3, :3], T[:3, 3]))
+
+    def closer(a, Ta, b, Tb, c):
+        oa, ob = placed(a, Ta), placed(b, Tb)
+        if c <= 0.0:
+            return bool(fcl.collide(oa, ob, fcl.CollisionRequest(), fcl.CollisionResult()))
+        return fcl.distance(oa, ob, fcl.DistanceRequest(), fcl.DistanceResult()) < c
+
+    links = unit.collision_links
+    T_links = robots.fk_links(unit, q[steps])
+    corners = np.stack([local_corners(b) for b in links])
+    world = np.einsum("slij,lkj->slki", T_links[:, :, :3, :3], corners)
+    world += T_links[:, :, None, :3, 3]
+    boxes = np.stack([world.min(axis=2), world.max(axis=2)], axis=2)
+    cands = []
+    sb = np.stack([np.stack([b.vertices.min(axis=0), b.vertices.max(axis=0)]) for b in bodies])
+    near = box_gaps(boxes[:, :, None], sb[None, None]) <= clearance_m
+    for bi, body in enumerate(bodies):
+        for li, link in enumerate(links):
+            if body.name == unit.rail_name and unit.chain.mesh_frame[li] == 0:
+                near[:, li, bi] = False
+            elif link.name in contact_links and body.name in contact_bodies:
+                near[:, li, bi] &= ~contact[steps]
+    cands += [(int(s), 0, int(li), int(bi)) for s, li, bi in zip(*np.nonzero(near))]
+    allowed = allowed_self_pairs(unit)
+    pairs = [(i, j) for i in range(len(links)) for j in range(i + 1, len(links))
+             if (i, j) not in allowed]
+    ii, jj = np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
+    overl = box_gaps(boxes[:, ii], boxes[:, jj]) <= 0.0
+    cands += [(int(s), 1, int(ii[p]), int(jj[p])) for s, p in zip(*np.nonzero(overl))]
+    eye = np.eye(4)
+    for s, kind, i, j in sorted(cands):
+        if kind == 0 and closer(links[i], T_links[s, i], bodies[j], eye, clearance_m):
+            return s
+        if kind == 1 and closer(links[i], T_links[s, i], links[j], T_links[s, j], 0.0):
+            return s
+    return None
+
+
 def bench_checks(cell) -> None:
     from robots import unit_collision_mask
 
@@ -100,6 +149,12 @@ def bench_checks(cell) -> None:
         unit, prog.q, bodies, steps=steps, contact=contact,
         contact_links=frozenset({"afp_roller"}),
         contact_bodies=frozenset({"mould", "part:wingcover"})))
+    kw = dict(steps=steps, contact=contact, contact_links=frozenset({"afp_roller"}),
+              contact_bodies=frozenset(b.name for b in bodies if b.name.startswith("part:")
+                                       or b.name == "mould"))
+    t_new, hit_new = _best(lambda: first_collision(unit, prog.q, bodies, **kw))
+    t_old, hit_old = _best(lambda: _first_collision_7377edb(unit, prog.q, bodies, **kw))
+    assert (hit_new is None) == (hit_old is None)
     transit_steps = np.flatnonzero(~contact)[::5][:100]
     static = tuple(cell.static_bodies)
     t_base, _ = _best(lambda: unit_collision_mask(unit, prog.q[transit_steps], static),
@@ -110,6 +165,10 @@ def bench_checks(cell) -> None:
           f"{1e6 * per_base:>9.1f} {1.0:>7.2f}")
     print(f"{'jobs.collide.first_collision (batched)':<40} {len(steps):>6} "
           f"{1e6 * per_ours:>9.1f} {per_base / per_ours:>7.1f}x faster")
+    print(f"{'  the same, part tiles too: 7377edb':<40} {len(steps):>6} "
+          f"{1e6 * t_old / len(steps):>9.1f} {1.0:>7.2f}")
+    print(f"{'  the same, part tiles too: now':<40} {len(steps):>6} "
+          f"{1e6 * t_new / len(steps):>9.1f} {t_old / t_new:>7.1f}x faster")
 
     q0, q1 = prog.q[0], prog.q[-1]
     t_r, path = _best(lambda: ruckig_transit(unit, q0, q1, JobConfig()))
