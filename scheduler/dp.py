@@ -539,7 +539,9 @@ def dp_2d_bounds(collision: np.ndarray, wait0: np.ndarray | None = None,
     n1, n2 = collision.shape
     low = max(n1, n2) - 1
     if _pure_parallel_free(collision):
-        return [low]  # a schedule of the lower bound exists: the tightest band holds it
+        # a schedule of the lower bound exists: the tightest band holds it (unbounded after
+        # it only for masks that forbid a finished robot to wait, which wait_masks never gives)
+        return [low, _UNBOUNDED]
     if n1 * n2 <= _SMALL_CELLS:
         if min(n1, n2) < _COARSE_MIN_SIDE or wait0 is None or wait1 is None:
             return [_UNBOUNDED]

@@ -130,7 +130,9 @@ def test_bounds_of_large_matrices():
     """Just the lower bound when the pure-parallel schedule is free; small matrices the block
     grid's makespan (an upper bound), large ones a growing slack; robot-1 step counts above
     the uint16 range use the back-pointer pass, with the same result."""
-    assert dp_2d_bounds(np.zeros((300, 200), dtype=bool)) == [299]
+    assert dp_2d_bounds(np.zeros((300, 200), dtype=bool)) == [299, 1 << 62]
+    last_forbidden = (np.ones(5, dtype=bool), np.array([True, True, False]))
+    _assert_same(np.zeros((5, 3), dtype=bool), *last_forbidden)  # pure parallel not allowed
     m = reallike_matrix(np.random.default_rng(3), 300, 200, 0.4, detour=0.2)
     ones = (np.ones(300, dtype=bool), np.ones(200, dtype=bool))
     bounds = dp_2d_bounds(m, *ones)
@@ -138,7 +140,7 @@ def test_bounds_of_large_matrices():
     if len(bounds) == 2:
         assert bounds[0] >= dp_2d(m, *ones)[1]
     big = np.zeros((5000, 4000), dtype=bool)
-    assert dp_2d_bounds(big) == [4999]
+    assert dp_2d_bounds(big) == [4999, 1 << 62]
     big[10, 10] = True
     bounds = dp_2d_bounds(big)
     assert bounds[0] == 4999 + 64 and bounds[-1] == 1 << 62 and bounds == sorted(bounds)
