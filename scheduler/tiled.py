@@ -118,7 +118,7 @@ class TiledMatrix:
 
     def true_stored_cells(self) -> int:
         """True cells among the stored ones (the padding bits of each tile are zero)."""
-        return int(np.unpackbits(self.bits).sum())
+        return int(_popcount(self.bits))
 
     def tile_bool(self, r: int, c: int) -> np.ndarray | None:
         """Tile ``(r, c)`` as bool ``(h, w)``, None when not stored."""
@@ -220,6 +220,17 @@ def stored_offsets(shape, tile, stored) -> tuple[np.ndarray, int]:
     flat = nbytes.reshape(-1).astype(np.int64)
     starts = np.concatenate([[0], np.cumsum(flat)[:-1]]).reshape(stored.shape)
     return np.where(stored, starts, -1).astype(np.int64), int(flat.sum())
+
+
+@numba.njit(cache=True, nogil=True)
+def _popcount(bits):  # pragma: no cover - compiled
+    total = 0
+    for k in range(bits.shape[0]):
+        b = bits[k]
+        while b:
+            b &= b - np.uint8(1)
+            total += 1
+    return total
 
 
 @numba.njit(cache=True, nogil=True)

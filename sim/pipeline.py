@@ -41,7 +41,7 @@ BITS_PACKAGES = ("numpy", "numba", "pybullet", "python-fcl", "yourdfpy", "trimes
                  "example-robot-data", "ruckig", "fibresim")
 # Work estimate: matrix cells per second on this 2-core machine (README figures), and the
 # longest estimated collision stage a run starts without --force (FIBRESIM_MAX_WORK_S).
-CELLS_PER_S = {"fast": 486e3, "brute": 471.0}
+CELLS_PER_S = {"fast": 5e6, "brute": 471.0}  # fast: a third of the whole ply's 15 M/s
 MAX_SECONDS_WITHOUT_FORCE = 3600.0
 
 
