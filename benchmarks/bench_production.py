@@ -13,7 +13,8 @@ to every case (e.g. ``--job validate=false`` to time a run whose validation refu
 Every stage (cell, programs, collision, schedule) is printed with its ratio to the demo's,
 and the load average (``os.getloadavg``) before and after each case.
 Floors (issue 11): ply0-2r <= 60 s warm (120 s fresh), part-2r <= 6 min and 6 GB,
-4 units <= 3 min each.
+4 units <= 3 min each. ``cells computed / all``: a multi-ply job's pairs skip the tiles
+wholly inside the ply barriers (stored tiled, ``pair_{a}_{b}.tiles.npz``).
 """
 
 from __future__ import annotations
@@ -63,11 +64,18 @@ def run_case(name: str, args: list[str], env: dict | None = None) -> dict:
                        makespan=m["makespans"]["optimal_steps"],
                        sequential=m["makespans"]["sequential_steps"],
                        saving=m["makespans"]["saving_vs_sequential"],
+                       cells=sum(p["shape"][0] * p["shape"][1] for p in m["pairs"].values()),
+                       computed=sum(p.get("computed_cells", p["shape"][0] * p["shape"][1])
+                                    for p in m["pairs"].values()),
                        laid=m["layup"]["total"]["courses_laid"],
                        planned=m["layup"]["total"]["courses_planned"])
         if proc.returncode:
             row["error"] = proc.stderr.strip().splitlines()[-1:] if proc.stderr else []
         return row
+
+
+def _giga(cells) -> str:
+    return "-" if cells is None else f"{cells / 1e9:.2f}"
 
 
 def main() -> None:
@@ -101,9 +109,9 @@ def main() -> None:
         return "-" if a is None or not b else f"{a:.1f} ({a / b:.1f}x)"
 
     print("\n| case | exit | load before/after | wall s (x demo) | cell | programs | collision | "
-          "schedule (solve) | peak GB | steps | collision fraction | makespan / sequential "
-          "(cut) | courses laid / planned |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+          "schedule (solve) | peak GB | steps | cells computed / all (G) | collision fraction "
+          "| makespan / sequential (cut) | courses laid / planned |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for r in rows:
         t = r.get("timings", {})
         cut = "-" if r.get("saving") is None else f"{100 * r['saving']:.1f} %"
@@ -112,6 +120,7 @@ def main() -> None:
         print(f"| {r['case']} | {r['exit']} | {r['load'][0]} / {r['load'][1]} | "
               + " | ".join(cols)
               + f" | {r.get('peak_gb', float('nan')):.2f} | {r.get('steps', '-')} | "
+              f"{_giga(r.get('computed'))} / {_giga(r.get('cells'))} | "
               f"{r.get('fractions', '-')} | {r.get('makespan', '-')} / "
               f"{r.get('sequential', '-')} ({cut}) | {r.get('laid', '-')} / "
               f"{r.get('planned', '-')} |")

@@ -267,16 +267,21 @@ def _back_slot(boff, tile, n2, i, j):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
-def _dp_tiled_kernel(offsets, bits, tile, n1, n2, wait0, wait1, boff, back):  # pragma: no cover
-    """``scheduler.dp.dp_2d_blocks_kernel`` (f = 1, unbounded) on a tiled matrix: the same
-    comparisons in the same order, so the same costs and back-pointers; each row sweeps
-    only its reachable window (and the chain of robot-1-only moves past it)."""
+def _dp_tiled_kernel(offsets, bits, tile, n1, n2, wait0, wait1, boff, back,
+                     bound):  # pragma: no cover - compiled
+    """``scheduler.dp.dp_2d_blocks_kernel`` (f = 1) on a tiled matrix: the same comparisons
+    in the same order, the same ``bound`` (cells whose cost plus ``max(n1-1-i, n2-1-j)``
+    exceeds it are dropped), so the same costs and back-pointers; each row sweeps
+    only its reachable window (and the chain of robot-1-only moves past it), tile column by
+    tile column (a tile not stored is blocked: its cells are skipped at once)."""
     prev = np.full(n2, INF, dtype=np.int32)
     cur = np.full(n2, INF, dtype=np.int32)
     plo = 0
     phi = n2 - 1
     for i in range(n1):
         w0 = wait0[i]
+        r = i // tile
+        local_i = i - r * tile
         start = plo
         stop = n2
         if i > 0:
@@ -284,40 +289,60 @@ def _dp_tiled_kernel(offsets, bits, tile, n1, n2, wait0, wait1, boff, back):  # 
         if start > 0:
             cur[start - 1] = INF
         left = INF
-        for j in range(start, stop):
-            code = 0
-            val = INF
-            if not _cell(offsets, bits, tile, n1, n2, i, j):
-                if i == 0 and j == 0:
-                    val = 0
-                else:
-                    best = INF
-                    if i > 0:
-                        if j > 0:
-                            d = prev[j - 1]
-                            if d < best:
-                                best = d
-                                code = 3
-                        if wait1[j]:
-                            d = prev[j]
-                            if d < best:
-                                best = d
-                                code = 1
-                    if j > 0 and w0:
-                        if left < best:
-                            best = left
-                            code = 2
-                    if best < INF:
-                        val = best + 1
-            cur[j] = val
-            left = val
-            if code != 0:
-                byte, shift = _back_slot(boff, tile, n2, i, j)
-                back[byte] |= np.uint8(code << shift)
+        j = start
+        while j < stop:
+            c = j // tile
+            seg_end = min(stop, (c + 1) * tile)
+            off = offsets[r, c]
+            if off < 0:  # a tile not stored: every cell blocked
+                for q in range(j, seg_end):
+                    cur[q] = INF
+                left = INF
+                j = seg_end
+                continue
+            w = min(tile, n2 - c * tile)
+            row0 = local_i * w - c * tile  # + j: the cell's index inside its tile
+            boff_t = boff[r, c]
+            for q in range(j, seg_end):
+                idx = row0 + q
+                val = INF
+                code = 0
+                if not (bits[off + (idx >> 3)] >> (7 - (idx & 7))) & 1:
+                    if i == 0 and q == 0:
+                        val = 0
+                    else:
+                        best = INF
+                        if i > 0:
+                            if q > 0:
+                                d = prev[q - 1]
+                                if d < best:
+                                    best = d
+                                    code = 3
+                            if wait1[q]:
+                                d = prev[q]
+                                if d < best:
+                                    best = d
+                                    code = 1
+                        if q > 0 and w0:
+                            if left < best:
+                                best = left
+                                code = 2
+                        if best < INF:
+                            val = best + 1
+                            if val + max(n1 - 1 - i, n2 - 1 - q) > bound:
+                                val = INF
+                                code = 0
+                cur[q] = val
+                left = val
+                if code != 0:
+                    back[boff_t + (idx >> 2)] |= np.uint8(code << (2 * (idx & 3)))
+            j = seg_end
         end = stop
         if left < INF and w0:  # the chain of robot-1-only moves past the window
             while end < n2 and not _cell(offsets, bits, tile, n1, n2, i, end):
                 left += 1
+                if left + max(n1 - 1 - i, n2 - 1 - end) > bound:
+                    break
                 cur[end] = left
                 byte, shift = _back_slot(boff, tile, n2, i, end)
                 back[byte] |= np.uint8(2 << shift)
@@ -405,8 +430,16 @@ def dp_tiled(matrix: TiledMatrix, wait0: np.ndarray, wait1: np.ndarray):
                                  f"the matrix {matrix.shape}")
     boff, nback = back_offsets(matrix)
     back = np.zeros(nback, dtype=np.uint8)
-    cost, last_row = _dp_tiled_kernel(matrix.offsets, matrix.bits, matrix.tile, n1, n2,
-                                      w0, w1, boff, back)
+    # a bounded pass first (exact whenever it reaches the goal, as dp_2d's), then unbounded
+    slack = max(16, (n1 + n2) // 16)
+    cost = int(INF)
+    if slack < min(n1, n2) - 1:
+        cost, last_row = _dp_tiled_kernel(matrix.offsets, matrix.bits, matrix.tile, n1, n2,
+                                          w0, w1, boff, back, max(n1, n2) - 1 + slack)
+    if cost >= int(INF):
+        back[:] = 0
+        cost, last_row = _dp_tiled_kernel(matrix.offsets, matrix.bits, matrix.tile, n1, n2,
+                                          w0, w1, boff, back, int(INF))
     if cost >= int(INF):
         fi, fj = _farthest_tiled(matrix.offsets, matrix.bits, boff, back, matrix.tile, n1, n2,
                                  int(last_row))
