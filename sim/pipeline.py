@@ -670,6 +670,10 @@ def summary_lines(result: RunResult) -> list[str]:
     for name, p in m["pairs"].items():
         lines.append(f"{name}: {p['shape'][0]} x {p['shape'][1]}, "
                      f"{100 * p['collision_fraction']:.1f} % collision cells")
+        if p.get("storage") == "tiles":
+            total = p["computed_cells"] + p["skipped_cells"]
+            lines.append(f"  tiled: {p['computed_cells'] / 1e9:.2f} G of {total / 1e9:.2f} G "
+                         "cells computed (the rest lies inside the ply barriers)")
         if not p["between_step_safe"]:
             lines.append(f"  warning: clearance {m['clearance_m']} m is below the two robots' "
                          f"combined per-step motion {sum(p['max_step_motion_m']):.4f} m; a "
@@ -683,6 +687,8 @@ def summary_lines(result: RunResult) -> list[str]:
     else:
         lines.append(f"no collision-free schedule; farthest state "
                      f"{result.schedule['farthest_state']}")
+    if result.schedule.get("executable_skipped"):
+        lines.append(f"note: {result.schedule['executable_skipped']}")
     layup = m.get("layup", {})
     for ply in layup.get("plies", []):
         span = "-" if ply["makespan_s"] is None else f"{ply['makespan_s']:.1f} s"

@@ -106,3 +106,33 @@ def test_multi_ply_matrix_equals_the_dense_computation(plies_run):
     sched = json.loads((plies_run / "schedule.json").read_text())
     assert makespan == want.makespan_steps == sched["makespan_steps"]
     assert np.array_equal(path, want.path)
+
+
+def test_tiles_file_round_trip_and_checksum(tmp_path):
+    """A tiled pair reads back bit for bit (dense when small, tiled above the limit); a file
+    whose bits fail their checksum is refused by name."""
+    from robots.errors import InputFileError
+    from robots.files import atomic_save_npz, load_npz
+
+    rng = np.random.default_rng(1)
+    m = rng.random((70, 50)) < 0.2
+    stored = rng.random((9, 7)) < 0.6
+    tiled = TiledMatrix.from_dense(m, 8, stored)
+    rundir.write_pair_matrix(tmp_path, 0, 1, tiled)
+    assert rundir.stored_pair_file(tmp_path, 0, 1) == rundir.pair_tiles_file(0, 1)
+    assert rundir.pair_indices(tmp_path) == [(0, 1)]
+    back = rundir.load_pair_tiles(tmp_path, 0, 1)
+    assert np.array_equal(back.bits, tiled.bits) and np.array_equal(back.offsets, tiled.offsets)
+    assert np.array_equal(rundir.load_pair_matrix(tmp_path, 0, 1, (70, 50)), tiled.dense())
+    assert isinstance(rundir.load_pair_matrix(tmp_path, 0, 1, dense_max_cells=100), TiledMatrix)
+    assert np.array_equal(rundir.load_pair_computed(tmp_path, 0, 1), tiled.computed_mask())
+    path = tmp_path / rundir.pair_tiles_file(0, 1)
+    arrays = load_npz(path)
+    arrays["bits"] = arrays["bits"].copy()
+    arrays["bits"][0] ^= 1
+    atomic_save_npz(path, arrays)
+    with pytest.raises(InputFileError, match="checksum"):
+        rundir.load_pair_tiles(tmp_path, 0, 1)
+    # a dense matrix written for the pair replaces the tiled file
+    rundir.write_pair_matrix(tmp_path, 0, 1, m)
+    assert not path.exists() and rundir.load_pair_computed(tmp_path, 0, 1) is None
