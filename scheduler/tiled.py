@@ -430,16 +430,12 @@ def dp_tiled(matrix: TiledMatrix, wait0: np.ndarray, wait1: np.ndarray):
                                  f"the matrix {matrix.shape}")
     boff, nback = back_offsets(matrix)
     back = np.zeros(nback, dtype=np.uint8)
-    # a bounded pass first (exact whenever it reaches the goal, as dp_2d's), then unbounded
-    slack = max(16, (n1 + n2) // 16)
-    cost = int(INF)
-    if slack < min(n1, n2) - 1:
-        cost, last_row = _dp_tiled_kernel(matrix.offsets, matrix.bits, matrix.tile, n1, n2,
-                                          w0, w1, boff, back, max(n1, n2) - 1 + slack)
-    if cost >= int(INF):
-        back[:] = 0
-        cost, last_row = _dp_tiled_kernel(matrix.offsets, matrix.bits, matrix.tile, n1, n2,
-                                          w0, w1, boff, back, int(INF))
+    # one unbounded pass: with ply barriers the optimum lies far above max(n1, n2) - 1 (the
+    # whole part: 171 024 vs 149 062), so dp_2d's narrow first pass (lower bound + (n1 +
+    # n2) / 16) fails there and only doubles the work; the reachable windows already keep
+    # the sweep inside the stored staircase
+    cost, last_row = _dp_tiled_kernel(matrix.offsets, matrix.bits, matrix.tile, n1, n2,
+                                      w0, w1, boff, back, int(INF))
     if cost >= int(INF):
         fi, fj = _farthest_tiled(matrix.offsets, matrix.bits, boff, back, matrix.tile, n1, n2,
                                  int(last_row))
