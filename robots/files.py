@@ -66,13 +66,18 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes, durable: bool = Tru
     rename still makes the file whole or absent after a killed process, only a power loss
     may leave it truncated, so use it only for files whose reader verifies a checksum (tile
     checkpoints)."""
+    return _atomic_write(path, lambda f: f.write(data), durable)
+
+
+def _atomic_write(path: str | os.PathLike, write, durable: bool = True) -> Path:
+    """:func:`atomic_write_bytes` with the bytes written by ``write(file)``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         os.fchmod(fd, file_mode())
         with os.fdopen(fd, "wb") as f:
-            f.write(data)
+            write(f)
             f.flush()
             if durable:
                 os.fsync(f.fileno())
@@ -94,10 +99,9 @@ def atomic_write_json(path: str | os.PathLike, obj: Any) -> Path:
 
 
 def atomic_save_npy(path: str | os.PathLike, array: np.ndarray) -> Path:
-    """Save one array as ``.npy`` atomically."""
-    buf = io.BytesIO()
-    np.save(buf, np.asarray(array), allow_pickle=False)
-    return atomic_write_bytes(path, buf.getvalue())
+    """Save one array as ``.npy`` atomically (streamed into the temporary file: no copy of
+    the whole file in memory, 1.4 GB for a whole ply's pair matrix)."""
+    return _atomic_write(path, lambda f: np.save(f, np.asarray(array), allow_pickle=False))
 
 
 def npz_bytes(arrays: Mapping[str, np.ndarray], compress: bool = True) -> bytes:
