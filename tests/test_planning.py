@@ -29,6 +29,7 @@ from sim.planning.optimise import (
     branch_and_bound,
     default_plan,
     lower_bound,
+    plan_work_bound,
 )
 from tests._scheduler_brute import bfs_makespan
 
@@ -247,6 +248,21 @@ def test_lower_bound_never_above_the_optimum():
         bound = lower_bound(store)
         result = branch_and_bound(store)
         assert 0 < bound.steps <= result.makespan_steps
+
+
+def test_lower_bound_never_above_any_plans_work():
+    """The relaxation (order relaxed to an assignment of successors) is never above the longer
+    unit's work of any plan, with unit limits under which every synthetic transit (``4 + 40
+    |dx|`` steps over ``dx``) is feasible yet a transit bound costs steps."""
+    for store_seed in range(3):
+        store = ArrayStore(6, seed=store_seed)
+        for unit in store.units:  # 0.1 apart: bound 2 steps, synthetic transit 7 steps
+            unit.vel_limit = np.full(7, 10.0)
+            unit.acc_limit = np.full(7, 1e4)
+        bound = lower_bound(store)
+        works = [plan_work_bound(store, plan) for plan in all_plans(store)]
+        assert bound.status == "OPTIMAL"
+        assert 0 < bound.steps <= min(works)
 
 
 def test_anneal_plan_valid_and_exact():

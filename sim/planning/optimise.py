@@ -4,8 +4,9 @@ after its courses of the earlier one).
 
 - :func:`default_plan`: the rule-based plan (``zones`` assignment, ``outside_in`` order).
 - :func:`lower_bound`: collisions relaxed, the best split of the work over the units (CP-SAT)
-  with every job's own steps plus the shortest any transit into it can take under the
-  unit's velocity and acceleration limits; never above the makespan of any plan.
+  with every job's own steps and one transit between consecutive courses (the order relaxed
+  to an assignment of successors), each at the least time any move between them takes under
+  the unit's velocity, acceleration and jerk limits; never above any plan's makespan.
 - :func:`branch_and_bound`: exact for small instances: all plans in increasing order of the
   longer unit's work (a bound on their makespan), each solved exactly, until the bound
   reaches the best makespan found.
@@ -100,13 +101,21 @@ class Bound(NamedTuple):
 def lower_bound(store: PieceStore, jobs=None, time_limit_s: float = 10.0) -> Bound:
     """A makespan no plan of the courses ``jobs`` can beat (collisions relaxed).
 
-    Unit k laying course c costs ``w[k, c]`` = the fewest, over its directions and
-    tool-roll turns, of the job's steps + the fewest steps of any transit into it from
-    another course unit k reaches (:func:`transit_bound_steps`, jerk-limited); its first
-    job has no transit, so each unit's work is at least ``sum w - max tau`` plus its
-    shortest park piece (and start piece, with ``start = home``). The relaxation is the
-    best split of these costs over the units (CP-SAT, optimal or its proven bound);
-    ``forced_work`` is the larger unit work of the courses only one unit reaches.
+    The makespan is at least the longer unit's program. Unit k's program lays each of its
+    courses once (at least ``job[k, c]`` steps: its fewest over the job's directions and
+    tool-roll turns), makes one transit between each two consecutive courses and has one
+    park piece (and one start piece with ``start = home``). The relaxation is a CP-SAT model
+    of that work with the order relaxed to an assignment: each course of unit k has at most
+    one successor and at most one predecessor among k's courses, unit k makes exactly
+    ``n_k - 1`` transits, and the transit ``a -> b`` costs at least ``tau[k, a, b]``, the
+    fewest steps of any rest-to-rest move from an end of ``a`` to a start of ``b`` within
+    the unit's velocity, acceleration and jerk limits (:func:`transit_bound_steps`, over
+    every pair of directions and turns; collisions of the move with the part are relaxed
+    too). Every plan is a solution of the model (its order is a path, which the model
+    allows, with subtours), so the model's proven bound (``relaxation_steps``) is never
+    above any plan's longer unit work, hence never above its makespan. ``forced_work`` is
+    the larger unit work of the courses only one unit reaches (each with its cheapest
+    transit in, less the dearest first one).
     """
     from ortools.sat.python import cp_model
 
@@ -116,24 +125,22 @@ def lower_bound(store: PieceStore, jobs=None, time_limit_s: float = 10.0) -> Bou
         if not (reach[(0, j)] or reach[(1, j)]):
             raise ConfigError(f"job {j} is out of reach of both units")
     jerk = getattr(store.cfg, "jerk_per_acc", None)
-    w, tau_max = {}, [0, 0]
+    job_cost, into, tau, tau_max = {}, {}, {}, [0, 0]
     for k in range(2):
         unit = store.units[k]
         mine = [j for j in wanted if reach[(k, j)]]
-        # every direction and tool-roll turn of each course the unit reaches: (job, piece)
-        ways = [(j, p) for j in mine for p in (store.job_piece(k, j, r, t)
-                                               for r in (False, True) for t in (0, 1, -1))
-                if p is not None]
-        for j in mine:
-            best = None
-            for p in [q for i, q in ways if i == j]:
-                others = [transit_bound_steps(unit, q.q[-1], p.q[0], jerk)
-                          for i, q in ways if i != j]
-                tau = min(others) if others else 0
-                tau_max[k] = max(tau_max[k], tau)  # whichever direction comes first
-                cost = p.n_steps - 1 + tau
-                best = cost if best is None else min(best, cost)
-            w[(k, j)] = best
+        # every direction and tool-roll turn of each course the unit reaches
+        ways = {j: [p for p in (store.job_piece(k, j, r, t)
+                                for r in (False, True) for t in (0, 1, -1)) if p is not None]
+                for j in mine}
+        for b in mine:
+            job_cost[(k, b)] = min(p.n_steps - 1 for p in ways[b])
+            for a in mine:
+                if a != b:
+                    tau[(k, a, b)] = min(transit_bound_steps(unit, p.q[-1], q.q[0], jerk)
+                                         for p in ways[a] for q in ways[b])
+            into[(k, b)] = min((tau[(k, a, b)] for a in mine if a != b), default=0)
+        tau_max[k] = max((into[(k, b)] for b in mine), default=0)
     # every unit's program has one park piece (and one start piece with ``start = home``):
     # the shortest of each it could use
     ends = []
@@ -146,18 +153,30 @@ def lower_bound(store: PieceStore, jobs=None, time_limit_s: float = 10.0) -> Bou
         starts = (min(store.piece(k, start_key(a)).n_steps - 1 for a in keys)
                   if store.with_start else 0)
         ends.append(starts + min(store.piece(k, park_key(a)).n_steps - 1 for a in keys))
-    forced = [sum(w[(k, j)] for j in wanted if reach[(k, j)] and not reach[(1 - k, j)])
-              - tau_max[k] + ends[k] for k in range(2)]
+    forced = [sum(job_cost[(k, j)] + into[(k, j)] for j in wanted
+                  if reach[(k, j)] and not reach[(1 - k, j)]) - tau_max[k] + ends[k]
+              for k in range(2)]
     model = cp_model.CpModel()
-    x = {key: model.NewBoolVar(f"x{key[0]}_{key[1]}") for key in w}
-    horizon = int(sum(w.values()))
+    x = {key: model.NewBoolVar("x%d_%d" % key) for key in job_cost}
+    y = {key: model.NewBoolVar("y%d_%d_%d" % key) for key in tau}
+    horizon = int(sum(job_cost.values()) + sum(tau.values()) + sum(ends))
     T = model.NewIntVar(0, horizon, "T")
     for j in wanted:
         model.AddExactlyOne([x[(k, j)] for k in range(2) if (k, j) in x])
     for k in range(2):
-        terms = [w[(k, j)] * x[(k, j)] for j in wanted if (k, j) in x]
-        if terms:
-            model.Add(sum(terms) - tau_max[k] + ends[k] <= T)
+        mine = [j for j in wanted if (k, j) in x]
+        if not mine:
+            continue
+        for a in mine:  # at most one successor and one predecessor
+            model.Add(sum(y[(k, a, b)] for b in mine if b != a) <= x[(k, a)])
+            model.Add(sum(y[(k, b, a)] for b in mine if b != a) <= x[(k, a)])
+        used = model.NewBoolVar(f"used{k}")
+        model.AddMaxEquality(used, [x[(k, j)] for j in mine])
+        model.Add(sum(y[key] for key in y if key[0] == k)
+                  >= sum(x[(k, j)] for j in mine) - used)  # n_k - 1 transits
+        model.Add(sum(job_cost[(k, j)] * x[(k, j)] for j in mine)
+                  + sum(t * y[key] for key, t in tau.items() if key[0] == k)
+                  + ends[k] * used <= T)
     model.Minimize(T)
     solver = cp_model.CpSolver()
     solver.parameters.max_time_in_seconds = float(time_limit_s)
