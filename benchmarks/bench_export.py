@@ -53,7 +53,7 @@ def main() -> None:
     from sim.export.minari_export import MinariGatherer
     from sim.export.runner import MINARI_EPISODES, SCENARIO_DIR, merge_shards, shard_task
     from sim.export.scenario_record import make_scenario_record, save_scenario_record
-    from sim.export.scenarios import unique_scenarios
+    from sim.export.scenarios import default_max_draws, iter_distinct
 
     lo, hi = (float(x) for x in args.rail_inset.split(","))
     distribution = ScenarioDistribution(robots=args.robots,
@@ -62,12 +62,13 @@ def main() -> None:
                                         starts=tuple(args.starts.split(",")),
                                         ends=tuple(args.ends.split(",")),
                                         rail_inset_m=(lo, hi), step_stride=args.step_stride)
-    scenarios = unique_scenarios(distribution, args.seed, args.count)
-
-    # 1. per-draw cost in one process
+    # 1. per-draw cost in one process: the distinct draws in order until --count are accepted
     stages = {"cell + programs": [], "matrices": [], "solve + record": []}
     draws_s, records, cells = [], [], []
-    for index, scenario in scenarios:
+    for index, scenario in iter_distinct(distribution, args.seed,
+                                         default_max_draws(args.count)):
+        if len(records) == args.count:
+            break
         t0 = time.perf_counter()
         timings: dict = {}
         try:
