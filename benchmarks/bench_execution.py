@@ -59,7 +59,7 @@ def _files_before(out: Path, programs, units, res) -> None:
 
     from robots import fk_tcp
     from robots.files import atomic_save_npz, atomic_write_text
-    from sim.execution.urscript import _num
+    from sim.execution.urscript import format_number
 
     t = np.arange(len(res.sigma), dtype=np.float64) * 0.004
     for r, (prog, unit) in enumerate(zip(programs, units, strict=True)):
@@ -74,7 +74,8 @@ def _files_before(out: Path, programs, units, res) -> None:
                         *(repr(float(x)) for x in q[i]), ""])
         atomic_write_text(out / f"robot{r}.csv", buf.getvalue())
         atomic_write_text(out / f"robot{r}.script", "\n".join(
-            f"fs_tick([{', '.join(_num(x) for x in row[1:])}], {_num(row[0])})" for row in q))
+            f"fs_tick([{', '.join(format_number(x) for x in row[1:])}], "
+            f"{format_number(row[0])})" for row in q))
 
 
 class _Clock:
@@ -90,7 +91,7 @@ class _Clock:
 
 def stage_table(programs, units, limits, pair_matrices, path, grid_steps: int) -> dict:
     """The executable stage in parts, before vs after (wall and CPU seconds, one process)."""
-    from scheduler.interlocks import _requirements, compile_interlocks, first_steps
+    from scheduler.interlocks import compile_interlocks, first_steps, interlock_requirements
     from sim.execution.limits import limit_fractions
     from sim.execution.run import make_executable, moving_masks, write_executable
     from sim.execution.timing import check_collisions
@@ -106,7 +107,7 @@ def stage_table(programs, units, limits, pair_matrices, path, grid_steps: int) -
         r0 = _requirements_per_cell(m, fb, fa)
         before = before + c.read()
         c = _Clock()
-        r1 = _requirements(m, fb, fa)
+        r1 = interlock_requirements(m, fb, fa)
         after = after + c.read()
         assert all(np.array_equal(x, y) for x, y in zip(r0, r1, strict=True))
     rows["interlock pass (all pairs)"] = (tuple(before), tuple(after))

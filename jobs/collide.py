@@ -69,7 +69,7 @@ def _gap(a, b):
 
 
 @numba.njit(cache=True)
-def _obb_apart(Ca, Ra, ha, Cb, Rb, hb, margin):
+def obb_apart(Ca, Ra, ha, Cb, Rb, hb, margin):
     """Whether oriented boxes (centres ``C (3,)``, axes the columns of ``R (3, 3)``, half
     extents ``h (3,)``) are more than ``margin`` apart along one of the 15 separating axes
     of the SAT (a sufficient condition for a distance above ``margin``; 1 nm slack against
@@ -124,7 +124,7 @@ def _candidates(boxes, T, centre, half, static_boxes, rule, contact, clearance_m
                                               + T[s, li, k, 2] * centre[li, 2])
                     cb[k] = 0.5 * (static_boxes[bi, 0, k] + static_boxes[bi, 1, k])
                 hb = 0.5 * (static_boxes[bi, 1] - static_boxes[bi, 0])
-                if _obb_apart(ca, T[s, li, :3, :3], half[li], cb, eye, hb, clearance_m):
+                if obb_apart(ca, T[s, li, :3, :3], half[li], cb, eye, hb, clearance_m):
                     continue
                 if n == out.shape[0]:
                     out = np.concatenate((out, np.empty_like(out)))
@@ -141,7 +141,7 @@ def _candidates(boxes, T, centre, half, static_boxes, rule, contact, clearance_m
                 cb[k] = T[s, b, k, 3] + (T[s, b, k, 0] * centre[b, 0]
                                          + T[s, b, k, 1] * centre[b, 1]
                                          + T[s, b, k, 2] * centre[b, 2])
-            if _obb_apart(ca, T[s, a, :3, :3], half[a], cb, T[s, b, :3, :3], half[b], 0.0):
+            if obb_apart(ca, T[s, a, :3, :3], half[a], cb, T[s, b, :3, :3], half[b], 0.0):
                 continue
             if n == out.shape[0]:
                 out = np.concatenate((out, np.empty_like(out)))

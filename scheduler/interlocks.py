@@ -66,7 +66,7 @@ def first_steps(path: np.ndarray, a: int, b: int, n_a: int) -> np.ndarray:
 
 @numba.njit(cache=True, nogil=True)
 def _requirements_rows(collision, rows, first_b, first_a):  # pragma: no cover - compiled
-    """:func:`_requirements` over the rows ``rows`` (those holding a collision cell,
+    """:func:`interlock_requirements` over the rows ``rows`` (those holding a collision cell,
     ascending), one branch per cell (a loop LLVM compiles to about 1 ns per cell)."""
     n_a, n_b = collision.shape
     req_a = np.full(n_a, -1, dtype=np.int64)
@@ -83,7 +83,7 @@ def _requirements_rows(collision, rows, first_b, first_a):  # pragma: no cover -
     return req_a, req_b
 
 
-def _requirements(collision: np.ndarray, first_b: np.ndarray, first_a: np.ndarray
+def interlock_requirements(collision: np.ndarray, first_b: np.ndarray, first_a: np.ndarray
                   ) -> tuple[np.ndarray, np.ndarray]:
     """One row-major pass: ``req_a (n_a,)``, per step i of robot a the largest collision
     column j < first_b(i) (a may enter i only once b has passed it), and ``req_b (n_b,)``,
@@ -152,7 +152,7 @@ def compile_interlocks(path: np.ndarray, pair_matrices: Mapping[tuple[int, int],
         n_a, n_b = m.shape
         fb = first_steps(p, a, b, n_a)
         fa = first_steps(p, b, a, n_b)
-        req_a, req_b = _requirements(m, fb, fa)
+        req_a, req_b = interlock_requirements(m, fb, fa)
         if req_a.max() < 0 and req_b.max() < 0:  # every collision cell sorts into one
             continue
         partners.setdefault(a, set()).add(b)

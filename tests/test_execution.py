@@ -55,7 +55,7 @@ def test_two_crossings_give_a_handful_of_interlocks():
 
 
 def _requirements_reference(c, fb, fa):
-    """Per-cell numpy reference of ``scheduler.interlocks._requirements``."""
+    """Per-cell numpy reference of ``scheduler.interlocks.interlock_requirements``."""
     ii, jj = np.nonzero(c)
     req_a = np.full(c.shape[0], -1, np.int64)
     req_b = np.full(c.shape[1], -1, np.int64)
@@ -69,7 +69,7 @@ def _requirements_reference(c, fb, fa):
 def test_interlock_requirements_skip_free_rows_exactly():
     """The pass over the rows with a collision cell gives the per-cell answer (odd widths,
     free rows and free matrices, unaligned and read-only views)."""
-    from scheduler.interlocks import _requirements, first_steps
+    from scheduler.interlocks import first_steps, interlock_requirements
 
     rng = np.random.default_rng(11)
     for n_a, n_b, density in ((1, 1, 1.0), (7, 3, 0.5), (53, 37, 0.02), (130, 61, 0.001),
@@ -82,7 +82,7 @@ def test_interlock_requirements_skip_free_rows_exactly():
                 np.sort(rng.integers(0, n_b, n_a + n_b)), strict=True)] + [[n_a - 1, n_b - 1]])
             path = np.maximum.accumulate(path, axis=0)
             fb, fa = first_steps(path, 0, 1, n_a), first_steps(path, 1, 0, n_b)
-            got = _requirements(c, fb, fa)
+            got = interlock_requirements(c, fb, fa)
             want = _requirements_reference(c, fb, fa)
             assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
 
@@ -300,13 +300,13 @@ def _run_urscript(text: str, bit_tick: dict[int, int], max_ticks: int = 100_000)
     """A small interpreter of what ``write_urscript`` writes: ``(q (T, 7), the ticks)`` when
     input bit ``n`` becomes set at tick ``bit_tick[n]``. ``fs_tick`` is one tick, ``sync()``
     one tick at the last position; ``if``/``while not`` read the bits at the current tick."""
-    from sim.execution.urscript import _BIT, _TICK
+    from sim.execution.urscript import BIT_READ, TICK_LINE
 
     lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
     out: list[list[float]] = []
 
     def cond(expr: str, tick: int) -> bool:
-        return all(tick >= bit_tick.get(int(n), max_ticks) for n in _BIT.findall(expr))
+        return all(tick >= bit_tick.get(int(n), max_ticks) for n in BIT_READ.findall(expr))
 
     def block(i: int, indent: int, run: bool) -> int:
         """Run (or skip) the lines at ``indent`` from ``i``; the index after the block."""
@@ -316,7 +316,7 @@ def _run_urscript(text: str, bit_tick: dict[int, int], max_ticks: int = 100_000)
             s = ln.strip()
             if ind < indent:
                 return i
-            m = _TICK.match(ln)
+            m = TICK_LINE.match(ln)
             if m:
                 if run:
                     arm = [float(x) for x in m.group(1).split(",")]
@@ -432,14 +432,14 @@ def test_two_independent_pairs_are_tie_broken_group_by_group():
 def test_urscript_numbers_from_repr_are_numpy_positional():
     """The URScript writer's numbers, made from each value's ``repr`` once, are exactly
     ``numpy.format_float_positional(unique=True)`` (the shortest digits), exponents too."""
-    from sim.execution.urscript import _num, _positional
+    from sim.execution.urscript import format_number, positional
 
     rng = np.random.default_rng(5)
     xs = np.concatenate([rng.standard_normal(3000) * 10.0 ** rng.integers(-12, 8, 3000),
                          [0.0, -0.0, 1.0, -2.0, 1e-5, 1e16, 123456789012345678.0, 0.004 * 3]])
     for x in xs.tolist():
-        assert _positional(repr(x)) == _num(x), x
-        assert float(_positional(repr(x))) == x
+        assert positional(repr(x)) == format_number(x), x
+        assert float(positional(repr(x))) == x
 
 
 def test_review_exits_4_on_a_limit_violation_the_timing_added(tmp_path, capsys):

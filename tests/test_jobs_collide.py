@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from jobs import make_part
-from jobs.collide import Hit, _obb_apart, first_collision
+from jobs.collide import Hit, first_collision, obb_apart
 from jobs.obstacles import CONTACT_LINKS, collision_bodies
 from robots import build_cell, fk_links, preset_cell
 from robots.collision import allowed_self_pairs, meshes_closer_than
@@ -80,14 +80,14 @@ def test_obb_apart_known_answers():
     """Oriented boxes: apart along a face axis, apart only along a rotated axis, touching."""
     eye, h = np.eye(3), np.full(3, 0.5)
     a = np.zeros(3)
-    assert _obb_apart(a, eye, h, np.array([1.5, 0, 0]), eye, h, 0.4)
-    assert not _obb_apart(a, eye, h, np.array([1.5, 0, 0]), eye, h, 0.6)
+    assert obb_apart(a, eye, h, np.array([1.5, 0, 0]), eye, h, 0.4)
+    assert not obb_apart(a, eye, h, np.array([1.5, 0, 0]), eye, h, 0.6)
     c, s = math.cos(math.pi / 4), math.sin(math.pi / 4)
     rot = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
     # a unit cube turned 45 deg about z, its centre 1.3 m away along the diagonal: world
     # boxes overlap, the true gap along the diagonal is 1.3 - 0.5 * sqrt(2) - 0.5 = 0.093 m
     b = np.array([1.3 * c, 1.3 * s, 0.0])
     gap = 1.3 - 0.5 * math.sqrt(2) - 0.5
-    assert _obb_apart(a, rot, h, b, eye, h, gap - 1e-3)
-    assert not _obb_apart(a, rot, h, b, eye, h, gap + 1e-3)
-    assert not _obb_apart(a, eye, h, np.array([0.9, 0.2, 0.1]), rot, h, 0.0)
+    assert obb_apart(a, rot, h, b, eye, h, gap - 1e-3)
+    assert not obb_apart(a, rot, h, b, eye, h, gap + 1e-3)
+    assert not obb_apart(a, eye, h, np.array([0.9, 0.2, 0.1]), rot, h, 0.0)

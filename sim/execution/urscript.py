@@ -50,12 +50,12 @@ from robots.errors import InputFileError
 from .limits import DT_S
 
 SERVOJ = "servoj(q, t=0.004, lookahead_time=0.03, gain=300)"
-_TICK = re.compile(r"^\s*fs_tick\(\[([^\]]*)\], ([^)]*)\)$")
+TICK_LINE = re.compile(r"^\s*fs_tick\(\[([^\]]*)\], ([^)]*)\)$")
 _SIGNAL = re.compile(r"^\s*write_output_boolean_register\((\d+), True\)$")
 _WAIT = re.compile(r"^\s*while not read_input_boolean_register\((\d+)\):$")
 _IF = re.compile(r"^\s*if (read_input_boolean_register\(\d+\)(?: and read_input_boolean_register"
                  r"\(\d+\))*):$")
-_BIT = re.compile(r"read_input_boolean_register\((\d+)\)")
+BIT_READ = re.compile(r"read_input_boolean_register\((\d+)\)")
 
 
 class URBranch(NamedTuple):
@@ -79,15 +79,15 @@ class URProgram(NamedTuple):
     branches: tuple
 
 
-def _num(x: float) -> str:
+def format_number(x: float) -> str:
     return np.format_float_positional(float(x), unique=True, trim="-")
 
 
-def _positional(text: str) -> str:
-    """:func:`_num` of the float whose ``repr`` is ``text`` (the same shortest digits;
+def positional(text: str) -> str:
+    """:func:`format_number` of the float whose ``repr`` is ``text`` (the same shortest digits;
     only exponent forms need numpy's positional formatting)."""
     if "e" in text or "n" in text:  # 1e-05, inf, nan
-        return _num(float(text))
+        return format_number(float(text))
     return text[:-2] if text.endswith(".0") else text
 
 
@@ -101,7 +101,7 @@ def _tick_lines(q: np.ndarray, q_text: list[str] | None = None) -> list[str]:
              for x in (float_texts(q) if q_text is None else q_text)]
     joined = " ".join(texts)
     if "e" in joined or "n" in joined:  # the rare exponent forms (1e-05), inf, nan
-        texts = [_positional(x) if ("e" in x or "n" in x) else x for x in texts]
+        texts = [positional(x) if ("e" in x or "n" in x) else x for x in texts]
     return [f"fs_tick([{', '.join(texts[7 * k + 1:7 * k + 7])}], {texts[7 * k]})"
             for k in range(len(q))]
 
@@ -283,7 +283,7 @@ def read_urscript(path: str | Path, max_bytes: int = 1 << 30) -> URProgram:
     pending: list[str] = []
     for n, line in enumerate(path.read_text().splitlines(), start=1):
         s = line.strip()
-        m = _TICK.match(line)
+        m = TICK_LINE.match(line)
         if m:
             arm = _floats(m.group(1), path, n)
             if len(arm) != 6:
@@ -304,7 +304,7 @@ def read_urscript(path: str | Path, max_bytes: int = 1 << 30) -> URProgram:
             continue
         m = _IF.match(line)
         if m:
-            bits = tuple(int(x) for x in _BIT.findall(m.group(1)))
+            bits = tuple(int(x) for x in BIT_READ.findall(m.group(1)))
             mode, branch_il, branch_tick = "then", bits, len(nominal)
             continue
         if s == "else:" and mode == "then":
