@@ -429,6 +429,37 @@ def test_two_independent_pairs_are_tie_broken_group_by_group():
                for k in ("vel", "acc", "jerk"))
 
 
+def test_three_linked_units_above_the_tie_break_limit_wait_at_standstill():
+    """3 units in one group (robot 1 meets robots 0 and 2) above the n-robot tie-break's
+    limit: the schedule waits only at standstill (the plain optimum waits in motion), its
+    path is collision-free, and its makespan is the plain optimum's or, when that needs
+    waits in motion, longer; the execution needs no stop in motion."""
+    from scheduler.tiebreak import path_cost
+    from sim.execution.run import TIE_BREAK_MAX_CELLS_ND, solve_tie_broken
+
+    p0, p1, p2 = _program(60, 0.3, 0), _program(0, 0.3, 60), _program(60, 0.3, 0)
+    n0, n1, n2 = len(p0.q), len(p1.q), len(p2.q)
+    c01 = np.zeros((n0, n1), dtype=bool)
+    c01[150:200, 0:n1 - 80] = True  # robot 0 may enter 150..199 once robot 1 passed n1 - 81
+    c12 = np.zeros((n1, n2), dtype=bool)
+    c12[0:n1 - 120, 170:210] = True  # robot 2 may enter 170..209 once robot 1 passed n1 - 121
+    pairs = {(0, 1): c01, (1, 2): c12, (0, 2): np.zeros((n0, n2), bool)}
+    progs, lims = [p0, p1, p2], [LIM] * 3
+    space = CoordinationSpace((n0, n1, n2), pairs)
+    assert space.n_cells > TIE_BREAK_MAX_CELLS_ND
+    masks = moving_masks(progs, lims)
+    plain = solve(space, "astar")
+    assert path_cost(plain.path, space.step_counts, masks)[1] > 0  # the plain one does
+    s = solve_tie_broken(space, progs, lims, "astar")
+    assert s.feasible and s.makespan_steps >= plain.makespan_steps
+    assert s.waits_in_motion == 0 == path_cost(s.path, space.step_counts, masks)[1]
+    assert s.algo.startswith("astar waits at standstill")
+    res = make_executable(progs, lims, pairs, s.path)
+    assert res.collisions == () and res.held_in_motion == 0
+    assert all(fr[k]["fraction"] <= 1.0 + 1e-6 for fr in res.fractions
+               for k in ("vel", "acc", "jerk"))
+
+
 def test_urscript_numbers_from_repr_are_numpy_positional():
     """The URScript writer's numbers, made from each value's ``repr`` once, are exactly
     ``numpy.format_float_positional(unique=True)`` (the shortest digits), exponents too."""

@@ -181,8 +181,9 @@ TIE_BREAK_MAX_CELLS_ND = 2e7  # the n-robot tie-break (lexicographic A*) is exac
 
 def solve_tie_broken(space, programs, limits, algo: str):
     """The schedule with the tie-break (waits at standstill, fewest switches); the plain
-    optimum when the tie-break's tables would not fit, or for a group of 3 or more robots
-    above ``TIE_BREAK_MAX_CELLS_ND`` cells (3 x 1000 robots: minutes instead of seconds).
+    optimum when the tie-break's tables would not fit; for a group of 3 or more robots
+    above ``TIE_BREAK_MAX_CELLS_ND`` cells (3 x 1000 robots: minutes instead of seconds)
+    the shortest schedule that waits at standstill only (:func:`_solve_waits_at_standstill`).
 
     With 3 or more robots the independent groups (``scheduler.groups``) are tie-broken one
     by one, each in its own space (two pairs of 4 units: two 2-D tie-breaks), and merged;
@@ -202,12 +203,43 @@ def _solve_one_tie_broken(space, programs, limits, algo: str):
     from scheduler import SpaceTooLargeError
 
     if space.n_robots > 2 and space.n_cells > TIE_BREAK_MAX_CELLS_ND:
-        return scheduler.solve(space, algo=algo, allow_infeasible=True)
+        return _solve_waits_at_standstill(space, programs, limits, algo)
     try:
         return scheduler.solve(space, algo=algo, allow_infeasible=True,
                                moving=moving_masks(programs, limits))
     except SpaceTooLargeError:
         return scheduler.solve(space, algo=algo, allow_infeasible=True)
+
+
+def _solve_waits_at_standstill(space, programs, limits, algo: str):
+    """A group of 3 or more robots above the n-robot tie-break's limit: the shortest schedule
+    whose robots wait only where their programs stand still, solved exactly by the plain
+    solver on the space with ``can_wait`` narrowed to the standstill steps (every wait is
+    then a stop at rest, which the timing executes within the limits; the plain optimum's
+    waits in motion would be stops within one tick). Its makespan may exceed the plain
+    optimum's, which ``algo`` then records as ``"<algo> waits at standstill (plain optimum
+    N)"``. Where no such schedule exists, the plain optimum (its stops in motion are
+    reported as limit violations)."""
+    import dataclasses
+
+    import scheduler
+    from scheduler.space import CoordinationSpace
+    from scheduler.tiebreak import path_cost
+
+    moving = moving_masks(programs, limits)
+    still_wait = tuple(np.asarray(w, bool) & ~m
+                       for w, m in zip(space.can_wait, moving, strict=True))
+    strict = CoordinationSpace(space.step_counts, space.pair_matrices, still_wait)
+    sched = scheduler.solve(strict, algo=algo, allow_infeasible=True)
+    plain = scheduler.solve(space, algo=algo, allow_infeasible=True)
+    if not sched.feasible:
+        return plain
+    _, waits, switches = path_cost(sched.path, space.step_counts, moving)
+    label = (f"{algo} waits at standstill" if sched.makespan_steps == plain.makespan_steps
+             else f"{algo} waits at standstill (plain optimum {plain.makespan_steps})")
+    return dataclasses.replace(sched, algo=label, waits_in_motion=int(waits),
+                               switches=int(switches),
+                               solve_seconds=sched.solve_seconds + plain.solve_seconds)
 
 
 def _solve_groups_tie_broken(space, groups, programs, limits, algo: str):
