@@ -36,6 +36,23 @@ def tile_grid_shape(shape: tuple[int, int], tile: int) -> tuple[int, int]:
     return (-(-int(shape[0]) // tile), -(-int(shape[1]) // tile))
 
 
+def tile_cells(shape: tuple[int, int], tile: int) -> np.ndarray:
+    """``int64 (R, C)``: the cells of each tile of a ``shape`` matrix cut into ``tile``
+    squares (the last row and column of tiles may be short)."""
+    grid = tile_grid_shape(shape, tile)
+    rows = np.minimum(tile, int(shape[0]) - np.arange(grid[0], dtype=np.int64) * tile)
+    cols = np.minimum(tile, int(shape[1]) - np.arange(grid[1], dtype=np.int64) * tile)
+    return rows[:, None] * cols[None, :]
+
+
+def _offsets_of(nbytes: np.ndarray, stored: np.ndarray) -> tuple[np.ndarray, int]:
+    """Row-major byte offsets of the stored tiles (-1 elsewhere) for ``nbytes (R, C)`` bytes
+    per stored tile, and the total byte count."""
+    flat = (nbytes * stored).reshape(-1).astype(np.int64)
+    starts = np.concatenate([[0], np.cumsum(flat)[:-1]]).reshape(stored.shape)
+    return np.where(stored, starts, -1).astype(np.int64), int(flat.sum())
+
+
 @dataclass(frozen=True)
 class TiledMatrix:
     """A bool ``shape (n1, n2)`` matrix as a grid of ``tile x tile`` tiles.
@@ -206,20 +223,14 @@ class TiledMatrix:
 
 
 def _stored_cells(shape, tile, stored) -> int:
-    rows = np.minimum(tile, shape[0] - np.arange(stored.shape[0]) * tile)
-    cols = np.minimum(tile, shape[1] - np.arange(stored.shape[1]) * tile)
-    return int((rows[:, None] * cols[None, :] * stored).sum())
+    return int((tile_cells(shape, tile) * stored).sum())
 
 
 def stored_offsets(shape, tile, stored) -> tuple[np.ndarray, int]:
     """The layout of :class:`TiledMatrix` for the tiles ``stored bool (R, C)``: row-major
     byte offsets of the stored tiles (-1 elsewhere) and the total byte count."""
-    rows = np.minimum(tile, int(shape[0]) - np.arange(stored.shape[0]) * tile)
-    cols = np.minimum(tile, int(shape[1]) - np.arange(stored.shape[1]) * tile)
-    nbytes = ((rows[:, None] * cols[None, :] + 7) // 8) * stored
-    flat = nbytes.reshape(-1).astype(np.int64)
-    starts = np.concatenate([[0], np.cumsum(flat)[:-1]]).reshape(stored.shape)
-    return np.where(stored, starts, -1).astype(np.int64), int(flat.sum())
+    stored = np.asarray(stored, dtype=bool)
+    return _offsets_of((tile_cells(shape, tile) + 7) // 8, stored)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -409,13 +420,7 @@ def _farthest_tiled(offsets, bits, boff, back, tile, n1, n2, last_row):  # pragm
 
 def back_offsets(matrix: TiledMatrix) -> tuple[np.ndarray, int]:
     """Byte offsets of each stored tile's 2-bit back-pointers and their total size."""
-    stored = matrix.stored
-    shape, tile = matrix.shape, matrix.tile
-    rows = np.minimum(tile, shape[0] - np.arange(stored.shape[0]) * tile)
-    cols = np.minimum(tile, shape[1] - np.arange(stored.shape[1]) * tile)
-    nbytes = (((rows[:, None] * cols[None, :] + 3) // 4) * stored).reshape(-1).astype(np.int64)
-    starts = np.concatenate([[0], np.cumsum(nbytes)[:-1]]).reshape(stored.shape)
-    return np.where(stored, starts, -1).astype(np.int64), int(nbytes.sum())
+    return _offsets_of((tile_cells(matrix.shape, matrix.tile) + 3) // 4, matrix.stored)
 
 
 def dp_tiled(matrix: TiledMatrix, wait0: np.ndarray, wait1: np.ndarray):

@@ -164,15 +164,14 @@ def check_work(config: GenerateConfig, names, steps, todo_pairs, skips=None) -> 
     """Refuse (unless ``config.force``) when the collision matrices still to compute would
     take longer than :func:`max_work_s` at the measured rate (tiles left out by the ply
     barriers, ``skips[(a, b)]``, do not count)."""
+    from scheduler.tiled import tile_cells
     from sim.collision.matrix import DEFAULT_TILE
 
     def todo_cells(a, b) -> int:
         skip = (skips or {}).get((a, b))
         if skip is None:
             return steps[a] * steps[b]
-        rows = np.minimum(DEFAULT_TILE, steps[a] - np.arange(skip.shape[0]) * DEFAULT_TILE)
-        cols = np.minimum(DEFAULT_TILE, steps[b] - np.arange(skip.shape[1]) * DEFAULT_TILE)
-        return int((rows[:, None] * cols[None, :] * ~skip).sum())
+        return int((tile_cells((steps[a], steps[b]), DEFAULT_TILE) * ~skip).sum())
 
     cells = sum(todo_cells(a, b) for a, b in todo_pairs)
     seconds = cells / CELLS_PER_S[config.method]
