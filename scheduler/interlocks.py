@@ -136,11 +136,12 @@ def compile_interlocks(path: np.ndarray, pair_matrices: Mapping[tuple[int, int],
     optional ``bool (n_r,)``, True where robot r's program is at rest; hold steps move back
     to such steps (at most ``search_steps`` back) when the schedule satisfies the stronger
     interlock there. ``keep_waits``: also turn every wait of the schedule into an interlock
-    (robot a leaves its wait step when its partners have reached the steps they had reached
-    in the schedule), unless one already implies it; without them a robot would start as
-    soon as it may and meet its partners at other, possibly moving, steps (with
-    ``standstill`` given, only the waits at standstill steps are kept). Sorted by
-    (waiter, enter_step, signaller).
+    that releases it at the schedule's own tick (:func:`release_signallers`: robot a leaves
+    its wait step when a robot of its group that moves on in that very tick of the schedule
+    has entered the step it enters there), unless one already implies it; without them a
+    robot would start as soon as it may and meet its partners at other, possibly moving,
+    steps (with ``standstill`` given, only the waits at standstill steps are kept). Sorted
+    by (waiter, enter_step, signaller).
     """
     p = np.asarray(path, dtype=np.int64)
     if p.ndim != 2 or len(p) < 1:
@@ -164,6 +165,7 @@ def compile_interlocks(path: np.ndarray, pair_matrices: Mapping[tuple[int, int],
     if keep_waits and len(p) > 1:
         d = np.diff(p, axis=0)
         counts = p[-1]
+        group = _groups(partners)
         for a, others in sorted(partners.items()):
             # moves where robot a starts again after waiting (not after its last step)
             restart = np.flatnonzero((d[1:, a] == 1) & (d[:-1, a] == 0)) + 1
@@ -173,7 +175,7 @@ def compile_interlocks(path: np.ndarray, pair_matrices: Mapping[tuple[int, int],
                     continue
                 if standstill is not None and not standstill[a][enter - 1]:
                     continue  # a wait in motion: its collision interlock holds it anyway
-                for b in sorted(others):
+                for b in release_signallers(a, others, group[a], d[e]):
                     t = int(p[e + 1, b]) - 1  # b where it is when a arrives
                     if t < 0:
                         continue
@@ -183,6 +185,40 @@ def compile_interlocks(path: np.ndarray, pair_matrices: Mapping[tuple[int, int],
                     out.append(Interlock(int(a), enter, int(b), t))
     out.sort(key=lambda x: (x.waiter, x.enter_step, x.signaller, x.passed_step))
     return out
+
+
+def _groups(partners: Mapping[int, set[int]]) -> dict[int, frozenset[int]]:
+    """Per robot, the robots linked to it by a chain of partners (itself included)."""
+    out: dict[int, frozenset[int]] = {}
+    for r in sorted(partners):
+        if r in out:
+            continue
+        seen, todo = {r}, [r]
+        while todo:
+            for b in partners[todo.pop()]:
+                if b not in seen:
+                    seen.add(b)
+                    todo.append(b)
+        for b in seen:
+            out[b] = frozenset(seen)
+    return out
+
+
+def release_signallers(waiter: int, partners: set[int], group: frozenset[int],
+                       move: np.ndarray) -> list[int]:
+    """The robots whose progress releases ``waiter``'s wait at the schedule's tick, given the
+    schedule's ``move int (k,)`` in the tick where the waiter starts again: a partner that
+    moves on in that tick (the first), else another robot of its group that does (a wait
+    the schedule makes for a third robot: 3 units in a row, the outer one waits while the
+    middle one waits too); an interlock on it is released exactly in that tick, not when a
+    partner that stands still arrived at its step earlier. Where no robot of the group
+    moves in that tick, every partner (released one tick or more early: no step of the
+    group tells that tick from the one before)."""
+    for pool in (sorted(partners), sorted(group - {waiter})):
+        movers = [b for b in pool if move[b] > 0]
+        if movers:
+            return movers[:1]
+    return sorted(partners)
 
 
 def violations(progress: np.ndarray, interlocks: Sequence[Interlock]) -> list[tuple[int, int]]:

@@ -501,3 +501,55 @@ def test_review_exits_4_on_a_limit_violation_the_timing_added(tmp_path, capsys):
     review = json.loads(capsys.readouterr().out)
     assert review["executable"]["limit_fractions"]["jerk"] == 1.7
     assert [v["limit"] for v in review["violations"] if v.get("limit")] == [added]
+
+
+def _early_release_case():
+    """3 units in a row, a hand-made collision-free schedule: robot 1 waits at rest (step 59)
+    until robot 0 passed 300; robot 2 waits at rest too (step 59) and starts again while
+    robot 1 still waits (robot 0 alone moves on in that tick), timed to meet "robot 2 enters
+    150 once robot 1 passed 145" without waiting: a hold in the middle of robot 2's start
+    ramp. Robot 1 stands on its step long before that tick, so a release tied to robot 1
+    lets robot 2 go at once, and it then meets the hold in motion."""
+    p0, p1, p2 = _program(0, 0.6, 100), _program(60, 0.4, 60), _program(60, 0.4, 60)
+    n0, n1, n2 = len(p0.q), len(p1.q), len(p2.q)
+    c01 = np.zeros((n0, n1), dtype=bool)
+    c01[0:301, 60:80] = True  # robot 1 may leave its rest once robot 0 passed 300
+    c12 = np.zeros((n1, n2), dtype=bool)
+    c12[0:146, 150:170] = True  # robot 2 may enter 150..169 once robot 1 passed 145
+    pairs = {(0, 1): c01, (0, 2): np.zeros((n0, n2), bool), (1, 2): c12}
+    t = np.arange(301 + n1 - 60)
+    path = np.stack([np.minimum(t, n0 - 1),
+                     np.where(t < 301, np.minimum(t, 59), np.minimum(t - 241, n1 - 1)),
+                     np.where(t < 297, np.minimum(t, 59), np.minimum(t - 237, n2 - 1))], axis=1)
+    return [p0, p1, p2], pairs, path
+
+
+def test_standstill_wait_released_at_the_schedules_tick_in_three_units():
+    """A standstill wait that its partner's position would release early, before a tight hold
+    in motion: the interlocks release it in the schedule's own tick (by the robot that moves
+    on then), so the nominal execution is the schedule, no robot stops in motion, every limit
+    holds by finite differences of the executed trajectory, and disturbed runs stay
+    collision-free without a stop in one tick."""
+    from scheduler.interlocks import collisions as grid_collisions
+
+    progs, pairs, path = _early_release_case()
+    assert grid_collisions(path.astype(float), pairs) == []
+    d = np.diff(path, axis=0)
+    e = 296  # robot 2 starts again while robot 1 still waits: only robot 0 moves on
+    assert d[e - 1, 2] == 0 and d[e].tolist() == [1, 0, 1] and d[e - 1:e + 1, 1].sum() == 0
+    res = make_executable(progs, [LIM] * 3, pairs, path)
+    assert res.held_in_motion == 0 and res.brakes == ((), (), ())
+    assert res.collisions == ()
+    assert np.array_equal(res.sigma, path.astype(float))  # the schedule's own timing
+    for r, (prog, q) in enumerate(zip(progs, res.q, strict=True)):
+        assert np.array_equal(q, joint_positions(prog.q, path[:, r]))
+        fr = limit_fractions(q, LIM)  # finite differences at 4 ms
+        assert all(fr[k]["fraction"] <= 1.0 + 1e-6 for k in ("vel", "acc", "jerk")), fr
+    rng = np.random.default_rng(5)
+    for i in range(30):
+        sig, held = simulate(res.plans, res.interlocks, start_delay_ticks=rng.integers(0, 300, 3),
+                             slowdowns=rng.uniform(0, 0.3, (3, 10)), slow_len=100,
+                             pause_prob=0.01, pause_ticks=100, seed=i, brakes=res.variants)
+        assert check_collisions(sig, pairs) == [], i
+        assert held == 0, i
+        assert (sig[-1] == np.array([len(p.q) for p in progs]) - 1).all()
