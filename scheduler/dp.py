@@ -251,52 +251,62 @@ WINDOW_CELLS_LIMIT = 1 << 29  # 1 GiB of uint16 values; beyond, the back-pointer
 _SLACK_GROWTH = 4  # the last pass at most 4x the slack needed, all passes 4/3 of it
 
 
-@numba.njit(cache=True, nogil=True)
+# The row loops index the whole arrays with unsigned (uint64) indices: numba's wraparound
+# check on a possibly negative signed index keeps a loop from vectorising, and slicing views
+# from 0 instead costs about as much per call as a window of a hundred cells takes.
+_U1 = np.uint64(1)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
 def _from_above(prev, cur, row, m1, s, e):  # pragma: no cover - compiled
     """Columns [s, e) of a row from the row above: both run, or robot 0 runs alone (robot 1
     waits at j: ``m1[j]`` 0 where it may, 0xFFFF where not); a colliding cell is 0xFFFF.
     ``prev[j + 1]`` / ``cur[j + 1]`` hold column j."""
-    # views from 0: numba's wraparound check on a possibly negative index would keep the
-    # loop from vectorising
-    diag = prev[s:e]
-    up = prev[s + 1:e + 1]
-    mask = m1[s:e]
-    cells = row[s:e]
-    out = cur[s + 1:e + 1]
-    for q in range(e - s):
-        out[q] = min(diag[q], up[q] | mask[q]) | (np.uint16(0) - cells[q])
+    for q in range(np.uint64(s), np.uint64(e)):
+        cur[q + _U1] = min(prev[q], prev[q + _U1] | m1[q]) | (np.uint16(0) - row[q])
 
 
-@numba.njit(cache=True, nogil=True)
-def _mark_improvements(cur, row, flags, s, e):  # pragma: no cover - compiled
-    """``flags[j] = 1`` for j in [s + 1, e) where column j is free and its left neighbour
-    plus one robot-1 move beats it (the chains of robot-1 moves start there)."""
-    if e <= s + 1:
-        return
-    lefts = cur[s + 1:e]
-    heres = cur[s + 2:e + 1]
-    cells = row[s + 1:e]
-    out = flags[s + 1:e]
-    for q in range(e - s - 1):  # no reduction in the loop: it would halve its speed
-        out[q] = (np.int32(lefts[q]) + np.int32(1) < np.int32(heres[q])) & (cells[q] == 0)
+@numba.njit(cache=True, nogil=True, inline="always")
+def _mark_improvements(cur, row, marks, s, e):  # pragma: no cover - compiled
+    """``marks[j]`` nonzero for j in [s + 1, e) where column j is free and its left
+    neighbour plus one robot-1 move beats it (the chains of robot-1 moves start there).
+
+    The marks are ``here ^ min(here, min(left, 0xFFFE) + 1)`` masked by ``cells - 1`` (a
+    colliding column: 0): min, add, xor, and on uint16 lanes with plain stores, a form LLVM
+    keeps in 16-bit lanes (comparisons, or the collision mask OR-ed in before the min, widen
+    the loop to 64-bit lanes, about 4x slower; a masked store of byte flags stalls the word
+    reads of :func:`_follow_chains`). ``min(left, 0xFFFE) + 1`` keeps an unreachable left
+    neighbour at 0xFFFF."""
+    one = np.uint16(1)
+    for q in range(np.uint64(s + 1), np.uint64(e)):
+        here = cur[q + _U1]
+        marks[q] = (here ^ min(here, min(cur[q], np.uint16(0xFFFE)) + one)) & \
+            (np.uint16(row[q]) - one)
 
 
-@numba.njit(cache=True, nogil=True)
-def _follow_chains(cur, row, flags, s, e):  # pragma: no cover - compiled
-    """The robot-1 moves inside [s, e): from each marked column, while they improve (the
-    marks are read eight at a time and cleared)."""
-    words = flags.view(np.uint64)
-    w = (s + 1) >> 3
-    last = (e - 1) >> 3
+@numba.njit(cache=True, nogil=True, inline="always")
+def _follow_chains(cur, row, marks, words, s, e):  # pragma: no cover - compiled
+    """The robot-1 moves inside [s, e): from each marked column, while they improve. The
+    marks of [s + 1, e) are read as 64-bit words (``words``: ``marks`` viewed as uint64),
+    four columns each, eight words at a time; lanes outside the range are stale and
+    ignored."""
+    last = (e - 1) >> 2
     q = s + 1
+    w = q >> 2
     while w <= last:
+        if w + 8 <= last + 1:
+            acc = words[w] | words[w + 1] | words[w + 2] | words[w + 3] | words[w + 4] | \
+                words[w + 5] | words[w + 6] | words[w + 7]
+            if acc == 0:
+                w += 8
+                continue
         if words[w] == 0:
             w += 1
             continue
-        q = max(w << 3, q)
-        qe = min((w << 3) + 8, e)
+        q = max(w << 2, q)
+        qe = min((w << 2) + 4, e)
         while q < qe:
-            if flags[q]:
+            if marks[q]:
                 v = np.int64(cur[q]) + 1
                 while q < e and row[q] == 0 and v < cur[q + 1]:
                     cur[q + 1] = np.uint16(v)
@@ -304,11 +314,7 @@ def _follow_chains(cur, row, flags, s, e):  # pragma: no cover - compiled
                     q += 1
             else:
                 q += 1
-        words[w] = 0
-        w += 1
-        while w < (q >> 3):  # words a chain ran over
-            words[w] = 0
-            w += 1
+        w = max(w + 1, q >> 2)  # past the words a chain ran over
 
 
 @numba.njit(cache=True, nogil=True)
@@ -335,6 +341,14 @@ def _copy(src, dst):  # pragma: no cover - compiled
         dst[q] = src[q]
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _copy_window(cur, buf, a, b, o):  # pragma: no cover - compiled
+    """``buf[o:o + b - a + 1] = cur[a + 1:b + 2]`` (columns a..b of a row)."""
+    d = np.uint64(o - a - 1)
+    for q in range(np.uint64(a + 1), np.uint64(b + 2)):
+        buf[q + d] = cur[q]
+
+
 @numba.njit(cache=True, nogil=True)
 def dp_2d_windows_kernel(collision, wait0, wait1, bound, capacity, limit):  # pragma: no cover
     """Forward pass: ``(rows, lo (n1,), hi (n1,), off (n1 + 1,), buf uint16)``.
@@ -356,7 +370,8 @@ def dp_2d_windows_kernel(collision, wait0, wait1, bound, capacity, limit):  # pr
         m1[j] = 0 if wait1[j] else inf
     prev = np.full(n2 + 2, inf, dtype=np.uint16)  # prev[j + 1] holds column j
     cur = np.full(n2 + 2, inf, dtype=np.uint16)
-    flags = np.zeros(((n2 + 16) >> 3) << 3, dtype=np.uint8)
+    marks = np.zeros(((n2 + 16) >> 2) << 2, dtype=np.uint16)
+    words = marks.view(np.uint64)
     lo = np.zeros(n1, dtype=np.int64)
     hi = np.full(n1, -1, dtype=np.int64)
     off = np.zeros(n1 + 1, dtype=np.int64)
@@ -377,8 +392,8 @@ def dp_2d_windows_kernel(collision, wait0, wait1, bound, capacity, limit):  # pr
             _from_above(prev, cur, row, m1, s, e)
         end = e
         if wait0[i]:
-            _mark_improvements(cur, row, flags, s, e)
-            _follow_chains(cur, row, flags, s, e)
+            _mark_improvements(cur, row, marks, s, e)
+            _follow_chains(cur, row, marks, words, s, e)
             end = _extend(cur, row, e, n1, n2, i, bound)
         a = s
         b = end - 1
@@ -401,7 +416,7 @@ def dp_2d_windows_kernel(collision, wait0, wait1, bound, capacity, limit):  # pr
             grown = np.empty(min(max(need, 2 * buf.shape[0]), limit), dtype=np.uint16)
             _copy(buf[:off[i]], grown[:off[i]])
             buf = grown
-        _copy(cur[a + 1:b + 2], buf[off[i]:need])
+        _copy_window(cur, buf, a, b, off[i])
         lo[i] = a
         hi[i] = b
         off[i + 1] = need
@@ -413,34 +428,35 @@ def dp_2d_windows_kernel(collision, wait0, wait1, bound, capacity, limit):  # pr
     return n1, lo, hi, off, buf
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def _g_at(lo, hi, off, buf, i, j):  # pragma: no cover - compiled
-    if j < lo[i] or j > hi[i]:
-        return np.int64(0xFFFF)
-    return np.int64(buf[off[i] + j - lo[i]])
-
-
 @numba.njit(cache=True, nogil=True)
 def trace_windows_2d(lo, hi, off, buf, wait1, n1, n2, length):  # pragma: no cover
     """The path (int64 (length, 2)) back from the goal: at each cell the first of (both ran,
     robot 0 ran, robot 1 ran) whose predecessor's cost is one less (same g for the first
-    two), the order in which the back-pointer pass breaks ties."""
+    two), the order in which the back-pointer pass breaks ties. (A cell outside its row's
+    window is unreachable; only the row above is looked up, so the row's window bounds are
+    read once per step.)"""
     path = np.empty((length, 2), dtype=np.int64)
     i = n1 - 1
     j = n2 - 1
+    g = buf[off[i] + j - lo[i]]
     for s in range(length - 1, -1, -1):
         path[s, 0] = i
         path[s, 1] = j
         if s == 0:
             break
-        g = _g_at(lo, hi, off, buf, i, j)
-        if i > 0 and j > 0 and _g_at(lo, hi, off, buf, i - 1, j - 1) == g:
-            i -= 1
-            j -= 1
-        elif i > 0 and wait1[j] and _g_at(lo, hi, off, buf, i - 1, j) == g:
-            i -= 1
-        else:
-            j -= 1
+        if i > 0:
+            a = lo[i - 1]
+            b = hi[i - 1]
+            o = off[i - 1] - a
+            if j > 0 and a <= j - 1 <= b and buf[o + j - 1] == g:
+                i -= 1
+                j -= 1
+                continue
+            if wait1[j] and a <= j <= b and buf[o + j] == g:
+                i -= 1
+                continue
+        j -= 1  # robot 1 ran alone: g one less
+        g -= 1
     return path
 
 
