@@ -322,35 +322,48 @@ def dp_before(collision, wait0, wait1):
     return trace_2d(back, n1, n2, cost + 1), cost, (n1 - 1, n2 - 1)
 
 
-def dp_detour_before_after():
+def dp_detour_before_after(repeat=51):
     """dp_2d on 1761 x 1649, 50 % blobs, corridors of long detours (waypoints up to 4 %,
     15 % and 30 % of the side off the diagonal), same process, interleaved, medians and
-    bests of 25: dp before this round (``dp_before``), dp now, and one unbounded
-    back-pointer pass."""
+    bests of ``repeat``: the back-pointer dp of main 7377edb (``dp_before``), the windowed dp
+    of main ce615b4 (``benchmarks/dp_reference.py``, the start of this round), dp now, and one
+    unbounded back-pointer pass. What is timed is ``dp_2d``: the optimal schedule (makespan
+    and path, ties as the back-pointer pass breaks them), from the checked matrix and masks
+    to the path; ``solve()`` adds its input checks and the schedule's baselines."""
+    import os
+
+    from dp_reference import dp_2d_before as dp_ce615b4
+
     from scheduler._checks import wait_masks
     from scheduler.dp import dp_2d
 
-    print(f"  {'dp, 1761 x 1649, 50 %':<30}{'before':>10}{'now':>10}{'before/now':>11}"
-          f"{'unbounded':>11}{'optimum':>9}{'diagonal':>9}   (medians; bests below)")
+    load = os.getloadavg()
+    print(f"  dp_2d (makespan + path), medians of {repeat}, load {load[0]:.1f} {load[1]:.1f} "
+          f"(1 / 5 min) at the start")
+    print(f"  {'dp, 1761 x 1649, 50 %':<30}{'7377edb':>10}{'ce615b4':>10}{'now':>10}"
+          f"{'ce615b4/now':>12}{'unbounded':>11}{'optimum':>9}{'diagonal':>9}")
     for detour in (0.04, 0.15, 0.3):
         m = reallike_matrix(np.random.default_rng(1761), 1761, 1649, 0.5, detour=detour)
         w = wait_masks(None, m.shape)
         after = dp_2d(m, *w)
-        before = dp_before(m, *w)
-        assert after[1] == before[1] and np.array_equal(after[0], before[0])  # unchanged
-        runs = {"before": lambda m=m, w=w: dp_before(m, *w),
+        for ref in (dp_before(m, *w), dp_ce615b4(m, *w)):
+            assert after[1] == ref[1] and np.array_equal(after[0], ref[0])  # unchanged
+        runs = {"7377edb": lambda m=m, w=w: dp_before(m, *w),
+                "ce615b4": lambda m=m, w=w: dp_ce615b4(m, *w),
                 "now": lambda m=m, w=w: dp_2d(m, *w),
                 "unbounded": lambda m=m, w=w: _unbounded_dp(m, *w)}
         ts = {k: [] for k in runs}
-        for _ in range(25):
+        for _ in range(repeat):
             for k, fn in runs.items():
                 ts[k].append(timed(fn)[1])
         med = {k: float(np.median(v)) * 1e3 for k, v in ts.items()}
         best = {k: float(min(v)) * 1e3 for k, v in ts.items()}
         for label, d in ((f"detours up to {detour:.0%} of the side", med), ("  best", best)):
-            print(f"  {label:<30}{d['before']:>8.2f}ms{d['now']:>8.2f}ms"
-                  f"{d['before'] / d['now']:>11.1f}{d['unbounded']:>9.2f}ms"
+            print(f"  {label:<30}{d['7377edb']:>8.2f}ms{d['ce615b4']:>8.2f}ms{d['now']:>8.2f}ms"
+                  f"{d['ce615b4'] / d['now']:>12.2f}{d['unbounded']:>9.2f}ms"
                   f"{after[1] if d is med else '':>9}{max(m.shape) - 1 if d is med else '':>9}")
+    load = os.getloadavg()
+    print(f"  load {load[0]:.1f} {load[1]:.1f} at the end")
 
 
 def dp_bounded_vs_unbounded(real_matrix):

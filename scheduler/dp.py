@@ -253,21 +253,27 @@ _SLACK_GROWTH = 4  # the last pass at most 4x the slack needed, all passes 4/3 o
 
 # The row loops index the whole arrays with unsigned (uint64) indices: numba's wraparound
 # check on a possibly negative signed index keeps a loop from vectorising, and slicing views
-# from 0 instead costs about as much per call as a window of a hundred cells takes.
+# from 0 instead costs about as much per call as a window of a hundred cells takes. Each row
+# is computed in place in the values buffer: column j of row i is ``buf[base[i] + j]``, with
+# a 0xFFFF guard on either side of the row's window (the row below reads one column past
+# each end), so no row is copied.
 _U1 = np.uint64(1)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _from_above(prev, cur, row, m1, s, e):  # pragma: no cover - compiled
-    """Columns [s, e) of a row from the row above: both run, or robot 0 runs alone (robot 1
-    waits at j: ``m1[j]`` 0 where it may, 0xFFFF where not); a colliding cell is 0xFFFF.
-    ``prev[j + 1]`` / ``cur[j + 1]`` hold column j."""
+def _from_above(buf, po, co, row, m1, s, e):  # pragma: no cover - compiled
+    """Columns [s, e) of a row (at ``buf[co + j]``) from the row above (at ``buf[po + j]``,
+    guards at s - 1 and e - 1 included): both run, or robot 0 runs alone (robot 1 waits at
+    j: ``m1[j]`` 0 where it may, 0xFFFF where not); a colliding cell is 0xFFFF."""
+    pd = np.uint64(po - 1)
+    pu = np.uint64(po)
+    c = np.uint64(co)
     for q in range(np.uint64(s), np.uint64(e)):
-        cur[q + _U1] = min(prev[q], prev[q + _U1] | m1[q]) | (np.uint16(0) - row[q])
+        buf[c + q] = min(buf[pd + q], buf[pu + q] | m1[q]) | (np.uint16(0) - row[q])
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _mark_improvements(cur, row, marks, s, e):  # pragma: no cover - compiled
+def _mark_improvements(buf, co, row, marks, s, e):  # pragma: no cover - compiled
     """``marks[j]`` nonzero for j in [s + 1, e) where column j is free and its left
     neighbour plus one robot-1 move beats it (the chains of robot-1 moves start there).
 
@@ -278,14 +284,16 @@ def _mark_improvements(cur, row, marks, s, e):  # pragma: no cover - compiled
     reads of :func:`_follow_chains`). ``min(left, 0xFFFE) + 1`` keeps an unreachable left
     neighbour at 0xFFFF."""
     one = np.uint16(1)
+    cl = np.uint64(co - 1)
+    c = np.uint64(co)
     for q in range(np.uint64(s + 1), np.uint64(e)):
-        here = cur[q + _U1]
-        marks[q] = (here ^ min(here, min(cur[q], np.uint16(0xFFFE)) + one)) & \
+        here = buf[c + q]
+        marks[q] = (here ^ min(here, min(buf[cl + q], np.uint16(0xFFFE)) + one)) & \
             (np.uint16(row[q]) - one)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _follow_chains(cur, row, marks, words, s, e):  # pragma: no cover - compiled
+def _follow_chains(buf, co, row, marks, words, s, e):  # pragma: no cover - compiled
     """The robot-1 moves inside [s, e): from each marked column, while they improve. The
     marks of [s + 1, e) are read as 64-bit words (``words``: ``marks`` viewed as uint64),
     four columns each, eight words at a time; lanes outside the range are stale and
@@ -307,9 +315,9 @@ def _follow_chains(cur, row, marks, words, s, e):  # pragma: no cover - compiled
         qe = min((w << 2) + 4, e)
         while q < qe:
             if marks[q]:
-                v = np.int64(cur[q]) + 1
-                while q < e and row[q] == 0 and v < cur[q + 1]:
-                    cur[q + 1] = np.uint16(v)
+                v = np.int64(buf[co + q - 1]) + 1
+                while q < e and row[q] == 0 and v < buf[co + q]:
+                    buf[co + q] = np.uint16(v)
                     v += 1
                     q += 1
             else:
@@ -317,17 +325,17 @@ def _follow_chains(cur, row, marks, words, s, e):  # pragma: no cover - compiled
         w = max(w + 1, q >> 2)  # past the words a chain ran over
 
 
-@numba.njit(cache=True, nogil=True)
-def _extend(cur, row, e, n1, n2, i, bound):  # pragma: no cover - compiled
+@numba.njit(cache=True, nogil=True, inline="always")
+def _extend(buf, co, row, e, n1, n2, i, bound):  # pragma: no cover - compiled
     """Robot-1 moves past the window, from column e - 1 while free and within ``bound``
     (along them g grows by one per column and the lower bound on the remaining makespan
     falls by at most one, so past the first cell over the bound all are); returns the new
     end."""
-    v = np.int64(cur[e]) + 1
+    v = np.int64(buf[co + e - 1]) + 1
     j = e
     while j < n2 and v < 0xFFFF and row[j] == 0 and \
             v + i + max(n1 - 1 - i, n2 - 1 - j) <= bound:
-        cur[j + 1] = np.uint16(v)
+        buf[co + j] = np.uint16(v)
         v += 1
         j += 1
     return j
@@ -341,19 +349,11 @@ def _copy(src, dst):  # pragma: no cover - compiled
         dst[q] = src[q]
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def _copy_window(cur, buf, a, b, o):  # pragma: no cover - compiled
-    """``buf[o:o + b - a + 1] = cur[a + 1:b + 2]`` (columns a..b of a row)."""
-    d = np.uint64(o - a - 1)
-    for q in range(np.uint64(a + 1), np.uint64(b + 2)):
-        buf[q + d] = cur[q]
-
-
 @numba.njit(cache=True, nogil=True)
 def dp_2d_windows_kernel(collision, wait0, wait1, bound, capacity, limit):  # pragma: no cover
-    """Forward pass: ``(rows, lo (n1,), hi (n1,), off (n1 + 1,), buf uint16)``.
+    """Forward pass: ``(rows, lo (n1,), hi (n1,), base (n1,), buf uint16)``.
 
-    Row i's g values for columns ``lo[i]..hi[i]`` are ``buf[off[i]:off[i + 1]]`` (0xFFFF:
+    Row i's g values for columns ``lo[i]..hi[i]`` are ``buf[base[i] + j]`` (0xFFFF:
     unreachable or colliding); ``rows < n1`` when row ``rows`` has no reachable cell. A row's
     window is trimmed at both ends to the cells whose cost plus the lower bound
     ``max(n1-1-i, n2-1-j)`` on their remaining makespan is at most ``bound``; every cell of a
@@ -368,14 +368,14 @@ def dp_2d_windows_kernel(collision, wait0, wait1, bound, capacity, limit):  # pr
     m1 = np.empty(n2, dtype=np.uint16)
     for j in range(n2):
         m1[j] = 0 if wait1[j] else inf
-    prev = np.full(n2 + 2, inf, dtype=np.uint16)  # prev[j + 1] holds column j
-    cur = np.full(n2 + 2, inf, dtype=np.uint16)
     marks = np.zeros(((n2 + 16) >> 2) << 2, dtype=np.uint16)
     words = marks.view(np.uint64)
     lo = np.zeros(n1, dtype=np.int64)
     hi = np.full(n1, -1, dtype=np.int64)
-    off = np.zeros(n1 + 1, dtype=np.int64)
-    buf = np.empty(max(min(capacity, limit), 16), dtype=np.uint16)
+    base = np.zeros(n1, dtype=np.int64)
+    buf = np.empty(max(min(capacity, limit), n2 + 4), dtype=np.uint16)
+    pos = 0  # the next row's left guard
+    po = 0
     plo = 0
     phi = -1
     for i in range(n1):
@@ -383,62 +383,63 @@ def dp_2d_windows_kernel(collision, wait0, wait1, bound, capacity, limit):  # pr
         if i == 0:
             s = 0
             e = 1
-            cur[0] = inf
-            cur[1] = inf if row[0] else 0
         else:
             s = plo
             e = min(phi + 2, n2)
-            cur[s] = inf  # column s - 1
-            _from_above(prev, cur, row, m1, s, e)
+        need = pos + (n2 if wait0[i] else e) - s + 2  # the row's most, with its guards
+        if need > buf.shape[0]:
+            if need > limit:
+                return -1, lo, hi, base, buf
+            grown = np.empty(min(max(need, 2 * buf.shape[0]), limit), dtype=np.uint16)
+            _copy(buf[:pos], grown[:pos])
+            buf = grown
+        co = pos + 1 - s  # > po (see the guards): every index below is >= 0
+        buf[pos] = inf  # column s - 1
+        if i == 0:
+            buf[co] = inf if row[0] else 0
+        else:
+            _from_above(buf, po, co, row, m1, s, e)
         end = e
         if wait0[i]:
-            _mark_improvements(cur, row, marks, s, e)
-            _follow_chains(cur, row, marks, words, s, e)
-            end = _extend(cur, row, e, n1, n2, i, bound)
+            _mark_improvements(buf, co, row, marks, s, e)
+            _follow_chains(buf, co, row, marks, words, s, e)
+            end = _extend(buf, co, row, e, n1, n2, i, bound)
         a = s
         b = end - 1
         while a <= b:
-            g = cur[a + 1]
+            g = buf[co + a]
             if g != inf and np.int64(g) + i + max(n1 - 1 - i, n2 - 1 - a) <= bound:
                 break
             a += 1
         while b >= a:
-            g = cur[b + 1]
+            g = buf[co + b]
             if g != inf and np.int64(g) + i + max(n1 - 1 - i, n2 - 1 - b) <= bound:
                 break
             b -= 1
         if a > b:
-            return i, lo, hi, off, buf
-        need = off[i] + b - a + 1
-        if need > buf.shape[0]:
-            if need > limit:
-                return -1, lo, hi, off, buf
-            grown = np.empty(min(max(need, 2 * buf.shape[0]), limit), dtype=np.uint16)
-            _copy(buf[:off[i]], grown[:off[i]])
-            buf = grown
-        _copy_window(cur, buf, a, b, off[i])
+            return i, lo, hi, base, buf
+        buf[co + a - 1] = inf  # the next row reads columns a - 1 .. b + 1 of this one
+        buf[co + b + 1] = inf
         lo[i] = a
         hi[i] = b
-        off[i + 1] = need
-        cur[a] = inf  # the next row reads columns a - 1 .. b + 1 of this one
-        cur[b + 2] = inf
-        prev, cur = cur, prev
+        base[i] = co
+        pos = co + b + 2
+        po = co
         plo = a
         phi = b
-    return n1, lo, hi, off, buf
+    return n1, lo, hi, base, buf
 
 
 @numba.njit(cache=True, nogil=True)
-def trace_windows_2d(lo, hi, off, buf, wait1, n1, n2, length):  # pragma: no cover
+def trace_windows_2d(lo, hi, base, buf, wait1, n1, n2, length):  # pragma: no cover
     """The path (int64 (length, 2)) back from the goal: at each cell the first of (both ran,
     robot 0 ran, robot 1 ran) whose predecessor's cost is one less (same g for the first
     two), the order in which the back-pointer pass breaks ties. (A cell outside its row's
-    window is unreachable; only the row above is looked up, so the row's window bounds are
-    read once per step.)"""
+    window is unreachable; only the row above is looked up.)"""
     path = np.empty((length, 2), dtype=np.int64)
     i = n1 - 1
     j = n2 - 1
-    g = buf[off[i] + j - lo[i]]
+    g = np.int64(buf[base[i] + j])
     for s in range(length - 1, -1, -1):
         path[s, 0] = i
         path[s, 1] = j
@@ -447,7 +448,7 @@ def trace_windows_2d(lo, hi, off, buf, wait1, n1, n2, length):  # pragma: no cov
         if i > 0:
             a = lo[i - 1]
             b = hi[i - 1]
-            o = off[i - 1] - a
+            o = base[i - 1]
             if j > 0 and a <= j - 1 <= b and buf[o + j - 1] == g:
                 i -= 1
                 j -= 1
@@ -460,11 +461,11 @@ def trace_windows_2d(lo, hi, off, buf, wait1, n1, n2, length):  # pragma: no cov
     return path
 
 
-def _goal_cost(rows: int, lo, hi, off, buf, n1: int, n2: int) -> int:
+def _goal_cost(rows: int, lo, hi, base, buf, n1: int, n2: int) -> int:
     """The goal's makespan from a windowed pass, or -1 when it was not reached."""
     if rows < n1 or hi[n1 - 1] != n2 - 1:
         return -1
-    g = int(buf[off[n1] - 1])
+    g = int(buf[base[n1 - 1] + n2 - 1])
     return -1 if g == int(G_INF) else g + n1 - 1
 
 
@@ -478,31 +479,44 @@ def _farthest_windows(rows: int, lo, hi) -> tuple[int, int] | None:
     return i, int(hi[i])
 
 
-def _pure_parallel_free(collision: np.ndarray) -> bool:
+@numba.njit(cache=True, nogil=True)
+def _pure_parallel_free(collision):  # pragma: no cover - compiled
     """Both robots run from the start until one has finished: every cell of it is free (a
     finished robot may always wait)."""
     n1, n2 = collision.shape
     k = min(n1, n2)
-    idx = np.arange(k)
-    if collision[idx, idx].any():
-        return False
-    return not (collision[k - 1:, n2 - 1].any() if n1 >= n2 else collision[n1 - 1, k - 1:].any())
+    for q in range(k):
+        if collision[q, q]:
+            return False
+    for i in range(k, n1):
+        if collision[i, n2 - 1]:
+            return False
+    for j in range(k, n2):
+        if collision[n1 - 1, j]:
+            return False
+    return True
 
 
 _COARSE = 4  # block side of the grid whose makespan bounds the fine pass (small matrices)
 _COARSE_MIN_SIDE = 64
 
 
+@numba.njit(cache=True, nogil=True)
+def _block_wait(wait, f):  # pragma: no cover - compiled
+    """``bool (ceil(n/f),)``: True where ``wait`` is True at every step of the block."""
+    n = wait.shape[0]
+    m = -(-n // f)
+    out = np.ones(m, dtype=np.bool_)
+    for q in range(n):
+        if not wait[q]:
+            out[q // f] = False
+    return out
+
+
 def block_waits(wait0: np.ndarray, wait1: np.ndarray, f: int) -> tuple[np.ndarray, np.ndarray]:
     """The wait masks of the ``f x f`` block grid: a robot may wait in a block only where it
     may wait at every step of it."""
-    out = []
-    for w in (wait0, wait1):
-        m = -(-len(w) // f)
-        padded = np.ones(m * f, dtype=np.bool_)
-        padded[:len(w)] = w
-        out.append(padded.reshape(m, f).all(axis=1))
-    return out[0], out[1]
+    return _block_wait(wait0, f), _block_wait(wait1, f)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -539,9 +553,9 @@ def coarse_upper_bound(collision: np.ndarray, wait0: np.ndarray, wait1: np.ndarr
     blocks = _block_grid_4(collision)
     w0, w1 = block_waits(wait0, wait1, f)
     m1, m2 = blocks.shape
-    rows, lo, hi, off, buf = dp_2d_windows_kernel(blocks, w0, w1, _UNBOUNDED, m1 * m2,
-                                                  m1 * m2)
-    cost = _goal_cost(rows, lo, hi, off, buf, m1, m2)  # the makespan alone: no trace
+    cells = (m1 + 1) * (m2 + 2)  # every window with its guards: the limit is never reached
+    rows, lo, hi, base, buf = dp_2d_windows_kernel(blocks, w0, w1, _UNBOUNDED, cells, cells)
+    cost = _goal_cost(rows, lo, hi, base, buf, m1, m2)  # the makespan alone: no trace
     return None if cost < 0 else f * cost + 2 * f
 
 
@@ -581,13 +595,14 @@ def dp_2d_windows(collision: np.ndarray, wait0: np.ndarray, wait1: np.ndarray,
     rows, lo, hi = 0, None, None
     for bound in bounds:
         width = n2 if bound >= n1 + n2 else min(n2, 2 * (bound - low) + abs(n1 - n2) + 64)
-        rows, lo, hi, off, buf = dp_2d_windows_kernel(collision, wait0, wait1, int(bound),
-                                                      n1 * width, WINDOW_CELLS_LIMIT)
+        rows, lo, hi, base, buf = dp_2d_windows_kernel(collision, wait0, wait1, int(bound),
+                                                       n1 * (width + 2) + n2 + 4,
+                                                       WINDOW_CELLS_LIMIT)
         if rows < 0:  # the windows would outgrow the limit: 2 bits per cell instead
             return _dp_2d_backpointers(collision, wait0, wait1)
-        cost = _goal_cost(rows, lo, hi, off, buf, n1, n2)
+        cost = _goal_cost(rows, lo, hi, base, buf, n1, n2)
         if 0 <= cost <= bound:
-            return trace_windows_2d(lo, hi, off, buf, wait1, n1, n2, cost + 1), cost, (
+            return trace_windows_2d(lo, hi, base, buf, wait1, n1, n2, cost + 1), cost, (
                 n1 - 1, n2 - 1)
         del buf
     if bounds and bounds[-1] >= _UNBOUNDED:
