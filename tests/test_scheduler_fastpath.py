@@ -217,3 +217,55 @@ def test_windows_over_the_memory_limit_fall_back_to_back_pointers(monkeypatch):
     got = dp.dp_2d_windows(m, *ones, [1 << 62])
     assert got[1] == ref[1]
     np.testing.assert_array_equal(got[0], ref[0])
+
+
+def _forward_costs(collision, w0, w1):
+    """Exact cost from the start of every cell (-1: colliding or unreachable), cell by cell."""
+    n1, n2 = collision.shape
+    cost = np.full((n1, n2), -1, dtype=np.int64)
+    for i in range(n1):
+        for j in range(n2):
+            if collision[i, j]:
+                continue
+            if i == 0 and j == 0:
+                cost[i, j] = 0
+                continue
+            preds = []
+            if i > 0 and j > 0:
+                preds.append(cost[i - 1, j - 1])
+            if i > 0 and w1[j]:
+                preds.append(cost[i - 1, j])
+            if j > 0 and w0[i]:
+                preds.append(cost[i, j - 1])
+            preds = [p for p in preds if p >= 0]
+            if preds:
+                cost[i, j] = min(preds) + 1
+    return cost
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 40), st.integers(1, 140), st.integers(0, 6), st.sampled_from([0.0, 0.1, 0.3]),
+       st.booleans(), st.integers(0, 2**31 - 1))
+def test_windows_kernel_values_are_the_exact_costs(n1, n2, walls, density, masked, seed):
+    """The unbounded windowed pass stores every reachable cell with its exact cost: long
+    robot-1 chains under walls (across the 4-column mark words and 32-column blocks), rows
+    where robot 0 may not wait, unreachable free cells."""
+    from scheduler.dp import _UNBOUNDED, dp_2d_windows_kernel
+
+    rng = np.random.default_rng(seed)
+    collision = rng.random((n1, n2)) < density
+    for _ in range(walls):  # a wall: a long blocked run, reached around from its left end
+        i, j = int(rng.integers(0, n1)), int(rng.integers(0, n2))
+        collision[i, j:j + int(rng.integers(1, n2 + 1))] = True
+    collision[0, 0] = False
+    w0 = rng.random(n1) < 0.8 if masked else np.ones(n1, dtype=bool)
+    w1 = rng.random(n2) < 0.8 if masked else np.ones(n2, dtype=bool)
+    w0[-1] = w1[-1] = True
+    want = _forward_costs(collision, w0, w1)
+    rows, lo, hi, base, buf = dp_2d_windows_kernel(collision, w0, w1, _UNBOUNDED, 16, 1 << 29)
+    got = np.full((n1, n2), -1, dtype=np.int64)
+    for i in range(rows):
+        g = buf[base[i] + lo[i]:base[i] + hi[i] + 1].astype(np.int64)
+        got[i, lo[i]:hi[i] + 1] = np.where(g == 0xFFFF, -1, g + i)
+    np.testing.assert_array_equal(got, want)
+    assert rows == n1 or not (want[rows:] >= 0).any()
