@@ -3,6 +3,13 @@
     python benchmarks/bench_execution.py --run runs/wingcover-2r      # a `sim generate` run
     python benchmarks/bench_execution.py --run DIR --disturbed 1000   # the issue's 1000 runs
     python benchmarks/bench_execution.py --run DIR --stage-only       # the stage's cost only
+    python benchmarks/bench_execution.py --run A B C --disturbed 300  # one summary row per run
+
+With several runs (e.g. 2, 3 units on one rail, 4 units on the wing cover, the fuselage and
+the fuselage half) every run prints its tables and a last table has one row per run:
+executable vs grid optimum vs sequential, interlocks, the largest limit fractions, the
+nominal execution's stops in motion and deviation from the grid path, and the disturbed
+executions' collisions and stops in one tick.
 
 For one run directory (same process, same machine): the plain optimum vs the tie-broken one
 (waits in motion, switches, solve time), the interlocks each needs, the executable makespan
@@ -177,14 +184,45 @@ def _scaling_row(programs, units, limits, pair_matrices, path, stage_all) -> Non
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--run", default="runs/wingcover-2r", help="run directory (sim generate)")
+    p.add_argument("--run", nargs="+", default=["runs/wingcover-2r"],
+                   help="run directories (sim generate); several: a summary row per run")
     p.add_argument("--disturbed", type=int, default=1000, help="disturbed executions")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--stage-only", action="store_true",
                    help="only the executable stage's parts (before/after) on the run's own "
                    "schedule.json path; no solve, no disturbed runs")
     args = p.parse_args(argv)
+    rows = [bench_run(Path(run), args) for run in args.run]
+    if len(rows) > 1 and not args.stage_only:
+        summary_table(rows)
 
+
+def summary_table(rows: list[dict]) -> None:
+    """One row per run: the figures of #12 side by side."""
+    head = (f"{'run':<22}{'units':>6}{'grid':>7}{'exec':>7}{'over':>7}{'seq':>7}{'il':>5}"
+            f"{'vel':>7}{'acc':>7}{'jerk':>7}{'unacc':>6}{'held':>5}{'|dev|':>6}{'dist':>6}"
+            f"{'coll':>5}"
+            f"{'held/run':>9}")
+    print(f"\n{head}\n{'-' * len(head)}")
+    for r in rows:
+        lf = r["limit_fractions"]
+        print(f"{r['run'][-22:]:<22}{r['units']:>6}{r['grid']:>7}{r['exec']:>7}"
+              f"{100 * r['over']:>6.2f}%{r['seq']:>7}{r['interlocks']:>5}{lf['vel']:>7.3f}"
+              f"{lf['acc']:>7.3f}{lf['jerk']:>7.3f}{r['unaccompanied']:>6}{r['held']:>5}"
+              f"{r['deviation']:>6.1f}"
+              f"{r['disturbed']:>6}{r['collided']:>5}{r['held_per_run']:>9.1f}")
+    print("grid/exec/seq: makespans [4 ms ticks]; il: interlocks; vel/acc/jerk: largest "
+          "executed limit fraction (finite differences at 4 ms); unacc: restarts at standstill "
+          "that no robot of the group accompanies (scheduler.interlocks."
+          "unaccompanied_restarts, before align_restarts); held: nominal ticks held at a "
+          "step in motion; |dev|: largest |executed step - grid step| (align_restarts may "
+          "move a tick); dist: disturbed runs; "
+          "coll: runs with a collision (1 ms); held/run: ticks per disturbed run stopped in "
+          "one tick in motion")
+
+
+def bench_run(run_dir: Path, args) -> dict:
+    """The tables of one run directory; returns its summary row."""
     import jobs
     import robots
     import scheduler
@@ -200,7 +238,6 @@ def main(argv=None):
     )
     from sim.execution.timing import check_collisions, simulate
 
-    run_dir = Path(args.run)
     if not rundir.is_run_dir(run_dir):
         raise SystemExit(f"{run_dir}: not a run directory; make one with `sim generate "
                          "--robots 2 --part wingcover --no-record`")
@@ -221,7 +258,7 @@ def main(argv=None):
               f"{len(space.pair_matrices)} pair matrices")
         stage_table(programs, units, limits, space.pair_matrices,
                     np.asarray(sched["path"], dtype=np.int64), int(sched["makespan_steps"]))
-        return
+        return {}
     algo = "dp" if space.n_robots == 2 else "astar"
     masks = moving_masks(programs, limits)
     # the pipeline's tie-break: group by group for 3+ units (sim.execution.run)
@@ -285,6 +322,21 @@ def main(argv=None):
           f"(stops in one tick: where no brake variant applies), {len(res.variants)} brake "
           f"variants, longest {longest * 0.004:.1f} s; "
           f"{t_dist:.1f} s")
+    from scheduler.interlocks import unaccompanied_restarts
+
+    unacc = len(unaccompanied_restarts(tie.path, space.pair_matrices, still))
+    grid = tie.path.astype(np.float64)
+    n = min(len(grid), len(res.sigma))
+    deviation = float(np.abs(res.sigma[:n] - grid[:n]).max()) if len(res.sigma) == len(
+        grid) else float("inf")
+    return {"run": str(run_dir), "units": k, "grid": int(tie.makespan_steps),
+            "exec": int(fig["executable_makespan_steps"]),
+            "over": float(fig["executable_over_grid"]), "seq": int(seq),
+            "interlocks": int(fig["interlocks"]), "limit_fractions": fig["limit_fractions"],
+            "held": int(fig["held_in_motion_ticks"]), "deviation": deviation,
+            "unaccompanied": unacc,
+            "disturbed": int(args.disturbed), "collided": int(hits),
+            "held_per_run": held / max(args.disturbed, 1)}
 
 
 if __name__ == "__main__":

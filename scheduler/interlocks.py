@@ -187,6 +187,103 @@ def compile_interlocks(path: np.ndarray, pair_matrices: Mapping[tuple[int, int],
     return out
 
 
+def _linked(pair_matrices: Mapping[tuple[int, int], np.ndarray]) -> dict[int, set[int]]:
+    """Per robot, the robots it shares a collision cell with."""
+    partners: dict[int, set[int]] = {}
+    for (a, b), m in pair_matrices.items():
+        if np.asarray(m, dtype=bool).any():
+            partners.setdefault(a, set()).add(b)
+            partners.setdefault(b, set()).add(a)
+    return partners
+
+
+def unaccompanied_restarts(path: np.ndarray, pair_matrices: Mapping[tuple[int, int], np.ndarray],
+                           standstill: Sequence[np.ndarray] | None = None
+                           ) -> list[tuple[int, int]]:
+    """``[(robot, move)]``: the schedule's restarts after a wait (at standstill, where
+    ``standstill`` is given) in whose move (``path[move] -> path[move + 1]``) no other robot
+    of the restarting robot's group moves: no interlock on the group's steps tells that
+    move from the one before, so the execution releases them a tick or more early."""
+    partners = _linked(pair_matrices)
+    return _unaccompanied(np.asarray(path, np.int64), partners, _groups(partners), standstill)
+
+
+def _unaccompanied(p: np.ndarray, partners, group, standstill) -> list[tuple[int, int]]:
+    """:func:`unaccompanied_restarts` with the partners and groups at hand."""
+    if len(p) < 3:
+        return []
+    d = np.diff(p, axis=0)
+    out = []
+    for a in sorted(partners):
+        others = sorted(group[a] - {a})
+        for e in (np.flatnonzero((d[1:, a] == 1) & (d[:-1, a] == 0)) + 1).tolist():
+            if standstill is not None and not standstill[a][int(p[e, a])]:
+                continue
+            if not d[e, others].any():
+                out.append((a, e))
+    return out
+
+
+def _shifted(p: np.ndarray, a: int, e: int, by: int) -> np.ndarray:
+    """Robot a's moves from move ``e`` up to its next wait (or its end) one tick earlier
+    (``by = -1``: the wait before them one tick shorter, the next one a tick longer) or
+    later (``by = +1``: the other way round; a row more where the robot ends moving)."""
+    x = p[:, a]
+    d = np.diff(x)
+    nxt = np.flatnonzero(d[e:] == 0)
+    f = e + int(nxt[0]) if nxt.size else len(d)  # moves e .. f-1, then a wait (or the end)
+    q = p.copy()
+    if by < 0:
+        q[e:f, a] = x[e + 1:f + 1]
+    else:
+        if f >= len(d):
+            q = np.vstack([q, q[-1:]])
+        q[e + 1:f + 2, a] = x[e:f + 1]
+    return q
+
+
+def align_restarts(path: np.ndarray, pair_matrices: Mapping[tuple[int, int], np.ndarray],
+                   standstill: Sequence[np.ndarray] | None = None) -> np.ndarray:
+    """The schedule with each of its :func:`unaccompanied_restarts` moved one tick earlier,
+    or else later, into the neighbouring move where another robot of the group moves, where
+    the result stays collision-free and ends where the schedule ends; the waits around it
+    absorb the tick (the makespan stays or shrinks by a tick). The interlocks of the
+    result release every wait at its own tick, so that the nominal execution is the result.
+    The same path where there is no such restart (the usual case); a restart that cannot
+    be moved so stays (the execution releases it early)."""
+    p = np.asarray(path, dtype=np.int64)
+    if len(p) < 3:
+        return p
+    d = np.diff(p, axis=0)
+    restart = (d[1:] == 1) & (d[:-1] == 0)
+    alone = restart & (d[1:].sum(axis=1, keepdims=True) == 1)  # no other robot moves
+    if p.shape[1] == 2 and not alone.any():  # a pair: no restart to move (no matrix read)
+        return p
+    partners = _linked(pair_matrices)
+    if not partners:
+        return p
+    group = _groups(partners)
+    tried: set[tuple[int, int]] = set()
+    for _ in range(4 * len(p)):
+        todo = [x for x in _unaccompanied(p, partners, group, standstill) if x not in tried]
+        if not todo:
+            break
+        a, e = todo[0]
+        tried.add((a, e))
+        pairs = {k: m for k, m in pair_matrices.items() if a in k}
+        for by in (-1, 1):
+            q = _shifted(p, a, e, by)
+            if (q[-1] != p[-1]).any() or collisions(q.astype(np.float64), pairs):
+                continue
+            if (a, e + by) in _unaccompanied(q, partners, group, standstill):
+                continue
+            while len(q) > 1 and (q[-1] == q[-2]).all():  # idle rows at the end
+                q = q[:-1]
+            p = q
+            break
+    return p
+
+
 def _groups(partners: Mapping[int, set[int]]) -> dict[int, frozenset[int]]:
     """Per robot, the robots linked to it by a chain of partners (itself included)."""
     out: dict[int, frozenset[int]] = {}

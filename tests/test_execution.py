@@ -553,3 +553,45 @@ def test_standstill_wait_released_at_the_schedules_tick_in_three_units():
         assert check_collisions(sig, pairs) == [], i
         assert held == 0, i
         assert (sig[-1] == np.array([len(p.q) for p in progs]) - 1).all()
+
+
+def test_restart_no_partner_times_is_aligned_to_a_move_one_does():
+    """Robot 0 starts again one tick after robot 1 arrived at the step it waits on, in a move
+    where robot 1 stands still: no interlock on robot 1's steps tells that move from the one
+    before, so the raw schedule executes a tick early (both robots). ``align_restarts``
+    moves the restart one tick earlier (collision-free, same ends, no longer), and the
+    nominal execution is then exactly the aligned schedule."""
+    from scheduler.interlocks import (
+        align_restarts,
+        unaccompanied_restarts,
+    )
+    from scheduler.interlocks import collisions as grid_collisions
+
+    pa, pb = _program(60, 0.4, 60), _program(0, 0.0, 299)
+    na, nb, h = len(pa.q), len(pb.q), 100
+    c = np.zeros((na, nb), dtype=bool)
+    c[60:80, 0:h] = True  # robot 0 may leave its rest once robot 1 reached h
+    c[0:71, h + 1:h + 20] = True  # robot 1 may go on from h once robot 0 passed 70
+    t = np.arange(h + 1 + na - 60)
+    path = np.stack([np.where(t <= h, np.minimum(t, 59), np.minimum(t - h + 59, na - 1)),
+                     np.where(t <= h + 11, np.minimum(t, h), np.minimum(t - 11, nb - 1))],
+                    axis=1)
+    pairs = {(0, 1): c}
+    progs, lims = [pa, pb], [LIM, LIM]
+    still = [~m for m in moving_masks(progs, lims)]
+    assert grid_collisions(path.astype(float), pairs) == []
+    assert unaccompanied_restarts(path, pairs, still) == [(0, h)]
+    raw, _ = simulate([base_plan(p.q, p.phase, LIM) for p in progs],
+                      compile_interlocks(path, pairs, still))
+    assert not (len(raw) == len(path) and np.array_equal(raw, path.astype(float)))
+    aligned = align_restarts(path, pairs, still)
+    assert grid_collisions(aligned.astype(float), pairs) == []
+    assert (aligned[-1] == path[-1]).all() and len(aligned) <= len(path)
+    assert unaccompanied_restarts(aligned, pairs, still) == []
+    assert aligned[h, 0] == 60 and path[h, 0] == 59  # one tick earlier
+    res = make_executable(progs, lims, pairs, path)
+    assert np.array_equal(res.sigma, aligned.astype(float))
+    assert res.held_in_motion == 0 and res.collisions == ()
+    assert all(fr[k]["fraction"] <= 1.0 + 1e-6 for fr in res.fractions
+               for k in ("vel", "acc", "jerk"))
+    assert np.array_equal(align_restarts(aligned, pairs, still), aligned)  # a fixed point

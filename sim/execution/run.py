@@ -62,10 +62,13 @@ def make_executable(programs, limits: Sequence[JointLimits],
                     pair_matrices: Mapping[tuple[int, int], np.ndarray],
                     path: np.ndarray) -> ExecutableResult:
     """Interlocks, executed trajectories and their checks for schedule ``path (S, k)``."""
-    from scheduler.interlocks import compile_interlocks
+    from scheduler.interlocks import align_restarts, compile_interlocks
 
     t0 = time.perf_counter()
     still = [~m for m in moving_masks(programs, limits)]
+    # restarts no partner's step can time moved a tick, so that the interlocks release
+    # every wait at the schedule's own tick (the nominal execution follows the schedule)
+    path = align_restarts(path, pair_matrices, still)
     interlocks = compile_interlocks(path, pair_matrices, still)
     ex = execute([p.q for p in programs], [p.phase for p in programs], limits, interlocks)
     qs = tuple(joint_positions(p.q, ex.sigma[:, r]) for r, p in enumerate(programs))
