@@ -284,18 +284,22 @@ def _dp_tiled_kernel(offsets, bits, tile, n1, n2, wait0, wait1, boff, back,
     in the same order, the same ``bound`` (cells whose cost plus ``max(n1-1-i, n2-1-j)``
     exceeds it are dropped), so the same costs and back-pointers; each row sweeps
     only its reachable window (and the chain of robot-1-only moves past it), tile column by
-    tile column (a tile not stored is blocked: its cells are skipped at once)."""
+    tile column (a tile not stored is blocked: its cells are skipped at once). Row 0 has
+    no predecessor above; each stored tile's collision bits are read a byte at a time and
+    its back-pointers written four cells (one byte) at a time."""
     prev = np.full(n2, INF, dtype=np.int32)
     cur = np.full(n2, INF, dtype=np.int32)
+    bounded = bound < INF  # unbounded: no cell's cost plus its lower bound reaches INF
     plo = 0
     phi = n2 - 1
     for i in range(n1):
         w0 = wait0[i]
+        up = i > 0
         r = i // tile
         local_i = i - r * tile
         start = plo
         stop = n2
-        if i > 0:
+        if up:
             stop = min(n2, phi + 2)
         if start > 0:
             cur[start - 1] = INF
@@ -314,39 +318,55 @@ def _dp_tiled_kernel(offsets, bits, tile, n1, n2, wait0, wait1, boff, back,
             w = min(tile, n2 - c * tile)
             row0 = local_i * w - c * tile  # + j: the cell's index inside its tile
             boff_t = boff[r, c]
+            idx = row0 + j
+            byte = bits[off + (idx >> 3)]
+            acc = np.uint8(0)  # back-pointer codes of the cells of the current back byte
             for q in range(j, seg_end):
-                idx = row0 + q
+                bit = idx & 7
+                if bit == 0:
+                    byte = bits[off + (idx >> 3)]
                 val = INF
                 code = 0
-                if not (bits[off + (idx >> 3)] >> (7 - (idx & 7))) & 1:
-                    if i == 0 and q == 0:
-                        val = 0
-                    else:
+                if not (byte >> (7 - bit)) & 1:
+                    if up:
                         best = INF
-                        if i > 0:
-                            if q > 0:
-                                d = prev[q - 1]
-                                if d < best:
-                                    best = d
-                                    code = 3
-                            if wait1[q]:
-                                d = prev[q]
-                                if d < best:
-                                    best = d
-                                    code = 1
+                        if q > 0:
+                            d = prev[q - 1]
+                            if d < best:
+                                best = d
+                                code = 3
+                        if wait1[q]:
+                            d = prev[q]
+                            if d < best:
+                                best = d
+                                code = 1
                         if q > 0 and w0:
                             if left < best:
                                 best = left
                                 code = 2
                         if best < INF:
                             val = best + 1
-                            if val + max(n1 - 1 - i, n2 - 1 - q) > bound:
+                            if bounded and val + max(n1 - 1 - i, n2 - 1 - q) > bound:
                                 val = INF
                                 code = 0
+                    elif q == 0:
+                        val = 0
+                    elif w0 and left < INF:
+                        val = left + 1
+                        code = 2
+                        if bounded and val + max(n1 - 1, n2 - 1 - q) > bound:
+                            val = INF
+                            code = 0
                 cur[q] = val
                 left = val
-                if code != 0:
-                    back[boff_t + (idx >> 2)] |= np.uint8(code << (2 * (idx & 3)))
+                acc |= np.uint8(code << (2 * (idx & 3)))
+                if (idx & 3) == 3:
+                    if acc:
+                        back[boff_t + (idx >> 2)] |= acc
+                    acc = np.uint8(0)
+                idx += 1
+            if acc:  # the last, partial byte of the segment
+                back[boff_t + ((idx - 1) >> 2)] |= acc
             j = seg_end
         end = stop
         if left < INF and w0:  # the chain of robot-1-only moves past the window
@@ -355,8 +375,8 @@ def _dp_tiled_kernel(offsets, bits, tile, n1, n2, wait0, wait1, boff, back,
                 if left + max(n1 - 1 - i, n2 - 1 - end) > bound:
                     break
                 cur[end] = left
-                byte, shift = _back_slot(boff, tile, n2, i, end)
-                back[byte] |= np.uint8(2 << shift)
+                slot, shift = _back_slot(boff, tile, n2, i, end)
+                back[slot] |= np.uint8(2 << shift)
                 end += 1
         cur[end:] = INF
         hi = -1
