@@ -139,7 +139,10 @@ class TileWorker:
             A.part_start, A.part_node, A.part_hull, A.hull_vertices,
             B.part_start, B.part_node, B.part_hull, B.hull_vertices)
         out = state == fast.HIT
-        unsure = np.argwhere(state == fast.UNSURE)
+        # nearly every tile has no UNSURE cell: test before listing them (argwhere's
+        # nonzero over 262 k cells was an eighth of the tile's time)
+        unsure_mask = state == fast.UNSURE
+        unsure = np.argwhere(unsure_mask) if unsure_mask.any() else np.empty((0, 2), np.int64)
         if len(unsure):
             ra, rb = self._robots()
             cells = unsure + np.array([tile.i0, tile.j0])
