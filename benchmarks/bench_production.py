@@ -2,7 +2,7 @@
 wall time, stage times, peak memory, collision fraction, makespan against sequential.
 
 Usage: python benchmarks/bench_production.py [--only NAME ...] [--fresh-numba]
-       [--job FIELD=VALUE ...]
+       [--job FIELD=VALUE ...] [--keep DIR]
 
 Cases: ``ply0-2r`` (whole ply 0 of the wing cover, 2 units), ``part-2r`` (all 4 plies),
 ``wing-4r`` and ``fuselage-4r`` (the default jobs on 4 units), ``demo-2r`` (the quick demo,
@@ -11,7 +11,8 @@ Cases: ``ply0-2r`` (whole ply 0 of the wing cover, 2 units), ``part-2r`` (all 4 
 temporary folder), i.e. compiling every kernel, against the warm cache. ``--job`` is passed
 to every case (e.g. ``--job validate=false`` to time a run whose validation refuses it).
 Every stage (cell, programs, collision, schedule) is printed with its ratio to the demo's,
-and the load average (``os.getloadavg``) before and after each case.
+the CPU time (user + sys of the run and its workers, which the load changes less than the
+wall time), and the load average (``os.getloadavg``) before and after each case.
 Floors (issue 11): ply0-2r <= 60 s warm (120 s fresh), part-2r <= 6 min and 6 GB,
 4 units <= 3 min each. ``cells computed / all``: a multi-ply job's pairs skip the tiles
 wholly inside the ply barriers (stored tiled, ``pair_{a}_{b}.tiles.npz``).
@@ -22,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -42,16 +44,20 @@ _CHILD = ("import resource, sys; from sim.cli import main; code = main(sys.argv[
           "resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)); sys.exit(code)")
 
 
-def run_case(name: str, args: list[str], env: dict | None = None) -> dict:
+def run_case(name: str, args: list[str], env: dict | None = None,
+             keep: str | None = None) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp) / name
+        out = Path(keep or tmp) / name
         load = os.getloadavg()[0]
+        used = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
         proc = subprocess.run([sys.executable, "-c", _CHILD, "generate", *args, "--no-record",
                                "--quiet", "--out", str(out)], capture_output=True, text=True,
                               env=env, check=False)
         wall = time.perf_counter() - t0
-        row = {"case": name, "exit": proc.returncode, "wall_s": wall,
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)  # the child and its workers
+        cpu = (after.ru_utime - used.ru_utime) + (after.ru_stime - used.ru_stime)
+        row = {"case": name, "exit": proc.returncode, "wall_s": wall, "cpu_s": cpu,
                "load": (round(load, 1), round(os.getloadavg()[0], 1))}
         for line in proc.stdout.splitlines():
             if line.startswith("MAXRSS"):
@@ -83,6 +89,9 @@ def main() -> None:
     parser.add_argument("--only", nargs="*", default=None, choices=sorted(CASES))
     parser.add_argument("--fresh-numba", action="store_true")
     parser.add_argument("--job", action="append", default=[], metavar="FIELD=VALUE")
+    parser.add_argument("--keep", default=None, metavar="DIR",
+                        help="write each case's run directory under DIR (kept, e.g. to "
+                             "compare its files_sha256 with another run's)")
     args = parser.parse_args()
     extra = [x for j in args.job for x in ("--job", j)]
     names = args.only or list(CASES)
@@ -96,7 +105,7 @@ def main() -> None:
             row["case"] = "demo-2r (empty numba cache)"
             rows.append(row)
     for name in names:
-        rows.append(run_case(name, CASES[name] + extra))
+        rows.append(run_case(name, CASES[name] + extra, keep=args.keep))
         print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
     base = next(r for r in rows if r["case"] == "demo-2r")
     stages = ("cell_s", "programs_s", "collision_s", "schedule_s")
@@ -108,17 +117,18 @@ def main() -> None:
             a, b = r.get("timings", {}).get(key), base.get("timings", {}).get(key)
         return "-" if a is None or not b else f"{a:.1f} ({a / b:.1f}x)"
 
-    print("\n| case | exit | load before/after | wall s (x demo) | cell | programs | collision | "
+    print("\n| case | exit | load before/after | wall s (x demo) | CPU s | cell | programs | "
+          "collision | "
           "schedule (solve) | peak GB | steps | cells computed / all (G) | collision fraction "
           "| makespan / sequential (cut) | courses laid / planned |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    print("| --- " * 15 + "|")
     for r in rows:
         t = r.get("timings", {})
         cut = "-" if r.get("saving") is None else f"{100 * r['saving']:.1f} %"
         cols = [ratio(r, k) for k in ("wall_s", *stages)]
         cols[-1] += f" ({t.get('solve_s', 0):.1f})" if t else ""
         print(f"| {r['case']} | {r['exit']} | {r['load'][0]} / {r['load'][1]} | "
-              + " | ".join(cols)
+              + " | ".join(cols[:1] + [f"{r['cpu_s']:.0f}"] + cols[1:])
               + f" | {r.get('peak_gb', float('nan')):.2f} | {r.get('steps', '-')} | "
               f"{_giga(r.get('computed'))} / {_giga(r.get('cells'))} | "
               f"{r.get('fractions', '-')} | {r.get('makespan', '-')} / "
