@@ -329,7 +329,9 @@ def dp_detour_before_after(repeat=51):
     of main ce615b4 (``benchmarks/dp_reference.py``, the start of this round), dp now, and one
     unbounded back-pointer pass. What is timed is ``dp_2d``: the optimal schedule (makespan
     and path, ties as the back-pointer pass breaks them), from the checked matrix and masks
-    to the path; ``solve()`` adds its input checks and the schedule's baselines."""
+    to the path; ``solve()`` adds its input checks and the schedule's baselines. The CPU-time
+    medians (this thread's, so time the scheduler gave to other processes is left out) are
+    the quiet-equivalent figures on a loaded machine."""
     import os
 
     from dp_reference import dp_2d_before as dp_ce615b4
@@ -353,12 +355,17 @@ def dp_detour_before_after(repeat=51):
                 "now": lambda m=m, w=w: dp_2d(m, *w),
                 "unbounded": lambda m=m, w=w: _unbounded_dp(m, *w)}
         ts = {k: [] for k in runs}
+        cpu = {k: [] for k in runs}
         for _ in range(repeat):
             for k, fn in runs.items():
+                c = time.thread_time()
                 ts[k].append(timed(fn)[1])
+                cpu[k].append(time.thread_time() - c)
         med = {k: float(np.median(v)) * 1e3 for k, v in ts.items()}
         best = {k: float(min(v)) * 1e3 for k, v in ts.items()}
-        for label, d in ((f"detours up to {detour:.0%} of the side", med), ("  best", best)):
+        cpu_med = {k: float(np.median(v)) * 1e3 for k, v in cpu.items()}
+        for label, d in ((f"detours up to {detour:.0%} of the side", med), ("  best", best),
+                         ("  CPU-time median", cpu_med)):
             print(f"  {label:<30}{d['7377edb']:>8.2f}ms{d['ce615b4']:>8.2f}ms{d['now']:>8.2f}ms"
                   f"{d['ce615b4'] / d['now']:>12.2f}{d['unbounded']:>9.2f}ms"
                   f"{after[1] if d is med else '':>9}{max(m.shape) - 1 if d is med else '':>9}")

@@ -360,7 +360,8 @@ def dp_2d_windows_kernel(collision, wait0, wait1, bound, capacity, limit):  # pr
     schedule of makespan <= bound passes, so when the goal's cost is <= bound it and the
     traced path are those of the unbounded pass. ``capacity``: first size of ``buf`` (it
     grows by doubling); ``rows = -1`` when the windows would need more than ``limit``
-    cells. Needs ``n2 <= G_MAX_STEPS``.
+    cells (a row reserves room for its robot-1 moves up to column n2 - 1, so a pass within
+    a row of the limit gives way too). Needs ``n2 <= G_MAX_STEPS``.
     """
     n1, n2 = collision.shape
     cells = collision.view(np.uint8)
