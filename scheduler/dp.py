@@ -520,28 +520,83 @@ def block_waits(wait0: np.ndarray, wait1: np.ndarray, f: int) -> tuple[np.ndarra
     return _block_wait(wait0, f), _block_wait(wait1, f)
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _block_row_4(cells, b, s, acc, words, brow):  # pragma: no cover - compiled
+    """``brow[q]`` for q in [s, ceil(n2/4)): block (b, q) of the 4 x 4 grid collides (its
+    four rows OR-ed from column 4 s on, then four columns read as one 32-bit word; ``acc``
+    holds ``4 ceil(n2/4)`` bytes, zero past n2, ``words`` is it viewed as uint32)."""
+    n1, n2 = cells.shape
+    first = 4 * b
+    k = min(4, n1 - first)
+    r0 = cells[first]
+    r1 = cells[first + min(1, k - 1)]  # a last block of fewer rows repeats its last row
+    r2 = cells[first + min(2, k - 1)]
+    r3 = cells[first + k - 1]
+    for q in range(np.uint64(4 * s), np.uint64(n2)):
+        acc[q] = r0[q] | r1[q] | r2[q] | r3[q]
+    for q in range(np.uint64(s), np.uint64(words.shape[0])):
+        brow[q] = words[q] != 0
+
+
 @numba.njit(cache=True, nogil=True)
-def _block_grid_4(collision):  # pragma: no cover - compiled
-    """``bool (ceil(n1/4), ceil(n2/4))``: a block collides when any of its 4 x 4 cells does
-    (four rows OR-ed, then four columns read as one 32-bit word; views from 0 vectorise)."""
+def _coarse_cost_4(collision, wait0, wait1):  # pragma: no cover - compiled
+    """The makespan of the 4 x 4 block grid of ``collision`` (a block collides when any of
+    its cells does; ``wait0`` / ``wait1``: the blocks' wait masks), or -1 when its goal is
+    unreachable: the windowed pass of :func:`dp_2d_windows_kernel`, unbounded, on two
+    rolling rows (only the makespan is needed), each block row built as it is swept from
+    its window's first column on (the blocks left of it are never read)."""
     n1, n2 = collision.shape
     cells = collision.view(np.uint8)
-    m1 = (n1 + 3) // 4
-    m2 = (n2 + 3) // 4
+    m1 = -(-n1 // 4)
+    m2 = -(-n2 // 4)
+    inf = G_INF
+    mask1 = np.empty(m2, dtype=np.uint16)
+    for j in range(m2):
+        mask1[j] = 0 if wait1[j] else inf
     acc = np.zeros(4 * m2, dtype=np.uint8)
     words = acc.view(np.uint32)
-    out = np.empty((m1, m2), dtype=np.bool_)
-    for b in range(m1):
-        acc[:] = 0
-        dst = acc[:n2]
-        for i in range(4 * b, min(4 * b + 4, n1)):
-            src = cells[i]
-            for q in range(n2):
-                dst[q] |= src[q]
-        row = out[b]
-        for q in range(m2):
-            row[q] = words[q] != 0
-    return out
+    brow = np.zeros(m2, dtype=np.uint8)
+    marks = np.zeros(((m2 + 16) >> 2) << 2, dtype=np.uint16)
+    mwords = marks.view(np.uint64)
+    rows = np.full(2 * (m2 + 2), inf, dtype=np.uint16)  # two rows of columns -1 .. m2
+    po = m2 + 3
+    co = 1
+    plo = 0
+    phi = -1
+    for i in range(m1):
+        if i == 0:
+            s = 0
+            e = 1
+        else:
+            s = plo
+            e = min(phi + 2, m2)
+        _block_row_4(cells, i, s, acc, words, brow)
+        rows[co + s - 1] = inf
+        if i == 0:
+            rows[co] = inf if brow[0] else 0
+        else:
+            _from_above(rows, po, co, brow, mask1, s, e)
+        end = e
+        if wait0[i]:
+            _mark_improvements(rows, co, brow, marks, s, e)
+            _follow_chains(rows, co, brow, marks, mwords, s, e)
+            end = _extend(rows, co, brow, e, m1, m2, i, _UNBOUNDED)
+        a = s
+        b = end - 1
+        while a <= b and rows[co + a] == inf:
+            a += 1
+        while b >= a and rows[co + b] == inf:
+            b -= 1
+        if a > b:
+            return -1
+        rows[co + a - 1] = inf
+        rows[co + b + 1] = inf
+        po, co = co, po
+        plo = a
+        phi = b
+    if phi != m2 - 1:
+        return -1
+    return np.int64(rows[po + m2 - 1]) + m1 - 1
 
 
 def coarse_upper_bound(collision: np.ndarray, wait0: np.ndarray, wait1: np.ndarray
@@ -551,12 +606,7 @@ def coarse_upper_bound(collision: np.ndarray, wait0: np.ndarray, wait1: np.ndarr
     through it maps to a free fine one of at most 4 times its makespan plus 8. None when
     that grid has no schedule (narrow corridors)."""
     f = _COARSE
-    blocks = _block_grid_4(collision)
-    w0, w1 = block_waits(wait0, wait1, f)
-    m1, m2 = blocks.shape
-    cells = (m1 + 1) * (m2 + 2)  # every window with its guards: the limit is never reached
-    rows, lo, hi, base, buf = dp_2d_windows_kernel(blocks, w0, w1, _UNBOUNDED, cells, cells)
-    cost = _goal_cost(rows, lo, hi, base, buf, m1, m2)  # the makespan alone: no trace
+    cost = int(_coarse_cost_4(collision, *block_waits(wait0, wait1, f)))
     return None if cost < 0 else f * cost + 2 * f
 
 

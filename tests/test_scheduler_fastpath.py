@@ -269,3 +269,30 @@ def test_windows_kernel_values_are_the_exact_costs(n1, n2, walls, density, maske
         got[i, lo[i]:hi[i] + 1] = np.where(g == 0xFFFF, -1, g + i)
     np.testing.assert_array_equal(got, want)
     assert rows == n1 or not (want[rows:] >= 0).any()
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 90), st.integers(1, 90), st.sampled_from([0.0, 0.002, 0.01, 0.3]),
+       st.integers(0, 6), st.booleans(), st.integers(0, 2**31 - 1))
+def test_coarse_cost_is_the_block_grids_makespan(n1, n2, density, walls, masked, seed):
+    """The bound's pass (block rows built as they are swept, two rolling rows) gives the
+    makespan dp_2d finds on the 4 x 4 block grid built in full (-1 where it has none), also
+    with thin walls (one row or column of cells) to go around."""
+    from scheduler.dp import _coarse_cost_4, block_waits
+
+    rng = np.random.default_rng(seed)
+    collision = rng.random((n1, n2)) < density
+    for _ in range(walls):
+        i, j = int(rng.integers(0, n1)), int(rng.integers(0, n2))
+        if rng.random() < 0.5:
+            collision[i, j:j + int(rng.integers(1, n2 + 1))] = True
+        else:
+            collision[i:i + int(rng.integers(1, n1 + 1)), j] = True
+    w0 = rng.random(n1) < 0.9 if masked else np.ones(n1, dtype=bool)
+    w1 = rng.random(n2) < 0.9 if masked else np.ones(n2, dtype=bool)
+    w0[-1] = w1[-1] = True
+    padded = np.zeros((-(-n1 // 4) * 4, -(-n2 // 4) * 4), dtype=bool)
+    padded[:n1, :n2] = collision
+    blocks = padded.reshape(padded.shape[0] // 4, 4, padded.shape[1] // 4, 4).any(axis=(1, 3))
+    waits = block_waits(w0, w1, 4)
+    assert int(_coarse_cost_4(collision, *waits)) == dp_2d(blocks, *waits)[1]
