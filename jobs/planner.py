@@ -63,7 +63,7 @@ from .errors import CourseError, ProgramError, UnreachableCourseError
 from .obstacles import collision_bodies
 from .parts import Part
 from .plies import PlyBook
-from .program import Program
+from .program import Program, save_program
 from .unit_plan import plan_unit
 from .validation import validate_program
 
@@ -106,13 +106,8 @@ def plan_group(cell_model, group: RailGroup, units, courses, zone, bounds, x_of,
             # beyond an end of the part, the first half of the rails at -x, the rest at +x
             outward = -1.0 if 2 * group.facing_index < len(group.facing_bases_m) else 1.0
         plans.append((jobs, lo, hi, outward))
-    programs, missed = [], []
     job_rails: list[dict] = [{} for _ in units]  # per unit: {job id: (rail lo, hi)}
-    for k, unit in enumerate(units):
-        jobs, lo, hi, outward = plans[k]
-        local: list = []
-        programs.append(plan_unit(unit, jobs, lo, hi, outward, cfg, bodies, local))
-        missed.append(local)
+    programs, missed = plan_units(units, plans, cfg, bodies)
     course_of = dict(courses)
     left = []
     for k, local in enumerate(missed):
@@ -154,6 +149,70 @@ def plan_group(cell_model, group: RailGroup, units, courses, zone, bounds, x_of,
             validate_program(unit, program, cell_model, group.part, cfg)
         out[ui] = program
     return out
+
+
+def plan_units(units, plans, cfg: JobConfig, bodies) -> tuple[list[Program], list[list]]:
+    """``plan_unit`` of every unit of one rail with its plan ``(jobs, rail lo, rail hi,
+    outward)``: ``(programs, missed courses per unit)``, as planning them one after the other
+    gives. The odd-numbered units are planned in one forked child process while this
+    process plans the even-numbered ones (two cores: a whole part's two programs in about
+    half the time). The child hands each program back as :func:`save_program`'s ``.npz``
+    (every array exactly) and its missed courses as JSON; a unit whose child result is
+    missing (the child failed, e.g. with a :class:`ProgramError`) is planned again here, so
+    errors are raised here, as without the child. Without ``fork`` (not on Linux) or with
+    one unit, every unit is planned here."""
+    import multiprocessing
+    import tempfile
+    from pathlib import Path
+
+    def plan(k: int):
+        jobs, lo, hi, outward = plans[k]
+        local: list = []
+        return plan_unit(units[k], jobs, lo, hi, outward, cfg, bodies, local), local
+
+    results: dict[int, tuple[Program, list]] = {}
+    later = list(range(1, len(units), 2))
+    if not later or "fork" not in multiprocessing.get_all_start_methods():
+        results = {k: plan(k) for k in range(len(units))}
+        return [results[k][0] for k in range(len(units))], [results[k][1]
+                                                            for k in range(len(units))]
+    import json
+
+    from robots.files import atomic_write_text
+
+    from .program import load_program
+
+    with tempfile.TemporaryDirectory(prefix="fibresim-plan-") as tmp:
+        folder = Path(tmp)
+
+        def child() -> None:
+            for k in later:
+                program, local = plan(k)
+                save_program(program, folder / f"unit{k}.npz")
+                atomic_write_text(folder / f"unit{k}.json", json.dumps(
+                    [[x if isinstance(x, str) else int(x) for x in item] for item in local]))
+
+        proc = multiprocessing.get_context("fork").Process(target=child, daemon=True)
+        proc.start()
+        for k in range(0, len(units), 2):
+            try:
+                results[k] = plan(k)
+            except BaseException:
+                proc.terminate()
+                proc.join()
+                for j in later:  # the error an earlier unit raises comes first, as serially
+                    if j < k:
+                        plan(j)
+                raise
+        proc.join()
+        for k in later:
+            npz, missed_json = folder / f"unit{k}.npz", folder / f"unit{k}.json"
+            if npz.is_file() and missed_json.is_file():
+                local = [tuple(item) for item in json.loads(missed_json.read_text())]
+                results[k] = (load_program(npz), local)
+            else:  # the child stopped (an error): plan here, raising what it raised
+                results[k] = plan(k)
+    return [results[k][0] for k in range(len(units))], [results[k][1] for k in range(len(units))]
 
 
 def _first_poses_in_contact(units, programs, cfg: JobConfig) -> list[int]:

@@ -278,3 +278,20 @@ def test_neighbours_first_poses_apart_with_one_course_each(cell, wing):
     a, b = cell.units
     assert not first_poses_touch(a, progs[0].q[0], b, progs[1].q[0], 0.02)
     np.testing.assert_allclose(progs[1].q[0, 1:], b.home_q[1:])
+
+
+def test_units_planned_in_a_forked_child_equal_serial_planning(cell, wing, monkeypatch):
+    """plan_units' forked child gives every unit's program and missed list bit-exactly."""
+    import multiprocessing
+
+    config = JobConfig(courses_per_unit=3)
+    forked = plan_programs(cell, wing, default_plybook(), config)
+    monkeypatch.setattr(multiprocessing, "get_all_start_methods", lambda: ["spawn"])
+    serial = plan_programs(cell, wing, default_plybook(), config)
+    for a, b in zip(forked, serial, strict=True):
+        for field in dataclasses.fields(a):
+            x, y = getattr(a, field.name), getattr(b, field.name)
+            if isinstance(x, np.ndarray):
+                assert x.dtype == y.dtype and np.array_equal(x, y), field.name
+            else:
+                assert x == y, field.name
