@@ -538,6 +538,9 @@ def test_standstill_wait_released_at_the_schedules_tick_in_three_units():
     e = 296  # robot 2 starts again while robot 1 still waits: only robot 0 moves on
     assert d[e - 1, 2] == 0 and d[e].tolist() == [1, 0, 1] and d[e - 1:e + 1, 1].sum() == 0
     res = make_executable(progs, [LIM] * 3, pairs, path)
+    # robot 2's wait is released by robot 0 (the robot that moves on in that tick), not by
+    # its partner robot 1, which stands on its step from tick 59 on
+    assert (2, 60, 0, e) in res.interlocks
     assert res.held_in_motion == 0 and res.brakes == ((), (), ())
     assert res.collisions == ()
     assert np.array_equal(res.sigma, path.astype(float))  # the schedule's own timing
