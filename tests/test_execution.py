@@ -598,3 +598,40 @@ def test_restart_no_partner_times_is_aligned_to_a_move_one_does():
     assert all(fr[k]["fraction"] <= 1.0 + 1e-6 for fr in res.fractions
                for k in ("vel", "acc", "jerk"))
     assert np.array_equal(align_restarts(aligned, pairs, still), aligned)  # a fixed point
+
+
+def test_four_linked_units_wait_released_two_partners_away():
+    """4 units in a row (0-1-2-3), a hand-made schedule: robots 1 and 2 wait at rest for the
+    robot before them, robot 3 waits at rest too and starts again while both still wait
+    (only robot 0 moves on), timed to meet "robot 3 enters 150 once robot 2 passed 135"
+    without waiting. Its wait is released by robot 0, two partners away; the nominal
+    execution is the schedule, within the limits, no stop in motion."""
+    p0 = _program(0, 0.6, 100)
+    p1, p2, p3 = (_program(60, 0.4, 60) for _ in range(3))
+    n0, n = len(p0.q), len(p1.q)
+    c01 = np.zeros((n0, n), dtype=bool)
+    c01[0:301, 60:80] = True  # robot 1 may leave its rest once robot 0 passed 300
+    c12 = np.zeros((n, n), dtype=bool)
+    c12[0:71, 60:80] = True  # robot 2 may leave its rest once robot 1 passed 70
+    c23 = np.zeros((n, n), dtype=bool)
+    c23[0:136, 150:170] = True  # robot 3 may enter 150..169 once robot 2 passed 135
+    free0, free = np.zeros((n0, n), dtype=bool), np.zeros((n, n), dtype=bool)
+    pairs = {(0, 1): c01, (0, 2): free0, (0, 3): free0, (1, 2): c12, (1, 3): free,
+             (2, 3): c23}
+    t = np.arange(312 + n - 60)
+
+    def waits_then_goes(enter_tick):  # at rest on 59 until it enters 60 at enter_tick
+        return np.where(t < enter_tick, np.minimum(t, 59), np.minimum(t - enter_tick + 60, n - 1))
+
+    path = np.stack([np.minimum(t, n0 - 1), waits_then_goes(301), waits_then_goes(312),
+                     waits_then_goes(298)], axis=1)
+    from scheduler.interlocks import collisions as grid_collisions
+
+    assert grid_collisions(path.astype(float), pairs) == []
+    assert np.diff(path, axis=0)[297].tolist() == [1, 0, 0, 1]  # robot 3 goes on alone
+    res = make_executable([p0, p1, p2, p3], [LIM] * 4, pairs, path)
+    assert (3, 60, 0, 297) in res.interlocks
+    assert np.array_equal(res.sigma, path.astype(float))
+    assert res.held_in_motion == 0 and res.collisions == ()
+    assert all(fr[k]["fraction"] <= 1.0 + 1e-6 for fr in res.fractions
+               for k in ("vel", "acc", "jerk"))
