@@ -66,7 +66,12 @@ def binding_pairs(space: CoordinationSpace) -> list[tuple[int, int]]:
     """The pairs (a < b) whose collision cells a schedule of the two robots can reach."""
     out = []
     for (a, b), m in space.pair_matrices.items():
-        if m.any() and _reaches_collision(m, space.can_wait[a], space.can_wait[b]):
+        if not m.any():
+            continue
+        # a tiled matrix (scheduler.TiledMatrix) counts as binding when it has a True cell:
+        # joining two groups that need not be joined only costs time, never the optimum
+        if not isinstance(m, np.ndarray) or _reaches_collision(m, space.can_wait[a],
+                                                               space.can_wait[b]):
             out.append((a, b))
     return out
 

@@ -107,10 +107,10 @@ def solve(
             f"{algo} is a 2-D graph solver; for {k} robots use dp, astar or dijkstra"
         )
     tiled = [key for key, m in space.pair_matrices.items() if not isinstance(m, np.ndarray)]
-    if tiled and (k != 2 or algo != "dp"):
+    if tiled and k == 2 and algo != "dp":
         raise UnsupportedOptionError(
             f"pair {tiled[0]} is a tiled matrix (only its tiles outside the ply barriers are "
-            f"stored): only dp on 2 robots solves it, not {algo} on {k} robots")
+            f"stored): on 2 robots only dp solves it, not {algo}")
     if moving is not None:
         if tiled:  # the tie-break's tables are one byte per cell of the whole matrix
             raise SpaceTooLargeError(
@@ -122,7 +122,11 @@ def solve(
     groups = interaction_groups(space) if k > 2 else ((tuple(range(k))),)
     if len(groups) > 1:
         def solve_group(sub: CoordinationSpace):
-            return _solve_exact(sub, algo, band, drop_collision_vertices, max_bytes)[:3]
+            # a 2-robot group of a tiled pair: the 2-D graph solvers need it dense, dp reads
+            # it tiled (the same optimum)
+            tiled_pair = sub.n_robots == 2 and not isinstance(sub.matrix, np.ndarray)
+            return _solve_exact(sub, "dp" if tiled_pair else algo, band,
+                                drop_collision_vertices, max_bytes)[:3]
 
         path, visited, far = solve_groups(space, groups, solve_group)
     else:
@@ -149,8 +153,9 @@ def _solve_exact(space: CoordinationSpace, algo: str, band, drop_collision_verti
                  max_bytes: int):
     """One group: ``(path or None, visited, farthest state or None, representation)``.
 
-    For 3 or more robots ``dp`` uses the dense n-D table when it fits ``max_bytes`` and the
-    (equally exact) implicit A* otherwise, so that no product of step counts bars a run.
+    For 3 or more robots ``dp`` uses the dense n-D table when it fits ``max_bytes`` (and no
+    pair is tiled) and the (equally exact) implicit A* otherwise, so that no product of step
+    counts bars a run: the A* reads the pairs bit-packed, dense or tiled alike.
     """
     k = space.n_robots
     representation = ""
@@ -164,7 +169,8 @@ def _solve_exact(space: CoordinationSpace, algo: str, band, drop_collision_verti
         elif k == 2:
             path, _, far = dp_2d(space.matrix, *space.can_wait)
             visited = space.n_cells
-        elif dp_nd_table_bytes(space.step_counts) <= max_bytes:
+        elif dp_nd_table_bytes(space.step_counts) <= max_bytes and all(
+                isinstance(m, np.ndarray) for m in space.pair_matrices.values()):
             path, _, far = dp_nd(space.step_counts, space.pair_matrices, space.can_wait,
                                  max_bytes=max_bytes)
             visited = space.n_cells
