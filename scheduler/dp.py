@@ -539,7 +539,7 @@ def _block_row_4(cells, b, s, acc, words, brow):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
-def _coarse_cost_4(collision, wait0, wait1):  # pragma: no cover - compiled
+def coarse_cost_4(collision, wait0, wait1):  # pragma: no cover - compiled
     """The makespan of the 4 x 4 block grid of ``collision`` (a block collides when any of
     its cells does; ``wait0`` / ``wait1``: the blocks' wait masks), or -1 when its goal is
     unreachable: the windowed pass of :func:`dp_2d_windows_kernel`, unbounded, on two
@@ -606,7 +606,7 @@ def coarse_upper_bound(collision: np.ndarray, wait0: np.ndarray, wait1: np.ndarr
     through it maps to a free fine one of at most 4 times its makespan plus 8. None when
     that grid has no schedule (narrow corridors)."""
     f = _COARSE
-    cost = int(_coarse_cost_4(collision, *block_waits(wait0, wait1, f)))
+    cost = int(coarse_cost_4(collision, *block_waits(wait0, wait1, f)))
     return None if cost < 0 else f * cost + 2 * f
 
 

@@ -250,7 +250,7 @@ def test_windows_kernel_values_are_the_exact_costs(n1, n2, walls, density, maske
     """The unbounded windowed pass stores every reachable cell with its exact cost: long
     robot-1 chains under walls (across the 4-column mark words and 32-column blocks), rows
     where robot 0 may not wait, unreachable free cells."""
-    from scheduler.dp import _UNBOUNDED, dp_2d_windows_kernel
+    from scheduler.dp import dp_2d_windows_kernel
 
     rng = np.random.default_rng(seed)
     collision = rng.random((n1, n2)) < density
@@ -262,7 +262,7 @@ def test_windows_kernel_values_are_the_exact_costs(n1, n2, walls, density, maske
     w1 = rng.random(n2) < 0.8 if masked else np.ones(n2, dtype=bool)
     w0[-1] = w1[-1] = True
     want = _forward_costs(collision, w0, w1)
-    rows, lo, hi, base, buf = dp_2d_windows_kernel(collision, w0, w1, _UNBOUNDED, 16, 1 << 29)
+    rows, lo, hi, base, buf = dp_2d_windows_kernel(collision, w0, w1, 1 << 62, 16, 1 << 29)
     got = np.full((n1, n2), -1, dtype=np.int64)
     for i in range(rows):
         g = buf[base[i] + lo[i]:base[i] + hi[i] + 1].astype(np.int64)
@@ -278,7 +278,7 @@ def test_coarse_cost_is_the_block_grids_makespan(n1, n2, density, walls, masked,
     """The bound's pass (block rows built as they are swept, two rolling rows) gives the
     makespan dp_2d finds on the 4 x 4 block grid built in full (-1 where it has none), also
     with thin walls (one row or column of cells) to go around."""
-    from scheduler.dp import _coarse_cost_4, block_waits
+    from scheduler.dp import block_waits, coarse_cost_4
 
     rng = np.random.default_rng(seed)
     collision = rng.random((n1, n2)) < density
@@ -295,4 +295,4 @@ def test_coarse_cost_is_the_block_grids_makespan(n1, n2, density, walls, masked,
     padded[:n1, :n2] = collision
     blocks = padded.reshape(padded.shape[0] // 4, 4, padded.shape[1] // 4, 4).any(axis=(1, 3))
     waits = block_waits(w0, w1, 4)
-    assert int(_coarse_cost_4(collision, *waits)) == dp_2d(blocks, *waits)[1]
+    assert int(coarse_cost_4(collision, *waits)) == dp_2d(blocks, *waits)[1]
