@@ -43,6 +43,9 @@ def main() -> None:
     ap.add_argument("--solve-after", action="store_true",
                     help="search on the known blocks' upper bounds, solve the best plan "
                     "exactly after the budget (whole plies: new blocks take minutes)")
+    ap.add_argument("--work-model-s", type=float, default=0.0,
+                    help="seconds per round of the CP-SAT work model over the planned "
+                    "pieces (its bound and its plan; 0: not run)")
     ap.add_argument("--dense-compare", action="store_true",
                     help="also compose the optimised plan's matrix and solve it with dp")
     args = ap.parse_args()
@@ -56,7 +59,8 @@ def main() -> None:
     config = PlanConfig(budget_s=args.budget_s, courses=args.courses, method=args.method,
                         course_length_m=args.course_length, workers=args.workers,
                         seed=args.seed, all_job_pairs=args.all_job_pairs,
-                        solve_during_search=not args.solve_after)
+                        solve_during_search=not args.solve_after,
+                        work_model_s=args.work_model_s)
     t0 = time.perf_counter()
     r = plan_run(run, config)
     wall = time.perf_counter() - t0
@@ -64,7 +68,7 @@ def main() -> None:
     store, tmp = open_store(run, config, progress=False)
     try:
         census = store.job_pair_census()
-        plan = Plan(tuple(tuple(o) for o in r["optimised"]["orders"]))
+        plan = Plan.from_json(r["optimised"])
         evaluator = BlockwiseEvaluator(store)
         mk = evaluator.makespan(plan)  # every block it needs is stored: no geometry
         times = []
@@ -101,6 +105,19 @@ def main() -> None:
                     ("sequential (default programs)", d["sequential_steps"]),
                     ("lower bound (relaxation)", lb)):
         print(f"| {name} | {v} | {v * 0.004:.2f} | {v / mk:.3f} |")
+    pb = r.get("piece_bound")
+    if pb is not None:
+        lb = max(lb, pb["steps"])
+        print(f"| lower bound (work model over the planned pieces) | {pb['steps']} | "
+              f"{pb['steps'] * 0.004:.2f} | {pb['steps'] / mk:.3f} |")
+    n0, n1 = o["step_counts"]
+    print(f"optimised plan: unit work {n0 - 1} / {n1 - 1} steps, total {n0 + n1 - 2}, best "
+          f"balance of that total {(n0 + n1 - 1) // 2}; the 10 % floor: <= "
+          f"{int(0.9 * dk)} steps; stages (exact makespans) {r.get('stages')}")
+    if pb is not None:
+        print(f"work model: {pb['status']}, {pb['rounds']} rounds, model plan work "
+              f"{pb['model_steps']}, {pb['transits_tabulated']} transits tabulated, "
+              f"{pb['seconds']:.1f} s")
     print(f"default above bound: {100 * (dk / lb - 1):.1f} %; optimised above bound: "
           f"{100 * (mk / lb - 1):.1f} %; optimised shorter than default: "
           f"{100 * (1 - mk / dk):.1f} %")

@@ -460,7 +460,7 @@ def test_composed_matrix_bit_identical_to_fresh(tiny_run):
     store, tmp = open_store(tiny_run, config, progress=False)
     try:
         assert store.blocks, "the store was not reloaded from planning/"
-        plan = Plan(tuple(tuple(o) for o in report["optimised"]["orders"]))
+        plan = Plan.from_json(report["optimised"])
         composed = compose(store, plan).matrix
         progs = [jobs.load_program(tiny_run / "planning" / "programs" / f"robot{k}.npz")
                  for k in range(2)]
@@ -600,5 +600,95 @@ def test_composed_matrix_bit_identical_with_transits(tiny_run):
         assert composed.shape == fresh.shape
         assert np.array_equal(composed, fresh)
         assert fresh.any(), "pick courses that interact, or the test proves little"
+    finally:
+        tmp.cleanup()
+
+
+# ------------------------------------------------- free ways (direction / roll) and the work model
+def test_plan_ways_round_trip_and_refused_when_inconsistent():
+    """A plan's ways name one job piece per course of its orders; to_json / from_json keep
+    them; a way of another course is refused."""
+    from robots.errors import ConfigError
+
+    plan = Plan(((0, 1), (2,)), (("j0r", "j1u"), ("j2",)))
+    assert Plan.from_json(plan.to_json()) == plan
+    assert Plan.from_json(Plan(((0,), (1,))).to_json()).ways == ()
+    with pytest.raises(ConfigError, match="one job piece key"):
+        Plan(((0, 1), (2,)), (("j1", "j0"), ("j2",)))
+
+
+def test_best_ways_is_the_least_work_over_every_way_sequence(tiny_run):
+    """Two courses per unit on the real cell: :func:`best_ways` gives the least work over
+    every combination of directions and roll turns (enumerated, clean pieces and junctions
+    only), and a plan with those ways composes the matrix of a fresh computation, bit for
+    bit."""
+    import robots
+    from sim.collision import collision_matrix
+    from sim.planning.costs import best_ways, ways, with_best_ways
+    from sim.planning.evaluate import programs
+    from sim.planning.run import PlanConfig, open_store
+
+    config = PlanConfig(courses=4, course_length_m=0.06, workers=1,
+                        job_options=(("park_lift_m", 0.03),))
+    store, tmp = open_store(tiny_run, config, progress=False)
+    try:
+        plan = default_plan(store)
+        for k in range(2):
+            order = plan.orders[k]
+            every = []
+            for combo in itertools.product(*(ways(store, k, j) for j in order)):
+                keys = piece_keys(store, k, order, False, combo)
+                if all(store.piece(k, key).clean for key in keys) and all(
+                        store.junction_ok(k, a, b) for a, b in itertools.pairwise(keys)):
+                    every.append(sum(store.piece(k, key).n_steps - 1 for key in keys))
+            assert len(every) > 1
+            assert best_ways(store, k, order, False)[1] == min(every)
+        free = with_best_ways(store, plan)
+        check_plan(store, free)
+        composed = compose(store, free, barriers=False).matrix
+        progs = programs(store, free)
+        units = store.units
+        fresh = collision_matrix(units[0].collision_links, robots.fk_links(units[0], progs[0].q),
+                                 units[1].collision_links, robots.fk_links(units[1], progs[1].q),
+                                 store.clearance_m, executor="serial", progress=False)
+        assert np.array_equal(composed, fresh)
+    finally:
+        tmp.cleanup()
+
+
+def optimise_clean(store, plan) -> bool:
+    from sim.planning.optimise import plan_clean
+
+    return plan_clean(store, plan)
+
+
+def test_planned_bound_below_every_plan_and_its_plan_exact(tiny_run):
+    """The work model's bound is never above the exact makespan of any plan of four short
+    courses (every assignment and order, each with its best ways); its own plan is valid
+    and its block-wise makespan equals the dense solve of its composed matrix."""
+    from sim.planning.costs import planned_bound, with_best_ways
+    from sim.planning.run import PlanConfig, open_store
+
+    config = PlanConfig(courses=4, course_length_m=0.06, workers=1,
+                        job_options=(("park_lift_m", 0.03),))
+    store, tmp = open_store(tiny_run, config, progress=False)
+    try:
+        bound = planned_bound(store, time_limit_s=10.0)
+        assert bound.status == "OPTIMAL" and bound.plan is not None
+        exact = BlockwiseEvaluator(store)
+        best = None
+        for plan in all_plans(store):
+            free = with_best_ways(store, plan)
+            if not optimise_clean(store, free):
+                continue
+            mk = exact.makespan(free)
+            if mk >= 0:
+                assert bound.steps <= mk
+                best = mk if best is None else min(best, mk)
+        assert best is not None
+        check_plan(store, bound.plan)
+        dense = evaluate(store, bound.plan)
+        assert dense.makespan_steps == exact.makespan(bound.plan) >= bound.steps
+        assert bound.steps <= bound.model_steps
     finally:
         tmp.cleanup()

@@ -33,6 +33,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "plan exactly after the budget (whole plies: new blocks take minutes)")
     parser.add_argument("--all-job-pairs", action="store_true",
                         help="compute every job-pair block first (else only those reached)")
+    parser.add_argument("--work-model-s", type=float, default=0.0, metavar="S",
+                        help="after the search, the CP-SAT work model over the planned pieces "
+                        "(S seconds per round): a lower bound on every plan of these pieces, "
+                        "and its plan solved exactly (0: not run)")
+    parser.add_argument("--rule-ways", action="store_true",
+                        help="lay each course in the direction and roll of the pipeline's "
+                        "rule (else the best plan's ways are chosen freely)")
     parser.add_argument("--workers", type=int, default=2, help="collision worker processes")
     parser.add_argument("--job", action="append", default=[], metavar="FIELD=VALUE",
                         help="override a jobs.JobConfig field of the run")
@@ -52,6 +59,7 @@ def run(args: argparse.Namespace) -> int:
                         max_evaluations=args.max_evaluations, reassign=not args.order_only,
                         solve_during_search=not args.solve_after,
                         all_job_pairs=args.all_job_pairs,
+                        work_model_s=args.work_model_s, free_ways=not args.rule_ways,
                         job_options=parse_job_options(args.job))
     report = plan_run(args.run_dir, config, progress=not args.quiet)
     if args.json:
@@ -63,6 +71,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"optimised makespan: {o['makespan_steps']} steps; default (zones, outside-in): "
           f"{d['makespan_steps']} steps; sequential: {o['sequential_steps']} steps; "
           f"lower bound: {b['steps']} steps")
+    if report.get("piece_bound"):
+        print(f"lower bound over the planned pieces (work model): "
+              f"{report['piece_bound']['steps']} steps")
     print(f"piece-pair blocks: {blocks['pairs_checked']} pairs classified, "
           f"{blocks['pairs_free_aabb']} free by their swept boxes, {blocks['cells_checked']} "
           f"cells computed in {blocks['seconds']:.1f} s; the optimised plan's single matrix "

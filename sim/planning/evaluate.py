@@ -30,28 +30,52 @@ INFEASIBLE = 1 << 40  # the optimiser's value of a plan without a collision-free
 @dataclass(frozen=True)
 class Plan:
     """``orders[k]``: the job ids unit k lays, in lay order (unit k = position in the rail
-    group, 0 nearer the rail's start)."""
+    group, 0 nearer the rail's start). ``ways[k]`` (optional, empty: the pipeline's rule of
+    :meth:`PieceStore.job_keys`): the job piece key of each course of ``orders[k]``, i.e. the
+    direction and tool-roll turn the unit lays it in (chosen freely by the optimiser,
+    :func:`sim.planning.costs.best_ways`)."""
 
     orders: tuple[tuple[int, ...], tuple[int, ...]]
+    ways: tuple[tuple[str, ...], ...] = ()
 
     def __post_init__(self):
+        from .store import key_job
+
         orders = tuple(tuple(int(j) for j in o) for o in self.orders)
         if len(orders) != 2:
             raise ConfigError(f"a plan has one order per unit (2), got {len(orders)}")
         object.__setattr__(self, "orders", orders)
+        ways = tuple(tuple(str(w) for w in o) for o in self.ways)
+        if ways and (len(ways) != 2 or any(
+                len(w) != len(o) or any(not key.startswith("j") or key_job(key[1:]) != j
+                                        for key, j in zip(w, o, strict=True))
+                for w, o in zip(ways, orders, strict=True))):
+            raise ConfigError(f"plan ways {ways}: one job piece key (j{{job}}[r][u|d]) per "
+                              f"course of each order {orders}")
+        object.__setattr__(self, "ways", ways)
 
     def to_json(self) -> dict:
-        return {"orders": [list(o) for o in self.orders]}
+        out = {"orders": [list(o) for o in self.orders]}
+        if self.ways:
+            out["ways"] = [list(w) for w in self.ways]
+        return out
+
+    @classmethod
+    def from_json(cls, data: dict) -> Plan:
+        """The plan of :meth:`to_json`."""
+        return cls(tuple(tuple(o) for o in data["orders"]),
+                   tuple(tuple(w) for w in data.get("ways", ())))
 
 
-def piece_keys(store, k: int, order, from_home: bool | None = None) -> list[str]:
+def piece_keys(store, k: int, order, from_home: bool | None = None, ways=()) -> list[str]:
     """Piece keys of unit k's program for ``order``: a start piece when the unit starts from
     home (``from_home``; default ``store.with_start``), the jobs (each in the direction of
-    :meth:`PieceStore.job_keys`) and the transits between them, park."""
+    ``ways``, the job keys, if given, else of :meth:`PieceStore.job_keys`) and the transits
+    between them, park."""
     if not order:
         raise ConfigError("every unit of a plan needs at least one course")
     home = store.with_start if from_home is None else from_home
-    jobs = store.job_keys(k, order, home)
+    jobs = list(ways) if ways else store.job_keys(k, order, home)
     keys = [start_key(jobs[0])] if home else []
     for n, job in enumerate(jobs):
         if n:
@@ -66,12 +90,15 @@ def plan_keys(store, plan: Plan) -> tuple[list[str], list[str]]:
     begins at its first approach point, except where the two units' first poses touch
     (:meth:`PieceStore.first_poses_touch`): then unit 1 starts from home, as
     :func:`jobs.plan_programs` re-plans it."""
+    ways = plan.ways or ((), ())
     if store.with_start:
-        return piece_keys(store, 0, plan.orders[0]), piece_keys(store, 1, plan.orders[1])
-    first = [store.job_keys(k, plan.orders[k][:1], False)[0] for k in range(2)]
+        return (piece_keys(store, 0, plan.orders[0], ways=ways[0]),
+                piece_keys(store, 1, plan.orders[1], ways=ways[1]))
+    first = [ways[k][0] if ways[k] else store.job_keys(k, plan.orders[k][:1], False)[0]
+             for k in range(2)]
     home = store.first_poses_touch(first[0], first[1])
-    return (piece_keys(store, 0, plan.orders[0], False),
-            piece_keys(store, 1, plan.orders[1], home))
+    return (piece_keys(store, 0, plan.orders[0], False, ways[0]),
+            piece_keys(store, 1, plan.orders[1], home, ways[1]))
 
 
 def _layout(store: PieceStore, k: int, keys) -> tuple[np.ndarray, np.ndarray]:
@@ -100,6 +127,10 @@ def check_plan(store: PieceStore, plan: Plan, jobs=None) -> None:
             if not store.reachable(k, j):
                 raise ConfigError(f"plan gives job {j} to unit {store.units[k].name!r}, "
                                   "which cannot reach it")
+        for key in (plan.ways[k] if plan.ways else ()):
+            if store.piece_or_none(k, key) is None:
+                raise ConfigError(f"plan lays {key} with unit {store.units[k].name!r}, "
+                                  "which cannot reach it that way (direction / tool roll)")
 
 
 def pair_list(store, plan: Plan) -> list[tuple[str, str]]:

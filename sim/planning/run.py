@@ -45,7 +45,13 @@ class PlanConfig:
     that a schedule within the bound of an evaluated plan can reach, see
     :class:`~sim.planning.blockwise.BlockwiseEvaluator`); ``dense_check_cells``: the
     reported plan is re-solved with ``dp`` on its composed matrix when that has at most this
-    many cells; ``job_options``: JobConfig overrides on top of the run's.
+    many cells; ``free_ways``: after the search, each unit's directions and tool-roll turns
+    are chosen freely for the best plan's orders (:func:`sim.planning.costs.with_best_ways`,
+    least work over the planned pieces; kept when its exact makespan is shorter);
+    ``work_model_s``: seconds per round of the CP-SAT work model
+    (:func:`sim.planning.costs.planned_bound`: the lower bound over every plan of these
+    pieces, and its plan, solved exactly; 0: not run); ``job_options``: JobConfig overrides
+    on top of the run's.
     """
 
     budget_s: float = 300.0
@@ -62,6 +68,8 @@ class PlanConfig:
     exact_max_courses: int = 6
     workers: int | None = 2
     executor: str = "local"
+    free_ways: bool = True
+    work_model_s: float = 0.0
     job_options: tuple[tuple[str, object], ...] = ()
 
     def __post_init__(self):
@@ -197,7 +205,7 @@ def optimise_store(store, cfg: PlanConfig, progress: bool = True,
     that matrix (it must agree with the block-wise dp). ``save_dir``: the store is written
     there after the blocks and after the search."""
     from .blockwise import BlockwiseEvaluator
-    from .evaluate import check_plan, evaluate
+    from .evaluate import Plan, check_plan, evaluate
     from .optimise import anneal, branch_and_bound, default_plan, lower_bound
 
     t0 = time.perf_counter()
@@ -229,9 +237,36 @@ def optimise_store(store, cfg: PlanConfig, progress: bool = True,
                             max_jump=cfg.max_jump, max_evaluations=cfg.max_evaluations,
                             reassign=cfg.reassign,
                             solve_during_search=cfg.solve_during_search, progress=progress)
+        best_plan, best_mk, t_best = result.plan, result.makespan_steps, result.seconds_to_best
+        stages = {"search": best_mk}
+        t_search = time.perf_counter() - result.seconds
+        piece_bound = None
+        if cfg.work_model_s > 0 and method == "anneal":
+            from .costs import planned_bound
+
+            piece_bound = planned_bound(store, time_limit_s=cfg.work_model_s, hint=best_plan,
+                                        progress=progress)
+            if piece_bound.plan is not None:
+                mk = _exact_clean(store, exact, piece_bound.plan)
+                stages["work_model"] = mk
+                if 0 <= mk < best_mk:
+                    best_plan, best_mk = piece_bound.plan, mk
+                    t_best = time.perf_counter() - t_search
+        if cfg.free_ways:
+            from .costs import with_best_ways
+
+            for cand in (best_plan, result.plan):
+                free = with_best_ways(store, Plan(cand.orders))
+                mk = _exact_clean(store, exact, free)
+                stages.setdefault("free_ways", mk)
+                if 0 <= mk < best_mk:
+                    best_plan, best_mk = free, mk
+                    t_best = time.perf_counter() - t_search
     finally:
         if save_dir is not None:
             store.save(save_dir)
+    result = result._replace(plan=best_plan, makespan_steps=best_mk, seconds_to_best=t_best,
+                             seconds=time.perf_counter() - t_search)
     check_plan(store, result.plan)
     fig = plan_figures(store, result.plan, exact)
     if not (fig["feasible"] and fig["clean"]):
@@ -253,6 +288,11 @@ def optimise_store(store, cfg: PlanConfig, progress: bool = True,
         "optimised": {**fig, "dense_checked": dense_checked},
         "default": fig_default,
         "lower_bound": bound._asdict(),
+        "piece_bound": None if piece_bound is None else {
+            "steps": piece_bound.steps, "model_steps": piece_bound.model_steps,
+            "status": piece_bound.status, "rounds": piece_bound.rounds,
+            "transits_tabulated": piece_bound.transits, "seconds": round(piece_bound.seconds, 3)},
+        "stages": stages,
         "search": {"evaluations": result.evaluations,
                    "exact_evaluations": result.exact_evaluations,
                    "history": [[round(t, 3), int(m)] for t, m in result.history]},
@@ -266,6 +306,14 @@ def optimise_store(store, cfg: PlanConfig, progress: bool = True,
                "search_s": round(result.seconds, 3),
                "total_s": round(time.perf_counter() - t0, 3)}
     return Outcome(result.plan, report, timings)
+
+
+def _exact_clean(store, exact, plan) -> int:
+    """Exact block-wise makespan of ``plan``, -1 when it has none or a piece is unclean."""
+    from .optimise import plan_clean
+
+    mk = exact.makespan(plan)
+    return mk if mk >= 0 and plan_clean(store, plan) else -1
 
 
 def plan_run(run_dir: str | Path, config: PlanConfig | None = None,

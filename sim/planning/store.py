@@ -75,6 +75,19 @@ def key_way(token: str) -> tuple[bool, int]:
     return token.rstrip("ud").endswith("r"), turn
 
 
+def junction_within_limits(unit, cfg, q_a: np.ndarray, q_b: np.ndarray) -> bool:
+    """Whether the finite differences :func:`jobs.validate_program` checks (velocity,
+    acceleration, jerk) stay within ``unit``'s limits across the junction of the joint path
+    ``q_a (N, 7)`` followed by ``q_b (M, 7)`` (``q_b[0]`` is ``q_a[-1]``, kept once)."""
+    from jobs.timing import DT_S
+
+    q = np.concatenate([q_a[-4:], q_b[1:4]])
+    limits = (unit.vel_limit * (1 + 1e-6), unit.acc_limit * (1 + 1e-3),
+              unit.acc_limit * cfg.jerk_per_acc * (1 + 1e-3))
+    return all(bool((np.abs(np.diff(q, n, axis=0)) / DT_S**n <= lim).all())
+               for n, lim in zip((1, 2, 3), limits, strict=True))
+
+
 @dataclass
 class StoreStats:
     """Counters of the block computations (cells are piece-pair matrix cells)."""
@@ -127,6 +140,9 @@ class PieceStore:
         self._poses: list[dict[str, np.ndarray]] = [{}, {}]
         self._aabb: list[dict[str, np.ndarray]] = [{}, {}]
         self._culled: dict[tuple[str, str], bool] = {}
+        # planned transit steps of (unit, job key a, job key b), -1 where the planned
+        # transit is unclean or a junction leaves the joint limits (sim.planning.costs)
+        self.transit_steps: dict[tuple[int, str, str], int] = {}
         self.stats = StoreStats()
 
     # ---------------------------------------------------------------- pieces
@@ -243,18 +259,18 @@ class PieceStore:
         (the finite differences :func:`jobs.validate_program` checks) across the junction
         of piece ``key_a`` followed by ``key_b``: each piece is within them on its own, but
         two ramps meeting at one shared sample can add up to a little over the jerk limit."""
-        from jobs.timing import DT_S
-
         memo = (k, key_a, key_b)
         if memo not in self._junction:
-            unit = self.units[k]
-            q = np.concatenate([self.piece(k, key_a).q[-4:], self.piece(k, key_b).q[1:4]])
-            limits = (unit.vel_limit * (1 + 1e-6), unit.acc_limit * (1 + 1e-3),
-                      unit.acc_limit * self.cfg.jerk_per_acc * (1 + 1e-3))
-            self._junction[memo] = all(
-                bool((np.abs(np.diff(q, n, axis=0)) / DT_S**n <= lim).all())
-                for n, lim in zip((1, 2, 3), limits, strict=True))
+            self._junction[memo] = junction_within_limits(
+                self.units[k], self.cfg, self.piece(k, key_a).q, self.piece(k, key_b).q)
         return self._junction[memo]
+
+    def piece_or_none(self, k: int, key: str):
+        """Job piece ``key`` of unit k, or None when that direction / turn is out of its
+        reach; any other piece as :meth:`piece`."""
+        if key.startswith("j"):
+            return self.job_piece(k, key_job(key[1:]), *key_way(key[1:]))
+        return self.piece(k, key)
 
     def first_poses_touch(self, key_a: str, key_b: str) -> bool:
         """Whether unit 0 at the first pose of job piece ``key_a`` and unit 1 at that of
@@ -466,6 +482,7 @@ class PieceStore:
             "stored_blocks": [[a, b] for a, b in stored],
             "free_pairs": sorted([a, b] for (a, b), v in self.blocks.items() if v is None),
             "stats": self.stats.to_json(),
+            "transit_steps": [[k, a, b, n] for (k, a, b), n in sorted(self.transit_steps.items())],
         }
         atomic_write_json(d / "store.json", index)
         return {name: sha256_file(d / name)
@@ -508,6 +525,8 @@ class PieceStore:
             self.blocks[(a, b)] = None
         for name, value in index.get("stats", {}).items():
             setattr(self.stats, name, value)
+        for k, a, b, n in index.get("transit_steps", []):
+            self.transit_steps[(int(k), str(a), str(b))] = int(n)
         return True
 
 
