@@ -692,3 +692,47 @@ def test_planned_bound_below_every_plan_and_its_plan_exact(tiny_run):
         assert bound.steps <= bound.model_steps
     finally:
         tmp.cleanup()
+
+
+def test_transit_value_bound_never_above_the_planned_transit(tiny_run):
+    """Every way pair of two courses of each unit: a direct transit's value is exactly the
+    planned piece, and the bound of a lifted one (two lifts plus the jerk-limited bound
+    between them) is never above a real lifted transit (lift, Ruckig move, lift down) at
+    any of the planner's heights."""
+    from jobs import UnreachableCourseError
+    from jobs.motion import cartesian_lift, ruckig_transit
+    from jobs.pieces import transit_piece
+    from sim.planning.costs import LIFT_HEIGHTS_M, lifted_bound, transit_value, ways
+    from sim.planning.run import PlanConfig, open_store
+
+    config = PlanConfig(courses=4, course_length_m=0.06, workers=1,
+                        job_options=(("park_lift_m", 0.03),))
+    store, tmp = open_store(tiny_run, config, progress=False)
+    try:
+        plan = default_plan(store)
+        lifted = 0
+        for k in range(2):
+            unit, cfg = store.units[k], store.cfg
+            a, b = plan.orders[k][:2]
+            for x in ways(store, k, a):
+                for y in ways(store, k, b):
+                    value, exact = transit_value(store, k, x, y)
+                    q0, q1 = store.piece(k, x).q[-1], store.piece(k, y).q[0]
+                    piece = transit_piece(unit, store.piece(k, x), store.piece(k, y), cfg,
+                                          store.bodies)
+                    if exact and value >= 0:
+                        assert value == piece.n_steps - 1
+                    bound = lifted_bound(unit, cfg, q0, q1)
+                    for height in LIFT_HEIGHTS_M:
+                        try:
+                            up = cartesian_lift(unit, q0, height, cfg, 0, 0)
+                            down = cartesian_lift(unit, q1, height, cfg, 0, 0)[::-1]
+                        except UnreachableCourseError:
+                            continue
+                        path = np.concatenate([up, ruckig_transit(unit, up[-1], down[0],
+                                                                  cfg)[1:], down[1:]])
+                        assert 0 <= bound <= len(path) - 1
+                        lifted += 1
+        assert lifted
+    finally:
+        tmp.cleanup()

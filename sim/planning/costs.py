@@ -67,6 +67,69 @@ def transit_cost(store: PieceStore, k: int, key_a: str, key_b: str) -> int:
     return store.transit_steps[memo]
 
 
+LIFT_HEIGHTS_M = (0.05, 0.1, 0.2, 0.35)  # jobs.motion.plan_transit's back-off heights
+
+
+def transit_value(store: PieceStore, k: int, key_a: str, key_b: str) -> tuple[int, bool]:
+    """``(steps, exact)`` of unit k's planned transit from job piece ``key_a`` to ``key_b``
+    without planning a lifted one: the planned steps when known (``store.transit_steps``)
+    or when the direct Ruckig move is free of the cell (then it is the planned transit,
+    :func:`jobs.motion.plan_transit`; memoised); else a lower bound (``exact`` False).
+
+    When the direct move touches, every transit :func:`jobs.motion.plan_transit` returns
+    begins with the head backing off along its tool axis by one of
+    :data:`LIFT_HEIGHTS_M` (:func:`jobs.motion.cartesian_lift`) and ends coming down by the
+    same height, and between them runs at rest-to-rest within the joint limits; so it takes
+    at least, for the least of those heights, the two lifts' steps plus the jerk-limited
+    bound between the lifted poses (:func:`sim.planning.optimise.transit_bound_steps`);
+    :data:`UNUSABLE` when no height can be lifted (the planner then returns the touching
+    direct move). Memoised in ``store.transit_lb``."""
+    from jobs.motion import ruckig_transit
+    from jobs.obstacles import transit_collides
+
+    memo = (k, key_a, key_b)
+    if memo in store.transit_steps:
+        return store.transit_steps[memo], True
+    lbs = store.transit_lb
+    if memo in lbs:
+        return lbs[memo], False
+    unit, cfg = store.units[k], store.cfg
+    a, b = store.piece(k, key_a), store.piece(k, key_b)
+    direct = ruckig_transit(unit, a.q[-1], b.q[0], cfg)
+    if len(direct) < 2:
+        direct = np.array([a.q[-1], b.q[0]])
+    if not transit_collides(unit, direct, cfg, store.bodies):
+        ok = (junction_within_limits(unit, cfg, a.q, direct)
+              and junction_within_limits(unit, cfg, direct, b.q))
+        store.transit_steps[memo] = len(direct) - 1 if ok else UNUSABLE
+        return store.transit_steps[memo], True
+    lbs[memo] = lifted_bound(unit, cfg, a.q[-1], b.q[0], b.job_id)
+    return lbs[memo], False
+
+
+def lifted_bound(unit, cfg, q0: np.ndarray, q1: np.ndarray, job: int = 0) -> int:
+    """Fewest steps of any transit ``q0 -> q1`` that :func:`jobs.motion.plan_transit` makes
+    off the part (both ends lifted): for the least of :data:`LIFT_HEIGHTS_M`, the lift from
+    ``q0`` and the one into ``q1`` plus the jerk-limited bound between the lifted poses;
+    :data:`UNUSABLE` when no height can be lifted."""
+    from jobs import UnreachableCourseError
+    from jobs.motion import cartesian_lift
+
+    from .optimise import transit_bound_steps
+
+    jerk = getattr(cfg, "jerk_per_acc", None)
+    best = None
+    for height in LIFT_HEIGHTS_M:
+        try:
+            up = cartesian_lift(unit, q0, height, cfg, job, 0)
+            down = cartesian_lift(unit, q1, height, cfg, job, 0)
+        except UnreachableCourseError:
+            continue
+        lb = len(up) - 1 + len(down) - 1 + transit_bound_steps(unit, up[-1], down[-1], jerk)
+        best = lb if best is None else min(best, lb)
+    return UNUSABLE if best is None else int(best)
+
+
 def park_cost(store: PieceStore, k: int, key: str) -> int:
     """Steps of the park piece after job piece ``key`` (:data:`UNUSABLE` when unclean or its
     junction leaves the joint limits)."""
@@ -90,10 +153,22 @@ def best_ways(store: PieceStore, k: int, order, from_home: bool | None = None
     every transit between consecutive ways tabulated). Raises :class:`ConfigError` when no
     way sequence has usable transits."""
     home = store.with_start if from_home is None else from_home
-    big = 1 << 40
     options = [ways(store, k, j) for j in order]
     if any(not o for o in options):
         raise ConfigError(f"unit {store.units[k].name!r} cannot reach a course of {order}")
+    while True:
+        chosen, work = _cheapest_ways(store, k, order, options, home)
+        loose = [(x, y) for x, y in zip(chosen, chosen[1:])
+                 if (k, x, y) not in store.transit_steps]
+        if not loose:
+            return chosen, work
+        for x, y in loose:  # valued by a bound: plan it, and search again
+            transit_cost(store, k, x, y)
+
+
+def _cheapest_ways(store, k, order, options, home) -> tuple[tuple[str, ...], int]:
+    """One shortest path over the ways, transits valued by :func:`transit_value`."""
+    big = 1 << 40
 
     def job(key):
         return store.piece(k, key).n_steps - 1
@@ -113,7 +188,7 @@ def best_ways(store: PieceStore, k: int, order, from_home: bool | None = None
             for i, prev in enumerate(options[n - 1]):
                 if cost[i] >= big:
                     continue
-                t = transit_cost(store, k, prev, key)
+                t = transit_value(store, k, prev, key)[0]
                 if t >= 0 and cost[i] + t < best:
                     best, at = cost[i] + t, i
             new.append(best + job(key) if at >= 0 else big)
@@ -177,36 +252,64 @@ def _way_pair_bounds(store: PieceStore, k: int, a: int, b: int) -> list:
 
 def arc_cost(store: PieceStore, k: int, a: int, b: int, exact: bool = False
              ) -> tuple[int | None, bool]:
-    """Least steps of unit k's transit from course a to course b over every two ways, and
-    whether that is exact: the way pairs are taken in increasing order of their
-    jerk-limited bound and planned (``exact``) until the bound of the next is no less than
-    the best planned one; without ``exact`` nothing is planned and the value is the least
-    of the planned steps known and the bounds of the way pairs not planned (a lower bound).
-    None: no way pair has a usable transit."""
+    """Least steps of unit k's transit from course a to course b over every two ways (a
+    lower bound), and whether it is exact. The way pairs are taken in increasing order of
+    their jerk-limited bound until that bound is no less than the best value found; each is
+    valued by :func:`transit_value` (``exact``: a way pair valued by a bound is planned
+    when it could be the least). Without ``exact`` only what is memoised is used, the other
+    way pairs at their jerk-limited bound. None: no way pair has a usable transit."""
+    best, is_exact = None, True
+    for lb, x, y in _way_pair_bounds(store, k, a, b):
+        if best is not None and lb >= best:
+            break
+        memo = (k, x, y)
+        if memo in store.transit_steps:
+            v, ok = store.transit_steps[memo], True
+        elif not exact and memo not in store.transit_lb:
+            v, ok = lb, False
+        else:
+            v, ok = transit_value(store, k, x, y)
+            if exact and not ok and v >= 0 and (best is None or v < best):
+                v, ok = transit_cost(store, k, x, y), True
+        if v < 0:
+            continue
+        if best is None or v < best:
+            best, is_exact = v, ok
+        elif v == best:
+            is_exact = is_exact and ok
+    return best, is_exact
+
+
+def arc_bound(store: PieceStore, k: int, a: int, b: int) -> int | None:
+    """A lower bound of unit k's transit from course a to course b over every two ways
+    without planning a lifted transit (:func:`transit_value`); None: none usable."""
     best = None
     for lb, x, y in _way_pair_bounds(store, k, a, b):
         if best is not None and lb >= best:
-            return best, True
-        known = store.transit_steps.get((k, x, y))
-        if known is None:
-            if not exact:
-                return (lb if best is None else min(best, lb)), False
-            known = transit_cost(store, k, x, y)
-        if known >= 0 and (best is None or known < best):
-            best = known
-    return best, True
+            break
+        v, _ = transit_value(store, k, x, y)
+        if v >= 0 and (best is None or v < best):
+            best = v
+    return best
 
 
 def tabulate(store: PieceStore, k: int, a: int, b: int) -> None:
-    """Plan (and memoise) the transits that make unit k's arc a -> b exact
-    (:func:`arc_cost`)."""
-    arc_cost(store, k, a, b, exact=True)
+    """Value (and memoise) unit k's arc a -> b without planning lifted transits
+    (:func:`arc_bound`)."""
+    arc_bound(store, k, a, b)
 
 
 def planned_bound(store: PieceStore, jobs=None, near: int = 2, time_limit_s: float = 60.0,
                   max_rounds: int = 20, hint=None, progress: bool = False,
-                  on_round=None) -> WorkBound:
+                  on_round=None, max_jump: int | None = None) -> WorkBound:
     """The makespan no plan of these pieces can beat, from the CP-SAT work model.
+
+    ``max_jump``: only plans whose consecutive courses of a unit are at most this many
+    courses apart along the rail (the annealing's rule, :class:`PlanConfig.max_jump`): every
+    arc of the model is then within it and made exact first (``near = max_jump``), and the
+    bound holds for that search space. None: every plan of the pieces (arcs beyond ``near``
+    at their lower bound, made exact lazily: a far same-direction transit lifts off the part
+    and takes long to plan).
 
     First the arcs between courses at most ``near`` apart along the rail are made exact
     (:func:`tabulate`); every other arc costs its lower bound (:func:`arc_cost`). Then, in
@@ -233,20 +336,29 @@ def planned_bound(store: PieceStore, jobs=None, near: int = 2, time_limit_s: flo
         if not (reach[(0, j)] or reach[(1, j)]):
             raise ConfigError(f"job {j} is out of reach of both units")
     mine = [[j for j in wanted if reach[(k, j)]] for k in range(2)]
+    if max_jump is not None:
+        near = max_jump
     pairs = [(k, a, b) for k in range(2) for a in mine[k] for b in mine[k]
              if a != b and abs(rank[a] - rank[b]) <= near]
+    valued = set()
     for k, a, b in tqdm(pairs, desc="tabulate transits", disable=not progress,
                         dynamic_ncols=True):
         tabulate(store, k, a, b)
+        valued.add((k, a, b))
+
+    def cost_of(k, a, b):
+        if (k, a, b) in valued:
+            return arc_bound(store, k, a, b)
+        return _way_pair_bounds(store, k, a, b)[0][0]
     rounds, status, relax, best = 0, "UNKNOWN", 0, None
     for circuit in (False, True):  # the cycle-cover relaxation first (fast), then circuits
         for _ in range(max_rounds):
             rounds += 1
             bound, status, orders, arcs = _solve_work_model(store, mine, time_limit_s, hint,
-                                                            circuit)
+                                                            circuit, rank, max_jump, cost_of)
             relax = max(relax, bound)
             untabulated = sorted({(k, a, b) for k, a, b in arcs
-                                  if not arc_cost(store, k, a, b)[1]})
+                                  if (k, a, b) not in valued})
             if on_round is not None:
                 on_round(rounds, bound, f"{'circuit' if circuit else 'cover'} {status}",
                          len(untabulated))
@@ -259,6 +371,7 @@ def planned_bound(store: PieceStore, jobs=None, near: int = 2, time_limit_s: flo
                 break
             for k, a, b in untabulated:
                 tabulate(store, k, a, b)
+                valued.add((k, a, b))
     plan = None
     model_steps = -1
     if best is not None and all(best):
@@ -275,7 +388,8 @@ def _model_work(store, plan) -> int:
     return max(work_steps(store, plan))
 
 
-def _solve_work_model(store, mine, time_limit_s, hint, circuit: bool = True):
+def _solve_work_model(store, mine, time_limit_s, hint, circuit: bool = True, rank=None,
+                      max_jump: int | None = None, cost_of=None):
     """One CP-SAT solve of the work model: (proven bound, status name, orders or None, arcs
     used [(k, a, b)]). ``circuit``: each unit's arcs form one circuit through the depot and
     its courses (its orders); else a cycle cover (each laid course one arc in and one out,
@@ -318,9 +432,9 @@ def _solve_work_model(store, mine, time_limit_s, hint, circuit: bool = True):
             horizon += job + max(parks, default=0) + (start or 0)
         for a in nodes:
             for b in nodes:
-                if a == b:
+                if a == b or (max_jump is not None and abs(rank[a] - rank[b]) > max_jump):
                     continue
-                cost, _ = arc_cost(store, k, a, b)
+                cost = cost_of(k, a, b)
                 if cost is None:
                     continue
                 lit = model.NewBoolVar(f"t{k}_{a}_{b}")

@@ -245,9 +245,9 @@ def optimise_store(store, cfg: PlanConfig, progress: bool = True,
             from .costs import planned_bound
 
             piece_bound = planned_bound(store, time_limit_s=cfg.work_model_s, hint=best_plan,
-                                        progress=progress)
+                                        progress=progress, max_jump=cfg.max_jump)
             if piece_bound.plan is not None:
-                mk = _exact_clean(store, exact, piece_bound.plan)
+                mk = _exact_clean(store, exact, piece_bound.plan, best_mk)
                 stages["work_model"] = mk
                 if 0 <= mk < best_mk:
                     best_plan, best_mk = piece_bound.plan, mk
@@ -257,7 +257,7 @@ def optimise_store(store, cfg: PlanConfig, progress: bool = True,
 
             for cand in (best_plan, result.plan):
                 free = with_best_ways(store, Plan(cand.orders))
-                mk = _exact_clean(store, exact, free)
+                mk = _exact_clean(store, exact, free, best_mk)
                 stages.setdefault("free_ways", mk)
                 if 0 <= mk < best_mk:
                     best_plan, best_mk = free, mk
@@ -308,12 +308,20 @@ def optimise_store(store, cfg: PlanConfig, progress: bool = True,
     return Outcome(result.plan, report, timings)
 
 
-def _exact_clean(store, exact, plan) -> int:
-    """Exact block-wise makespan of ``plan``, -1 when it has none or a piece is unclean."""
+def _exact_clean(store, exact, plan, than: int | None = None) -> int:
+    """Exact block-wise makespan of ``plan``, -1 when it has none or a piece is unclean;
+    its longer unit's work (a lower bound) without solving when that is no shorter than
+    ``than``."""
+    from .evaluate import work_steps
     from .optimise import plan_clean
 
+    if not plan_clean(store, plan):
+        return -1
+    work = max(work_steps(store, plan))
+    if than is not None and work >= than:
+        return work
     mk = exact.makespan(plan)
-    return mk if mk >= 0 and plan_clean(store, plan) else -1
+    return mk if mk >= 0 else -1
 
 
 def plan_run(run_dir: str | Path, config: PlanConfig | None = None,

@@ -143,6 +143,8 @@ class PieceStore:
         # planned transit steps of (unit, job key a, job key b), -1 where the planned
         # transit is unclean or a junction leaves the joint limits (sim.planning.costs)
         self.transit_steps: dict[tuple[int, str, str], int] = {}
+        # lower bounds of the transits not planned (their direct move touches)
+        self.transit_lb: dict[tuple[int, str, str], int] = {}
         self.stats = StoreStats()
 
     # ---------------------------------------------------------------- pieces
@@ -483,6 +485,7 @@ class PieceStore:
             "free_pairs": sorted([a, b] for (a, b), v in self.blocks.items() if v is None),
             "stats": self.stats.to_json(),
             "transit_steps": [[k, a, b, n] for (k, a, b), n in sorted(self.transit_steps.items())],
+            "transit_lb": [[k, a, b, n] for (k, a, b), n in sorted(self.transit_lb.items())],
         }
         atomic_write_json(d / "store.json", index)
         return {name: sha256_file(d / name)
@@ -527,6 +530,8 @@ class PieceStore:
             setattr(self.stats, name, value)
         for k, a, b, n in index.get("transit_steps", []):
             self.transit_steps[(int(k), str(a), str(b))] = int(n)
+        for k, a, b, n in index.get("transit_lb", []):
+            self.transit_lb[(int(k), str(a), str(b))] = int(n)
         return True
 
 
