@@ -3,13 +3,16 @@
     python benchmarks/bench_planning.py [--run-dir DIR] [--courses N] [--course-length M]
                                         [--budget-s S] [--method auto|exact|anneal]
                                         [--all-job-pairs] [--dense-compare]
+                                        [--work-model-s S]
 
 Prints: the default (zones, outside-in) plan's exact makespan, the optimised plan's, the
 sequential makespan, the lower bound, the time to the best plan, the job-pair block figures
 (pairs, pairs free by their swept boxes, computed, not computed, cells against the
 single-program matrix, time) and the time of one exact evaluation of the optimised plan by
 the block-wise dp, against composing its matrix and solving it with dense ``dp`` in the same
-process (``--dense-compare``; a whole ply's matrix is about 2 GB). The run directory
+process (``--dense-compare``; a whole ply's matrix is about 2 GB); with ``--work-model-s``
+also the CP-SAT work model's bound over the planned pieces (``sim.planning.costs``), the
+optimised plan's unit work and the best balance of its total. The run directory
 (default /tmp/fibresim-plan-bench) keeps the pieces and blocks: a second run with the same
 inputs reuses them.
 """
