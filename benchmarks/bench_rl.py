@@ -149,7 +149,7 @@ def _timed(fn) -> float:
 def local_times(repeats: int) -> list[tuple[str, float, int]]:
     """Seconds per episode of the egocentric agent on large real-like matrices."""
     rows = []
-    path = default_policy_path("dqn-local")
+    path = default_policy_path("dqn-local-marks")
     if path.exists():
         policy = load_policy(path)
     else:
@@ -160,6 +160,50 @@ def local_times(repeats: int) -> list[tuple[str, float, int]]:
         t = _timed(lambda m=m: run_local_episodes(policy, [m], shield=True))
         rows.append((f"{path.name if path.exists() else 'local (random)'} {m.shape}", t, n))
     return rows
+
+
+def local_geometry(episodes: int, matrix: str | None) -> None:
+    """``dqn-local`` on held-out true geometry matrices of 1000-5000 steps: the scan network
+    read on the whole matrix (no solver information) beside the egocentric CNN's two views
+    (window-only reach marks; whole-matrix exact reach marks = solver information)."""
+    import dataclasses
+
+    from scheduler import cost_to_go_2d
+    from scheduler.rl.evaluation import dp_seconds
+    from scheduler.rl.families import geometry_large_matrices, matrix_windows
+    from scheduler.rl.policy import load_shipped_policy
+    from scheduler.rl.training import episode_metrics, play
+
+    sets = [("shipped geometry (families.geometry_large_matrices)",
+             geometry_large_matrices(episodes))]
+    if matrix:
+        source = np.load(matrix, mmap_mode="r")
+        sets.append((f"windows of {matrix} {source.shape}",
+                     matrix_windows(source, episodes)))
+    scan = load_shipped_policy("dqn-local")
+    marks = load_shipped_policy("dqn-local-marks")
+    window_only = Policy(dataclasses.replace(marks.config, exact_reach=0.0), marks.net)
+    variants = [("dqn-local: scan of the matrix", "no", scan),
+                ("dqn-local-marks, window-only marks", "no", window_only),
+                ("dqn-local-marks, whole-matrix marks", "YES", marks)]
+    print(f"machine load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; "
+          "unshielded; floors 95 % success, 5 % mean gap")
+    for name, mats in sets:
+        opt = np.array([cost_to_go_2d(m)[0, 0] for m in mats], dtype=np.float64)
+        sides = [s for m in mats for s in m.shape]
+        fr = [m.mean() for m in mats]
+        print(f"\n{name}: {len(mats)} matrices, sides {min(sides)}-{max(sides)}, collision "
+              f"cells {100 * min(fr):.1f}-{100 * max(fr):.1f} %, dp "
+              f"{1e3 * dp_seconds(mats[:5]):.1f} ms per matrix")
+        print(f"  {'variant':40s} solver info  success   mean gap   max gap   CPU s/episode")
+        for label, info, policy in variants:
+            t0 = time.process_time()
+            eps = play(policy, mats)
+            cpu = (time.process_time() - t0) / len(mats)
+            r = episode_metrics(eps, opt)
+            print(f"  {label:40s} {info:>11s}  {100 * r['accuracy']:6.1f} %  "
+                  f"{100 * r['mean_gap']:7.3f} %  {100 * r['max_gap']:6.2f} %  {cpu:9.2f}",
+                  flush=True)
 
 
 def view_times(repeats: int) -> list[tuple[str, float, float]]:
@@ -187,12 +231,21 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=20)
     ap.add_argument("--split-only", action="store_true",
                     help="only the Q-map iteration split (baseline vs grouped)")
+    ap.add_argument("--local-geometry", type=int, default=0, metavar="N",
+                    help="only dqn-local's variants on N held-out true geometry matrices "
+                    "of 1000-5000 steps")
+    ap.add_argument("--matrix", default=None, metavar="PATH.npy",
+                    help="with --local-geometry: also N windows of this large collision "
+                    "matrix (e.g. a whole ply run's collision/pair_0_1.npy)")
     ap.add_argument("--scan-split-only", action="store_true",
                     help="only the scan network's iteration split (autograd vs hand-written "
                     "backward)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     print(f"torch {torch.__version__}, {args.threads} thread(s)\n")
+    if args.local_geometry:
+        local_geometry(args.local_geometry, args.matrix)
+        return
     scan = [("scan, 32 per grid, autograd backward", qmap_iteration_split(10, 32, "scan", False)),
             ("scan, 32 per grid, hand-written backward", qmap_iteration_split(10, 32, "scan"))]
     if args.scan_split_only:  # the baseline row first: the ratios are against it

@@ -23,7 +23,7 @@ def _valid(path: np.ndarray, m: np.ndarray) -> bool:
 def test_manifest_matches_shipped_files():
     """Every shipped policy is listed with its sha256, seed, config and held-out metrics."""
     manifest = json.loads((POLICY_DIR / "manifest.json").read_text())
-    assert set(manifest) == {"dqn", "dqn-local"}
+    assert set(manifest) == {"dqn", "dqn-local", "dqn-local-marks"}
     total = 0
     for algo, entry in manifest.items():
         path = default_policy_path(algo)
@@ -51,18 +51,22 @@ def test_dqn_policy_solves_source_matrices():
 
 
 def test_dqn_local_policy_solves_a_large_matrix():
-    """`dqn-local` reads any size: a shielded 600 x 560 real-like matrix gives a valid path."""
+    """`dqn-local` reads any size: a shielded 600 x 560 real-like matrix gives a valid path,
+    with the shipped scan and with the egocentric marks policy (`dqn-local-marks`)."""
     m = reallike_matrix(np.random.default_rng(7), 600, 560)
-    path, info = policy_solve(m, algo="dqn-local", shield=True)
-    assert info["success"] and _valid(path, m)
-    assert info["steps"] <= 1.2 * cost_to_go_2d(m)[0, 0]
+    for marks in (False, True):
+        where = default_policy_path("dqn-local-marks") if marks else None
+        path, info = policy_solve(m, algo="dqn-local", shield=True, policy_path=where)
+        assert info["success"] and _valid(path, m)
+        assert info["steps"] <= 1.2 * cost_to_go_2d(m)[0, 0]
+        assert info["policy"].endswith("dqn-local.pt" if marks else "dqn-40.pt")
 
 
 def test_shipped_policies_load_with_weights_only():
     """Both shipped files load with torch.load(weights_only=True) (no pickled code)."""
     import torch
 
-    for algo in ("dqn", "dqn-local"):
+    for algo in ("dqn", "dqn-local", "dqn-local-marks"):
         data = torch.load(default_policy_path(algo), weights_only=True, map_location="cpu")
         assert data["format"] == "fibresim-rl-policy" and data["state_dict"]
 

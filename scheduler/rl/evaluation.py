@@ -143,6 +143,8 @@ def format_report(result: dict[str, Any]) -> str:
 
 #: the issue's floors for ``dqn`` on every held-out family (unshielded)
 FAMILY_FLOORS = {"success_rate": 0.99, "mean_gap": 0.01}
+#: issue #14's floors for ``dqn-local`` on held-out true geometry matrices of 1000-5000 steps
+LOCAL_FLOORS = {"success_rate": 0.95, "mean_gap": 0.05}
 
 
 class RandomPolicy:

@@ -398,3 +398,44 @@ def geometry_large_matrices(count: int, seed: int = HELDOUT_SEED, sizes: tuple[i
             continue
         out.append(w)
     return out[:count]
+
+
+def matrix_windows(source: np.ndarray, count: int, seed: int = HELDOUT_SEED,
+                   sizes: tuple[int, int] = (1000, 5000), min_fraction: float = 0.02,
+                   max_tries: int = 2000) -> list[np.ndarray]:
+    """Held-out windows of a large true matrix (e.g. a whole ply's, read with
+    ``np.load(..., mmap_mode="r")``): sides uniform in ``sizes``, placed uniformly over the
+    ``bool (n1, n2)`` source's collision zone (the bounding box of its collision cells, widened
+    by the largest side), kept when at least ``min_fraction`` of the cells collide, and the
+    window has a schedule of its own. Fixed stream ``[seed, 10]``.
+    """
+    from scheduler import cost_to_go_2d
+
+    rng = np.random.default_rng([seed, 10])
+    n1, n2 = source.shape
+    # the collision zone from 256-row bands (a whole ply's matrix is 1.4 G cells)
+    band = 256
+    rows = np.array([bool(np.asarray(source[r:r + band]).any()) for r in range(0, n1, band)])
+    if not rows.any():
+        raise MatrixDatasetError("matrix_windows: the source matrix has no collision cell")
+    r_lo, r_hi = band * int(np.argmax(rows)), min(n1, band * (len(rows) - int(np.argmax(
+        rows[::-1]))))
+    cols = np.asarray(source[r_lo:r_hi]).any(axis=0)
+    c_lo, c_hi = int(np.argmax(cols)), n2 - int(np.argmax(cols[::-1]))
+    out: list[np.ndarray] = []
+    for _ in range(max_tries):
+        if len(out) == count:
+            break
+        s1, s2 = (int(v) for v in rng.integers(sizes[0], sizes[1] + 1, size=2))
+        s1, s2 = min(s1, n1), min(s2, n2)
+        i0 = int(rng.integers(max(0, r_lo - s1), max(1, min(n1 - s1, r_hi) + 1)))
+        j0 = int(rng.integers(max(0, c_lo - s2), max(1, min(n2 - s2, c_hi) + 1)))
+        w = np.ascontiguousarray(source[i0:i0 + s1, j0:j0 + s2], dtype=np.bool_)
+        if w.mean() < min_fraction or w[0, 0] or w[-1, -1] or cost_to_go_2d(w)[0, 0] < 0:
+            continue
+        out.append(w)
+    if len(out) < count:
+        raise MatrixDatasetError(f"matrix_windows: only {len(out)} of {count} windows with "
+                                 f">= {min_fraction:.0%} collisions and a schedule in "
+                                 f"{max_tries} tries")
+    return out

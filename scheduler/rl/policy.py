@@ -25,22 +25,36 @@ from .networks import GridQMap, build_network, obs_to_torch
 POLICY_FORMAT = "fibresim-rl-policy"
 POLICY_VERSION = 1
 POLICY_DIR = Path(__file__).resolve().parent.parent / "policies"
-DEFAULT_POLICIES = {"dqn": "dqn-40.pt", "dqn-local": "dqn-local.pt"}
+#: ``dqn``: the scan network on the source's 40 x 40 task; ``dqn-local``: the same network read
+#: on the whole matrix of any size (:mod:`scheduler.rl.scan_walk`, no solver information);
+#: ``dqn-local-marks``: the egocentric CNN whose view carries exact whole-matrix reach marks
+#: (solver information: each cell's feasibility from a backward pass over the matrix)
+DEFAULT_POLICIES = {"dqn": "dqn-40.pt", "dqn-local": "dqn-40.pt",
+                    "dqn-local-marks": "dqn-local.pt"}
+#: shipped names whose scan policy is read on matrices of any size
+ANY_SIZE_ALGOS = frozenset({"dqn-local"})
 
 
 class Policy:
     """A Q-network in eval mode with its config; ``q_batch`` gives greedy Q-values."""
 
     def __init__(self, config: DDQNConfig, network: torch.nn.Module,
-                 metrics: dict[str, Any] | None = None, path: str | None = None) -> None:
+                 metrics: dict[str, Any] | None = None, path: str | None = None,
+                 any_size: bool = False) -> None:
+        if any_size and config.network != "scan":
+            raise RLConfigError(f"{path}: only a scan network reads matrices of any size "
+                                f"(this one is {config.network!r})")
         self.config = config
         self.net = network.eval()
         self.metrics = metrics or {}
         self.path = path
+        #: a scan network read on the whole matrix of any size (``scan_walk``), not padded
+        self.any_size = any_size
 
     @property
     def is_local(self) -> bool:
-        return self.config.network == "local"
+        """Reads matrices of any size (the egocentric CNN, or a scan read on the matrix)."""
+        return self.config.network == "local" or self.any_size
 
     @property
     def view_spec(self) -> ViewSpec:
@@ -92,8 +106,9 @@ def torch_load_untrusted(path: str | Path, what: str) -> dict[str, Any]:
     return data
 
 
-def load_policy(path: str | Path) -> Policy:
-    """Load a policy file (or the best policy inside a training run directory)."""
+def load_policy(path: str | Path, any_size: bool = False) -> Policy:
+    """Load a policy file (or the best policy inside a training run directory);
+    ``any_size``: a scan network read on whole matrices of any size (``dqn-local``)."""
     path = Path(path)
     if path.is_dir():
         path = path / "policy_best.pt"
@@ -112,11 +127,17 @@ def load_policy(path: str | Path) -> Policy:
         metrics = json.loads(data.get("metrics", "{}"))
     except (KeyError, ValueError, RuntimeError, RLConfigError) as exc:
         raise PolicyFileError(f"{path}: policy file inconsistent ({exc})") from None
-    return Policy(config, net, metrics, str(path))
+    return Policy(config, net, metrics, str(path), any_size=any_size)
+
+
+def load_shipped_policy(algo: str) -> Policy:
+    """The shipped policy of ``algo`` (``dqn``, ``dqn-local``, ``dqn-local-marks``)."""
+    return load_policy(default_policy_path(algo), any_size=algo in ANY_SIZE_ALGOS)
 
 
 def default_policy_path(algo: str = "dqn") -> Path:
-    """The shipped policy for ``algo`` (``dqn``: 40 x 40 source CNN task; ``dqn-local``)."""
+    """The shipped policy file for ``algo`` (``dqn``: 40 x 40; ``dqn-local``: the same file,
+    read on any size; ``dqn-local-marks``: the egocentric CNN with exact reach marks)."""
     if algo not in DEFAULT_POLICIES:
         raise RLConfigError(f"algo {algo!r}: expected one of {sorted(DEFAULT_POLICIES)}")
     return POLICY_DIR / DEFAULT_POLICIES[algo]
@@ -137,10 +158,10 @@ class single_thread:
         torch.set_num_threads(self._saved)
 
 
-def _cached_policy(path: Path) -> Policy:
-    key = str(path.resolve())
+def _cached_policy(path: Path, any_size: bool = False) -> Policy:
+    key = f"{path.resolve()}|{any_size}"
     if key not in _CACHE:
-        _CACHE[key] = load_policy(path)
+        _CACHE[key] = load_policy(path, any_size=any_size)
     return _CACHE[key]
 
 
@@ -149,9 +170,12 @@ def policy_solve(matrix: np.ndarray, algo: str = "dqn", shield: bool = False,
     """A schedule ``int64 (S, 2)`` from (0, 0) played greedily by a trained policy.
 
     ``algo="dqn"`` uses the 40 x 40 policy (matrices up to its ``n_max`` per axis),
-    ``"dqn-local"`` the egocentric one (any size). ``shield=True`` masks actions into a
-    collision or a dead end (exactly, from ``scheduler.cost_to_go_2d``). ``info``: ``success``
-    (goal reached without collision), ``outcome``, ``steps``, ``episode_return``,
+    ``"dqn-local"`` reads any size: the shipped scan network on the whole matrix (no solver
+    information), or, given a ``policy_path`` to an egocentric policy, that one (the shipped
+    ``dqn-local-marks`` file's view holds exact reach marks: solver information).
+    ``shield=True`` masks actions into a collision or a dead end (exactly, from
+    ``scheduler.cost_to_go_2d``). ``info``: ``success`` (goal reached without collision),
+    ``outcome``, ``steps``, ``episode_return``,
     ``shield_interventions``, ``inference_seconds`` and ``policy``. A failed episode returns the
     path up to the failure with ``success=False``; the caller decides. In the source's
     environment a move past a robot's last step is clipped and can leave the state unchanged:
@@ -161,12 +185,16 @@ def policy_solve(matrix: np.ndarray, algo: str = "dqn", shield: bool = False,
     from scheduler._checks import as_collision_matrix
 
     from .rollout import run_grid_episodes, run_local_episodes
+    from .scan_walk import run_scan_episodes
 
     m = as_collision_matrix(matrix)
     path = Path(policy_path) if policy_path is not None else default_policy_path(algo)
     policy = _cached_policy(path)
     if algo == "dqn-local" and not policy.is_local:
-        raise RLConfigError(f"{path}: algo 'dqn-local' needs an egocentric policy")
+        if policy.config.network != "scan":
+            raise RLConfigError(f"{path}: algo 'dqn-local' needs an egocentric or a scan "
+                                f"policy (this one is {policy.config.network!r})")
+        policy = _cached_policy(path, any_size=True)
     if not policy.is_local:
         p = policy.config.n_max
         if m.shape[0] > p or m.shape[1] > p:
@@ -176,7 +204,9 @@ def policy_solve(matrix: np.ndarray, algo: str = "dqn", shield: bool = False,
             )
     with single_thread():
         t0 = time.perf_counter()
-        if policy.is_local:
+        if policy.any_size:
+            (ep,) = run_scan_episodes(policy, [m], shield=shield)
+        elif policy.is_local:
             (ep,) = run_local_episodes(policy, [m], shield=shield)
         else:
             (ep,) = run_grid_episodes(policy, [m], shield=shield)

@@ -123,6 +123,10 @@ def scan_aux_loss(aux: torch.Tensor, batch: GridBatch, n_max: int) -> torch.Tens
 
 
 def play(policy: Policy, matrices: list[np.ndarray], shield: bool = False):
+    if getattr(policy, "any_size", False):
+        from .scan_walk import run_scan_episodes
+
+        return run_scan_episodes(policy, matrices, shield=shield)
     if policy.is_local:
         return run_local_episodes(policy, matrices, shield=shield)
     return run_grid_episodes(policy, matrices, shield=shield)

@@ -9,8 +9,10 @@ HELP = "Score a trained policy against the exact optimum (success, step gap, tim
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("policy", metavar="POLICY",
-                        help="policy file, training run directory, or 'dqn' / 'dqn-local' for "
-                        "the shipped policies")
+                        help="policy file, training run directory, or 'dqn' / 'dqn-local' / "
+                        "'dqn-local-marks' for the shipped policies (dqn-local: the scan "
+                        "network read on the whole matrix; dqn-local-marks: the egocentric "
+                        "CNN whose view holds exact reach marks, i.e. solver information)")
     parser.add_argument("--episodes", type=int, default=None,
                         help="held-out matrices (default 1000 for dqn, 30 for dqn-local)")
     parser.add_argument("--seed", type=int, default=12345, help="held-out seed (default 12345)")
@@ -22,6 +24,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--latency-episodes", type=int, default=50,
                         help="episodes timed one by one for the inference time (default 50)")
     parser.add_argument("--no-table", action="store_true", help="skip the Table 5.1 row")
+    parser.add_argument("--any-size", action="store_true",
+                        help="read a scan policy file on whole matrices of any size (as "
+                        "dqn-local does) instead of the padded 40 x 40 task")
+    parser.add_argument("--geometry", action="store_true",
+                        help="any-size policies: score on the held-out true geometry matrices "
+                        "of 1000-5000 steps (scheduler.rl.families.geometry_large_matrices; "
+                        "--episodes of them, default 40)")
     parser.add_argument("--families", action="store_true",
                         help="40 x 40 policies: score on every held-out family instead "
                         "(scheduler.rl.families, fixed seeds; --episodes per family, default 200)")
@@ -36,20 +45,51 @@ def run(args: argparse.Namespace) -> int:
 
     from scheduler.rl.errors import RLConfigError
     from scheduler.rl.evaluation import evaluate_policy, format_report
-    from scheduler.rl.policy import default_policy_path, load_policy
+    from scheduler.rl.policy import (
+        ANY_SIZE_ALGOS,
+        DEFAULT_POLICIES,
+        default_policy_path,
+        load_policy,
+    )
 
-    path = default_policy_path(args.policy) if args.policy in ("dqn", "dqn-local") \
-        else Path(args.policy)
+    shipped = args.policy in DEFAULT_POLICIES
+    path = default_policy_path(args.policy) if shipped else Path(args.policy)
     import torch
 
     torch.set_num_threads(max(1, args.threads))
-    policy = load_policy(path)
+    policy = load_policy(path, any_size=args.any_size or (shipped and
+                                                          args.policy in ANY_SIZE_ALGOS))
+    if args.geometry:
+        from scheduler.rl.evaluation import format_family_report, score_matrices
+        from scheduler.rl.families import geometry_large_matrices
+
+        if not policy.is_local:
+            raise RLConfigError("--geometry scores policies that read any size (dqn-local, "
+                                "dqn-local-marks, or a scan policy with --any-size)")
+        episodes = args.episodes or 40
+        if episodes < 1:
+            raise RLConfigError(f"--episodes must be >= 1, got {episodes}")
+        mats = geometry_large_matrices(episodes)
+        row = score_matrices(policy, mats, shield=args.shield,
+                             latency_episodes=min(args.latency_episodes, 5))
+        from scheduler.rl.evaluation import LOCAL_FLOORS, dp_seconds
+
+        row["dp_ms"] = 1e3 * dp_seconds(mats[:5])
+        row["meets_floors"] = bool(row["success_rate"] >= LOCAL_FLOORS["success_rate"] and
+                                   row["mean_gap"] <= LOCAL_FLOORS["mean_gap"])
+        result = {"geometry-1000-5000": row}
+        if args.json:
+            print(json.dumps(result, indent=2, sort_keys=True, default=float))
+        else:
+            print(format_family_report(result, f"{path} (shield {'on' if args.shield else 'off'}"
+                                       f", floors 95 % / 5 %)\n"))
+        return 0
     if args.families:
         from scheduler.rl.evaluation import evaluate_families, format_family_report
 
-        if policy.is_local:
-            raise RLConfigError("--families scores 40 x 40 policies (dqn); dqn-local reads "
-                                "large matrices")
+        if policy.is_local and not policy.any_size:
+            raise RLConfigError("--families scores policies that read 30-40 matrices (dqn, "
+                                "dqn-local); dqn-local-marks reads large matrices")
         episodes = args.episodes or 200
         if episodes < 1:
             raise RLConfigError(f"--episodes must be >= 1, got {episodes}")
