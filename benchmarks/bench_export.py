@@ -39,6 +39,13 @@ def main() -> None:
     parser.add_argument("--ends", default="home")
     parser.add_argument("--rail-inset", default="0.9,1.3")
     parser.add_argument("--step-stride", type=int, default=1)
+    parser.add_argument("--clearances-per-layout", type=int, default=1,
+                        help="K scenarios per planned cell layout (sim export "
+                        "--clearances-per-layout); the per-draw split then plans each layout "
+                        "once, as the export's workers do")
+    parser.add_argument("--baseline", action="store_true",
+                        help="also time the same draws with every scenario planned on its own "
+                        "(the K = 1 cost of the same scenarios, in this process)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--target", type=int, default=10_000)
     parser.add_argument("--cluster", type=int, default=64, help="cores of the projected cluster")
@@ -49,11 +56,11 @@ def main() -> None:
 
     from robots.errors import FibreSimError
     from sim.export import ExportConfig, ScenarioDistribution, export_dataset
-    from sim.export.geometry import scenario_arrays
+    from sim.export.geometry import scenario_arrays, scenario_programs
     from sim.export.minari_export import MinariGatherer
     from sim.export.runner import MINARI_EPISODES, SCENARIO_DIR, merge_shards, shard_task
     from sim.export.scenario_record import make_scenario_record, save_scenario_record
-    from sim.export.scenarios import default_max_draws, iter_distinct
+    from sim.export.scenarios import default_max_draws, iter_distinct, layout_id
 
     lo, hi = (float(x) for x in args.rail_inset.split(","))
     distribution = ScenarioDistribution(robots=args.robots,
@@ -61,18 +68,38 @@ def main() -> None:
                                         courses_per_robot=args.courses_per_robot or None,
                                         starts=tuple(args.starts.split(",")),
                                         ends=tuple(args.ends.split(",")),
-                                        rail_inset_m=(lo, hi), step_stride=args.step_stride)
+                                        rail_inset_m=(lo, hi), step_stride=args.step_stride,
+                                        clearances_per_layout=args.clearances_per_layout)
     # 1. per-draw cost in one process: the distinct draws in order until --count are accepted
-    stages = {"cell + programs": [], "matrices": [], "solve + record": []}
+    stages = {"layout planning": [], "cell + programs": [], "matrices": [],
+              "solve + record": []}
     draws_s, records, cells = [], [], []
+    layouts: dict = {}  # layout id -> (cell_model, programs), as a group task reuses them
+    baseline_s = []
     for index, scenario in iter_distinct(distribution, args.seed,
                                          default_max_draws(args.count)):
         if len(records) == args.count:
             break
+        if args.baseline:  # the same draw planned on its own (what K = 1 costs)
+            t0 = time.perf_counter()
+            try:
+                scenario_arrays(scenario)
+            except FibreSimError:
+                pass
+            baseline_s.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
         timings: dict = {}
         try:
-            counts, pairs, waits, safe = scenario_arrays(scenario, timings=timings)
+            planned = None
+            if args.clearances_per_layout > 1:
+                lid = layout_id(scenario)
+                if lid not in layouts:
+                    with tempfile.TemporaryDirectory(prefix="bench_export_") as work:
+                        layouts[lid] = scenario_programs(scenario, work)
+                    timings["layout planning"] = time.perf_counter() - t0
+                planned = layouts[lid]
+            counts, pairs, waits, safe = scenario_arrays(scenario, timings=timings,
+                                                         planned=planned)
             t1 = time.perf_counter()
             record = make_scenario_record(scenario.scenario_id, index, scenario.to_json(),
                                           counts, pairs, waits, safe)
@@ -87,6 +114,11 @@ def main() -> None:
             values.append(timings.get(k, 0.0))
     n_ok = max(len(records), 1)
     compute = sum(draws_s) / n_ok  # rejected draws charged to the accepted ones
+    if baseline_s:
+        print(f"  same {len(draws_s)} draws, each planned on its own: "
+              f"{sum(baseline_s) / n_ok:.2f} s per accepted scenario vs {compute:.2f} s "
+              f"with {args.clearances_per_layout} per layout "
+              f"({sum(baseline_s) / max(sum(draws_s), 1e-9):.2f}x)")
 
     tmp = Path(tempfile.mkdtemp(prefix="bench_export_"))
     try:

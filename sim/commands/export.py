@@ -32,6 +32,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "wingcover,fuselage,coupon)")
     parser.add_argument("--arms", type=_csv, default=None,
                         help="arm models to draw from (default ur10,ur5)")
+    parser.add_argument("--clearances-per-layout", type=int, default=None, metavar="K",
+                        help="K scenarios per cell layout: each draw's cell and job serve K "
+                        "consecutive scenarios with their own clearance, planned once "
+                        "(default 1: every field drawn per scenario)")
     parser.add_argument("--clearance", type=_range, default=None, metavar="LOW,HIGH",
                         help="clearance range [m] (default 0.005,0.03)")
     parser.add_argument("--speed", type=_range, default=None, metavar="LOW,HIGH",
@@ -99,6 +103,7 @@ def run(args: argparse.Namespace) -> int:
         "starts": args.starts,
         "ends": args.ends,
         "step_stride": args.step_stride,
+        "clearances_per_layout": args.clearances_per_layout,
     }
     overrides = {k: v for k, v in given.items() if v is not None}
     if args.courses_per_robot is not None:

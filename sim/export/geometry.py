@@ -105,9 +105,13 @@ def _prepared_links(unit, robot: str):
     return _LINK_CACHE[key]
 
 
-def scenario_arrays(scenario: Scenario, method: str = "fast", timings: dict | None = None):
+def scenario_arrays(scenario: Scenario, method: str = "fast", timings: dict | None = None,
+                    planned: tuple | None = None):
     """``(step_counts, {(a, b): bool (n_a, n_b)}, can_wait)`` of a scenario, and per pair
     whether the clearance covers both robots' largest motion between two steps.
+
+    ``planned``: ``(cell_model, programs)`` of :func:`scenario_programs` for a scenario of the
+    same layout (:func:`~.scenarios.layout_id`), reused instead of planned again.
 
     ``timings`` (a dict), when given, gets the seconds of ``"cell + programs"`` and
     ``"matrices"`` (poses, link trees, corner checks, matrices, between-step bound).
@@ -123,8 +127,11 @@ def scenario_arrays(scenario: Scenario, method: str = "fast", timings: dict | No
     from sim.collision import between_steps, collision_matrix
 
     t0 = time.perf_counter()
-    with tempfile.TemporaryDirectory(prefix="fibresim_export_") as work:
-        cell_model, programs = scenario_programs(scenario, work)
+    if planned is None:
+        with tempfile.TemporaryDirectory(prefix="fibresim_export_") as work:
+            cell_model, programs = scenario_programs(scenario, work)
+    else:
+        cell_model, programs = planned
     t1 = time.perf_counter()
     if timings is not None:
         timings["cell + programs"] = t1 - t0

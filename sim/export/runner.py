@@ -47,7 +47,13 @@ from .scenario_record import (
     load_scenario_record,
     scenario_record_to_npz_bytes,
 )
-from .scenarios import Scenario, ScenarioDistribution, default_max_draws, iter_distinct
+from .scenarios import (
+    Scenario,
+    ScenarioDistribution,
+    default_max_draws,
+    iter_distinct,
+    layout_id,
+)
 from .stats import dataset_stats
 
 EXECUTORS = ("local", "ray", "serial")
@@ -95,6 +101,7 @@ class ExportConfig:
         d = json.loads(json.dumps(dataclasses.asdict(self)))
         for k in ("executor", "workers", "address"):
             d.pop(k)
+        d["distribution"] = self.distribution.to_json()
         return d
 
 
@@ -114,37 +121,72 @@ class ExportResult(NamedTuple):
 # ---------------------------------------------------------------------------------------------
 # one scenario (runs in a worker process)
 # ---------------------------------------------------------------------------------------------
-def compute_task(task: dict) -> tuple[int, str, str]:
-    """Worker entry for one scenario draw: computes it and writes its own file.
-
-    ``task``: ``{"index", "scenario" (JSON), "method", "out"}``. Writes
-    ``scenarios/<id>.npz`` (the scenario record) or ``scenarios/<id>.rejected.json`` atomically
-    and returns ``(index, "ok" | "rejected", reason)``; only plain data crosses the process
-    boundary, so the same function runs in the local pool and on Ray.
-    """
+def _rejections():
     from jobs import JobError
     from robots.errors import UnreachableError
     from scheduler.errors import NoScheduleError
 
     from .errors import ScenarioRejected
+
+    return ScenarioRejected, UnreachableError, JobError, NoScheduleError
+
+
+def _scenario_of(data: dict) -> Scenario:
+    return Scenario(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
+
+
+def compute_task(task: dict, planned: tuple | None = None) -> tuple[int, str, str]:
+    """Worker entry for one scenario draw: computes it and writes its own file.
+
+    ``task``: ``{"index", "scenario" (JSON), "method", "out"}``. Writes
+    ``scenarios/<id>.npz`` (the scenario record) or ``scenarios/<id>.rejected.json`` atomically
+    and returns ``(index, "ok" | "rejected", reason)``; only plain data crosses the process
+    boundary, so the same function runs in the local pool and on Ray. ``planned``: the
+    layout's ``(cell_model, programs)`` when a group task planned them already.
+    """
     from .geometry import scenario_arrays
     from .scenario_record import make_scenario_record
 
-    scenario = Scenario(**{k: tuple(v) if isinstance(v, list) else v
-                           for k, v in task["scenario"].items()})
-    folder = Path(task["out"]) / SCENARIO_DIR
+    scenario = _scenario_of(task["scenario"])
     sid = scenario.scenario_id
     try:
-        counts, pair_matrices, can_wait, safe = scenario_arrays(scenario, method=task["method"])
+        counts, pair_matrices, can_wait, safe = scenario_arrays(scenario, method=task["method"],
+                                                                planned=planned)
         record = make_scenario_record(sid, task["index"], scenario.to_json(),
                                       counts, pair_matrices, can_wait, safe)
-    except (ScenarioRejected, UnreachableError, JobError, NoScheduleError) as exc:
-        reason = f"{type(exc).__name__}: {exc}"
-        atomic_write_json(folder / f"{sid}.rejected.json",
-                          {"index": task["index"], "scenario_id": sid, "reason": reason})
-        return task["index"], "rejected", reason
-    atomic_write_bytes(folder / f"{sid}.npz", scenario_record_to_npz_bytes(record))
+    except _rejections() as exc:
+        return _reject(task, sid, f"{type(exc).__name__}: {exc}")
+    atomic_write_bytes(Path(task["out"]) / SCENARIO_DIR / f"{sid}.npz",
+                       scenario_record_to_npz_bytes(record))
     return task["index"], "ok", ""
+
+
+def _reject(task: dict, sid: str, reason: str) -> tuple[int, str, str]:
+    atomic_write_json(Path(task["out"]) / SCENARIO_DIR / f"{sid}.rejected.json",
+                      {"index": task["index"], "scenario_id": sid, "reason": reason})
+    return task["index"], "rejected", reason
+
+
+def group_task(task: dict) -> list[tuple[int, str, str]]:
+    """Worker entry for consecutive draws of one layout (``clearances_per_layout`` > 1):
+    the cell and programs are planned once, then each scenario's matrices are computed with
+    its own clearance. ``task``: ``{"group": [{"index", "scenario"}, ...], "method", "out"}``;
+    returns :func:`compute_task`'s result per draw. A layout whose programs cannot be planned
+    rejects every draw of the group with the planner's reason."""
+    import tempfile
+
+    from .geometry import scenario_programs
+
+    items = [{**item, "method": task["method"], "out": task["out"]} for item in task["group"]]
+    first = _scenario_of(items[0]["scenario"])
+    try:
+        with tempfile.TemporaryDirectory(prefix="fibresim_export_") as work:
+            planned = scenario_programs(first, work)
+    except _rejections() as exc:
+        reason = f"{type(exc).__name__}: {exc}"
+        return [_reject(item, _scenario_of(item["scenario"]).scenario_id, reason)
+                for item in items]
+    return [compute_task(item, planned) for item in items]
 
 
 def _stat_row(record: ScenarioRecord) -> dict:
@@ -206,8 +248,10 @@ def shard_task(task: dict) -> dict:
 
 
 def _run_task(task: dict):
-    """The pool's one function: a scenario task or a shard task."""
-    return shard_task(task) if "shard" in task else compute_task(task)
+    """The pool's one function: a scenario task, a layout's group of them, or a shard task."""
+    if "shard" in task:
+        return shard_task(task)
+    return group_task(task) if "group" in task else compute_task(task)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -286,12 +330,24 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
     # whatever finishes later, so their shards are written while the rest is computed
     order: deque[list] = deque()
     status: dict[int, str] = {}
+    sid_of: dict[int, str] = {}
     final: list[str] = []
     shard_results: dict[int, dict] = {}
     n_shards = -(-config.count // config.shard_size)
     submitted_shards = 0
     undecided = 0  # scenario tasks in flight
     gatherer = MinariGatherer(out / "minari", out / MINARI_EPISODES, config.minari)
+    # clearances_per_layout > 1: undecided draws of one layout wait here and go as one task
+    grouped = config.distribution.clearances_per_layout > 1
+    group: list[dict] = []
+    group_layout: list[str] = []
+
+    def submit_group() -> None:
+        if group:
+            get_pool().submit((group[0]["index"], "group"),
+                              {"group": list(group), "method": config.method, "out": str(out)})
+            group.clear()
+            group_layout.clear()
 
     def get_pool() -> TaskPool:
         nonlocal pool
@@ -339,6 +395,7 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
                     break
                 state = _cached(out, scenario.scenario_id, index)
                 order.append([index, scenario.scenario_id])
+                sid_of[index] = scenario.scenario_id
                 if state == "ok":
                     accepted[index] = scenario.scenario_id
                     status[index] = "ok"
@@ -350,9 +407,17 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
                 else:
                     status[index] = "?"
                     undecided += 1
-                    get_pool().submit((index, scenario.scenario_id),
-                                      {"index": index, "scenario": scenario.to_json(),
-                                       "method": config.method, "out": str(out)})
+                    if grouped:
+                        lid = layout_id(scenario)
+                        if group_layout and group_layout[0] != lid:
+                            submit_group()
+                        group.append({"index": index, "scenario": scenario.to_json()})
+                        group_layout.append(lid)
+                    else:
+                        get_pool().submit((index, scenario.scenario_id),
+                                          {"index": index, "scenario": scenario.to_json(),
+                                           "method": config.method, "out": str(out)})
+            submit_group()
             submit_ready_shards()
             if pool is None or len(pool) == 0:
                 if len(accepted) < config.count and exhausted:
@@ -367,16 +432,16 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
             if key[1] == "shard":
                 take_shard(key[0], result)
                 continue
-            index, sid = key
-            undecided -= 1
-            if result[1] == "ok":
-                accepted[index] = sid
-                status[index] = "ok"
-                computed += 1
-                bar.update(1)
-            else:
-                status[index] = "rejected"
-                rejected += 1
+            for index, outcome, _ in (result if key[1] == "group" else [result]):
+                undecided -= 1
+                if outcome == "ok":
+                    accepted[index] = sid_of[index]
+                    status[index] = "ok"
+                    computed += 1
+                    bar.update(1)
+                else:
+                    status[index] = "rejected"
+                    rejected += 1
             bar.set_postfix(computed=computed, reused=reused, rejected=rejected, refresh=False)
         interrupted = False
     except ExecutorError as exc:

@@ -47,6 +47,10 @@ class ScenarioDistribution:
     the step counts; they are taken every ``course_stride`` courses from the zone boundary.
     ``step_stride`` k > 1 keeps every k-th program step (and the last): the matrices are then
     the exact sub-matrices of the 4 ms ones on a ``4k`` ms grid, for small, coarse datasets.
+    ``clearances_per_layout`` k > 1: scenarios ``k L .. k L + k - 1`` share the cell and job
+    of draw ``L`` (everything but the clearance, which each draws on its own), so their
+    programs are planned once and reused (:func:`layout_id`); k = 1 (default): every field
+    drawn per scenario.
     """
 
     robots: int = 2
@@ -64,6 +68,7 @@ class ScenarioDistribution:
     ends: tuple[str, ...] = ("park",)
     courses_per_robot: int | None = 2
     step_stride: int = 1
+    clearances_per_layout: int = 1
 
     def __post_init__(self) -> None:
         where = "scenario distribution"
@@ -95,13 +100,20 @@ class ScenarioDistribution:
                                     "positive integers")
         if self.step_stride < 1:
             raise ExportConfigError(f"{where}: step_stride = {self.step_stride} must be >= 1")
+        if self.clearances_per_layout < 1:
+            raise ExportConfigError(f"{where}: clearances_per_layout = "
+                                    f"{self.clearances_per_layout} must be >= 1")
         if self.courses_per_robot is not None and self.courses_per_robot < 1:
             raise ExportConfigError(f"{where}: courses_per_robot = {self.courses_per_robot} "
                                     "must be >= 1 (or unset for whole plies)")
 
     def to_json(self) -> dict:
-        """Plain JSON form (saved in the dataset manifest)."""
-        return json.loads(json.dumps(dataclasses.asdict(self)))
+        """Plain JSON form (saved in the dataset manifest; ``clearances_per_layout`` only when
+        it is not 1, so older manifests and export folders keep their settings)."""
+        d = json.loads(json.dumps(dataclasses.asdict(self)))
+        if d["clearances_per_layout"] == 1:
+            d.pop("clearances_per_layout")
+        return d
 
 
 def _check_choices(where: str, name: str, values: tuple, allowed: tuple | None) -> None:
@@ -169,6 +181,15 @@ class Scenario:
         return scenario_hash(self)
 
 
+def layout_id(scenario: Scenario) -> str:
+    """sha256 hex of the scenario without its clearance: equal for scenarios whose cell and
+    programs are the same (only the collision check's clearance differs)."""
+    d = scenario.to_json()
+    d.pop("clearance_m")
+    text = json.dumps(d, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
 def scenario_hash(scenario: Scenario) -> str:
     """sha256 hex of the scenario's canonical JSON (sorted keys, no spaces)."""
     text = json.dumps(scenario.to_json(), sort_keys=True, separators=(",", ":"))
@@ -183,7 +204,19 @@ def _uniform(rng: np.random.Generator, lo_hi: tuple[float, float], step: float) 
 
 
 def draw_scenario(distribution: ScenarioDistribution, seed: int, index: int) -> Scenario:
-    """Scenario ``index`` of the distribution under ``seed`` (independent of other indices)."""
+    """Scenario ``index`` of the distribution under ``seed`` (independent of other indices;
+    with ``clearances_per_layout`` k > 1, the layout of draw ``index // k`` with a clearance
+    of its own)."""
+    k = distribution.clearances_per_layout
+    if k == 1:
+        return _draw(distribution, seed, index)
+    layout = _draw(distribution, seed, index // k)
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(index), 1]))
+    return dataclasses.replace(layout, clearance_m=_uniform(rng, distribution.clearance_m,
+                                                            0.001))
+
+
+def _draw(distribution: ScenarioDistribution, seed: int, index: int) -> Scenario:
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(index)]))
     d = distribution
     k = d.robots
