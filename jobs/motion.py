@@ -286,11 +286,24 @@ def park(unit, q_cur: np.ndarray, outward: float, cfg: JobConfig, bodies,
     arm's home pose at the shifted rail position instead. A unit between two others
     (``outward == 0``) has no outer end: with ``park_shift_m=None`` it takes its home arm
     pose at ``rail_mid_m``, the middle of its rail zone, as far as it gets from both
-    neighbours' zones."""
+    neighbours' zones (or its ``alt_home_arm_q_rad`` branch there, nearer its last pose);
+    if neither transit is free, it backs off the part where it is."""
     if cfg.park_shift_m is None and not outward and rail_mid_m is not None:
-        q_end = unit.home_q.copy()
-        q_end[0] = float(np.clip(rail_mid_m, unit.lower[0], unit.upper[0]))
-        return plan_transit(unit, q_cur, q_end, cfg, bodies, True, False, NO_JOB, step0)[0]
+        # the home arm pose, or the other home branch (``alt_home_arm_q_rad``) where the
+        # unit's last job was laid on that branch: the first whose transit is free
+        rail = float(np.clip(rail_mid_m, unit.lower[0], unit.upper[0]))
+        ends = [unit.home_q.copy()]
+        if len(unit.config.alt_home_arm_q_rad) == 6:
+            ends.append(np.array([rail, *unit.config.alt_home_arm_q_rad]))
+            # the branch nearer the current arm pose first
+            ends.sort(key=lambda q: float(np.abs(q[1:] - q_cur[1:]).max()))
+        for q_end in ends:
+            q_end[0] = rail
+            path, ok = plan_transit(unit, q_cur, q_end, cfg, bodies, True, False, NO_JOB,
+                                    step0)
+            if ok:
+                return path
+        # neither is free: back off the part where it is (below)
     if cfg.park_shift_m is None:  # out of the neighbours' way: the outer end of the rail
         end = unit.lower[0] if outward < 0 else unit.upper[0]
         rail = float(end) if outward else float(q_cur[0])

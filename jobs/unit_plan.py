@@ -213,6 +213,8 @@ def plan_unit(unit, jobs: list[tuple[int, Course]], rail_lo: float, rail_hi: flo
         candidates = []  # (transit steps, poses, phase, q_job, transit or None)
         seeds = [q_cur, unit.home_q.copy()]  # continue, or restart from the home branch
         seeds[1][0] = q_cur[0]
+        if len(unit.config.alt_home_arm_q_rad) == 6:  # or from the other home branch
+            seeds.append(np.array([q_cur[0], *unit.config.alt_home_arm_q_rad]))
         solutions, error = [], None
         for course in (planned, planned.reversed()):
             for seed in seeds:

@@ -107,7 +107,10 @@ class UnitConfig:
     ``x`` axis points along world ``+y``, towards the mould from rail_0). ``rail_travel_m`` is
     the carriage-centre travel along world ``x``; units sharing a rail may have overlapping
     travel, their carriages then collide, which is part of the geometry. ``home_arm_q_rad``
-    holds the 6 arm joints at home. ``arm_urdf`` is a path relative to example-robot-data's
+    holds the 6 arm joints at home; ``alt_home_arm_q_rad`` (empty, or 6 joints) another IK
+    branch of the same home TCP pose that planning may also seed from (a unit between two
+    neighbours on one rail reaches each zone boundary on a different shoulder branch).
+    ``arm_urdf`` is a path relative to example-robot-data's
     ``robots/`` folder (any 6-joint arm there, e.g. ``ur_description/urdf/ur5_robot.urdf``) or
     an absolute path. ``rail_lead_m`` is how far the carriage runs ahead of the TCP along the
     rail in IK's redundancy resolution (0: the arm base square to the TCP).
@@ -119,6 +122,7 @@ class UnitConfig:
     rail_travel_m: tuple[float, float]
     facing_rad: float
     home_arm_q_rad: tuple[float, float, float, float, float, float]
+    alt_home_arm_q_rad: tuple[float, ...] = ()
     arm_urdf: str = DEFAULT_ARM_URDF
     arm_base_link: str = "base_link"
     arm_flange_link: str = "tool0"
@@ -252,6 +256,9 @@ def validate_cell(cell: CellConfig) -> None:
         if len(unit.home_arm_q_rad) != 6:
             raise ConfigError(f"{uw}: home_arm_q_rad needs 6 values, got "
                               f"{len(unit.home_arm_q_rad)}")
+        if len(unit.alt_home_arm_q_rad) not in (0, 6):
+            raise ConfigError(f"{uw}: alt_home_arm_q_rad needs 0 or 6 values, got "
+                              f"{len(unit.alt_home_arm_q_rad)}")
         _check_positive(f"{uw}: carriage_size_m", unit.carriage_size_m)
         _check_positive(f"{uw}: riser_size_m", unit.riser_size_m)
         _check_positive(f"{uw}: rail_vel_m_s/rail_acc_m_s2/arm_acc_rad_s2",
@@ -376,7 +383,10 @@ def one_rail_cell(n_robots: int) -> CellConfig:
     mould, homes evenly spread over the wing cover's 4.6 m span: units next to each other
     interact at every zone boundary, so with 3 or more the n-robot solver runs on a real
     tensor. The leftmost unit uses the first shoulder branch (its neighbour on its base -y
-    side), the others the other branch (a neighbour on the base +y side)."""
+    side), the others the other branch (a neighbour on the base +y side); a unit between
+    two neighbours may also use the first branch (``alt_home_arm_q_rad``) for the courses
+    at its +x boundary, where the other branch folds its forearm onto the head (4 units:
+    zones 1.15 m wide, the boundary course about 0.5 m from the arm base)."""
     if n_robots not in (2, 3, 4):
         raise ConfigError(f"one_rail_cell: n_robots must be 2, 3 or 4, got {n_robots!r}")
     rails = (RailConfig("rail_0", -1.05, -5.0, 5.0),)
@@ -385,7 +395,8 @@ def one_rail_cell(n_robots: int) -> CellConfig:
     units = tuple(
         UnitConfig(name=f"robot{k}", rail="rail_0", home_rail_m=round(h, 4),
                    rail_travel_m=(-4.5, 4.5), facing_rad=math.pi / 2,
-                   home_arm_q_rad=_HOME_ARM_Q if k == 0 else _HOME_ARM_Q_OTHER_SHOULDER)
+                   home_arm_q_rad=_HOME_ARM_Q if k == 0 else _HOME_ARM_Q_OTHER_SHOULDER,
+                   alt_home_arm_q_rad=_HOME_ARM_Q if 0 < k < n_robots - 1 else ())
         for k, h in enumerate(homes))
     return CellConfig(name=f"one_rail_{n_robots}", rails=rails, units=units)
 

@@ -173,3 +173,34 @@ def test_four_units_on_the_fuselage(tmp_path):
     assert manifest["layup"]["unreachable_courses"] == []
     for pair in manifest["pairs"].values():
         assert pair["collision_fraction"] < 0.5
+
+
+def test_four_units_on_one_rail_keep_their_carriages_apart(tmp_path):
+    """4 units in a row on one rail (1.15 m zones): every unit lays its courses with its
+    carriage inside its own zone (validated, no carriages-follow-heads fallback), so the
+    carriages never meet and the first poses are apart."""
+    import robots
+    from jobs import JobConfig, default_plybook, make_part, plan_programs
+    from jobs.clearance import first_poses_touch
+
+    cell = robots.build_cell(robots.one_rail_cell(4), tmp_path / "cell")
+    programs = plan_programs(cell, make_part("wingcover"), default_plybook(),
+                             JobConfig(keepout_fallback=False))
+    assert all(len(p.jobs) == 2 for p in programs)
+    half = cell.units[0].config.carriage_size_m[0] / 2
+    for a, b in zip(programs, programs[1:]):
+        assert a.q[:, 0].max() + half < b.q[:, 0].min() - half  # carriages never meet
+    for k in range(3):
+        assert not first_poses_touch(cell.units[k], programs[k].q[0], cell.units[k + 1],
+                                     programs[k + 1].q[0], 0.02)
+
+
+def test_four_units_on_one_rail(tmp_path):
+    """4 units in a row on one rail (``--layout one_rail``): every unit's program laid,
+    the schedule feasible and valid for every pair, start and goal free."""
+    out = tmp_path / "wingcover-4r-one_rail"
+    assert main(["generate", "--robots", "4", "--layout", "one_rail", "--part", "wingcover",
+                 "--courses", "1", "--job", "boundary_margin_m=0.3", "--no-record",
+                 "--out", str(out), *BRISK]) == 0
+    manifest = _check_run(out, 4)
+    assert manifest["cell_preset"] == "one_rail_4"
