@@ -196,11 +196,16 @@ def test_four_units_on_one_rail_keep_their_carriages_apart(tmp_path):
 
 
 def test_four_units_on_one_rail(tmp_path):
-    """4 units in a row on one rail (``--layout one_rail``): every unit's program laid,
-    the schedule feasible and valid for every pair, start and goal free."""
+    """4 units in a row on one rail (``--layout one_rail``, 2 courses each, brisk): every
+    neighbour pair has collision cells, the four are one linked group, and its schedule is
+    feasible and valid for every pair, start and goal free."""
     out = tmp_path / "wingcover-4r-one_rail"
     assert main(["generate", "--robots", "4", "--layout", "one_rail", "--part", "wingcover",
-                 "--courses", "1", "--job", "boundary_margin_m=0.3", "--no-record",
-                 "--out", str(out), *BRISK]) == 0
-    manifest = _check_run(out, 4)
+                 "--courses", "2", "--no-record", "--out", str(out), *BRISK]) == 0
+    manifest = _check_run(out, 4, clear_sequence=False)
     assert manifest["cell_preset"] == "one_rail_4"
+    pairs = manifest["pairs"]
+    assert all(pairs[f"pair_{k}_{k + 1}"]["collision_fraction"] > 0 for k in range(3))
+    sched = json.loads((out / "schedule.json").read_text())
+    assert sched["groups"] == [[0, 1, 2, 3]]
+    assert sched["makespan_steps"] < sched["sequential_steps"]
