@@ -429,6 +429,19 @@ def tiny_run(tmp_path_factory):
     return run
 
 
+@pytest.fixture(scope="module")
+def four_courses(tiny_run):
+    """The piece store of four short courses (two per unit) on ``tiny_run``'s cell, built once
+    for the tests that share it (their transit memos only add planned or bounded values)."""
+    from sim.planning.run import PlanConfig, open_store
+
+    config = PlanConfig(courses=4, course_length_m=0.06, workers=1,
+                        job_options=(("park_lift_m", 0.03),))
+    store, tmp = open_store(tiny_run, config, progress=False)
+    yield store
+    tmp.cleanup()
+
+
 def test_sim_plan_writes_a_checked_plan(tiny_run):
     """``sim plan`` writes the plan, its programs and checksums; the plan lays each course
     once, its makespan is the exact dp solve and at most the default plan's."""
@@ -574,7 +587,7 @@ def test_transit_bound_below_ruckig_time_optimal():
             assert transit_bound_steps(unit, q0, q1) <= bound
 
 
-def test_composed_matrix_bit_identical_with_transits(tiny_run):
+def test_composed_matrix_bit_identical_with_transits(four_courses):
     """Two short courses per unit: the default plan's programs (jobs in the directions the
     rule takes, transits between them, unit 1 from home where the first poses touch)
     composed from the pieces, and their matrix from the blocks, equal a fresh collision
@@ -582,26 +595,20 @@ def test_composed_matrix_bit_identical_with_transits(tiny_run):
     import robots
     from sim.collision import collision_matrix
     from sim.planning.evaluate import plan_keys, programs
-    from sim.planning.run import PlanConfig, open_store
 
-    config = PlanConfig(courses=4, course_length_m=0.06, workers=1,
-                        job_options=(("park_lift_m", 0.03),))
-    store, tmp = open_store(tiny_run, config, progress=False)
-    try:
-        plan = default_plan(store)
-        keys = plan_keys(store, plan)
-        assert all(any(key[0] == "t" for key in ks) for ks in keys)
-        composed = compose(store, plan, barriers=False).matrix
-        progs = programs(store, plan)
-        units = store.units
-        fresh = collision_matrix(units[0].collision_links, robots.fk_links(units[0], progs[0].q),
-                                 units[1].collision_links, robots.fk_links(units[1], progs[1].q),
-                                 store.clearance_m, executor="serial", progress=False)
-        assert composed.shape == fresh.shape
-        assert np.array_equal(composed, fresh)
-        assert fresh.any(), "pick courses that interact, or the test proves little"
-    finally:
-        tmp.cleanup()
+    store = four_courses
+    plan = default_plan(store)
+    keys = plan_keys(store, plan)
+    assert all(any(key[0] == "t" for key in ks) for ks in keys)
+    composed = compose(store, plan, barriers=False).matrix
+    progs = programs(store, plan)
+    units = store.units
+    fresh = collision_matrix(units[0].collision_links, robots.fk_links(units[0], progs[0].q),
+                             units[1].collision_links, robots.fk_links(units[1], progs[1].q),
+                             store.clearance_m, executor="serial", progress=False)
+    assert composed.shape == fresh.shape
+    assert np.array_equal(composed, fresh)
+    assert fresh.any(), "pick courses that interact, or the test proves little"
 
 
 # ------------------------------------------------- free ways (direction / roll) and the work model
@@ -617,7 +624,7 @@ def test_plan_ways_round_trip_and_refused_when_inconsistent():
         Plan(((0, 1), (2,)), (("j1", "j0"), ("j2",)))
 
 
-def test_best_ways_is_the_least_work_over_every_way_sequence(tiny_run):
+def test_best_ways_is_the_least_work_over_every_way_sequence(four_courses):
     """Two courses per unit on the real cell: :func:`best_ways` gives the least work over
     every combination of directions and roll turns (enumerated, clean pieces and junctions
     only), and a plan with those ways composes the matrix of a fresh computation, bit for
@@ -626,34 +633,28 @@ def test_best_ways_is_the_least_work_over_every_way_sequence(tiny_run):
     from sim.collision import collision_matrix
     from sim.planning.costs import best_ways, ways, with_best_ways
     from sim.planning.evaluate import programs
-    from sim.planning.run import PlanConfig, open_store
 
-    config = PlanConfig(courses=4, course_length_m=0.06, workers=1,
-                        job_options=(("park_lift_m", 0.03),))
-    store, tmp = open_store(tiny_run, config, progress=False)
-    try:
-        plan = default_plan(store)
-        for k in range(2):
-            order = plan.orders[k]
-            every = []
-            for combo in itertools.product(*(ways(store, k, j) for j in order)):
-                keys = piece_keys(store, k, order, False, combo)
-                if all(store.piece(k, key).clean for key in keys) and all(
-                        store.junction_ok(k, a, b) for a, b in itertools.pairwise(keys)):
-                    every.append(sum(store.piece(k, key).n_steps - 1 for key in keys))
-            assert len(every) > 1
-            assert best_ways(store, k, order, False)[1] == min(every)
-        free = with_best_ways(store, plan)
-        check_plan(store, free)
-        composed = compose(store, free, barriers=False).matrix
-        progs = programs(store, free)
-        units = store.units
-        fresh = collision_matrix(units[0].collision_links, robots.fk_links(units[0], progs[0].q),
-                                 units[1].collision_links, robots.fk_links(units[1], progs[1].q),
-                                 store.clearance_m, executor="serial", progress=False)
-        assert np.array_equal(composed, fresh)
-    finally:
-        tmp.cleanup()
+    store = four_courses
+    plan = default_plan(store)
+    for k in range(2):
+        order = plan.orders[k]
+        every = []
+        for combo in itertools.product(*(ways(store, k, j) for j in order)):
+            keys = piece_keys(store, k, order, False, combo)
+            if all(store.piece(k, key).clean for key in keys) and all(
+                    store.junction_ok(k, a, b) for a, b in itertools.pairwise(keys)):
+                every.append(sum(store.piece(k, key).n_steps - 1 for key in keys))
+        assert len(every) > 1
+        assert best_ways(store, k, order, False)[1] == min(every)
+    free = with_best_ways(store, plan)
+    check_plan(store, free)
+    composed = compose(store, free, barriers=False).matrix
+    progs = programs(store, free)
+    units = store.units
+    fresh = collision_matrix(units[0].collision_links, robots.fk_links(units[0], progs[0].q),
+                             units[1].collision_links, robots.fk_links(units[1], progs[1].q),
+                             store.clearance_m, executor="serial", progress=False)
+    assert np.array_equal(composed, fresh)
 
 
 def optimise_clean(store, plan) -> bool:
@@ -662,60 +663,65 @@ def optimise_clean(store, plan) -> bool:
     return plan_clean(store, plan)
 
 
-def test_planned_bound_below_every_plan_and_its_plan_exact(tiny_run):
-    """The work model's bound is never above the exact makespan of any plan of four short
-    courses (every assignment and order, each with its best ways); its own plan is valid
-    and its block-wise makespan equals the dense solve of its composed matrix."""
-    from sim.planning.costs import planned_bound, with_best_ways
-    from sim.planning.run import PlanConfig, open_store
+@pytest.mark.slow
+def test_planned_bound_below_every_plan_and_its_plan_exact(four_courses, scale):
+    """The work model's bounds (lazy, and global with far arcs valued) are never above the
+    longer unit's work (full: the exact makespan, never below it) of any plan of three
+    (full: four) short courses (every assignment and order, each with its best ways); its
+    own plan is valid and its block-wise makespan equals the dense solve of its matrix."""
+    from sim.planning.costs import global_bound, planned_bound, with_best_ways
+    from sim.planning.evaluate import work_steps
 
-    config = PlanConfig(courses=4, course_length_m=0.06, workers=1,
-                        job_options=(("park_lift_m", 0.03),))
-    store, tmp = open_store(tiny_run, config, progress=False)
-    try:
-        bound = planned_bound(store, time_limit_s=10.0)
-        assert bound.status == "OPTIMAL" and bound.plan is not None
-        exact = BlockwiseEvaluator(store)
-        best = None
-        for plan in all_plans(store):
-            free = with_best_ways(store, plan)
-            if not optimise_clean(store, free):
-                continue
-            mk = exact.makespan(free)
-            if mk >= 0:
-                assert bound.steps <= mk
-                best = mk if best is None else min(best, mk)
-        assert best is not None
-        check_plan(store, bound.plan)
-        dense = evaluate(store, bound.plan)
-        assert dense.makespan_steps == exact.makespan(bound.plan) >= bound.steps
-        assert bound.steps <= bound.model_steps
-    finally:
-        tmp.cleanup()
+    store = four_courses
+    full = scale(False, True)
+    wanted = sorted(store.courses)[:scale(3, 4)]
+    bound = planned_bound(store, jobs=wanted, time_limit_s=10.0)
+    assert bound.status == "OPTIMAL" and bound.plan is not None
+    wide = global_bound(store, jobs=wanted, near=1, time_limit_s=10.0)  # far arcs valued too
+    assert wide.status == "OPTIMAL" and wide.model_steps == 0
+    exact = BlockwiseEvaluator(store)
+    best = None
+    for plan in all_plans(store, wanted):
+        free = with_best_ways(store, plan)
+        if not optimise_clean(store, free):
+            continue
+        mk = exact.makespan(free) if full else max(work_steps(store, free))
+        if mk >= 0:
+            assert max(bound.steps, wide.steps) <= mk
+            best = mk if best is None else min(best, mk)
+    assert best is not None
+    check_plan(store, bound.plan, wanted)
+    dense = evaluate(store, bound.plan)
+    assert dense.makespan_steps == exact.makespan(bound.plan) >= bound.steps
+    assert bound.steps <= bound.model_steps
 
 
-def test_transit_value_bound_never_above_the_planned_transit(tiny_run):
-    """Every way pair of two courses of each unit: a direct transit's value is exactly the
-    planned piece, and the bound of a lifted one (two lifts plus the jerk-limited bound
-    between them) is never above a real lifted transit (lift, Ruckig move, lift down) at
-    any of the planner's heights."""
+@pytest.mark.slow
+def test_transit_value_bound_never_above_the_planned_transit(tiny_run, scale):
+    """Way pairs of two 0.3 m courses of each unit (small: the unturned ways; full: every
+    roll turn too): a direct transit's value is exactly the planned piece; where the direct move
+    touches, the lifted bound (two lifts plus the jerk-limited bound between them) is never
+    above the transit the planner makes, nor above a real lifted transit (lift, Ruckig
+    move, lift down) at any of the planner's heights."""
     from jobs import UnreachableCourseError
     from jobs.motion import cartesian_lift, ruckig_transit
+    from jobs.obstacles import transit_collides
     from jobs.pieces import transit_piece
     from sim.planning.costs import LIFT_HEIGHTS_M, lifted_bound, transit_value, ways
     from sim.planning.run import PlanConfig, open_store
 
-    config = PlanConfig(courses=4, course_length_m=0.06, workers=1,
+    # two 0.3 m courses: laid the same way twice, the direct move back touches the part
+    config = PlanConfig(courses=2, course_length_m=0.3, workers=1,
                         job_options=(("park_lift_m", 0.03),))
     store, tmp = open_store(tiny_run, config, progress=False)
+    lifted = checked = 0
     try:
-        plan = default_plan(store)
-        lifted = 0
         for k in range(2):
             unit, cfg = store.units[k], store.cfg
-            a, b = plan.orders[k][:2]
-            for x in ways(store, k, a):
-                for y in ways(store, k, b):
+            for a, b in itertools.permutations(sorted(store.courses), 2):
+                chosen = [[w for w in ways(store, k, j) if scale(w[-1] not in "ud", True)]
+                          for j in (a, b)]
+                for x, y in itertools.product(*chosen):
                     value, exact = transit_value(store, k, x, y)
                     q0, q1 = store.piece(k, x).q[-1], store.piece(k, y).q[0]
                     piece = transit_piece(unit, store.piece(k, x), store.piece(k, y), cfg,
@@ -723,6 +729,12 @@ def test_transit_value_bound_never_above_the_planned_transit(tiny_run):
                     if exact and value >= 0:
                         assert value == piece.n_steps - 1
                     bound = lifted_bound(unit, cfg, q0, q1)
+                    if transit_collides(unit, ruckig_transit(unit, q0, q1, cfg), cfg,
+                                        store.bodies):
+                        assert not exact and value == bound
+                        if piece.clean:  # the planner lifted it: the bound is below
+                            assert 0 <= bound <= piece.n_steps - 1
+                            checked += 1
                     for height in LIFT_HEIGHTS_M:
                         try:
                             up = cartesian_lift(unit, q0, height, cfg, 0, 0)
@@ -733,6 +745,6 @@ def test_transit_value_bound_never_above_the_planned_transit(tiny_run):
                                                                   cfg)[1:], down[1:]])
                         assert 0 <= bound <= len(path) - 1
                         lifted += 1
-        assert lifted
     finally:
         tmp.cleanup()
+    assert lifted and checked

@@ -382,6 +382,64 @@ def planned_bound(store: PieceStore, jobs=None, near: int = 2, time_limit_s: flo
                      time.perf_counter() - t0)
 
 
+def global_bound(store: PieceStore, jobs=None, near: int = 4, time_limit_s: float = 60.0,
+                 far_budget_s: float | None = None, hint=None, progress: bool = False,
+                 on_arc=None) -> WorkBound:
+    """The makespan no plan of these pieces can beat, with any jump between consecutive
+    courses (unlike ``planned_bound(max_jump=...)``), and without the lazy rounds.
+
+    Arcs between courses at most ``near`` apart along the rail are valued first
+    (:func:`tabulate`), then the arcs further apart in increasing order of their
+    jerk-limited bound, until ``far_budget_s`` (None: all of them); the arcs not valued
+    cost their jerk-limited bound. A valued arc costs :func:`arc_bound`: per way pair the
+    direct Ruckig move when it is free of the cell (what :func:`jobs.motion.plan_transit`
+    returns), else the lifted bound (every clean transit the planner makes for it backs off
+    and comes down by one of its heights). Each arc's cost is thus at most any plan's
+    transit between those courses, and the cycle-cover relaxation and the circuit model
+    (``time_limit_s`` each, one worker, seed 0) give proven objective bounds on the longer
+    unit's work of every plan of these pieces; the larger is returned (``model_steps``:
+    the number of far arcs left at their jerk-limited bound, ``transits``: arcs valued).
+    ``on_arc(n_valued, n_arcs)`` is called now and then (to report, or save the store)."""
+    from tqdm import tqdm
+
+    from .optimise import _x_rank
+
+    t0 = time.perf_counter()
+    wanted = sorted(store.courses if jobs is None else jobs)
+    rank = _x_rank(store)
+    mine = [[j for j in wanted if store.reachable(k, j)] for k in range(2)]
+    for j in wanted:
+        if not (j in mine[0] or j in mine[1]):
+            raise ConfigError(f"job {j} is out of reach of both units")
+    pairs = [(k, a, b) for k in range(2) for a in mine[k] for b in mine[k] if a != b]
+    close = [p for p in pairs if abs(rank[p[1]] - rank[p[2]]) <= near]
+    far = sorted((p for p in pairs if abs(rank[p[1]] - rank[p[2]]) > near),
+                 key=lambda p: (_way_pair_bounds(store, *p)[0][0], p))
+    valued = set()
+    stop = None if far_budget_s is None else time.perf_counter() + far_budget_s
+    bar = tqdm(close + far, desc="value transits", disable=not progress, dynamic_ncols=True)
+    for n, p in enumerate(bar):
+        if stop is not None and p in far and time.perf_counter() > stop:
+            break
+        tabulate(store, *p)
+        valued.add(p)
+        if on_arc is not None and n % 50 == 49:
+            on_arc(len(valued), len(pairs))
+    bar.close()
+
+    def cost_of(k, a, b):
+        if (k, a, b) in valued:
+            return arc_bound(store, k, a, b)
+        return _way_pair_bounds(store, k, a, b)[0][0]
+    best, status, plan = 0, "UNKNOWN", None
+    for circuit in (False, True):
+        bound, status, orders, _ = _solve_work_model(store, mine, time_limit_s, hint, circuit,
+                                                     rank, None, cost_of)
+        best = max(best, bound)
+    return WorkBound(int(best), plan, len(pairs) - len(valued), status, 2, len(valued),
+                     time.perf_counter() - t0)
+
+
 def _model_work(store, plan) -> int:
     from .evaluate import work_steps
 
