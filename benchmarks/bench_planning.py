@@ -3,7 +3,7 @@
     python benchmarks/bench_planning.py [--run-dir DIR] [--courses N] [--course-length M]
                                         [--budget-s S] [--method auto|exact|anneal]
                                         [--all-job-pairs] [--dense-compare]
-                                        [--work-model-s S]
+                                        [--work-model-s S] [--global-bound-s S]
 
 Prints: the default (zones, outside-in) plan's exact makespan, the optimised plan's, the
 sequential makespan, the lower bound, the time to the best plan, the job-pair block figures
@@ -12,7 +12,8 @@ single-program matrix, time) and the time of one exact evaluation of the optimis
 the block-wise dp, against composing its matrix and solving it with dense ``dp`` in the same
 process (``--dense-compare``; a whole ply's matrix is about 2 GB); with ``--work-model-s``
 also the CP-SAT work model's bound over the planned pieces (``sim.planning.costs``), the
-optimised plan's unit work and the best balance of its total. The run directory
+optimised plan's unit work and the best balance of its total; with
+``--global-bound-s`` the work model's bound with every arc valued (any jump). The run directory
 (default /tmp/fibresim-plan-bench) keeps the pieces and blocks: a second run with the same
 inputs reuses them.
 """
@@ -49,6 +50,9 @@ def main() -> None:
     ap.add_argument("--work-model-s", type=float, default=0.0,
                     help="seconds per round of the CP-SAT work model over the planned "
                     "pieces (its bound and its plan; 0: not run)")
+    ap.add_argument("--global-bound-s", type=float, default=0.0,
+                    help="seconds per solve of the work model with every arc valued, any "
+                    "jump (sim.planning.costs.global_bound; 0: not run)")
     ap.add_argument("--dense-compare", action="store_true",
                     help="also compose the optimised plan's matrix and solve it with dp")
     args = ap.parse_args()
@@ -85,6 +89,13 @@ def main() -> None:
             t = time.perf_counter()
             BlockwiseEvaluator(store).makespan(plan)
             fresh_times.append(time.perf_counter() - t)
+        gb = None
+        if args.global_bound_s > 0:
+            from sim.planning.costs import global_bound
+
+            gb = global_bound(store, near=config.max_jump, time_limit_s=args.global_bound_s,
+                              hint=plan, progress=True)
+            store.save(run / "planning")  # the valued arcs, for the next run
         dense_s = compose_s = None
         if args.dense_compare:
             t = time.perf_counter()
@@ -113,10 +124,17 @@ def main() -> None:
         lb = max(lb, pb["steps"])
         print(f"| lower bound (work model over the planned pieces) | {pb['steps']} | "
               f"{pb['steps'] * 0.004:.2f} | {pb['steps'] / mk:.3f} |")
+    if gb is not None:
+        lb = max(lb, gb.steps)
+        print(f"| lower bound (work model, every arc valued, any jump) | {gb.steps} | "
+              f"{gb.steps * 0.004:.2f} | {gb.steps / mk:.3f} |")
     n0, n1 = o["step_counts"]
     print(f"optimised plan: unit work {n0 - 1} / {n1 - 1} steps, total {n0 + n1 - 2}, best "
           f"balance of that total {(n0 + n1 - 1) // 2}; the 10 % floor: <= "
           f"{int(0.9 * dk)} steps; stages (exact makespans) {r.get('stages')}")
+    if gb is not None:
+        print(f"global work model: {gb.status}, {gb.transits} arcs valued, "
+              f"{gb.model_steps} at their jerk-limited bound, {gb.seconds:.1f} s")
     if pb is not None:
         print(f"work model: {pb['status']}, {pb['rounds']} rounds, model plan work "
               f"{pb['model_steps']}, {pb['transits_tabulated']} transits tabulated, "
