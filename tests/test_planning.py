@@ -424,7 +424,8 @@ def tiny_run(tmp_path_factory):
                 "clearance_m": 0.01}
     (run / "manifest.json").write_text(json.dumps(manifest))
     argv = ["plan", str(run), "--courses", "2", "--course-length", "0.06", "--method",
-            "exact", "--quiet", "--workers", "1", "--job", "park_lift_m=0.03"]
+            "exact", "--quiet", "--workers", "1", "--job", "park_lift_m=0.03",
+            "--global-bound-s", "5"]
     assert main(argv) == 0
     return run
 
@@ -456,6 +457,7 @@ def test_sim_plan_writes_a_checked_plan(tiny_run):
     assert laid == sorted(itertools.chain(*default["orders"])) and len(laid) == 2
     assert opt["makespan_steps"] <= default["makespan_steps"]
     assert report["lower_bound"]["steps"] <= opt["makespan_steps"]
+    assert 0 < report["global_bound"]["steps"] <= opt["makespan_steps"]
     assert (tiny_run / "planning" / "programs" / "robot0.npz").exists()
 
 

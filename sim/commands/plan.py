@@ -37,6 +37,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="after the search, the CP-SAT work model over the planned pieces "
                         "(S seconds per round): a lower bound on every plan of these pieces, "
                         "and its plan solved exactly (0: not run)")
+    parser.add_argument("--global-bound-s", type=float, default=0.0, metavar="S",
+                        help="after the search, the lower bound over every plan of these "
+                        "pieces with any jump between courses (every transit valued first, "
+                        "then CP-SAT, S seconds per solve; minutes on a whole ply; 0: not run)")
     parser.add_argument("--rule-ways", action="store_true",
                         help="lay each course in the direction and roll of the pipeline's "
                         "rule (else the best plan's ways are chosen freely)")
@@ -59,7 +63,8 @@ def run(args: argparse.Namespace) -> int:
                         max_evaluations=args.max_evaluations, reassign=not args.order_only,
                         solve_during_search=not args.solve_after,
                         all_job_pairs=args.all_job_pairs,
-                        work_model_s=args.work_model_s, free_ways=not args.rule_ways,
+                        work_model_s=args.work_model_s,
+                        global_bound_s=args.global_bound_s, free_ways=not args.rule_ways,
                         job_options=parse_job_options(args.job))
     report = plan_run(args.run_dir, config, progress=not args.quiet)
     if args.json:
@@ -74,6 +79,11 @@ def run(args: argparse.Namespace) -> int:
     if report.get("piece_bound"):
         print(f"lower bound over the planned pieces (work model): "
               f"{report['piece_bound']['steps']} steps")
+    if report.get("global_bound"):
+        g = report["global_bound"]
+        print(f"lower bound over every plan of the pieces, any jump (global): {g['steps']} "
+              f"steps ({g['status']}; the default is "
+              f"{100 * (d['makespan_steps'] / g['steps'] - 1):.1f} % above it)")
     print(f"piece-pair blocks: {blocks['pairs_checked']} pairs classified, "
           f"{blocks['pairs_free_aabb']} free by their swept boxes, {blocks['cells_checked']} "
           f"cells computed in {blocks['seconds']:.1f} s; the optimised plan's single matrix "

@@ -50,8 +50,10 @@ class PlanConfig:
     least work over the planned pieces; kept when its exact makespan is shorter);
     ``work_model_s``: seconds per round of the CP-SAT work model
     (:func:`sim.planning.costs.planned_bound`: the lower bound over every plan of these
-    pieces, and its plan, solved exactly; 0: not run); ``job_options``: JobConfig overrides
-    on top of the run's.
+    pieces, and its plan, solved exactly; 0: not run); ``global_bound_s``: seconds per
+    CP-SAT solve of :func:`sim.planning.costs.global_bound` (the lower bound over every plan
+    of these pieces with any jump between courses; it values every transit first, minutes on
+    a whole ply; 0: not run); ``job_options``: JobConfig overrides on top of the run's.
     """
 
     budget_s: float = 300.0
@@ -70,6 +72,7 @@ class PlanConfig:
     executor: str = "local"
     free_ways: bool = True
     work_model_s: float = 0.0
+    global_bound_s: float = 0.0
     job_options: tuple[tuple[str, object], ...] = ()
 
     def __post_init__(self):
@@ -252,6 +255,12 @@ def optimise_store(store, cfg: PlanConfig, progress: bool = True,
                 if 0 <= mk < best_mk:
                     best_plan, best_mk = piece_bound.plan, mk
                     t_best = time.perf_counter() - t_search
+        global_bound = None
+        if cfg.global_bound_s > 0:
+            from .costs import global_bound as _global_bound
+
+            global_bound = _global_bound(store, time_limit_s=cfg.global_bound_s,
+                                         hint=best_plan, progress=progress)
         if cfg.free_ways:
             from .costs import with_best_ways
 
@@ -292,6 +301,11 @@ def optimise_store(store, cfg: PlanConfig, progress: bool = True,
             "steps": piece_bound.steps, "model_steps": piece_bound.model_steps,
             "status": piece_bound.status, "rounds": piece_bound.rounds,
             "transits_tabulated": piece_bound.transits, "seconds": round(piece_bound.seconds, 3)},
+        "global_bound": None if global_bound is None else {
+            "steps": global_bound.steps, "status": global_bound.status,
+            "transits_valued": global_bound.transits,
+            "arcs_at_jerk_bound": global_bound.model_steps,
+            "seconds": round(global_bound.seconds, 3)},
         "stages": stages,
         "search": {"evaluations": result.evaluations,
                    "exact_evaluations": result.exact_evaluations,
