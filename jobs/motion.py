@@ -73,13 +73,36 @@ def smooth(x: np.ndarray, sigma_steps: float) -> np.ndarray:
     return gaussian_filter1d(x, sigma_steps, mode="nearest")
 
 
+# The rail's acceleration target when a track is smoothed more: 5 % under the limit.
+_RAIL_ACC_MARGIN = 0.05
+
+
 def rail_track(unit, poses: np.ndarray, lo: float, hi: float, cfg: JobConfig) -> np.ndarray:
-    """Smooth rail positions ``(N,)`` for Cartesian poses: square to the TCP, in the zone."""
+    """Smooth rail positions ``(N,)`` for Cartesian poses: square to the TCP, in the zone,
+    within the rail's acceleration limit.
+
+    The target (square to the TCP, clipped to the zone ``[lo, hi]``) is Gaussian-smoothed
+    over ``cfg.rail_smoothing_s``. Where the TCP leaves the zone, the clipped target has a
+    velocity kink of ``dv`` (up to the layup speed), which the Gaussian turns into a peak
+    acceleration of ``dv / (sigma sqrt(2 pi))``: 1.2 m/s^2 for 0.3 m/s at 0.1 s, over a
+    1 m/s^2 rail limit, while the layup cruise speed is fixed (the keep-out of a whole part).
+    A track over the limit is smoothed again with ``sigma`` widened by the excess (the peak
+    scales as ``1 / sigma``), aiming :data:`_RAIL_ACC_MARGIN` under the limit, up to 4
+    times; a track within the limit is returned exactly as before (smoothing stays inside
+    ``[lo, hi]``: a convex average). What remains is left for validation to name."""
     origin, direction = rail_axis(unit)
     s = (poses[:, :3, 3] - origin) @ direction + unit.config.rail_lead_m
     target = np.clip(s, lo, hi)
-    rail = np.clip(smooth(target, cfg.rail_smoothing_s / DT_S), lo, hi)
-    return rest_at_ends(rail, int(round(3 * cfg.rail_smoothing_s / DT_S)))
+    limit = float(unit.acc_limit[0])
+    sigma_s = cfg.rail_smoothing_s
+    for _ in range(5):
+        rail = np.clip(smooth(target, sigma_s / DT_S), lo, hi)
+        rail = rest_at_ends(rail, int(round(3 * sigma_s / DT_S)))
+        peak = float(np.abs(np.diff(rail, 2)).max()) / DT_S**2 if len(rail) > 2 else 0.0
+        if peak <= limit or sigma_s <= 0:
+            break
+        sigma_s *= peak / (limit * (1.0 - _RAIL_ACC_MARGIN))
+    return rail
 
 
 def rest_at_ends(x: np.ndarray, window_steps: int) -> np.ndarray:

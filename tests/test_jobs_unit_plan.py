@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -59,3 +60,39 @@ def test_rest_at_ends_starts_and_ends_at_rest(v0, v1, n):
     assert np.abs(y - x).max() <= np.abs(np.diff(x)).max() * ww + 1e-15
     jerk = np.abs(np.diff(y, 3)) / DT_S**3
     assert jerk.max() < 10.0  # the rail's jerk limit [m/s^3] at these slopes
+
+
+def test_rail_track_at_the_keepout_stays_within_the_acceleration_limit(tmp_path):
+    """A TCP crossing its zone's keep-out edge at 0.3 m/s along the rail gives the clipped
+    target a 0.3 m/s velocity kink, which the plain 0.1 s Gaussian turns into
+    0.3 / (0.1 sqrt(2 pi)) = 1.2 m/s^2 over the 1 m/s^2 rail limit (the whole part's
+    keep-out failure); rail_track widens the smoothing until the track is within the limit
+    and the zone, and a track without the kink is the plain smoothing, bit for bit."""
+    import robots
+    from jobs.assignment import rail_axis
+    from jobs.config import JobConfig
+    from jobs.motion import rail_track, rest_at_ends, smooth
+
+    unit = robots.build_cell(robots.preset_cell(2), tmp_path / "cell").units[0]
+    cfg = JobConfig()
+    limit = float(unit.acc_limit[0])
+    origin, direction = rail_axis(unit)
+    t = np.arange(1500) * DT_S  # 6 s at 0.3 m/s along the rail
+    s = float(unit.home_q[0]) - 0.9 + 0.3 * t
+    poses = np.tile(np.eye(4), (len(t), 1, 1))
+    poses[:, :3, 3] = origin + (s - unit.config.rail_lead_m)[:, None] * direction
+    lo, hi = float(s.min()) - 1.0, float(s[750])  # the TCP leaves the zone half-way
+    plain = np.clip(smooth(np.clip(s, lo, hi), cfg.rail_smoothing_s / DT_S), lo, hi)
+    plain = rest_at_ends(plain, int(round(3 * cfg.rail_smoothing_s / DT_S)))
+    plain_peak = np.abs(np.diff(plain, 2)).max() / DT_S**2
+    assert plain_peak > 1.15 * limit
+    rail = rail_track(unit, poses, lo, hi, cfg)
+    assert np.abs(np.diff(rail, 2)).max() / DT_S**2 <= limit
+    assert rail.min() >= lo and rail.max() <= hi
+    assert rail[-1] == pytest.approx(hi, abs=1e-12)
+    slow = s[0] + 0.05 * np.sin(t)  # a gentle track: the plain smoothing, bit for bit
+    poses[:, :3, 3] = origin + (slow - unit.config.rail_lead_m)[:, None] * direction
+    target = (poses[:, :3, 3] - origin) @ direction + unit.config.rail_lead_m
+    ref = rest_at_ends(np.clip(smooth(np.clip(target, lo, hi), cfg.rail_smoothing_s / DT_S),
+                               lo, hi), int(round(3 * cfg.rail_smoothing_s / DT_S)))
+    np.testing.assert_array_equal(rail_track(unit, poses, lo, hi, cfg), ref)
