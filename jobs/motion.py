@@ -21,9 +21,11 @@ from .timing import DT_S, speed_profile
 _RUCKIG_MARGIN = 1e-6
 
 
-def ruckig_transit(unit, q0: np.ndarray, q1: np.ndarray, cfg: JobConfig) -> np.ndarray:
+def ruckig_transit(unit, q0: np.ndarray, q1: np.ndarray, cfg: JobConfig,
+                   jerk_scale: float = 1.0) -> np.ndarray:
     """Time-optimal jerk-limited joint move ``q0 -> q1`` sampled at 4 ms, ``(N, 7)``,
-    starting and ending at rest; includes ``q0`` and ``q1``."""
+    starting and ending at rest; includes ``q0`` and ``q1``. ``jerk_scale`` (<= 1) plans
+    it under that fraction of the jerk limit."""
     import ruckig
 
     dof = len(q0)
@@ -43,7 +45,7 @@ def ruckig_transit(unit, q0: np.ndarray, q1: np.ndarray, cfg: JobConfig) -> np.n
     amax = unit.acc_limit * cfg.transit_acc_scale * (1.0 - _RUCKIG_MARGIN)
     inp.max_velocity = vmax.tolist()
     inp.max_acceleration = amax.tolist()
-    inp.max_jerk = (amax * cfg.jerk_per_acc).tolist()
+    inp.max_jerk = (amax * cfg.jerk_per_acc * jerk_scale).tolist()
     inp.duration_discretization = ruckig.DurationDiscretization.Discrete
     traj = ruckig.Trajectory(dof)
     try:

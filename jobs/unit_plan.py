@@ -9,7 +9,15 @@ from .config import JobConfig
 from .courses import Course
 from .errors import UnreachableCourseError
 from .frames import tcp_frames
-from .motion import ik_or_raise, park, plan_transit, rail_track, rescale, ruckig_transit
+from .motion import (
+    ik_or_raise,
+    jerk_ratio,
+    park,
+    plan_transit,
+    rail_track,
+    rescale,
+    ruckig_transit,
+)
 from .obstacles import job_collides, transit_collides
 from .phases import APPROACH, IDLE, LAYUP, NO_JOB, RETRACT, TRANSIT
 from .program import Program
@@ -141,6 +149,46 @@ def despike(q: np.ndarray, jerk_limit: np.ndarray, max_passes: int = 20) -> np.n
         fit = np.polynomial.polynomial.polyfit(t, q[s - 1:s + 5][[0, 1, 4, 5]], 3)
         q[s + 1:s + 3] = np.polynomial.polynomial.polyval(np.array([s + 1.0, s + 2.0]), fit).T
     return q
+
+
+# Validation's slack on the finite-difference jerk (jobs.validation.validate_program)
+_JERK_TOL = 1e-3
+TRANSIT_JERK_SCALES = (0.98, 0.95, 0.9)  # softer direct transits for a junction over it
+
+
+def junction_jerk(unit, tail: np.ndarray, transit: np.ndarray, head: np.ndarray,
+                  cfg: JobConfig) -> float:
+    """Largest jerk ratio (finite differences over 4 samples, against ``cfg.jerk_per_acc``
+    x the acceleration limit) of the windows straddling both ends of ``transit (N, 7)``
+    between the program's last samples ``tail (k, 7)`` and the next job's ``head (m, 7)``
+    (``transit[0] == tail[-1]``, ``head[0] == transit[-1]``, as the builder joins them)."""
+    start = np.concatenate([tail[-3:], transit[1:4]])
+    end = np.concatenate([transit[-4:], head[1:4]])
+    return max(jerk_ratio(unit, start, cfg), jerk_ratio(unit, end, cfg))
+
+
+def soften_transit(unit, b: ProgramBuilder, transit: np.ndarray, q_job: np.ndarray,
+                   cfg: JobConfig, bodies) -> np.ndarray:
+    """``transit``, a direct Ruckig move into ``q_job``, or a softer one where a window
+    straddling one of its ends exceeds the jerk limit (beyond validation's slack).
+
+    A time-optimal transit runs at the jerk limit up to the instant it comes to rest, and
+    the approach (or retract) on the other side starts with its own jerk plus the IK's
+    micro-radian noise: the 4-sample windows across the junction then see a little more
+    than either side (on the whole part's keep-out pass an elbow reached 40.3 against
+    40 rad/s^3). Such a transit is planned again under :data:`TRANSIT_JERK_SCALES` of the
+    jerk limit, the first that is collision-free and within the limit at both junctions;
+    if none is, the transit is kept (validation names it). A transit whose junctions are
+    within the limit comes back as the same array."""
+    tail = np.concatenate(b.q[-3:])[-3:] if b.n else transit[:1]
+    if junction_jerk(unit, tail, transit, q_job, cfg) <= 1.0 + _JERK_TOL:
+        return transit
+    for scale in TRANSIT_JERK_SCALES:
+        soft = ruckig_transit(unit, transit[0], transit[-1], cfg, jerk_scale=scale)
+        if (junction_jerk(unit, tail, soft, q_job, cfg) <= 1.0 + _JERK_TOL
+                and not transit_collides(unit, soft, cfg, bodies)):
+            return soft
+    return transit
 
 
 def _worst(acc: np.ndarray, jerk: np.ndarray, phase: np.ndarray, codes) -> tuple[float, float]:
@@ -278,6 +326,8 @@ def plan_unit(unit, jobs: list[tuple[int, Course]], rail_lo: float, rail_hi: flo
         if chosen is None:
             chosen = candidates[0]
         _, poses, phase, q_job, transit = chosen
+        if transit is not None and any(transit is c[4] for c in candidates):
+            transit = soften_transit(unit, b, transit, q_job, cfg, bodies)
         if transit is not None:
             b.add(transit, None, job_id, TRANSIT, drop_first=True)
         b.add(q_job, poses, job_id, phase, drop_first=b.n > 0)
