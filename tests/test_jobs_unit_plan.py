@@ -96,3 +96,35 @@ def test_rail_track_at_the_keepout_stays_within_the_acceleration_limit(tmp_path)
     ref = rest_at_ends(np.clip(smooth(np.clip(target, lo, hi), cfg.rail_smoothing_s / DT_S),
                                lo, hi), int(round(3 * cfg.rail_smoothing_s / DT_S)))
     np.testing.assert_array_equal(rail_track(unit, poses, lo, hi, cfg), ref)
+
+
+def test_a_transit_over_the_jerk_limit_at_its_junction_is_softened(tmp_path):
+    """A time-optimal Ruckig transit runs at the jerk limit until it comes to rest; a job
+    whose first sample is off by IK noise pushes the 4-sample window across the junction
+    1 % over the limit (validation would fail it). soften_transit re-plans that transit
+    under a fraction of the jerk limit (same end points, junction within the limit) and
+    returns a transit whose junctions are within the limit as the same array."""
+    import robots
+    from jobs.config import JobConfig
+    from jobs.motion import ruckig_transit
+    from jobs.phases import IDLE, NO_JOB
+    from jobs.unit_plan import ProgramBuilder, junction_jerk, soften_transit
+
+    unit = robots.build_cell(robots.preset_cell(2), tmp_path / "cell").units[0]
+    cfg = JobConfig()
+    q0 = unit.home_q.copy()
+    q1 = q0 + np.array([0.0, 0.3, -0.2, 0.4, 0.1, -0.1, 0.2])
+    transit = ruckig_transit(unit, q0, q1, cfg)
+    b = ProgramBuilder(unit)
+    b.add(q0[None], None, NO_JOB, IDLE, drop_first=False)
+    head = np.repeat(q1[None], 6, axis=0)
+    assert soften_transit(unit, b, transit, head, cfg, ()) is transit
+    limit = unit.acc_limit * cfg.jerk_per_acc
+    window = np.diff(np.concatenate([transit[-3:], head[1:2]]), 3, axis=0)[0] / DT_S**3
+    j = int(np.argmax(np.abs(window) / limit))
+    head[1:, j] += np.sign(window[j]) * (1.01 * limit[j] - abs(window[j])) * DT_S**3
+    assert junction_jerk(unit, transit[:1], transit, head, cfg) > 1.005
+    soft = soften_transit(unit, b, transit, head, cfg, ())
+    assert soft is not transit and len(soft) >= len(transit)
+    np.testing.assert_array_equal(soft[[0, -1]], transit[[0, -1]])
+    assert junction_jerk(unit, transit[:1], soft, head, cfg) <= 1.001
