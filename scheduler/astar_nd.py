@@ -26,6 +26,8 @@ which every robot runs is generated last, so the search runs down free diagonals
 
 from __future__ import annotations
 
+import time
+
 import numba
 import numpy as np
 
@@ -68,16 +70,25 @@ def _hash_state(state, k):  # pragma: no cover - compiled
     return h
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True)  # not nogil: it reads the clock through numba.objmode
 def astar_nd_kernel(counts, meta, offs, bits, waits, wait_off, rows, cols, tslot, pool,
-                    owner, stats, use_h, max_states):  # pragma: no cover - compiled
-    """Returns ``(path int64 (S, k) or empty, expanded, generated, farthest state (k,))``;
-    ``expanded`` is -2 when more than ``max_states`` states would be stored."""
+                    owner, stats, use_h, max_states, wnum=1, wden=1,
+                    deadline=np.inf, max_expanded=-1):  # pragma: no cover - compiled
+    """Returns ``(path int64 (S, k) or empty, expanded, generated, farthest state (k,),
+    lower bound)``; ``expanded`` is -2 when more than ``max_states`` states would be stored
+    and -3 when ``time.perf_counter()`` passed ``deadline`` (checked every 4096 expansions)
+    or more than ``max_expanded`` (>= 0) states were expanded.
+
+    ``wnum / wden`` = w >= 1 orders the open list by ``wden g + wnum h`` (weighted A*: no
+    state is reopened, so with a consistent h the path found costs at most w x optimum).
+    With w = 1 the lower bound is the smallest open f when the search stopped (every
+    schedule passes an open state, whose f = g + h does not exceed its makespan)."""
     k = counts.shape[0]
     n_pairs = meta.shape[0]
     f_max = 1
     for r in range(k):
         f_max += counts[r]
+    f_lim = (wden + wnum) * f_max
     cap_s = 1 << 12
     st = np.empty((cap_s, k), dtype=np.int32)
     gs = np.empty(cap_s, dtype=np.int32)
@@ -86,7 +97,7 @@ def astar_nd_kernel(counts, meta, offs, bits, waits, wait_off, rows, cols, tslot
     n_st = 0
     hcap = 1 << 13
     ht = np.full(hcap, -1, dtype=np.int32)
-    head = np.full(f_max + 1, -1, dtype=np.int32)
+    head = np.full(f_lim + 1, -1, dtype=np.int32)
     node_id = np.empty(1024, dtype=np.int32)
     node_next = np.empty(1024, dtype=np.int32)
     n_nodes = 0
@@ -101,7 +112,7 @@ def astar_nd_kernel(counts, meta, offs, bits, waits, wait_off, rows, cols, tslot
     quad = np.zeros((max(n_pairs, 1), 4), dtype=np.int64)
     for p in range(n_pairs):
         if pair_hit(meta, offs, bits, p, 0, 0):
-            return empty, 0, 0, far
+            return empty, 0, 0, far, -1
     h0 = 0
     for r in range(k):
         h0 = max(h0, counts[r] - 1)
@@ -111,7 +122,7 @@ def astar_nd_kernel(counts, meta, offs, bits, waits, wait_off, rows, cols, tslot
                        stats, p, 0, 0)
             if d < 0:
                 far[:] = 0
-                return empty, 0, 0, far
+                return empty, 0, 0, far, -1
             h0 = max(h0, d)
     else:
         h0 = 0
@@ -123,15 +134,18 @@ def astar_nd_kernel(counts, meta, offs, bits, waits, wait_off, rows, cols, tslot
     node_id[0] = 0
     node_next[0] = -1
     n_nodes = 1
-    head[h0] = 0
-    f_cur = h0
+    lb = h0
+    f_cur = wnum * h0
+    head[f_cur] = 0
     expanded = 0
     goal_id = -1
     while True:
-        while f_cur <= f_max and head[f_cur] < 0:
+        while f_cur <= f_lim and head[f_cur] < 0:
             f_cur += 1
-        if f_cur > f_max:
+        if f_cur > f_lim:
             break
+        if wnum == wden:
+            lb = f_cur // wden
         node = head[f_cur]
         head[f_cur] = node_next[node]
         sid = node_id[node]
@@ -141,6 +155,13 @@ def astar_nd_kernel(counts, meta, offs, bits, waits, wait_off, rows, cols, tslot
             continue
         closed[sid] = 1
         expanded += 1
+        if max_expanded >= 0 and expanded > max_expanded:
+            return empty, -3, n_st, far, lb
+        if (expanded & 4095) == 0 and deadline < np.inf:
+            with numba.objmode(now="float64"):
+                now = time.perf_counter()
+            if now > deadline:
+                return empty, -3, n_st, far, lb
         tot = 0
         at_goal = True
         for r in range(k):
@@ -218,7 +239,7 @@ def astar_nd_kernel(counts, meta, offs, bits, waits, wait_off, rows, cols, tslot
                 nid = e
             else:
                 if n_st >= max_states:
-                    return empty, -2, n_st, far
+                    return empty, -2, n_st, far, lb
                 if n_st == st.shape[0]:
                     c2 = 2 * n_st
                     st2 = np.empty((c2, k), dtype=np.int32)
@@ -260,12 +281,13 @@ def astar_nd_kernel(counts, meta, offs, bits, waits, wait_off, rows, cols, tslot
                     node_id, node_next = ni, nn
                 node = n_nodes
                 n_nodes += 1
-            fv = g + h
+            fv = wden * g + wnum * h
             node_id[node] = nid
             node_next[node] = head[fv]
             head[fv] = node
+            f_cur = min(f_cur, fv)  # weighted: a child's f may be smaller (by up to w - 1)
     if goal_id < 0:
-        return empty, expanded, n_st, far
+        return empty, expanded, n_st, far, lb
     length = gs[goal_id] + 1
     path = np.empty((length, k), dtype=np.int64)
     sid = goal_id
@@ -273,7 +295,7 @@ def astar_nd_kernel(counts, meta, offs, bits, waits, wait_off, rows, cols, tslot
         for r in range(k):
             path[t, r] = st[sid, r]
         sid = par[sid]
-    return path, expanded, n_st, far
+    return path, expanded, n_st, far, lb
 
 
 def pairwise_cost_to_go(step_counts, pair_matrices, waits) -> tuple[np.ndarray, ...]:
@@ -287,14 +309,13 @@ def pairwise_cost_to_go(step_counts, pair_matrices, waits) -> tuple[np.ndarray, 
     return pa, pb, offsets, flat, ctg
 
 
-def astar_nd(step_counts, pair_matrices, waits, use_heuristic: bool = True,
-             max_bytes: int = 3 << 30):
-    """Optimal k-robot schedule: ``(path or None, expanded states, farthest state or None)``.
+# the weights of the budgeted fallback (numerator, denominator): a first incumbent with
+# w = 2 (then w = 8 if w = 2 ran out of its time), then improved with w = 5/4 while time is left
+FALLBACK_WEIGHTS = ((2, 1), (8, 1))
+IMPROVE_WEIGHT = (5, 4)
 
-    ``pair_matrices``: ``{(a, b): bool (n_a, n_b)}`` dense or :class:`scheduler.TiledMatrix`.
-    Refuses (``SpaceTooLargeError``) when the pair tables plus the touched states would need
-    more than about ``max_bytes``; no product of step counts limits it.
-    """
+
+def _prepare(step_counts, pair_matrices, waits, use_heuristic, max_bytes):
     from .errors import SpaceTooLargeError
 
     counts = np.array(step_counts, dtype=np.int64)
@@ -311,25 +332,112 @@ def astar_nd(step_counts, pair_matrices, waits, use_heuristic: bool = True,
             f"astar over {'x'.join(map(str, step_counts))}: the pair tables alone need "
             f"{tables.nbytes / 2**30:.2f} GiB of the {max_bytes / 2**30:.2f} GiB allowed; "
             "raise max_bytes")
-    path, expanded, used, far = astar_nd_kernel(counts, *_kernel_args(tables), use_heuristic,
-                                                min(max_states, (1 << 31) - 1))
+    return counts, tables, per_state, min(max_states, (1 << 31) - 1)
+
+
+def _too_large(step_counts, used, max_bytes):
+    from .errors import SpaceTooLargeError
+
+    return SpaceTooLargeError(
+        f"astar over {'x'.join(map(str, step_counts))}: more than {used} states touched "
+        f"would exceed the {max_bytes / 2**30:.1f} GiB allowed; raise max_bytes"
+    )
+
+
+def _infeasible_far(step_counts, pair_matrices, waits, counts, use_heuristic, per_state,
+                    expanded, far):
+    if use_heuristic and far[0] >= 0:
+        # the heuristic prunes dead ends early; search without it (within a small memory
+        # budget) for the farthest reachable state that the error message names
+        plain = PairTables(step_counts, pair_matrices, waits, cost_to_go=False)
+        _, more, _, far2, _ = astar_nd_kernel(counts, *_kernel_args(plain), False,
+                                              max(1 << 12, (256 << 20) // per_state))
+        if more >= 0:
+            expanded += more
+            far = far2
+    return None, int(expanded), (None if far[0] < 0 else tuple(int(x) for x in far))
+
+
+def astar_nd(step_counts, pair_matrices, waits, use_heuristic: bool = True,
+             max_bytes: int = 3 << 30):
+    """Optimal k-robot schedule: ``(path or None, expanded states, farthest state or None)``.
+
+    ``pair_matrices``: ``{(a, b): bool (n_a, n_b)}`` dense or :class:`scheduler.TiledMatrix`.
+    Refuses (``SpaceTooLargeError``) when the pair tables plus the touched states would need
+    more than about ``max_bytes``; no product of step counts limits it.
+    """
+    counts, tables, per_state, max_states = _prepare(step_counts, pair_matrices, waits,
+                                                     use_heuristic, max_bytes)
+    path, expanded, used, far, _ = astar_nd_kernel(counts, *_kernel_args(tables),
+                                                   use_heuristic, max_states)
     if expanded == -2:
-        raise SpaceTooLargeError(
-            f"astar over {'x'.join(map(str, step_counts))}: more than {used} states touched "
-            f"would exceed the {max_bytes / 2**30:.1f} GiB allowed; raise max_bytes"
-        )
+        raise _too_large(step_counts, used, max_bytes)
     if path.shape[0] == 0:
-        if use_heuristic and far[0] >= 0:
-            # the heuristic prunes dead ends early; search without it (within a small memory
-            # budget) for the farthest reachable state that the error message names
-            plain = PairTables(step_counts, pair_matrices, waits, cost_to_go=False)
-            _, more, _, far2 = astar_nd_kernel(counts, *_kernel_args(plain), False,
-                                               max(1 << 12, (256 << 20) // per_state))
-            if more >= 0:
-                expanded += more
-                far = far2
-        return None, int(expanded), (None if far[0] < 0 else tuple(int(x) for x in far))
+        return _infeasible_far(step_counts, pair_matrices, waits, counts, use_heuristic,
+                               per_state, expanded, far)
     return path, int(expanded), tuple(int(n) - 1 for n in counts)
+
+
+def astar_nd_budgeted(step_counts, pair_matrices, waits, time_budget_s: float | None = 60.0,
+                      max_expansions: int | None = None, max_bytes: int = 3 << 30):
+    """The exact A* within a budget, else a schedule with a proven gap.
+
+    Returns ``(path or None, expanded, farthest state or None, lower_bound_steps or None,
+    weight or None)``; the last two are None when the exact search finished (the path is
+    optimal, the same as :func:`astar_nd`'s). The exact search gets ``max_expansions``
+    expanded states (None: no limit; deterministic: the same input gives the same path),
+    half of ``time_budget_s`` (None: no limit; a safety net: where the clock stops a search
+    the result depends on the machine) and the memory ``max_bytes``. When one runs out,
+    the smallest open f = g + h is a lower bound on the optimum; weighted A*
+    (``FALLBACK_WEIGHTS``: f = g + w h, no state reopened, h consistent, so the path found
+    costs at most w x optimum) finds an incumbent, then w = 5/4 tries to improve it in the
+    time left; the best one is kept. The lower bound returned is the larger of the exact
+    search's and ceil(makespan / w) of the incumbent's search, so makespan <= w x bound.
+    The w = 2 and w = 5/4 searches get the same expansion budget each; the last fallback
+    search (w = 8) has no time or expansion limit (only the memory one).
+    """
+    counts, tables, per_state, max_states = _prepare(step_counts, pair_matrices, waits,
+                                                     True, max_bytes)
+    args = _kernel_args(tables)
+    t0 = time.perf_counter()
+    deadline = np.inf if time_budget_s is None else t0 + 0.5 * float(time_budget_s)
+    cap = -1 if max_expansions is None else int(max_expansions)
+    path, expanded, used, far, lb = astar_nd_kernel(counts, *args, True, max_states, 1, 1,
+                                                    deadline, cap)
+    if expanded >= 0:
+        if path.shape[0] == 0:
+            return (*_infeasible_far(step_counts, pair_matrices, waits, counts, True,
+                                     per_state, expanded, far), None, None)
+        return path, int(expanded), tuple(int(n) - 1 for n in counts), None, None
+    total = int(used)
+    lower = int(lb)
+    best, best_w = None, None
+    for i, (num, den) in enumerate(FALLBACK_WEIGHTS):
+        last = i == len(FALLBACK_WEIGHTS) - 1
+        dl = np.inf if last or time_budget_s is None else (
+            t0 + 0.75 * float(time_budget_s))
+        p, e, u, _, _ = astar_nd_kernel(counts, *args, True, max_states, num, den, dl,
+                                        -1 if last else cap)
+        total += int(u)
+        if e >= 0 and p.shape[0] == 0:  # pragma: no cover - the exact search would know
+            return None, total, None, None, None
+        if e >= 0:
+            best, best_w = p, num / den
+            break
+    if best is None:
+        raise _too_large(step_counts, total, max_bytes)
+    end = np.inf if time_budget_s is None else t0 + float(time_budget_s)
+    if time.perf_counter() < end and (end < np.inf or cap >= 0):
+        num, den = IMPROVE_WEIGHT
+        p, e, u, _, _ = astar_nd_kernel(counts, *args, True, max_states, num, den, end, cap)
+        total += int(u)
+        if e >= 0 and p.shape[0] and p.shape[0] < best.shape[0]:
+            best, best_w = p, num / den
+    makespan = best.shape[0] - 1
+    lower = max(lower, -(-makespan * 1_000_000 // round(best_w * 1_000_000)))
+    if lower >= makespan:  # the incumbent meets the bound: optimal after all
+        return best, total, tuple(int(n) - 1 for n in counts), None, None
+    return best, total, tuple(int(n) - 1 for n in counts), lower, best_w
 
 
 def useful_waits(waits, busy) -> list[np.ndarray]:

@@ -29,6 +29,10 @@ class Schedule:
     an empty path, makespan -1 and ``farthest_state``) only when asked not to raise.
     ``waits_in_motion``, ``switches``: the tie-break's secondary costs (robot-steps waited at
     moving steps; run/wait switches), set when the solver was given the ``moving`` masks.
+    ``optimal`` False when the exact n-robot A* ran out of its budget (``solve``'s
+    ``time_budget_s`` or ``max_bytes``) and a weighted search found the path: then
+    ``lower_bound_steps`` <= the optimum <= ``makespan_steps`` is proven and ``gap`` =
+    makespan / lower bound - 1 (``weight``: the w of that search, makespan <= w x optimum).
     """
 
     path: np.ndarray
@@ -47,6 +51,16 @@ class Schedule:
     groups: tuple[tuple[int, ...], ...] = ()
     waits_in_motion: int | None = None
     switches: int | None = None
+    optimal: bool = True
+    lower_bound_steps: int | None = None
+    weight: float | None = None
+
+    @property
+    def gap(self) -> float | None:
+        """``makespan / lower bound - 1`` of a budgeted (not proven optimal) schedule."""
+        if self.optimal or self.lower_bound_steps is None:
+            return None
+        return self.makespan_steps / max(1, self.lower_bound_steps) - 1.0
 
     def to_json(self) -> dict:
         """Plain JSON-able dict (the keys of ``sim schedule --json``)."""
@@ -66,6 +80,10 @@ class Schedule:
             "groups": [list(g) for g in self.groups],
             "waits_in_motion": self.waits_in_motion,
             "switches": self.switches,
+        } | ({} if self.optimal else {
+            # only where the budget ran out, so that exact results keep their bytes
+            "optimal": False, "lower_bound_steps": self.lower_bound_steps,
+            "gap": round(self.gap, 6), "weight": self.weight}) | {
             "path": self.path.tolist(),
         }
 

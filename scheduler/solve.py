@@ -22,6 +22,10 @@ GRAPH_ALGOS = ("dijkstra", "astar", "bidijkstra", "biastar")
 EXACT_ALGOS = ("dp", *GRAPH_ALGOS, "dijkstra-matrix")
 LEARNED_ALGOS = ("dqn", "dqn-local")
 ALGOS = (*EXACT_ALGOS, *LEARNED_ALGOS)
+# the n-robot A*'s budget (scheduler.astar_nd_budgeted): states expanded by the exact search
+# (deterministic), and wall seconds as a safety net (half for the exact search)
+DEFAULT_MAX_EXPANSIONS = 20_000_000
+DEFAULT_TIME_BUDGET_S = 120.0
 MATRIX_MAX_VERTICES = 6000  # dense (V, V) float64 adjacency: 288 MB at this size
 
 
@@ -66,6 +70,8 @@ def solve(
     policy_path: str | None = None,
     max_bytes: int = 3 << 30,
     moving=None,
+    time_budget_s: float | None = DEFAULT_TIME_BUDGET_S,
+    max_expansions: int | None = DEFAULT_MAX_EXPANSIONS,
 ) -> Schedule:
     """Fastest collision-free schedule of a coordination space or a 2-D ``bool`` matrix.
 
@@ -86,6 +92,13 @@ def solve(
     Given (``dp`` and ``astar`` only), the solver returns, among the schedules of optimal
     makespan, one with the fewest waits at moving steps and then the fewest switches between
     running and waiting (``scheduler.tiebreak``); the makespan is the same.
+
+    ``max_expansions`` (states expanded; deterministic), ``time_budget_s`` (wall seconds, a
+    safety net) and ``max_bytes`` bound the n-robot A* (``astar``, or ``dp`` above the dense
+    table); None: no limit. When the exact search runs out, a weighted search follows
+    (:func:`scheduler.astar_nd.astar_nd_budgeted`). Then
+    the schedule is feasible but ``optimal`` False, with a proven ``lower_bound_steps`` and
+    ``gap``; the tie-break is skipped for it. Exact results are the same as without budget.
     """
     if algo not in ALGOS:
         raise ScheduleInputError(f"algo {algo!r}: expected one of {', '.join(ALGOS)}")
@@ -116,22 +129,31 @@ def solve(
             raise SpaceTooLargeError(
                 f"the tie-break needs {space.n_cells / 2**30:.1f} GiB of tables for the tiled "
                 f"{'x'.join(map(str, space.step_counts))} space; solve without moving masks")
-        return _solve_tie(space, algo, moving, allow_infeasible, max_bytes)
+        return _solve_tie(space, algo, moving, allow_infeasible, max_bytes, time_budget_s,
+                          max_expansions)
     _load_kernels(algo, k == 2)
     t0 = time.perf_counter()
     groups = interaction_groups(space) if k > 2 else ((tuple(range(k))),)
+    bounds: list[tuple[int, float | None]] = []  # per group: (lower bound or optimum, w)
     if len(groups) > 1:
         def solve_group(sub: CoordinationSpace):
             # a 2-robot group of a tiled pair: the 2-D graph solvers need it dense, dp reads
             # it tiled (the same optimum)
             tiled_pair = sub.n_robots == 2 and not isinstance(sub.matrix, np.ndarray)
-            return _solve_exact(sub, "dp" if tiled_pair else algo, band,
-                                drop_collision_vertices, max_bytes)[:3]
+            out = _solve_exact(sub, "dp" if tiled_pair else algo, band,
+                               drop_collision_vertices, max_bytes, time_budget_s,
+                               max_expansions)
+            if out[0] is not None:
+                bounds.append(out[4] or (len(out[0]) - 1, None))
+            return out[:3]
 
         path, visited, far = solve_groups(space, groups, solve_group)
     else:
-        path, visited, far, representation = _solve_exact(space, algo, band,
-                                                           drop_collision_vertices, max_bytes)
+        path, visited, far, representation, bound = _solve_exact(
+            space, algo, band, drop_collision_vertices, max_bytes, time_budget_s,
+            max_expansions)
+        if path is not None:
+            bounds.append(bound or (len(path) - 1, None))
     elapsed = time.perf_counter() - t0
     if path is not None and len(groups) > 1:
         # the merge is optimal by construction (see scheduler.groups); check it anyway
@@ -145,13 +167,24 @@ def solve(
         return make_schedule(space, None, algo=algo, solve_seconds=elapsed, visited=visited,
                              representation=representation, farthest_state=far,
                              groups=groups)
-    return make_schedule(space, path, algo=algo, solve_seconds=elapsed, visited=visited,
-                         representation=representation, groups=groups)
+    sched = make_schedule(space, path, algo=algo, solve_seconds=elapsed, visited=visited,
+                          representation=representation, groups=groups)
+    weights = [w for _, w in bounds if w is not None]
+    if weights:
+        # every group's optimum is a lower bound of the joint one (its projection), and the
+        # joint makespan is the slowest group's: <= max_g w_g opt_g <= max w x optimum
+        lower = max(b for b, _ in bounds)
+        if lower < sched.makespan_steps:
+            sched = dataclasses.replace(sched, optimal=False, lower_bound_steps=int(lower),
+                                        weight=float(max(weights)))
+    return sched
 
 
 def _solve_exact(space: CoordinationSpace, algo: str, band, drop_collision_vertices: bool,
-                 max_bytes: int):
-    """One group: ``(path or None, visited, farthest state or None, representation)``.
+                 max_bytes: int, time_budget_s: float | None = None,
+                 max_expansions: int | None = None):
+    """One group: ``(path or None, visited, farthest state or None, representation,
+    None or (lower bound, w) where the n-robot A* ran out of its budget)``.
 
     For 3 or more robots ``dp`` uses the dense n-D table when it fits ``max_bytes`` (and no
     pair is tiled) and the (equally exact) implicit A* otherwise, so that no product of step
@@ -159,6 +192,7 @@ def _solve_exact(space: CoordinationSpace, algo: str, band, drop_collision_verti
     """
     k = space.n_robots
     representation = ""
+    bound = None
     if algo == "dp":
         from .dp import dp_2d, dp_nd, dp_nd_table_bytes
         from .tiled import TiledMatrix, dp_tiled
@@ -175,26 +209,38 @@ def _solve_exact(space: CoordinationSpace, algo: str, band, drop_collision_verti
                                  max_bytes=max_bytes)
             visited = space.n_cells
         else:
-            from .astar_nd import astar_nd
-
-            path, visited, far = astar_nd(space.step_counts, space.pair_matrices,
-                                          space.can_wait, use_heuristic=True,
-                                          max_bytes=max_bytes)
+            path, visited, far, bound = _astar(space, True, max_bytes, time_budget_s,
+                                               max_expansions)
     elif k != 2:
-        from .astar_nd import astar_nd
-
-        path, visited, far = astar_nd(space.step_counts, space.pair_matrices, space.can_wait,
-                                      use_heuristic=algo == "astar", max_bytes=max_bytes)
+        path, visited, far, bound = _astar(space, algo == "astar", max_bytes, time_budget_s,
+                                           max_expansions)
     else:
         from .graph import representation_name
 
         representation = representation_name(band, drop_collision_vertices)
         path, visited, far = _solve_graph(space, algo, representation, band, max_bytes)
-    return path, visited, far, representation
+    return path, visited, far, representation, bound
+
+
+def _astar(space: CoordinationSpace, use_heuristic: bool, max_bytes: int,
+           time_budget_s: float | None, max_expansions: int | None):
+    """The n-robot A*: ``(path, visited, farthest, None or (lower bound, w))``; within the
+    budget when it has a heuristic and a time budget (Dijkstra stays unbudgeted)."""
+    from .astar_nd import astar_nd, astar_nd_budgeted
+
+    if use_heuristic and (time_budget_s is not None or max_expansions is not None):
+        path, visited, far, lower, w = astar_nd_budgeted(
+            space.step_counts, space.pair_matrices, space.can_wait,
+            time_budget_s=time_budget_s, max_expansions=max_expansions, max_bytes=max_bytes)
+        return path, visited, far, None if w is None else (lower, w)
+    path, visited, far = astar_nd(space.step_counts, space.pair_matrices, space.can_wait,
+                                  use_heuristic=use_heuristic, max_bytes=max_bytes)
+    return path, visited, far, None
 
 
 def _solve_tie(space: CoordinationSpace, algo: str, moving, allow_infeasible: bool,
-               max_bytes: int) -> Schedule:
+               max_bytes: int, time_budget_s: float | None = None,
+               max_expansions: int | None = None) -> Schedule:
     """``dp`` / ``astar`` with the tie-break among shortest schedules (``scheduler.tiebreak``)."""
     from .tiebreak import astar_tie, dp_2d_tie, dp_nd_tie, dp_nd_tie_bytes, moving_masks
 
@@ -205,10 +251,13 @@ def _solve_tie(space: CoordinationSpace, algo: str, moving, allow_infeasible: bo
     shortcut = _pure_parallel_tie(space, algo, masks)
     if shortcut is not None:
         return shortcut
-    plain = solve(space, algo, allow_infeasible=True, max_bytes=max_bytes)
+    plain = solve(space, algo, allow_infeasible=True, max_bytes=max_bytes,
+                  time_budget_s=time_budget_s, max_expansions=max_expansions)
     if not plain.feasible:
         if not allow_infeasible:
             raise _infeasible(space, algo, plain.farthest_state)
+        return plain
+    if not plain.optimal:  # the budget ran out: the tie-break's search would not end sooner
         return plain
     if (algo, "tie") not in _LOADED:
         _LOADED.add((algo, "tie"))

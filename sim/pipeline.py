@@ -678,11 +678,16 @@ def summary_lines(result: RunResult) -> list[str]:
                          f"combined per-step motion {sum(p['max_step_motion_m']):.4f} m; a "
                          "collision between steps could be missed (raise --clearance)")
     if result.schedule["feasible"]:
-        lines.append(f"optimal makespan: {mk['optimal_steps']} steps "
+        best = "optimal" if result.schedule.get("optimal", True) else "best found"
+        lines.append(f"{best} makespan: {mk['optimal_steps']} steps "
                      f"({mk['optimal_seconds']:.3f} s)"
                      f"; sequential {mk['sequential_steps']} steps "
                      f"({100 * mk['saving_vs_sequential']:.1f} % saved); pure parallel "
                      f"{'free' if mk['pure_parallel_free'] else 'collides'}")
+        if result.schedule.get("optimal") is False:
+            lines.append(f"  not proven optimal (the exact search ran out of its budget): "
+                         f"lower bound {result.schedule['lower_bound_steps']} steps, gap <= "
+                         f"{100 * result.schedule['gap']:.2f} %")
     else:
         lines.append(f"no collision-free schedule; farthest state "
                      f"{result.schedule['farthest_state']}")

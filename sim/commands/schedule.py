@@ -75,6 +75,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"  {schedule.algo}{rep}: makespan {schedule.makespan_steps} steps "
               f"({schedule.seconds:.3f} s), weighted cost {schedule.weighted_cost}, "
               f"{schedule.visited} visited, solved in {schedule.solve_seconds * 1e3:.2f} ms")
+        if not schedule.optimal:
+            print(f"  not proven optimal (the exact search ran out of its budget): lower "
+                  f"bound {schedule.lower_bound_steps} steps, gap <= {100 * schedule.gap:.2f} %")
         seq = "free" if schedule.sequential_free else "in collision"
         diag = "free" if schedule.diagonal_free else "in collision"
         print(f"  baselines: sequential {schedule.sequential_steps} steps ({seq}); "

@@ -239,7 +239,9 @@ def _solve_waits_at_standstill(space, programs, limits, algo: str):
         return plain
     _, waits, switches = path_cost(sched.path, space.step_counts, moving)
     label = (f"{algo} waits at standstill" if sched.makespan_steps == plain.makespan_steps
-             else f"{algo} waits at standstill (plain optimum {plain.makespan_steps})")
+             else f"{algo} waits at standstill (plain optimum {plain.makespan_steps})"
+             if plain.optimal else f"{algo} waits at standstill (plain schedule "
+             f"{plain.makespan_steps}, not proven optimal)")
     return dataclasses.replace(sched, algo=label, waits_in_motion=int(waits),
                                switches=int(switches),
                                solve_seconds=sched.solve_seconds + plain.solve_seconds)
