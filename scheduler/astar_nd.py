@@ -394,7 +394,8 @@ def astar_nd_budgeted(step_counts, pair_matrices, waits, time_budget_s: float | 
     time left; the best one is kept. The lower bound returned is the larger of the exact
     search's and ceil(makespan / w) of the incumbent's search, so makespan <= w x bound.
     The w = 2 and w = 5/4 searches get the same expansion budget each; the last fallback
-    search (w = 8) has no time or expansion limit (only the memory one).
+    search (w = 8) has no expansion limit, only the time left and the memory; when it too
+    runs out, ``(None, states, None, lower bound, inf)``.
     """
     counts, tables, per_state, max_states = _prepare(step_counts, pair_matrices, waits,
                                                      True, max_bytes)
@@ -414,8 +415,8 @@ def astar_nd_budgeted(step_counts, pair_matrices, waits, time_budget_s: float | 
     best, best_w = None, None
     for i, (num, den) in enumerate(FALLBACK_WEIGHTS):
         last = i == len(FALLBACK_WEIGHTS) - 1
-        dl = np.inf if last or time_budget_s is None else (
-            t0 + 0.75 * float(time_budget_s))
+        dl = np.inf if time_budget_s is None else (
+            t0 + (1.0 if last else 0.75) * float(time_budget_s))
         p, e, u, _, _ = astar_nd_kernel(counts, *args, True, max_states, num, den, dl,
                                         -1 if last else cap)
         total += int(u)
@@ -424,8 +425,8 @@ def astar_nd_budgeted(step_counts, pair_matrices, waits, time_budget_s: float | 
         if e >= 0:
             best, best_w = p, num / den
             break
-    if best is None:
-        raise _too_large(step_counts, total, max_bytes)
+    if best is None:  # the caller falls back to a constructed schedule (or refuses)
+        return None, total, None, lower, float("inf")
     end = np.inf if time_budget_s is None else t0 + float(time_budget_s)
     if time.perf_counter() < end and (end < np.inf or cap >= 0):
         num, den = IMPROVE_WEIGHT

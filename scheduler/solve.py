@@ -25,7 +25,7 @@ ALGOS = (*EXACT_ALGOS, *LEARNED_ALGOS)
 # the n-robot A*'s budget (scheduler.astar_nd_budgeted): states expanded by the exact search
 # (deterministic), and wall seconds as a safety net (half for the exact search)
 DEFAULT_MAX_EXPANSIONS = 20_000_000
-DEFAULT_TIME_BUDGET_S = 120.0
+DEFAULT_TIME_BUDGET_S = 60.0
 MATRIX_MAX_VERTICES = 6000  # dense (V, V) float64 adjacency: 288 MB at this size
 
 
@@ -232,6 +232,20 @@ def _astar(space: CoordinationSpace, use_heuristic: bool, max_bytes: int,
         path, visited, far, lower, w = astar_nd_budgeted(
             space.step_counts, space.pair_matrices, space.can_wait,
             time_budget_s=time_budget_s, max_expansions=max_expansions, max_bytes=max_bytes)
+        if w == float("inf"):  # no weighted search ended within the budget
+            from .schedule import sequential_free, sequential_path
+
+            if not sequential_free(space):
+                raise SpaceTooLargeError(
+                    f"astar over {'x'.join(map(str, space.step_counts))}: neither the exact "
+                    f"nor the weighted searches ended within {time_budget_s} s / "
+                    f"{max_expansions} expansions / {max_bytes / 2**30:.1f} GiB, and running "
+                    "the robots one after the other collides; raise the budget")
+            # one robot after the other: sum(n_r - 1) <= k max(n_r - 1) <= k x optimum
+            path = sequential_path(space.step_counts)
+            k = space.n_robots
+            lower = max(lower, -(-(len(path) - 1) // k))
+            return path, visited, space.goal, (lower, float(k))
         return path, visited, far, None if w is None else (lower, w)
     path, visited, far = astar_nd(space.step_counts, space.pair_matrices, space.can_wait,
                                   use_heuristic=use_heuristic, max_bytes=max_bytes)
