@@ -393,9 +393,8 @@ def astar_nd_budgeted(step_counts, pair_matrices, waits, time_budget_s: float | 
     costs at most w x optimum) finds an incumbent, then w = 5/4 tries to improve it in the
     time left; the best one is kept. The lower bound returned is the larger of the exact
     search's and ceil(makespan / w) of the incumbent's search, so makespan <= w x bound.
-    The w = 2 and w = 5/4 searches get the same expansion budget each; the last fallback
-    search (w = 8) has no expansion limit, only the time left and the memory; when it too
-    runs out, ``(None, states, None, lower bound, inf)``.
+    Each weighted search (w = 2, 8, 5/4) gets the same expansion budget, and the time left;
+    when w = 8 too runs out, ``(None, states, None, lower bound, inf)``.
     """
     counts, tables, per_state, max_states = _prepare(step_counts, pair_matrices, waits,
                                                      True, max_bytes)
@@ -417,8 +416,7 @@ def astar_nd_budgeted(step_counts, pair_matrices, waits, time_budget_s: float | 
         last = i == len(FALLBACK_WEIGHTS) - 1
         dl = np.inf if time_budget_s is None else (
             t0 + (1.0 if last else 0.75) * float(time_budget_s))
-        p, e, u, _, _ = astar_nd_kernel(counts, *args, True, max_states, num, den, dl,
-                                        -1 if last else cap)
+        p, e, u, _, _ = astar_nd_kernel(counts, *args, True, max_states, num, den, dl, cap)
         total += int(u)
         if e >= 0 and p.shape[0] == 0:  # pragma: no cover - the exact search would know
             return None, total, None, None, None

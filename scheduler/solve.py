@@ -24,7 +24,7 @@ LEARNED_ALGOS = ("dqn", "dqn-local")
 ALGOS = (*EXACT_ALGOS, *LEARNED_ALGOS)
 # the n-robot A*'s budget (scheduler.astar_nd_budgeted): states expanded by the exact search
 # (deterministic), and wall seconds as a safety net (half for the exact search)
-DEFAULT_MAX_EXPANSIONS = 20_000_000
+DEFAULT_MAX_EXPANSIONS = 4_000_000
 DEFAULT_TIME_BUDGET_S = 60.0
 MATRIX_MAX_VERTICES = 6000  # dense (V, V) float64 adjacency: 288 MB at this size
 
