@@ -55,12 +55,12 @@ def test_tiny_budget_gives_valid_path_with_proven_gap(case):
 
 
 def test_fallback_taken_and_deterministic():
-    """A budget of 0 expansions forces the fallback; the same input gives the same bytes."""
+    """A budget of 1000 expansions forces the fallback; the same input gives the same path."""
     space = linked_chain(*CASES[0])
     a = astar_nd_budgeted(space.step_counts, space.pair_matrices, space.can_wait,
-                          time_budget_s=None, max_expansions=0)
+                          time_budget_s=None, max_expansions=1000)
     b = astar_nd_budgeted(space.step_counts, space.pair_matrices, space.can_wait,
-                          time_budget_s=None, max_expansions=0)
+                          time_budget_s=None, max_expansions=1000)
     path, _, far, lower, w = a
     assert w is not None and lower is not None and far == space.goal
     assert np.array_equal(path, b[0]) and lower == b[3] and w == b[4]
@@ -91,9 +91,28 @@ def test_budgeted_group_bounds_merge():
     pairs.update({(a + 4, b + 4): m for (a, b), m in two.pair_matrices.items()})
     space = CoordinationSpace(n1 + n2, pairs, one.can_wait + two.can_wait)
     exact = scheduler.solve(space, "astar", time_budget_s=None, max_expansions=None)
-    sched = scheduler.solve(space, "astar", time_budget_s=None, max_expansions=0)
+    sched = scheduler.solve(space, "astar", time_budget_s=None, max_expansions=1000)
     assert len(sched.groups) == 2 and path_problem(space, sched.path) is None
     assert sched.makespan_steps >= exact.makespan_steps
     if not sched.optimal:
+        assert sched.lower_bound_steps <= exact.makespan_steps
+        assert sched.makespan_steps <= sched.weight * sched.lower_bound_steps
+
+
+def test_no_search_ends_gives_sequential_or_refuses():
+    """With 0 expansions the one-after-the-other schedule (w = k) or a clear refusal."""
+    from scheduler import SpaceTooLargeError
+    from scheduler.schedule import sequential_free
+
+    for case in CASES:
+        space = linked_chain(*case)
+        exact = scheduler.solve(space, "astar", time_budget_s=None, max_expansions=None)
+        if not sequential_free(space):
+            with pytest.raises(SpaceTooLargeError, match="raise the budget"):
+                scheduler.solve(space, "astar", time_budget_s=None, max_expansions=0)
+            continue
+        sched = scheduler.solve(space, "astar", time_budget_s=None, max_expansions=0)
+        assert path_problem(space, sched.path) is None and not sched.optimal
+        assert sched.makespan_steps == sched.sequential_steps and sched.weight == 4.0
         assert sched.lower_bound_steps <= exact.makespan_steps
         assert sched.makespan_steps <= sched.weight * sched.lower_bound_steps
