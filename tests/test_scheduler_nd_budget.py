@@ -104,8 +104,18 @@ def test_no_search_ends_gives_sequential_or_refuses():
     from scheduler import SpaceTooLargeError
     from scheduler.schedule import sequential_free
 
-    for case in CASES:
-        space = linked_chain(*case)
+    spaces = [linked_chain(*case) for case in CASES]
+    for sp in spaces[:2]:  # the same chains with the one-after-the-other cells freed
+        pairs = {}
+        for key, mat in sp.pair_matrices.items():
+            m = mat.copy()
+            m[:, 0] = False
+            m[-1, :] = False
+            pairs[key] = m
+        waits = tuple(np.concatenate([[True], w[1:]]) for w in sp.can_wait)
+        spaces.append(CoordinationSpace(sp.step_counts, pairs, waits))
+    assert any(sequential_free(sp) for sp in spaces)
+    for space in spaces:
         exact = scheduler.solve(space, "astar", time_budget_s=None, max_expansions=None)
         if not sequential_free(space):
             with pytest.raises(SpaceTooLargeError, match="raise the budget"):
