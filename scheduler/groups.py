@@ -78,7 +78,14 @@ def binding_pairs(space: CoordinationSpace) -> list[tuple[int, int]]:
 
 def interaction_groups(space: CoordinationSpace) -> tuple[tuple[int, ...], ...]:
     """Robots linked by binding pairs, as sorted tuples ordered by their first robot."""
-    parent = list(range(space.n_robots))
+    return linked_groups(space.n_robots, binding_pairs(space))
+
+
+def linked_groups(n_robots: int, links) -> tuple[tuple[int, ...], ...]:
+    """Robots ``0 .. n_robots - 1`` joined by chains of ``links`` (pairs ``(a, b)``): the
+    connected components, as sorted tuples ordered by their first robot (a robot without
+    links is a group of its own)."""
+    parent = list(range(n_robots))
 
     def root(r: int) -> int:
         while parent[r] != r:
@@ -86,12 +93,12 @@ def interaction_groups(space: CoordinationSpace) -> tuple[tuple[int, ...], ...]:
             r = parent[r]
         return r
 
-    for a, b in binding_pairs(space):
+    for a, b in links:
         ra, rb = root(a), root(b)
         if ra != rb:
             parent[max(ra, rb)] = min(ra, rb)
     groups: dict[int, list[int]] = {}
-    for r in range(space.n_robots):
+    for r in range(n_robots):
         groups.setdefault(root(r), []).append(r)
     return tuple(tuple(g) for g in sorted(groups.values()))
 

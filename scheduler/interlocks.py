@@ -286,19 +286,12 @@ def align_restarts(path: np.ndarray, pair_matrices: Mapping[tuple[int, int], np.
 
 def _groups(partners: Mapping[int, set[int]]) -> dict[int, frozenset[int]]:
     """Per robot, the robots linked to it by a chain of partners (itself included)."""
-    out: dict[int, frozenset[int]] = {}
-    for r in sorted(partners):
-        if r in out:
-            continue
-        seen, todo = {r}, [r]
-        while todo:
-            for b in partners[todo.pop()]:
-                if b not in seen:
-                    seen.add(b)
-                    todo.append(b)
-        for b in seen:
-            out[b] = frozenset(seen)
-    return out
+    from .groups import linked_groups
+
+    links = [(a, b) for a, others in partners.items() for b in others]
+    n_robots = 1 + max([*partners, *(b for _, b in links)], default=-1)
+    return {r: frozenset(g) for g in linked_groups(n_robots, links) for r in g
+            if r in partners}
 
 
 def release_signallers(waiter: int, partners: set[int], group: frozenset[int],
