@@ -73,7 +73,7 @@ def _hash_state(state, k):  # pragma: no cover - compiled
 @numba.njit(cache=True)  # not nogil: it reads the clock through numba.objmode
 def astar_nd_kernel(counts, meta, offs, bits, waits, wait_off, rows, cols, tslot, pool,
                     owner, stats, use_h, max_states, wnum=1, wden=1,
-                    deadline=np.inf, max_expanded=-1):  # pragma: no cover - compiled
+                    deadline=np.inf, max_expanded=-1, upper=-1):  # pragma: no cover - compiled
     """Returns ``(path int64 (S, k) or empty, expanded, generated, farthest state (k,),
     lower bound)``; ``expanded`` is -2 when more than ``max_states`` states would be stored
     and -3 when ``time.perf_counter()`` passed ``deadline`` (checked every 4096 expansions)
@@ -82,7 +82,9 @@ def astar_nd_kernel(counts, meta, offs, bits, waits, wait_off, rows, cols, tslot
     ``wnum / wden`` = w >= 1 orders the open list by ``wden g + wnum h`` (weighted A*: no
     state is reopened, so with a consistent h the path found costs at most w x optimum).
     With w = 1 the lower bound is the smallest open f when the search stopped (every
-    schedule passes an open state, whose f = g + h does not exceed its makespan)."""
+    schedule passes an open state, whose f = g + h does not exceed its makespan).
+    ``upper`` > 0: only paths of fewer than ``upper`` moves are sought (a state with
+    g + h >= upper is not stored: h is admissible); none found: an empty path."""
     k = counts.shape[0]
     n_pairs = meta.shape[0]
     f_max = 1
@@ -212,7 +214,7 @@ def astar_nd_kernel(counts, meta, offs, bits, waits, wait_off, rows, cols, tslot
                     break
                 if use_h and d > h:
                     h = d
-            if dead:
+            if dead or (upper > 0 and g + h >= upper):
                 continue
             for r in range(k):
                 nxt[r] = state[r] + ((m >> r) & 1)
@@ -379,7 +381,8 @@ def astar_nd(step_counts, pair_matrices, waits, use_heuristic: bool = True,
 
 
 def astar_nd_budgeted(step_counts, pair_matrices, waits, time_budget_s: float | None = 60.0,
-                      max_expansions: int | None = None, max_bytes: int = 3 << 30):
+                      max_expansions: int | None = None, max_bytes: int = 3 << 30,
+                      fallback=None):
     """The exact A* within a budget, else a schedule with a proven gap.
 
     Returns ``(path or None, expanded, farthest state or None, lower_bound_steps or None,
@@ -395,6 +398,12 @@ def astar_nd_budgeted(step_counts, pair_matrices, waits, time_budget_s: float | 
     search's and ceil(makespan / w) of the incumbent's search, so makespan <= w x bound.
     Each weighted search (w = 2, 8, 5/4) gets the same expansion budget, and the time left;
     when w = 8 too runs out, ``(None, states, None, lower bound, inf)``.
+
+    ``fallback``: a callable ``(lower bound) -> path or None`` (e.g. prioritized planning,
+    :mod:`scheduler.prioritized`), called once the exact search has run out; its path is the
+    first incumbent (returned as optimal where it meets the lower bound), and the weighted
+    searches then only look for shorter paths (a state with g + h >= its makespan is not
+    stored). When it is kept, the weight returned is its makespan / lower bound.
     """
     counts, tables, per_state, max_states = _prepare(step_counts, pair_matrices, waits,
                                                      True, max_bytes)
@@ -411,32 +420,49 @@ def astar_nd_budgeted(step_counts, pair_matrices, waits, time_budget_s: float | 
         return path, int(expanded), tuple(int(n) - 1 for n in counts), None, None
     total = int(used)
     lower = int(lb)
-    best, best_w = None, None
+    goal = tuple(int(n) - 1 for n in counts)
+    best, best_w, proven = None, None, lower
+    if fallback is not None:
+        best = fallback(lower)
+        if best is not None and best.shape[0] - 1 <= lower:  # meets the bound: optimal
+            return best, total, goal, None, None
+    # a weighted search that ends proves optimum >= makespan / w; not one that was cut by
+    # an incumbent's makespan (states on an optimal path may have been cut)
+    cut = best is not None
     for i, (num, den) in enumerate(FALLBACK_WEIGHTS):
         last = i == len(FALLBACK_WEIGHTS) - 1
         dl = np.inf if time_budget_s is None else (
             t0 + (1.0 if last else 0.75) * float(time_budget_s))
-        p, e, u, _, _ = astar_nd_kernel(counts, *args, True, max_states, num, den, dl, cap)
+        p, e, u, _, _ = astar_nd_kernel(counts, *args, True, max_states, num, den, dl, cap,
+                                        best.shape[0] - 1 if cut else -1)
         total += int(u)
-        if e >= 0 and p.shape[0] == 0:  # pragma: no cover - the exact search would know
+        if e >= 0 and p.shape[0] == 0 and not cut:  # pragma: no cover - exact knows
             return None, total, None, None, None
         if e >= 0:
-            best, best_w = p, num / den
+            if p.shape[0]:
+                best, best_w = p, num / den
+                if not cut:
+                    proven = max(proven, -(-(p.shape[0] - 1) * den // num))
             break
     if best is None:  # the caller falls back to a constructed schedule (or refuses)
         return None, total, None, lower, float("inf")
     end = np.inf if time_budget_s is None else t0 + float(time_budget_s)
     if time.perf_counter() < end and (end < np.inf or cap >= 0):
         num, den = IMPROVE_WEIGHT
-        p, e, u, _, _ = astar_nd_kernel(counts, *args, True, max_states, num, den, end, cap)
+        p, e, u, _, _ = astar_nd_kernel(counts, *args, True, max_states, num, den, end, cap,
+                                        best.shape[0] - 1 if cut else -1)
         total += int(u)
         if e >= 0 and p.shape[0] and p.shape[0] < best.shape[0]:
             best, best_w = p, num / den
+            if not cut:
+                proven = max(proven, -(-(p.shape[0] - 1) * den // num))
     makespan = best.shape[0] - 1
-    lower = max(lower, -(-makespan * 1_000_000 // round(best_w * 1_000_000)))
+    lower = max(lower, proven)
     if lower >= makespan:  # the incumbent meets the bound: optimal after all
-        return best, total, tuple(int(n) - 1 for n in counts), None, None
-    return best, total, tuple(int(n) - 1 for n in counts), lower, best_w
+        return best, total, goal, None, None
+    if best_w is None:  # the fallback's path was kept
+        best_w = makespan / lower
+    return best, total, goal, lower, best_w
 
 
 def useful_waits(waits, busy) -> list[np.ndarray]:

@@ -30,9 +30,11 @@ class Schedule:
     ``waits_in_motion``, ``switches``: the tie-break's secondary costs (robot-steps waited at
     moving steps; run/wait switches), set when the solver was given the ``moving`` masks.
     ``optimal`` False when the exact n-robot A* ran out of its budget (``solve``'s
-    ``time_budget_s`` or ``max_bytes``) and a weighted search found the path: then
+    ``time_budget_s`` or ``max_bytes``) and a fallback found the path: then
     ``lower_bound_steps`` <= the optimum <= ``makespan_steps`` is proven and ``gap`` =
-    makespan / lower bound - 1 (``weight``: the w of that search, makespan <= w x optimum).
+    makespan / lower bound - 1 (``weight``: the w of that search, makespan <= w x optimum;
+    for prioritized planning, its makespan / lower bound). ``fallback``: how that schedule
+    was found (prioritized planning and its order, a weighted A*, one robot after the other).
     """
 
     path: np.ndarray
@@ -54,6 +56,7 @@ class Schedule:
     optimal: bool = True
     lower_bound_steps: int | None = None
     weight: float | None = None
+    fallback: str | None = None
 
     @property
     def gap(self) -> float | None:
@@ -83,7 +86,8 @@ class Schedule:
         } | ({} if self.optimal else {
             # only where the budget ran out, so that exact results keep their bytes
             "optimal": False, "lower_bound_steps": self.lower_bound_steps,
-            "gap": round(self.gap, 6), "weight": self.weight}) | {
+            "gap": round(self.gap, 6), "weight": self.weight,
+            "fallback": self.fallback}) | {
             "path": self.path.tolist(),
         }
 

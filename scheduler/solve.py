@@ -134,7 +134,8 @@ def solve(
     _load_kernels(algo, k == 2)
     t0 = time.perf_counter()
     groups = interaction_groups(space) if k > 2 else ((tuple(range(k))),)
-    bounds: list[tuple[int, float | None]] = []  # per group: (lower bound or optimum, w)
+    # per group: (lower bound or optimum, w or None, how the budgeted schedule was found)
+    bounds: list[tuple[int, float | None, str | None]] = []
     if len(groups) > 1:
         def solve_group(sub: CoordinationSpace):
             # a 2-robot group of a tiled pair: the 2-D graph solvers need it dense, dp reads
@@ -144,7 +145,7 @@ def solve(
                                drop_collision_vertices, max_bytes, time_budget_s,
                                max_expansions)
             if out[0] is not None:
-                bounds.append(out[4] or (len(out[0]) - 1, None))
+                bounds.append(out[4] or (len(out[0]) - 1, None, None))
             return out[:3]
 
         path, visited, far = solve_groups(space, groups, solve_group)
@@ -153,7 +154,7 @@ def solve(
             space, algo, band, drop_collision_vertices, max_bytes, time_budget_s,
             max_expansions)
         if path is not None:
-            bounds.append(bound or (len(path) - 1, None))
+            bounds.append(bound or (len(path) - 1, None, None))
     elapsed = time.perf_counter() - t0
     if path is not None and len(groups) > 1:
         # the merge is optimal by construction (see scheduler.groups); check it anyway
@@ -169,14 +170,15 @@ def solve(
                              groups=groups)
     sched = make_schedule(space, path, algo=algo, solve_seconds=elapsed, visited=visited,
                           representation=representation, groups=groups)
-    weights = [w for _, w in bounds if w is not None]
+    weights = [w for _, w, _ in bounds if w is not None]
     if weights:
         # every group's optimum is a lower bound of the joint one (its projection), and the
         # joint makespan is the slowest group's: <= max_g w_g opt_g <= max w x optimum
-        lower = max(b for b, _ in bounds)
+        lower = max(b for b, _, _ in bounds)
         if lower < sched.makespan_steps:
+            how = "; ".join(h for _, _, h in bounds if h)
             sched = dataclasses.replace(sched, optimal=False, lower_bound_steps=int(lower),
-                                        weight=float(max(weights)))
+                                        weight=float(max(weights)), fallback=how or None)
     return sched
 
 
@@ -184,7 +186,7 @@ def _solve_exact(space: CoordinationSpace, algo: str, band, drop_collision_verti
                  max_bytes: int, time_budget_s: float | None = None,
                  max_expansions: int | None = None):
     """One group: ``(path or None, visited, farthest state or None, representation,
-    None or (lower bound, w) where the n-robot A* ran out of its budget)``.
+    None or (lower bound, w, how) where the n-robot A* ran out of its budget)``.
 
     For 3 or more robots ``dp`` uses the dense n-D table when it fits ``max_bytes`` (and no
     pair is tiled) and the (equally exact) implicit A* otherwise, so that no product of step
@@ -224,29 +226,50 @@ def _solve_exact(space: CoordinationSpace, algo: str, band, drop_collision_verti
 
 def _astar(space: CoordinationSpace, use_heuristic: bool, max_bytes: int,
            time_budget_s: float | None, max_expansions: int | None):
-    """The n-robot A*: ``(path, visited, farthest, None or (lower bound, w))``; within the
+    """The n-robot A*: ``(path, visited, farthest, None or (lower bound, w, how the path was
+    found))``; within the
     budget when it has a heuristic and a time budget (Dijkstra stays unbudgeted)."""
     from .astar_nd import astar_nd, astar_nd_budgeted
 
     if use_heuristic and (time_budget_s is not None or max_expansions is not None):
+        from .prioritized import prioritized
+
+        found = {}
+
+        def fallback(lower: int):
+            # prioritized planning (every order of the units), the weighted searches' first
+            # incumbent; stops early at a schedule that meets the exact search's bound
+            found["prioritized"] = res = prioritized(
+                space.step_counts, space.pair_matrices, space.can_wait, lower=lower)
+            return res.path
+
         path, visited, far, lower, w = astar_nd_budgeted(
             space.step_counts, space.pair_matrices, space.can_wait,
-            time_budget_s=time_budget_s, max_expansions=max_expansions, max_bytes=max_bytes)
-        if w == float("inf"):  # no weighted search ended within the budget
+            time_budget_s=time_budget_s, max_expansions=max_expansions, max_bytes=max_bytes,
+            fallback=fallback)
+        res = found.get("prioritized")
+        how = None
+        if res is not None and path is not None and path is res.path:
+            how = f"prioritized planning, order {list(res.order)}, waits {res.trace}"
+        if w == float("inf"):  # pragma: no cover - prioritized planning in the order
+            # 0, 1, ... finds the one-after-the-other schedule where that is free
             from .schedule import sequential_free, sequential_path
 
             if not sequential_free(space):
                 raise SpaceTooLargeError(
                     f"astar over {'x'.join(map(str, space.step_counts))}: neither the exact "
                     f"nor the weighted searches ended within {time_budget_s} s / "
-                    f"{max_expansions} expansions / {max_bytes / 2**30:.1f} GiB, and running "
-                    "the robots one after the other collides; raise the budget")
+                    f"{max_expansions} expansions / {max_bytes / 2**30:.1f} GiB, prioritized "
+                    "planning found no schedule in any order, and running the robots one "
+                    "after the other collides; raise the budget")
             # one robot after the other: sum(n_r - 1) <= k max(n_r - 1) <= k x optimum
             path = sequential_path(space.step_counts)
             k = space.n_robots
             lower = max(lower, -(-(len(path) - 1) // k))
-            return path, visited, space.goal, (lower, float(k))
-        return path, visited, far, None if w is None else (lower, w)
+            return path, visited, space.goal, (lower, float(k), "one robot after the other")
+        if w is None:
+            return path, visited, far, None
+        return path, visited, far, (lower, w, how or f"weighted A* (w = {w:g})")
     path, visited, far = astar_nd(space.step_counts, space.pair_matrices, space.can_wait,
                                   use_heuristic=use_heuristic, max_bytes=max_bytes)
     return path, visited, far, None

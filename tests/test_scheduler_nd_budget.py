@@ -99,8 +99,9 @@ def test_budgeted_group_bounds_merge():
         assert sched.makespan_steps <= sched.weight * sched.lower_bound_steps
 
 
-def test_no_search_ends_gives_sequential_or_refuses():
-    """With 0 expansions the one-after-the-other schedule (w = k) or a clear refusal."""
+def test_no_search_ends_gives_prioritized_or_refuses():
+    """With 0 expansions prioritized planning's schedule (never worse than one robot after
+    the other where that is free), with a proven bound, or a clear refusal."""
     from scheduler import SpaceTooLargeError
     from scheduler.schedule import sequential_free
 
@@ -117,12 +118,18 @@ def test_no_search_ends_gives_sequential_or_refuses():
     assert any(sequential_free(sp) for sp in spaces)
     for space in spaces:
         exact = scheduler.solve(space, "astar", time_budget_s=None, max_expansions=None)
-        if not sequential_free(space):
-            with pytest.raises(SpaceTooLargeError, match="raise the budget"):
-                scheduler.solve(space, "astar", time_budget_s=None, max_expansions=0)
+        try:
+            sched = scheduler.solve(space, "astar", time_budget_s=None, max_expansions=0)
+        except SpaceTooLargeError as exc:
+            assert not sequential_free(space) and "raise the budget" in str(exc)
             continue
-        sched = scheduler.solve(space, "astar", time_budget_s=None, max_expansions=0)
-        assert path_problem(space, sched.path) is None and not sched.optimal
-        assert sched.makespan_steps == sched.sequential_steps and sched.weight == 4.0
+        assert path_problem(space, sched.path) is None
+        assert sched.makespan_steps >= exact.makespan_steps
+        if sequential_free(space):
+            assert sched.makespan_steps <= sched.sequential_steps
+        if sched.optimal:
+            assert sched.makespan_steps == exact.makespan_steps
+            continue
+        assert sched.fallback.startswith("prioritized planning, order [")
         assert sched.lower_bound_steps <= exact.makespan_steps
-        assert sched.makespan_steps <= sched.weight * sched.lower_bound_steps
+        assert sched.makespan_steps <= sched.weight * sched.lower_bound_steps * (1 + 1e-12)
