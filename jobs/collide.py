@@ -98,6 +98,24 @@ def obb_apart(Ca, Ra, ha, Cb, Rb, hb, margin):
 
 
 @numba.njit(cache=True)
+def _rotation(T, s, m, R):
+    """``R (3, 3) = T[s, m, :3, :3]`` (a C-contiguous copy)."""
+    for i in range(3):
+        for j in range(3):
+            R[i, j] = T[s, m, i, j]
+
+
+@numba.njit(cache=True)
+def _grown(out):
+    """``out (N, 4)`` copied into the first rows of a ``(2 N, 4)`` array."""
+    bigger = np.empty((2 * out.shape[0], out.shape[1]), dtype=out.dtype)
+    for i in range(out.shape[0]):
+        for j in range(out.shape[1]):
+            bigger[i, j] = out[i, j]
+    return bigger
+
+
+@numba.njit(cache=True)
 def _candidates(boxes, T, centre, half, static_boxes, rule, contact, clearance_m, ii, jj):
     """The (step index, kind, i, j) rows, in that sort order, that FCL must decide: kind 0
     mesh ``i`` within ``clearance_m`` of static body ``j`` (``rule (L, B)``: 0 checked, 1
@@ -105,11 +123,18 @@ def _candidates(boxes, T, centre, half, static_boxes, rule, contact, clearance_m
     in contact; both by world box gap (``boxes (S, L, 2, 3)``), then by the oriented local
     boxes (``centre, half (L, 3)`` posed by ``T (S, L, 4, 4)``), conservatively."""
     n_steps, n_links = boxes.shape[0], boxes.shape[1]
+    # Scalar loops and C-contiguous scratch arrays only (no slices, array expressions or
+    # np.concatenate): one specialisation of obb_apart, and a short compile on a fresh cache.
     n = 0
     out = np.empty((64, 4), dtype=np.int64)
-    eye = np.eye(3)
+    eye = np.zeros((3, 3))
+    for k in range(3):
+        eye[k, k] = 1.0
     ca = np.empty(3)
     cb = np.empty(3)
+    hb = np.empty(3)
+    Ra = np.empty((3, 3))
+    Rb = np.empty((3, 3))
     for s in range(n_steps):
         for li in range(n_links):
             for bi in range(static_boxes.shape[0]):
@@ -123,11 +148,12 @@ def _candidates(boxes, T, centre, half, static_boxes, rule, contact, clearance_m
                                               + T[s, li, k, 1] * centre[li, 1]
                                               + T[s, li, k, 2] * centre[li, 2])
                     cb[k] = 0.5 * (static_boxes[bi, 0, k] + static_boxes[bi, 1, k])
-                hb = 0.5 * (static_boxes[bi, 1] - static_boxes[bi, 0])
-                if obb_apart(ca, T[s, li, :3, :3], half[li], cb, eye, hb, clearance_m):
+                    hb[k] = 0.5 * (static_boxes[bi, 1, k] - static_boxes[bi, 0, k])
+                _rotation(T, s, li, Ra)
+                if obb_apart(ca, Ra, half[li], cb, eye, hb, clearance_m):
                     continue
                 if n == out.shape[0]:
-                    out = np.concatenate((out, np.empty_like(out)))
+                    out = _grown(out)
                 out[n, 0], out[n, 1], out[n, 2], out[n, 3] = s, 0, li, bi
                 n += 1
         for p in range(ii.shape[0]):
@@ -141,10 +167,12 @@ def _candidates(boxes, T, centre, half, static_boxes, rule, contact, clearance_m
                 cb[k] = T[s, b, k, 3] + (T[s, b, k, 0] * centre[b, 0]
                                          + T[s, b, k, 1] * centre[b, 1]
                                          + T[s, b, k, 2] * centre[b, 2])
-            if obb_apart(ca, T[s, a, :3, :3], half[a], cb, T[s, b, :3, :3], half[b], 0.0):
+            _rotation(T, s, a, Ra)
+            _rotation(T, s, b, Rb)
+            if obb_apart(ca, Ra, half[a], cb, Rb, half[b], 0.0):
                 continue
             if n == out.shape[0]:
-                out = np.concatenate((out, np.empty_like(out)))
+                out = _grown(out)
             out[n, 0], out[n, 1], out[n, 2], out[n, 3] = s, 1, a, b
             n += 1
     return out[:n]
@@ -159,6 +187,25 @@ def _local_box(body: MeshBody) -> np.ndarray:
 
 
 _BOXES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def collide_kernels() -> tuple:
+    """The numba dispatchers that :func:`compile_collide_kernels` compiles."""
+    return (_world_boxes, _candidates)
+
+
+def compile_collide_kernels(unit: UnitModel) -> None:
+    """Compile (or load from numba's disk cache) this module's kernels for exactly the
+    argument types :func:`first_collision` passes for ``unit``, on zero steps."""
+    centre, half = _local_boxes(unit)
+    n_links = len(unit.collision_links)
+    T_links = np.empty((0, n_links, 4, 4))
+    boxes = np.empty((0, n_links, 2, 3))
+    _world_boxes(T_links, centre, half, boxes)
+    no_pairs = np.zeros(0, dtype=np.int64)
+    _candidates(boxes, T_links, centre, half, np.zeros((1, 2, 3)),
+                np.zeros((n_links, 1), dtype=np.int64), np.zeros(0, dtype=np.bool_), 0.0,
+                no_pairs, no_pairs)
 
 
 def first_collision(

@@ -269,6 +269,9 @@ def plan_programs(cell_model, part: Part, plybook: PlyBook, config: JobConfig | 
         if p >= len(plybook):
             raise ConfigError(f"JobConfig.plies: ply index {p} is not in the ply book "
                               f"({len(plybook)} plies)")
+    from .kernels import compile_kernels
+
+    compile_kernels(cell_model.units[0])  # before the forked child of plan_units: inherited
     rng = np.random.default_rng(seed)
     programs: dict[int, Program] = {}
     next_job = 0

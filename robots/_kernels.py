@@ -1,5 +1,7 @@
 """numba kernels shared by FK and IK: 4x4 products, joint motions, the chain for one q and
-for a whole trajectory. Compiled on first use and cached on disk (``cache=True``)."""
+for a whole trajectory. Compiled on first use and cached on disk (``cache=True``); written
+as scalar loops (no slice assignments or array expressions), which keeps numba's compile of
+a fresh cache short (:func:`jobs.compile_kernels` compiles them before planning)."""
 
 from __future__ import annotations
 
@@ -7,6 +9,15 @@ import math
 
 import numba
 import numpy as np
+
+
+@numba.njit(cache=True)
+def _copy44(A, out):
+    """``out[:, :] = A`` as a loop (a slice assignment compiles numba's broadcast checks and
+    their error messages: seconds of compile time on a fresh cache)."""
+    for i in range(4):
+        for j in range(4):
+            out[i, j] = A[i, j]
 
 
 @numba.njit(cache=True)
@@ -49,7 +60,7 @@ def _fk(T_prev, axis, is_prismatic, T_frame_tcp, q, frames, tcp):
     M = np.empty((4, 4))
     for k in range(n):
         if k == 0:
-            P[:, :] = T_prev[0]
+            _copy44(T_prev[0], P)
         else:
             _mul44(frames[k - 1], T_prev[k], P)
         _motion(axis[k], is_prismatic[k], q[k], M)
@@ -67,7 +78,7 @@ def fk_meshes_batch(T_prev, axis, is_prismatic, mesh_frame, T_frame_mesh, q, out
     for t in range(n_steps):
         for k in range(n):
             if k == 0:
-                P[:, :] = T_prev[0]
+                _copy44(T_prev[0], P)
             else:
                 _mul44(frames[k - 1], T_prev[k], P)
             _motion(axis[k], is_prismatic[k], q[t, k], M)
@@ -75,6 +86,6 @@ def fk_meshes_batch(T_prev, axis, is_prismatic, mesh_frame, T_frame_mesh, q, out
         for m in range(mesh_frame.shape[0]):
             f = mesh_frame[m]
             if f < 0:
-                out[t, m] = T_frame_mesh[m]
+                _copy44(T_frame_mesh[m], out[t, m])
             else:
                 _mul44(frames[f], T_frame_mesh[m], out[t, m])

@@ -94,6 +94,7 @@ def _dls(T_prev, axis, is_prismatic, T_frame_tcp, target, q, lower, upper, free,
     err = np.empty(6)
     J = np.zeros((6, n))
     A = np.empty((6, 6))
+    dq = np.empty(n)
     pos_err, rot_err = 1e9, 1e9
     it = 0
     for it in range(max_iter + 1):
@@ -131,7 +132,6 @@ def _dls(T_prev, axis, is_prismatic, T_frame_tcp, target, q, lower, upper, free,
             A[r, r] += lam2
         y = np.linalg.solve(A, err)
         step_max = 0.0
-        dq = np.zeros(n)
         for k in range(n):
             s = 0.0
             for r in range(6):
@@ -153,17 +153,40 @@ def _dls_trajectory(T_prev, axis, is_prismatic, T_frame_tcp, targets, rail_pref,
     n = q_seed.shape[0]
     free = np.ones(n, dtype=np.bool_)
     free[0] = False
-    q = q_seed.copy()
+    q = np.empty(n)
+    for k in range(n):
+        q[k] = q_seed[k]
     for t in range(start, targets.shape[0]):
         q[0] = rail_pref[t]
         pe, re, _ = _dls(T_prev, axis, is_prismatic, T_frame_tcp, targets[t], q, lower, upper,
                          free, max_iter, pos_goal, rot_goal)
         if pe > pos_tol or re > rot_tol:
             return t
-        q_out[t] = q
+        for k in range(n):
+            q_out[t, k] = q[k]
         pos_out[t] = pe
         rot_out[t] = re
     return targets.shape[0]
+
+
+def ik_kernels() -> tuple:
+    """The numba dispatchers that :func:`compile_ik_kernels` compiles (their callees are
+    compiled into them)."""
+    return (_dls, _dls_trajectory)
+
+
+def compile_ik_kernels(unit: UnitModel) -> None:
+    """Compile (or load from numba's disk cache) the IK kernels for exactly the argument
+    types :func:`solve_ik_trajectory` passes for ``unit``, solving nothing (zero steps, zero
+    iterations), so that a later solve or a forked child starts with them in memory."""
+    arrays = _chain_arrays(unit)
+    q = unit.home_q.astype(np.float64)
+    free = np.ones(unit.dof, dtype=np.bool_)
+    _dls(*arrays, np.eye(4), q.copy(), unit.lower, unit.upper, free, 0, _POS_GOAL_M,
+         _ROT_GOAL_RAD)
+    _dls_trajectory(*arrays, np.empty((0, 4, 4)), np.empty(0), q, unit.lower, unit.upper, 12,
+                    _POS_GOAL_M, _ROT_GOAL_RAD, POS_TOL_M, ROT_TOL_RAD, 0,
+                    np.empty((0, unit.dof)), np.empty(0), np.empty(0))
 
 
 def rail_preference(unit: UnitModel, T_world_tcp: np.ndarray) -> np.ndarray:

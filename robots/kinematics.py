@@ -109,6 +109,20 @@ def program_columns(model_joint_names, program_joint_names, where: str = "") -> 
     return np.array([column[n] for n in model_joint_names], dtype=np.int64)
 
 
+def fk_kernels() -> tuple:
+    """The numba dispatchers that :func:`compile_fk_kernels` compiles."""
+    from ._kernels import fk_meshes_batch
+
+    return (fk_meshes_batch,)
+
+
+def compile_fk_kernels(unit: UnitModel) -> None:
+    """Compile (or load from numba's disk cache) the FK kernel for the argument types that
+    :func:`fk_links` and :func:`fk_tcp` pass (a writable ``q``, as programs have), on one
+    step of ``unit``'s home pose."""
+    fk_links(unit, np.array(unit.home_q, dtype=np.float64)[None])
+
+
 def fk_links(unit: UnitModel, q) -> np.ndarray:
     """World pose of every collision mesh: ``q (T, 7) -> T_world_link (T, L, 4, 4)``.
 
