@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from .dp import G_INF, _copy, _follow_chains, _from_above, _mark_improvements
 from .errors import ScheduleInputError, SpaceTooLargeError
 
 INF = np.int32(1 << 30)
@@ -443,22 +444,70 @@ def back_offsets(matrix: TiledMatrix) -> tuple[np.ndarray, int]:
     return _offsets_of((tile_cells(matrix.shape, matrix.tile) + 3) // 4, matrix.stored)
 
 
-def dp_tiled(matrix: TiledMatrix, wait0: np.ndarray, wait1: np.ndarray):
+FIRST_SLACK = 64  # the bounded passes: slack 64, 256, 1024, ... over the lower bound
+SLACK_GROWTH = 4
+_G_LIMIT = 0xFFFE  # g = moves - i of a kept cell stays below 0xFFFF: bound - (n1 - 1) < this
+
+
+def tiled_bounds(matrix: TiledMatrix) -> tuple[int, list[int]]:
+    """``(lower bound, bounds)``: the admissible lower bound on the makespan from the
+    stored tiles (:func:`_remaining_lower_bound` at the start) and the bounds of the
+    windowed passes of :func:`dp_tiled`, tightest first: the lower bound plus 64, 256, ...
+    while g fits uint16 (``bound - (n1 - 1) < 0xFFFE``); the unbounded back-pointer pass
+    follows them."""
+    n1, n2 = matrix.shape
+    s0, s1 = _tile_lower_bound_terms(matrix.stored, matrix.tile, n1, n2)
+    low = int(max(n1 - 1, n2 - 1, n1 - 1 + s0[0], n2 - 1 + s1[0]))
+    out = []
+    slack = FIRST_SLACK
+    while low + slack - (n1 - 1) < _G_LIMIT and slack < n1 + n2:
+        out.append(low + slack)
+        slack *= SLACK_GROWTH
+    return low, out
+
+
+def dp_tiled(matrix: TiledMatrix, wait0: np.ndarray, wait1: np.ndarray,
+             bounds: list[int] | None = None):
     """Optimal 2-D schedule on a tiled matrix: ``(path int64 (S, 2) or None, makespan or -1,
-    farthest (i, j) or None)``, as :func:`scheduler.dp.dp_2d` gives on ``matrix.dense()``.
-    Memory: 2 bits per stored cell for the back-pointers, two cost rows."""
+    farthest (i, j) or None)``, as :func:`scheduler.dp.dp_2d` gives on ``matrix.dense()``
+    (the same path: the same tie order).
+
+    First windowed passes bounded by ``bounds`` (default :func:`tiled_bounds`), each exact
+    when it reaches the goal (2 bits per cell of its windows); then, when none did, one
+    unbounded back-pointer pass over every stored cell (2 bits per stored cell), which also
+    proves infeasibility and finds the farthest state. Passing ``bounds`` is for tests and
+    benchmarks (``[]``: the unbounded pass alone); a bound below the optimum only costs time.
+    """
     n1, n2 = matrix.shape
     w0 = np.ascontiguousarray(wait0, dtype=np.bool_)
     w1 = np.ascontiguousarray(wait1, dtype=np.bool_)
     if w0.shape != (n1,) or w1.shape != (n2,):
         raise ScheduleInputError(f"dp_tiled: wait masks {w0.shape}, {w1.shape} do not match "
                                  f"the matrix {matrix.shape}")
+    if bounds is None:
+        bounds = tiled_bounds(matrix)[1]
+    if bounds:
+        s0, s1 = _tile_lower_bound_terms(matrix.stored, matrix.tile, n1, n2)
+        back = np.empty(max(1024, 16 * n1), dtype=np.uint8)
+        for bound in bounds:
+            if int(bound) - (n1 - 1) >= _G_LIMIT:
+                raise ScheduleInputError(f"dp_tiled: bound {bound} is {_G_LIMIT} or more above "
+                                         f"robot 0's {n1 - 1} steps (g would overflow)")
+            cost, _, lo, hi, base, back = _dp_tiled_windows_kernel(
+                matrix.offsets, matrix.bits, matrix.tile, n1, n2, w0, w1, s0, s1, int(bound),
+                back)
+            if 0 <= cost <= bound:
+                path = _trace_windows_tiled(lo, hi, base, back, n1, n2, int(cost) + 1)
+                return path, int(cost), (n1 - 1, n2 - 1)
+        del back
+    return _dp_tiled_backpointers(matrix, w0, w1)
+
+
+def _dp_tiled_backpointers(matrix: TiledMatrix, w0: np.ndarray, w1: np.ndarray):
+    """:func:`dp_tiled`'s unbounded pass: back-pointers (2 bits) for every stored cell."""
+    n1, n2 = matrix.shape
     boff, nback = back_offsets(matrix)
     back = np.zeros(nback, dtype=np.uint8)
-    # one unbounded pass: with ply barriers the optimum lies far above max(n1, n2) - 1 (the
-    # whole part: 171 024 vs 149 062), so dp_2d's narrow first pass (lower bound + (n1 +
-    # n2) / 16) fails there and only doubles the work; the reachable windows already keep
-    # the sweep inside the stored staircase
     cost, last_row = _dp_tiled_kernel(matrix.offsets, matrix.bits, matrix.tile, n1, n2,
                                       w0, w1, boff, back, int(INF))
     if cost >= int(INF):
@@ -467,3 +516,242 @@ def dp_tiled(matrix: TiledMatrix, wait0: np.ndarray, wait1: np.ndarray):
         return None, -1, (None if fi < 0 else (int(fi), int(fj)))
     path = _trace_tiled(boff, back, matrix.tile, n1, n2, int(cost) + 1)
     return path, int(cost), (n1 - 1, n2 - 1)
+
+
+# --------------------------------------------------------------------------------------------
+# The bounded windowed pass (dp_2d's uint16 rows over the stored tiles)
+# --------------------------------------------------------------------------------------------
+@numba.njit(cache=True, nogil=True)
+def _tile_lower_bound_terms(stored, tile, n1, n2):  # pragma: no cover - compiled
+    """``(s0 int64 (n1,), s1 int64 (n2,))`` of :func:`_remaining_lower_bound` from the stored
+    tiles alone. ``lo[i]``: the first column of a stored tile in row i (robot 1 must have
+    reached it whenever robot 0 is at step i: every cell left of it is blocked by rule);
+    ``s0[i] = max over i' > i of lo[i'] - i'``. ``s1`` the same for the columns (the first
+    stored tile row of column j)."""
+    R, C = stored.shape
+    neg = -(np.int64(1) << 40)
+    s0 = np.full(n1, neg, dtype=np.int64)
+    s1 = np.full(n2, neg, dtype=np.int64)
+    lo_r = np.full(R, np.int64(n2) + n1, dtype=np.int64)  # no stored tile: row unreachable
+    lo_c = np.full(C, np.int64(n1) + n2, dtype=np.int64)
+    for r in range(R):
+        for c in range(C):
+            if stored[r, c]:
+                lo_r[r] = min(lo_r[r], c * tile)
+                lo_c[c] = min(lo_c[c], r * tile)
+    best = neg
+    for i in range(n1 - 1, -1, -1):
+        s0[i] = best
+        best = max(best, lo_r[i // tile] - i)
+    best = neg
+    for j in range(n2 - 1, -1, -1):
+        s1[j] = best
+        best = max(best, lo_c[j // tile] - j)
+    return s0, s1
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _remaining_lower_bound(s0, s1, n1, n2, i, j):  # pragma: no cover - compiled
+    """An admissible lower bound on the makespan left from cell (i, j): each robot's steps
+    left, and for every later row i' robot 1 must first reach ``lo[i']`` (then robot 0 still
+    has ``n1 - 1 - i'`` steps), and the same for the columns (:func:`_tile_lower_bound_terms`).
+    With ply barriers this is what a lagging robot costs at the next ply's barrier."""
+    return max(n1 - 1 - i, n2 - 1 - j, n1 - 1 - j + s0[i], n2 - 1 - i + s1[j])
+
+
+@numba.njit(cache=True, nogil=True)
+def _bit_spread():  # pragma: no cover - compiled
+    """``uint64 (256,)``: byte b's eight bits, most significant first, as eight 0/1 bytes in
+    memory order (little-endian words)."""
+    out = np.zeros(256, dtype=np.uint64)
+    for b in range(256):
+        w = np.uint64(0)
+        for t in range(8):
+            if (b >> (7 - t)) & 1:
+                w |= np.uint64(1) << np.uint64(8 * t)
+        out[b] = w
+    return out
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _fill_row(offsets, bits, tile, n2, r, local_i, s, e, row, row64, spread
+              ):  # pragma: no cover - compiled
+    """``row[q]`` for q in [s, e): 1 where cell (r * tile + local_i, q) is blocked (a tile
+    not stored: 1), 0 where free; where a tile row starts on a byte (``tile`` a multiple of
+    8), each byte of its bits becomes eight cells at once (``row64``: ``row`` as uint64,
+    ``spread`` from :func:`_bit_spread`); cells of the row past e may be written too."""
+    j = s
+    while j < e:
+        c = j // tile
+        seg_end = min(e, (c + 1) * tile)
+        off = offsets[r, c]
+        if off < 0:
+            for q in range(j, seg_end):
+                row[q] = 1
+            j = seg_end
+            continue
+        w = min(tile, n2 - c * tile)
+        base = local_i * w - c * tile  # + q: the cell's bit inside its tile
+        q = j
+        while q < seg_end and ((base + q) & 7) != 0:
+            idx = base + q
+            row[q] = (bits[off + (idx >> 3)] >> (7 - (idx & 7))) & 1
+            q += 1
+        if (q & 7) == 0:  # cell q starts both a byte of bits and a word of the row
+            bo = off + ((base + q) >> 3)
+            wq = q >> 3
+            for k in range(seg_end - q >> 3):
+                row64[wq + k] = spread[bits[bo + k]]
+            q += (seg_end - q) & ~7
+        while q < seg_end:
+            idx = base + q
+            row[q] = (bits[off + (idx >> 3)] >> (7 - (idx & 7))) & 1
+            q += 1
+        j = seg_end
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _pack_codes(rows, po, co, m1, codes, words, back, at, a, b):  # pragma: no cover
+    """The 2-bit back-pointers of columns [a, b] of the row at ``rows[co + j]`` (the row
+    above at ``rows[po + j]``), four to a byte from ``back[at]``: 3 where the diagonal gives
+    the cell's g, else 1 where robot 0 alone does (robot 1 may wait), else 2 (robot 1 ran
+    alone), 0 where unreachable: the order in which the back-pointer pass breaks ties.
+    ``codes`` (uint8, a multiple of 4 long, ``words`` it as uint32) holds them one a byte
+    first (a branch-free loop), then four bytes are folded into one."""
+    inf = G_INF
+    n = b - a + 1
+    c = np.uint64(co + a)
+    p = np.uint64(po + a)
+    m = np.uint64(a)
+    one = np.uint64(1)
+    for q in range(np.uint64(0), np.uint64(n)):
+        v = rows[c + q]
+        diag = np.uint8(rows[p + q - one] == v)
+        up = np.uint8((rows[p + q] | m1[m + q]) == v)
+        codes[q] = (np.uint8(2) + diag - (up & (np.uint8(1) - diag))) * np.uint8(v != inf)
+    nbytes = (n + 3) >> 2
+    for q in range(n, nbytes * 4):
+        codes[q] = 0
+    o = np.uint64(at)
+    for k in range(np.uint64(0), np.uint64(nbytes)):
+        w = words[k]
+        back[o + k] = np.uint8((w & 3) | ((w >> 6) & 0xC) | ((w >> 12) & 0x30)
+                               | ((w >> 18) & 0xC0))
+
+
+@numba.njit(cache=True, nogil=True)
+def _dp_tiled_windows_kernel(offsets, bits, tile, n1, n2, wait0, wait1, s0, s1, bound,
+                             back):  # pragma: no cover - compiled
+    """``scheduler.dp.dp_2d_windows_kernel`` on a tiled matrix: the same uint16 rows of
+    ``g = moves - i`` over each row's window (each row's cells unpacked from its tiles as
+    it is swept; two rolling rows), trimmed by cost plus :func:`_remaining_lower_bound`
+    ``<= bound``: an admissible bound, so every cell of a schedule of makespan <= bound,
+    and every cheapest predecessor of one, stays; when the goal is reached, its cost and
+    the traced path are those of the unbounded pass. Each row's window ``[lo, hi]`` keeps
+    2-bit back-pointers (:func:`_pack_codes`) from byte ``base[i]`` of ``back`` (grown by
+    doubling). Returns ``(cost or -1, rows, lo, hi, base, back)``: ``rows < n1`` when row
+    ``rows`` has no cell within the bound. Needs ``bound - (n1 - 1) < 0xFFFF`` (then g <
+    0xFFFF in every kept cell)."""
+    inf = G_INF
+    m1 = np.empty(n2, dtype=np.uint16)
+    for j in range(n2):
+        m1[j] = 0 if wait1[j] else inf
+    row = np.ones(n2 + 16, dtype=np.uint8)
+    row64 = row[:(n2 + 16) >> 3 << 3].view(np.uint64)
+    spread = _bit_spread()
+    codes = np.zeros(((n2 + 8) >> 2) << 2, dtype=np.uint8)
+    cwords = codes.view(np.uint32)
+    marks = np.zeros(((n2 + 16) >> 2) << 2, dtype=np.uint16)
+    words = marks.view(np.uint64)
+    rows = np.full(2 * (n2 + 2), inf, dtype=np.uint16)  # two rows of columns -1 .. n2
+    po = n2 + 3
+    co = 1
+    lo = np.zeros(n1, dtype=np.int64)
+    hi = np.full(n1, -1, dtype=np.int64)
+    base = np.zeros(n1, dtype=np.int64)
+    pos = 0
+    plo = 0
+    phi = -1
+    for i in range(n1):
+        r = i // tile
+        local_i = i - r * tile
+        if i == 0:
+            s = 0
+            e = 1
+        else:
+            s = plo
+            e = min(phi + 2, n2)
+        _fill_row(offsets, bits, tile, n2, r, local_i, s, e, row, row64, spread)
+        rows[co + s - 1] = inf
+        if i == 0:
+            rows[co] = inf if row[0] else 0
+        else:
+            _from_above(rows, po, co, row, m1, s, e)
+        end = e
+        if wait0[i]:
+            _mark_improvements(rows, co, row, marks, s, e)
+            _follow_chains(rows, co, row, marks, words, s, e)
+            # robot-1 moves past the window while free and within the bound (a cell of a
+            # schedule within the bound is reached by its chain's cells, all within it)
+            v = np.int64(rows[co + e - 1]) + 1
+            while end < n2 and v < 0xFFFF and not _cell(offsets, bits, tile, n1, n2, i, end) \
+                    and v + i + _remaining_lower_bound(s0, s1, n1, n2, i, end) <= bound:
+                rows[co + end] = np.uint16(v)
+                v += 1
+                end += 1
+        a = s
+        b = end - 1
+        while a <= b:
+            g = rows[co + a]
+            if g != inf and np.int64(g) + i + _remaining_lower_bound(s0, s1, n1, n2, i, a) \
+                    <= bound:
+                break
+            a += 1
+        while b >= a:
+            g = rows[co + b]
+            if g != inf and np.int64(g) + i + _remaining_lower_bound(s0, s1, n1, n2, i, b) \
+                    <= bound:
+                break
+            b -= 1
+        if a > b:
+            return -1, i, lo, hi, base, back
+        need = pos + ((b - a + 4) >> 2)
+        if need > back.shape[0]:
+            grown = np.empty(max(need, 2 * back.shape[0]), dtype=np.uint8)
+            _copy(back[:pos], grown[:pos])
+            back = grown
+        for q in range(e, b + 1):  # the chain's cells past e have no cell above them
+            rows[po + q] = inf
+        _pack_codes(rows, po, co, m1, codes, cwords, back, pos, a, b)
+        lo[i] = a
+        hi[i] = b
+        base[i] = pos
+        pos = need
+        rows[co + a - 1] = inf
+        rows[co + b + 1] = inf
+        po, co = co, po
+        plo = a
+        phi = b
+    if phi != n2 - 1:
+        return -1, n1, lo, hi, base, back
+    return np.int64(rows[po + n2 - 1]) + n1 - 1, n1, lo, hi, base, back
+
+
+@numba.njit(cache=True, nogil=True)
+def _trace_windows_tiled(lo, hi, base, back, n1, n2, length):  # pragma: no cover - compiled
+    """The path (int64 (length, 2)) back from the goal along the windows' back-pointers."""
+    path = np.empty((length, 2), dtype=np.int64)
+    i = n1 - 1
+    j = n2 - 1
+    for s in range(length - 1, -1, -1):
+        path[s, 0] = i
+        path[s, 1] = j
+        if s == 0:
+            break
+        k = j - lo[i]
+        code = (back[base[i] + (k >> 2)] >> (2 * (k & 3))) & 3
+        if code & 1:
+            i -= 1
+        if code & 2:
+            j -= 1
+    return path

@@ -9,7 +9,13 @@ import scheduler
 from scheduler import CoordinationSpace, TiledMatrix, barrier_tiles, with_barriers
 from scheduler.barriers import barrier_rows
 from scheduler.dp import dp_2d
-from scheduler.tiled import dp_tiled
+from scheduler.tiled import (
+    _dp_tiled_windows_kernel,
+    _tile_lower_bound_terms,
+    _trace_windows_tiled,
+    dp_tiled,
+    tiled_bounds,
+)
 
 
 def _barriers(rng, n1, n2, k):
@@ -87,3 +93,90 @@ def test_dp_tiled_equals_dense_dp(seed, n1, n2, plies, density, masks):
         sched = scheduler.solve(space, allow_infeasible=True)
         assert sched.makespan_steps == want[1]
         assert scheduler.path_problem(space, sched.path) is None
+
+
+def _barred_tiled(seed, n1, n2, plies, density, tile):
+    """A random matrix with ply barriers: (dense, tiled with the barrier tiles not stored)."""
+    rng = np.random.default_rng(seed)
+    m = rng.random((n1, n2)) < density
+    m[0, 0] = m[-1, -1] = False
+    bars = _barriers(rng, n1, n2, plies) if plies > 1 and min(n1, n2) > 2 * plies else []
+    dense = with_barriers((n1, n2), {(0, 1): m}, bars)[(0, 1)]
+    skip = barrier_tiles((n1, n2), bars, 0, 1, tile)
+    tiled = with_barriers((n1, n2), {(0, 1): TiledMatrix.from_dense(m, tile, ~skip)},
+                          bars)[(0, 1)]
+    return rng, dense, tiled
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.integers(0, 10_000), st.integers(2, 120), st.integers(2, 120), st.integers(1, 5),
+       st.floats(0.0, 0.4), st.booleans(), st.sampled_from([8, 12, 16]))
+def test_bounded_tiled_passes_equal_unbounded_and_dense(seed, n1, n2, plies, density, masks,
+                                                        tile):
+    """Every bounded windowed pass that reaches the goal gives the unbounded pass's path."""
+    rng, dense, tiled = _barred_tiled(seed, n1, n2, plies, density, tile)
+    w0 = rng.random(n1) < 0.8 if masks else np.ones(n1, bool)
+    w1 = rng.random(n2) < 0.8 if masks else np.ones(n2, bool)
+    w0[-1] = w1[-1] = True
+    want = dp_2d(dense, w0, w1)
+    unbounded = dp_tiled(tiled, w0, w1, bounds=[])
+    assert unbounded[1] == want[1] and unbounded[2] == want[2]
+    low, bounds = tiled_bounds(tiled)
+    assert want[1] < 0 or low <= want[1]  # admissible
+    if want[0] is None:
+        assert dp_tiled(tiled, w0, w1)[0] is None
+        return
+    assert np.array_equal(unbounded[0], want[0])
+    # the tightest bound that holds the optimum, a looser one, and the default schedule
+    for bound in ([want[1]], [want[1] + 7], [low, want[1] + 1], None):
+        got = dp_tiled(tiled, w0, w1, bounds=bound)
+        assert got[1] == want[1] and np.array_equal(got[0], want[0])
+    # a bound below the optimum finds nothing; the unbounded pass after it the optimum
+    n1_, n2_ = tiled.shape
+    s0, s1 = _tile_lower_bound_terms(tiled.stored, tiled.tile, n1_, n2_)
+    cost = _dp_tiled_windows_kernel(tiled.offsets, tiled.bits, tiled.tile, n1_, n2_, w0, w1,
+                                    s0, s1, want[1] - 1, np.empty(8, np.uint8))[0]
+    assert cost == -1
+
+
+def _lower_bound_holds(seed, n1, n2, plies, density, tile, inflate):
+    """The bounded pass with the lower-bound terms raised by ``inflate`` steps (0: as built)
+    at the optimum as bound: does it still give dp_2d's makespan and path?"""
+    _, dense, tiled = _barred_tiled(seed, n1, n2, plies, density, tile)
+    w0, w1 = np.ones(n1, bool), np.ones(n2, bool)
+    path, makespan, _ = dp_2d(dense, w0, w1)
+    if path is None:
+        return True
+    s0, s1 = _tile_lower_bound_terms(tiled.stored, tiled.tile, n1, n2)
+    # a wrong bound: every cell's remaining makespan claimed `inflate` steps longer
+    s0 = np.maximum(s0, n2 - n1 + inflate) if inflate else s0
+    cost, _, lo, hi, base, back = _dp_tiled_windows_kernel(
+        tiled.offsets, tiled.bits, tiled.tile, n1, n2, w0, w1, s0, s1, makespan,
+        np.empty(8, np.uint8))
+    if cost != makespan:
+        return False
+    got = _trace_windows_tiled(lo, hi, base, back, n1, n2, cost + 1)
+    return bool(np.array_equal(got, path))
+
+
+def test_wrong_lower_bound_is_caught():
+    """The pass is exact with its own lower bound, and fails with one that overestimates."""
+    cases = [(seed, 60, 50, 3, 0.25, 8) for seed in range(12)]
+    assert all(_lower_bound_holds(*c, inflate=0) for c in cases)
+    assert not all(_lower_bound_holds(*c, inflate=3) for c in cases)
+
+
+def test_lower_bound_sees_the_ply_barriers():
+    """With ply barriers the start's lower bound exceeds max(n1, n2) - 1 where one robot's
+    ply is much longer than the other's, and never exceeds the optimum."""
+    n1, n2, tile = 96, 96, 8
+    # ply 0: robot 0 steps 0-15, robot 1 steps 0-63; ply 1 the rest
+    bars = [(0, 15, 1, 63), (1, 63, 0, 15)]
+    m = np.zeros((n1, n2), bool)
+    skip = barrier_tiles((n1, n2), bars, 0, 1, tile)
+    tiled = with_barriers((n1, n2), {(0, 1): TiledMatrix.from_dense(m, tile, ~skip)},
+                          bars)[(0, 1)]
+    dense = with_barriers((n1, n2), {(0, 1): m}, bars)[(0, 1)]
+    _, opt, _ = dp_2d(dense, np.ones(n1, bool), np.ones(n2, bool))
+    low, _ = tiled_bounds(tiled)
+    assert n1 - 1 < low <= opt
