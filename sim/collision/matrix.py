@@ -79,9 +79,10 @@ def collision_matrix(links_a: Sequence[Any] | LinkSet, T_world_link_a: np.ndarra
     Returns bool ``(Ta, Tb)`` (or a :class:`PackedMatrix` when ``packed``; memory then stays
     at the bit-packed size). ``executor``: "local" process pool over ``workers`` cores
     (default all), "ray" (``ray_address`` or a private local instance), "serial"/None in
-    this process. ``checkpoint_dir``: finished tiles are kept there and reused on the next
-    call with the same inputs. Warns (:class:`BetweenStepsWarning`) when the clearance is
-    smaller than the robots' combined per-step motion. ``skip_tiles``: ``bool (R, C)`` over
+    this process. ``checkpoint_dir``: finished tiles are kept there (in batches written
+    every few seconds) and reused on the next call with the same inputs. Warns
+    (:class:`BetweenStepsWarning`) when the clearance is smaller than the robots' combined
+    per-step motion. ``skip_tiles``: ``bool (R, C)`` over
     the grid of ``tile x tile`` tiles, True for tiles not to compute (every cell of them is
     blocked by rule, e.g. by a ply barrier: ``scheduler.barrier_tiles``); the result is then
     a :class:`scheduler.TiledMatrix` holding the other tiles (skipped ones read True).
@@ -143,13 +144,15 @@ def _run_problem(problem: PairProblem, executor: str | None, tile: int,
 
     todo = []
     done_cells = 0
+    finished = checkpoint.finished(tiles) if checkpoint is not None else {}
     for t in tiles:
-        old = checkpoint.load(t) if checkpoint is not None else None
+        old = finished.get(t.index)
         if old is None:
             todo.append(t)
         else:
             place(t, old)
             done_cells += t.shape[0] * t.shape[1]
+    del finished
     total = sum(t.shape[0] * t.shape[1] for t in tiles)
     bar = tqdm(total=total, initial=done_cells, unit="cells", unit_scale=True,
                desc=f"collision {label} ({problem.method})", disable=not progress,
@@ -173,6 +176,8 @@ def _run_problem(problem: PairProblem, executor: str | None, tile: int,
                 else:
                     run_ray(problem, todo, on_done, workers, ray_address)
     finally:
+        if checkpoint is not None:  # the tiles finished since the last batch, even on errors
+            checkpoint.flush()
         bar.close()
     if skip_tiles is not None:
         return tiled
