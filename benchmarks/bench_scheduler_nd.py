@@ -1,5 +1,5 @@
-"""n-robot A* on linked 4-unit groups of ~40 000 steps per unit (#11: no product of step
-counts may limit what runs).
+"""The n-robot solve (budgeted A* + prioritized planning) on linked 4-unit groups of ~40 000
+steps per unit (#11: no product of step counts may limit what runs; a proven gap).
 
     python benchmarks/bench_scheduler_nd.py                 # 4 x 10 000 and 4 x 40 000
     python benchmarks/bench_scheduler_nd.py --n 40000 --kinds scattered --seeds 0 1
@@ -13,10 +13,13 @@ along the pair's diagonal, +-5 %) and ``episodes`` (rectangles clustered in enco
 ``scheduler.TiledMatrix`` (a dense 40 000 x 40 000 pair is 1.6 GB; bit-packed 200 MB).
 
 Each case runs in a fresh child process (its peak RSS is the solver's with its inputs), with
-a wall-clock limit. Before: main ce615b4's A* refused every such space ("too large for the
-A* state keys": flat keys below 2^42 states and 2^20 steps in all), so there is no time to
-compare against; the rows give the new A*'s time, states and peak memory, and the optimum
-against two lower bounds: the longest program and the largest pairwise optimum.
+a wall-clock limit. Rows: prioritized planning alone (``scheduler.prioritized``: every order,
+both traces) and the production path ``scheduler.solve(space, "astar")`` with its default
+budget (exact A* for 4 M expansions; then prioritized planning as the first incumbent, which
+ends the search where it meets the exact search's lower bound, else weighted A* seeking a
+shorter path): makespan, the proven lower bound, the gap and which method found it. Before
+(main fca8a2d): the exact A* did not finish a 4 x 40 000 chain in 800 s; with the budget it
+ended at the one-after-the-other schedule (the "sequential" column).
 """
 
 from __future__ import annotations
@@ -84,11 +87,13 @@ def linked_space(kind: str, n: int, seed: int):
     return CoordinationSpace(counts, pairs)
 
 
-def run_case(kind: str, n: int, seed: int, max_gb: float) -> dict:
-    """One case in this process: the A*'s figures as a dict."""
-    from scheduler import SpaceTooLargeError, check_path
-    from scheduler.astar_nd import astar_nd, useful_waits
+def run_case(kind: str, n: int, seed: int, max_gb: float, max_expansions: int) -> dict:
+    """One case in this process: the budgeted solve's and prioritized planning's figures."""
+    import scheduler
+    from scheduler import check_path
+    from scheduler.astar_nd import useful_waits
     from scheduler.ctg import PairTables
+    from scheduler.prioritized import prioritized
 
     t0 = time.perf_counter()
     space = linked_space(kind, n, seed)
@@ -107,18 +112,27 @@ def run_case(kind: str, n: int, seed: int, max_gb: float) -> dict:
                                   for m in space.pair_matrices.values()],
            "old_astar": "refused (state keys)" if old_refused else "ran",
            "generate_s": round(t_gen, 1), "pair_bound_s": round(t_bound, 1),
-           "lower_bound": max(counts) - 1, "pair_bound": int(pair_bound)}
-    t0 = time.perf_counter()
-    try:
-        path, expanded, _ = astar_nd(counts, space.pair_matrices, space.can_wait,
-                                     max_bytes=int(max_gb * 2**30))
-        out.update(solve_s=round(time.perf_counter() - t0, 1), expanded=int(expanded),
-                   makespan=None if path is None else len(path) - 1)
-        if path is not None:
-            check_path(space, path)
-    except SpaceTooLargeError as exc:
-        out.update(solve_s=round(time.perf_counter() - t0, 1), makespan="over budget",
-                   error=str(exc)[:160])
+           "lower_bound": max(counts) - 1, "pair_bound": int(pair_bound),
+           "sequential": int(sum(counts) - len(counts))}
+    # prioritized planning alone (every order, both traces), then the production solve:
+    # exact A* within its budget, prioritized planning, weighted A* below its makespan
+    t0, c0 = time.perf_counter(), time.process_time()
+    pr = prioritized(counts, space.pair_matrices, space.can_wait)
+    out.update(prio_s=round(time.perf_counter() - t0, 1),
+               prio_cpu_s=round(time.process_time() - c0, 1), prio_makespan=pr.makespan,
+               prio_order=list(pr.order), prio_trace=pr.trace, prio_plans=pr.plans)
+    if pr.path is not None:
+        check_path(space, pr.path)
+    t0, c0 = time.perf_counter(), time.process_time()
+    sched = scheduler.solve(space, "astar", max_bytes=int(max_gb * 2**30), time_budget_s=None,
+                            max_expansions=max_expansions)
+    check_path(space, sched.path)
+    out.update(solve_s=round(time.perf_counter() - t0, 1),
+               solve_cpu_s=round(time.process_time() - c0, 1), expanded=int(sched.visited),
+               makespan=sched.makespan_steps, optimal=sched.optimal,
+               proven_bound=(sched.makespan_steps if sched.optimal
+                             else sched.lower_bound_steps),
+               gap=0.0 if sched.optimal else round(sched.gap, 5), fallback=sched.fallback)
     out["peak_rss_gb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20, 2)
     return out
 
@@ -129,36 +143,42 @@ def main(argv=None) -> int:
     p.add_argument("--kinds", nargs="+", default=["scattered", "episodes"])
     p.add_argument("--seeds", type=int, nargs="+", default=[0])
     p.add_argument("--max-gb", type=float, default=3.0, help="the A*'s memory budget")
+    p.add_argument("--max-expansions", type=int, default=4_000_000,
+                   help="the exact A*'s budget (scheduler.solve's default)")
     p.add_argument("--timeout", type=float, default=900.0, help="wall-clock limit per case")
     p.add_argument("--case", nargs=3, metavar=("KIND", "N", "SEED"), default=None)
     a = p.parse_args(argv)
     if a.case:
-        print(json.dumps(run_case(a.case[0], int(a.case[1]), int(a.case[2]), a.max_gb)))
+        print(json.dumps(run_case(a.case[0], int(a.case[1]), int(a.case[2]), a.max_gb,
+                                  a.max_expansions)))
         return 0
     import os
 
     print(f"load average: {os.getloadavg()}")
-    print("| kind | steps | old A* | collisions | bound max(n)-1 | pairwise bound | optimum "
-          "| expanded | bound pass s | solve s | peak RSS GB |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| kind | steps | collisions | sequential | max(n)-1 | pairwise bound | prioritized "
+          "(CPU s) | solve: makespan | proven bound | gap | found by | solve CPU s / wall s "
+          "| peak RSS GB |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for n in a.n:
         for kind in a.kinds:
             for seed in a.seeds:
                 cmd = [sys.executable, __file__, "--case", kind, str(n), str(seed),
-                       "--max-gb", str(a.max_gb)]
+                       "--max-gb", str(a.max_gb), "--max-expansions", str(a.max_expansions)]
                 try:
                     res = subprocess.run(cmd, capture_output=True, text=True,
                                          timeout=a.timeout, check=True)
                     r = json.loads(res.stdout.strip().splitlines()[-1])
                 except subprocess.TimeoutExpired:
-                    print(f"| {kind} (seed {seed}) | 4 x {n} | | | | | timed out after "
-                          f"{a.timeout:.0f} s | | | | |")
+                    print(f"| {kind} (seed {seed}) | 4 x {n} | timed out after "
+                          f"{a.timeout:.0f} s |", flush=True)
                     continue
                 print(f"| {kind} (seed {seed}) | {'x'.join(map(str, r['steps']))} | "
-                      f"{r['old_astar']} | {max(r['collision_fraction']) * 100:.2f} % | "
-                      f"{r['lower_bound']} | {r['pair_bound']} | {r['makespan']} | "
-                      f"{r.get('expanded', '')} | {r['pair_bound_s']} | {r['solve_s']} | "
-                      f"{r['peak_rss_gb']} |", flush=True)
+                      f"{max(r['collision_fraction']) * 100:.2f} % | {r['sequential']} | "
+                      f"{r['lower_bound']} | {r['pair_bound']} | {r['prio_makespan']} "
+                      f"({r['prio_cpu_s']}) | {r['makespan']} | {r['proven_bound']} | "
+                      f"{100 * r['gap']:.2f} % | {r['fallback'] or 'exact A*'} | "
+                      f"{r['solve_cpu_s']} / {r['solve_s']} | {r['peak_rss_gb']} |",
+                      flush=True)
     return 0
 
 

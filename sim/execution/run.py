@@ -182,7 +182,8 @@ def executable_stage(run_dir: str | Path, programs, units, limits, pair_matrices
 TIE_BREAK_MAX_CELLS_ND = 2e7  # the n-robot tie-break (lexicographic A*) is exact but slow
 
 
-def solve_tie_broken(space, programs, limits, algo: str):
+def solve_tie_broken(space, programs, limits, algo: str,
+                     max_expansions: int | None = None):
     """The schedule with the tie-break (waits at standstill, fewest switches); the plain
     optimum when the tie-break's tables would not fit; for a group of 3 or more robots
     above ``TIE_BREAK_MAX_CELLS_ND`` cells (3 x 1000 robots: minutes instead of seconds)
@@ -191,22 +192,25 @@ def solve_tie_broken(space, programs, limits, algo: str):
     With 3 or more robots the independent groups (``scheduler.groups``) are tie-broken one
     by one, each in its own space (two pairs of 4 units: two 2-D tie-breaks), and merged;
     the merge keeps the optimum (the slowest group's), and every group's waits stay where
-    its own tie-break put them (a finished robot waits at its last step)."""
+    its own tie-break put them (a finished robot waits at its last step).
+    ``max_expansions``: the standstill-only search's budget (None: ``scheduler.solve``'s)."""
     if space.n_robots > 2:
         from scheduler.groups import interaction_groups
 
         groups = interaction_groups(space)
         if len(groups) > 1:
-            return _solve_groups_tie_broken(space, groups, programs, limits, algo)
-    return _solve_one_tie_broken(space, programs, limits, algo)
+            return _solve_groups_tie_broken(space, groups, programs, limits, algo,
+                                            max_expansions)
+    return _solve_one_tie_broken(space, programs, limits, algo, max_expansions)
 
 
-def _solve_one_tie_broken(space, programs, limits, algo: str):
+def _solve_one_tie_broken(space, programs, limits, algo: str,
+                          max_expansions: int | None = None):
     import scheduler
     from scheduler import SpaceTooLargeError
 
     if space.n_robots > 2 and space.n_cells > TIE_BREAK_MAX_CELLS_ND:
-        return _solve_waits_at_standstill(space, programs, limits, algo)
+        return _solve_waits_at_standstill(space, programs, limits, algo, max_expansions)
     try:
         return scheduler.solve(space, algo=algo, allow_infeasible=True,
                                moving=moving_masks(programs, limits))
@@ -214,7 +218,8 @@ def _solve_one_tie_broken(space, programs, limits, algo: str):
         return scheduler.solve(space, algo=algo, allow_infeasible=True)
 
 
-def _solve_waits_at_standstill(space, programs, limits, algo: str):
+def _solve_waits_at_standstill(space, programs, limits, algo: str,
+                               max_expansions: int | None = None):
     """A group of 3 or more robots above the n-robot tie-break's limit: the shortest schedule
     whose robots wait only where their programs stand still, solved exactly by the plain
     solver on the space with ``can_wait`` narrowed to the standstill steps (every wait is
@@ -222,7 +227,11 @@ def _solve_waits_at_standstill(space, programs, limits, algo: str):
     waits in motion would be stops within one tick). Its makespan may exceed the plain
     optimum's, which ``algo`` then records as ``"<algo> waits at standstill (plain optimum
     N)"``. Where no such schedule exists, the plain optimum (its stops in motion are
-    reported as limit violations)."""
+    reported as limit violations). Where the standstill-only schedule is not proven optimal
+    (the exact search ran out of its budget) and the plain schedule is shorter, both are
+    executed (``make_executable``: the plain one brakes where it waits in motion) and the
+    one with the shorter executable makespan, without collisions or limit violations of
+    its own, is kept."""
     import dataclasses
 
     import scheduler
@@ -233,7 +242,8 @@ def _solve_waits_at_standstill(space, programs, limits, algo: str):
     still_wait = tuple(np.asarray(w, bool) & ~m
                        for w, m in zip(space.can_wait, moving, strict=True))
     strict = CoordinationSpace(space.step_counts, space.pair_matrices, still_wait)
-    sched = scheduler.solve(strict, algo=algo, allow_infeasible=True)
+    budget = {} if max_expansions is None else {"max_expansions": int(max_expansions)}
+    sched = scheduler.solve(strict, algo=algo, allow_infeasible=True, **budget)
     plain = scheduler.solve(space, algo=algo, allow_infeasible=True)
     if not sched.feasible:
         return plain
@@ -242,12 +252,36 @@ def _solve_waits_at_standstill(space, programs, limits, algo: str):
              else f"{algo} waits at standstill (plain optimum {plain.makespan_steps})"
              if plain.optimal else f"{algo} waits at standstill (plain schedule "
              f"{plain.makespan_steps}, not proven optimal)")
-    return dataclasses.replace(sched, algo=label, waits_in_motion=int(waits),
-                               switches=int(switches),
-                               solve_seconds=sched.solve_seconds + plain.solve_seconds)
+    out = dataclasses.replace(sched, algo=label, waits_in_motion=int(waits),
+                              switches=int(switches),
+                              solve_seconds=sched.solve_seconds + plain.solve_seconds)
+    if sched.optimal or not plain.feasible or plain.makespan_steps >= sched.makespan_steps:
+        return out
+    t0 = time.perf_counter()
+    ticks_still = _executable_ticks(programs, limits, space.pair_matrices, sched.path)
+    ticks_plain = _executable_ticks(programs, limits, space.pair_matrices, plain.path)
+    seconds = out.solve_seconds + time.perf_counter() - t0
+    if ticks_plain is None or (ticks_still is not None and ticks_still <= ticks_plain):
+        return dataclasses.replace(out, solve_seconds=seconds)
+    _, waits, switches = path_cost(plain.path, space.step_counts, moving)
+    return dataclasses.replace(
+        plain, algo=f"{algo} braked where it waits in motion (executable {ticks_plain} "
+        f"ticks; waiting at standstill only: {sched.makespan_steps} steps, executable "
+        f"{ticks_still})", waits_in_motion=int(waits), switches=int(switches),
+        solve_seconds=seconds)
 
 
-def _solve_groups_tie_broken(space, groups, programs, limits, algo: str):
+def _executable_ticks(programs, limits, pair_matrices, path) -> int | None:
+    """The executable makespan [ticks] of ``path``, or None where its execution collides
+    or exceeds a limit that the programs themselves keep."""
+    result = make_executable(programs, limits, pair_matrices, path)
+    if result.collisions or any(not v["inherited"] for v in violations(result)):
+        return None
+    return len(result.sigma) - 1
+
+
+def _solve_groups_tie_broken(space, groups, programs, limits, algo: str,
+                             max_expansions: int | None = None):
     """:func:`solve_tie_broken` group by group, merged by ``scheduler.groups.solve_groups``."""
     import dataclasses
 
@@ -266,7 +300,8 @@ def _solve_groups_tie_broken(space, groups, programs, limits, algo: str):
             raise RuntimeError(f"groups solved out of order: {groups}")
         sched = _solve_one_tie_broken(sub, [programs[r] for r in robots],
                                       [limits[r] for r in robots],
-                                      "dp" if len(robots) == 2 else algo)
+                                      "dp" if len(robots) == 2 else algo,
+                                      max_expansions)
         solved.append(sched)
         if not sched.feasible:
             return None, sched.visited, sched.farthest_state
