@@ -401,9 +401,10 @@ def astar_nd_budgeted(step_counts, pair_matrices, waits, time_budget_s: float | 
 
     ``fallback``: a callable ``(lower bound) -> path or None`` (e.g. prioritized planning,
     :mod:`scheduler.prioritized`), called once the exact search has run out; its path is the
-    first incumbent (returned as optimal where it meets the lower bound), and the weighted
-    searches then only look for shorter paths (a state with g + h >= its makespan is not
-    stored). When it is kept, the weight returned is its makespan / lower bound.
+    incumbent (returned as optimal where it meets the lower bound) instead of the w = 2 / 8
+    searches, and the w = 5/4 search then only looks for a shorter path (a state with
+    g + h >= its makespan is not stored). When it is kept, the weight returned is its
+    makespan / lower bound.
     """
     counts, tables, per_state, max_states = _prepare(step_counts, pair_matrices, waits,
                                                      True, max_bytes)
@@ -429,20 +430,17 @@ def astar_nd_budgeted(step_counts, pair_matrices, waits, time_budget_s: float | 
     # a weighted search that ends proves optimum >= makespan / w; not one that was cut by
     # an incumbent's makespan (states on an optimal path may have been cut)
     cut = best is not None
-    for i, (num, den) in enumerate(FALLBACK_WEIGHTS):
+    for i, (num, den) in enumerate(() if cut else FALLBACK_WEIGHTS):
         last = i == len(FALLBACK_WEIGHTS) - 1
         dl = np.inf if time_budget_s is None else (
             t0 + (1.0 if last else 0.75) * float(time_budget_s))
-        p, e, u, _, _ = astar_nd_kernel(counts, *args, True, max_states, num, den, dl, cap,
-                                        best.shape[0] - 1 if cut else -1)
+        p, e, u, _, _ = astar_nd_kernel(counts, *args, True, max_states, num, den, dl, cap)
         total += int(u)
-        if e >= 0 and p.shape[0] == 0 and not cut:  # pragma: no cover - exact knows
+        if e >= 0 and p.shape[0] == 0:  # pragma: no cover - the exact search would know
             return None, total, None, None, None
         if e >= 0:
-            if p.shape[0]:
-                best, best_w = p, num / den
-                if not cut:
-                    proven = max(proven, -(-(p.shape[0] - 1) * den // num))
+            best, best_w = p, num / den
+            proven = max(proven, -(-(p.shape[0] - 1) * den // num))
             break
     if best is None:  # the caller falls back to a constructed schedule (or refuses)
         return None, total, None, lower, float("inf")
@@ -453,15 +451,15 @@ def astar_nd_budgeted(step_counts, pair_matrices, waits, time_budget_s: float | 
                                         best.shape[0] - 1 if cut else -1)
         total += int(u)
         if e >= 0 and p.shape[0] and p.shape[0] < best.shape[0]:
-            best, best_w = p, num / den
+            best, best_w = p, None if cut else num / den
             if not cut:
                 proven = max(proven, -(-(p.shape[0] - 1) * den // num))
     makespan = best.shape[0] - 1
     lower = max(lower, proven)
     if lower >= makespan:  # the incumbent meets the bound: optimal after all
         return best, total, goal, None, None
-    if best_w is None:  # the fallback's path was kept
-        best_w = makespan / lower
+    if best_w is None:  # the fallback's path, or one found below its makespan:
+        best_w = -(-makespan * 10**6 // lower) / 10**6  # makespan / lower, rounded up
     return best, total, goal, lower, best_w
 
 

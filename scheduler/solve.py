@@ -251,6 +251,9 @@ def _astar(space: CoordinationSpace, use_heuristic: bool, max_bytes: int,
         how = None
         if res is not None and path is not None and path is res.path:
             how = f"prioritized planning, order {list(res.order)}, waits {res.trace}"
+        elif res is not None and res.path is not None:
+            how = (f"weighted A* (w = 5/4) below prioritized planning's {res.makespan} "
+                   "steps")
         if w == float("inf"):  # pragma: no cover - prioritized planning in the order
             # 0, 1, ... finds the one-after-the-other schedule where that is free
             from .schedule import sequential_free, sequential_path
