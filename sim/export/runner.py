@@ -58,6 +58,8 @@ from .stats import dataset_stats
 
 EXECUTORS = ("local", "ray", "serial")
 SCENARIO_DIR = "scenarios"
+#: planned layouts (``clearances_per_layout`` > 1): ``<layout_id>/program<k>.npz`` + marker
+LAYOUT_DIR = "layouts"
 #: per-shard expert episodes (written by the workers, gathered into ``minari/`` by the driver)
 MINARI_EPISODES = "minari_episodes"
 
@@ -138,11 +140,13 @@ def _scenario_of(data: dict) -> Scenario:
 def compute_task(task: dict, planned: tuple | None = None) -> tuple[int, str, str]:
     """Worker entry for one scenario draw: computes it and writes its own file.
 
-    ``task``: ``{"index", "scenario" (JSON), "method", "out"}``. Writes
+    ``task``: ``{"index", "scenario" (JSON), "method", "out"}``, and ``"layout"`` (a layout
+    id) when :func:`layout_task` planned the scenario's programs already: they are then read
+    from ``layouts/`` (or this worker's memory) instead of planned again. Writes
     ``scenarios/<id>.npz`` (the scenario record) or ``scenarios/<id>.rejected.json`` atomically
     and returns ``(index, "ok" | "rejected", reason)``; only plain data crosses the process
     boundary, so the same function runs in the local pool and on Ray. ``planned``: the
-    layout's ``(cell_model, programs)`` when a group task planned them already.
+    layout's ``(cell_model, programs)``, given directly.
     """
     from .geometry import scenario_arrays
     from .scenario_record import make_scenario_record
@@ -150,6 +154,8 @@ def compute_task(task: dict, planned: tuple | None = None) -> tuple[int, str, st
     scenario = _scenario_of(task["scenario"])
     sid = scenario.scenario_id
     try:
+        if planned is None and "layout" in task:
+            planned = planned_layout(Path(task["out"]), task["layout"], scenario)
         counts, pair_matrices, can_wait, safe = scenario_arrays(scenario, method=task["method"],
                                                                 planned=planned)
         record = make_scenario_record(sid, task["index"], scenario.to_json(),
@@ -167,26 +173,93 @@ def _reject(task: dict, sid: str, reason: str) -> tuple[int, str, str]:
     return task["index"], "rejected", reason
 
 
-def group_task(task: dict) -> list[tuple[int, str, str]]:
-    """Worker entry for consecutive draws of one layout (``clearances_per_layout`` > 1):
-    the cell and programs are planned once, then each scenario's matrices are computed with
-    its own clearance. ``task``: ``{"group": [{"index", "scenario"}, ...], "method", "out"}``;
-    returns :func:`compute_task`'s result per draw. A layout whose programs cannot be planned
-    rejects every draw of the group with the planner's reason."""
+# ---------------------------------------------------------------------------------------------
+# layouts planned once (clearances_per_layout > 1): a layout task, then one task per scenario
+# ---------------------------------------------------------------------------------------------
+#: this worker's planned layouts, ``layout id -> (cell_model, programs)`` (a few, newest last)
+_PLANNED: dict[str, tuple] = {}
+_PLANNED_MAX = 4
+
+
+def _remember(lid: str, planned: tuple) -> tuple:
+    _PLANNED.pop(lid, None)
+    _PLANNED[lid] = planned
+    while len(_PLANNED) > _PLANNED_MAX:
+        _PLANNED.pop(next(iter(_PLANNED)))
+    return planned
+
+
+def _layout_marker(out: Path, lid: str) -> Path:
+    return out / LAYOUT_DIR / f"{lid}.json"
+
+
+def layout_state(out: Path, lid: str) -> tuple[str, str]:
+    """``("ok" | "rejected" | "missing", reason)`` of a layout in ``layouts/`` (the marker is
+    written last, so a layout without one is missing, whatever else is there)."""
+    try:
+        marker = json.loads(_layout_marker(out, lid).read_text())
+    except FileNotFoundError:
+        return "missing", ""
+    except (OSError, ValueError):
+        return "missing", ""  # damaged: planned again
+    if marker.get("layout_id") != lid or marker.get("status") not in ("ok", "rejected"):
+        return "missing", ""
+    return marker["status"], str(marker.get("reason", ""))
+
+
+def layout_task(task: dict) -> tuple[str, str, str]:
+    """Worker entry for one layout: plans its cell and programs once and writes them to
+    ``layouts/<layout_id>/program<k>.npz`` (``jobs.save_program``: every array exactly), then
+    the marker ``layouts/<layout_id>.json`` (``status`` ok or rejected, with the planner's
+    reason). ``task``: ``{"layout", "scenario" (JSON of any scenario of the layout), "out"}``;
+    returns ``(layout id, "ok" | "rejected", reason)``. The scenario tasks of the layout
+    (:func:`compute_task` with ``"layout"``) read the programs back, on any worker."""
     import tempfile
+
+    from jobs.program import save_program
 
     from .geometry import scenario_programs
 
-    items = [{**item, "method": task["method"], "out": task["out"]} for item in task["group"]]
-    first = _scenario_of(items[0]["scenario"])
+    out, lid = Path(task["out"]), task["layout"]
+    scenario = _scenario_of(task["scenario"])
     try:
         with tempfile.TemporaryDirectory(prefix="fibresim_export_") as work:
-            planned = scenario_programs(first, work)
+            cell_model, programs = scenario_programs(scenario, work)
     except _rejections() as exc:
         reason = f"{type(exc).__name__}: {exc}"
-        return [_reject(item, _scenario_of(item["scenario"]).scenario_id, reason)
-                for item in items]
-    return [compute_task(item, planned) for item in items]
+        atomic_write_json(_layout_marker(out, lid), {"layout_id": lid, "status": "rejected",
+                                                     "reason": reason})
+        return lid, "rejected", reason
+    folder = out / LAYOUT_DIR / lid
+    for k, program in enumerate(programs):
+        save_program(program, folder / f"program{k}.npz")
+    _remember(lid, (cell_model, programs))
+    atomic_write_json(_layout_marker(out, lid), {"layout_id": lid, "status": "ok",
+                                                 "programs": len(programs)})
+    return lid, "ok", ""
+
+
+def planned_layout(out: Path, lid: str, scenario: Scenario) -> tuple:
+    """``(cell_model, programs)`` of a planned layout: from this worker's memory, else the
+    cell built again (cheap) with the programs read from ``layouts/``; a damaged or missing
+    program file is planned again here (the same programs: planning is deterministic)."""
+    import tempfile
+
+    from jobs.program import load_program
+    from robots import build_cell
+    from robots.errors import InputFileError
+
+    from .geometry import scenario_cell, scenario_programs
+
+    if lid in _PLANNED:
+        return _remember(lid, _PLANNED[lid])
+    with tempfile.TemporaryDirectory(prefix="fibresim_export_") as work:
+        try:
+            programs = tuple(load_program(out / LAYOUT_DIR / lid / f"program{k}.npz")
+                             for k in range(scenario.robots))
+        except (InputFileError, OSError):
+            return _remember(lid, scenario_programs(scenario, work))
+        return _remember(lid, (build_cell(scenario_cell(scenario), work), programs))
 
 
 def _stat_row(record: ScenarioRecord) -> dict:
@@ -248,10 +321,10 @@ def shard_task(task: dict) -> dict:
 
 
 def _run_task(task: dict):
-    """The pool's one function: a scenario task, a layout's group of them, or a shard task."""
+    """The pool's one function: a scenario task, a layout task, or a shard task."""
     if "shard" in task:
         return shard_task(task)
-    return group_task(task) if "group" in task else compute_task(task)
+    return layout_task(task) if task.get("kind") == "layout" else compute_task(task)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -337,17 +410,33 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
     submitted_shards = 0
     undecided = 0  # scenario tasks in flight
     gatherer = MinariGatherer(out / "minari", out / MINARI_EPISODES, config.minari)
-    # clearances_per_layout > 1: undecided draws of one layout wait here and go as one task
+    # clearances_per_layout > 1: a layout is planned once by a layout task; its draws wait
+    # for it here, then go as one task each (any worker reads the planned programs back)
     grouped = config.distribution.clearances_per_layout > 1
-    group: list[dict] = []
-    group_layout: list[str] = []
+    layouts: dict[str, tuple[str, str]] = {}  # layout id -> (state, reason), "?" in flight
+    waiting: dict[str, list[dict]] = {}
 
-    def submit_group() -> None:
-        if group:
-            get_pool().submit((group[0]["index"], "group"),
-                              {"group": list(group), "method": config.method, "out": str(out)})
-            group.clear()
-            group_layout.clear()
+    def submit_scenario(item: dict) -> None:
+        get_pool().submit((item["index"], item["scenario_id"]),
+                          {"index": item["index"], "scenario": item["scenario"],
+                           "method": config.method, "out": str(out),
+                           **({"layout": item["layout"]} if "layout" in item else {})})
+
+    def reject_draw(item: dict, reason: str) -> None:
+        nonlocal undecided, rejected
+        _reject({"index": item["index"], "out": str(out)}, item["scenario_id"], reason)
+        status[item["index"]] = "rejected"
+        undecided -= 1
+        rejected += 1
+
+    def layout_decided(lid: str) -> None:
+        """Send (or reject) the draws that waited for layout ``lid``."""
+        state, reason = layouts[lid]
+        for item in waiting.pop(lid, []):
+            if state == "ok":
+                submit_scenario(item)
+            else:
+                reject_draw(item, reason)
 
     def get_pool() -> TaskPool:
         nonlocal pool
@@ -407,17 +496,22 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
                 else:
                     status[index] = "?"
                     undecided += 1
-                    if grouped:
-                        lid = layout_id(scenario)
-                        if group_layout and group_layout[0] != lid:
-                            submit_group()
-                        group.append({"index": index, "scenario": scenario.to_json()})
-                        group_layout.append(lid)
-                    else:
-                        get_pool().submit((index, scenario.scenario_id),
-                                          {"index": index, "scenario": scenario.to_json(),
-                                           "method": config.method, "out": str(out)})
-            submit_group()
+                    item = {"index": index, "scenario_id": scenario.scenario_id,
+                            "scenario": scenario.to_json()}
+                    if not grouped:
+                        submit_scenario(item)
+                        continue
+                    lid = item["layout"] = layout_id(scenario)
+                    if lid not in layouts:
+                        state = layout_state(out, lid)
+                        layouts[lid] = state if state[0] != "missing" else ("?", "")
+                        if state[0] == "missing":
+                            get_pool().submit((lid, "layout"), {"kind": "layout", "layout": lid,
+                                                                "scenario": item["scenario"],
+                                                                "out": str(out)})
+                    waiting.setdefault(lid, []).append(item)
+                    if layouts[lid][0] != "?":
+                        layout_decided(lid)
             submit_ready_shards()
             if pool is None or len(pool) == 0:
                 if len(accepted) < config.count and exhausted:
@@ -432,16 +526,20 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
             if key[1] == "shard":
                 take_shard(key[0], result)
                 continue
-            for index, outcome, _ in (result if key[1] == "group" else [result]):
-                undecided -= 1
-                if outcome == "ok":
-                    accepted[index] = sid_of[index]
-                    status[index] = "ok"
-                    computed += 1
-                    bar.update(1)
-                else:
-                    status[index] = "rejected"
-                    rejected += 1
+            if key[1] == "layout":
+                layouts[key[0]] = (result[1], result[2])
+                layout_decided(key[0])
+                continue
+            index, outcome, _ = result
+            undecided -= 1
+            if outcome == "ok":
+                accepted[index] = sid_of[index]
+                status[index] = "ok"
+                computed += 1
+                bar.update(1)
+            else:
+                status[index] = "rejected"
+                rejected += 1
             bar.set_postfix(computed=computed, reused=reused, rejected=rejected, refresh=False)
         interrupted = False
     except ExecutorError as exc:
