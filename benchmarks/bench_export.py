@@ -29,6 +29,15 @@ import time
 from pathlib import Path
 
 
+def cpu_seconds() -> float:
+    """User + system CPU seconds of this process and of its finished (waited) children."""
+    import resource
+
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--count", type=int, default=8)
@@ -37,7 +46,11 @@ def main() -> None:
     parser.add_argument("--courses-per-robot", type=int, default=2)
     parser.add_argument("--starts", default="home")
     parser.add_argument("--ends", default="home")
-    parser.add_argument("--rail-inset", default="0.9,1.3")
+    parser.add_argument("--rail-inset", default="0.9,1.15",
+                        help="units moved towards the coupon [m]; above about 1.2 m a unit's "
+                        "home blocks the other's courses (no schedule), see docs/DATASETS.md")
+    parser.add_argument("--no-split", action="store_true",
+                        help="skip the one-process per-draw split and shard-writing parts")
     parser.add_argument("--step-stride", type=int, default=1)
     parser.add_argument("--clearances-per-layout", type=int, default=1,
                         help="K scenarios per planned cell layout (sim export "
@@ -57,9 +70,7 @@ def main() -> None:
     from robots.errors import FibreSimError
     from sim.export import ExportConfig, ScenarioDistribution, export_dataset
     from sim.export.geometry import scenario_arrays, scenario_programs
-    from sim.export.minari_export import MinariGatherer
-    from sim.export.runner import MINARI_EPISODES, SCENARIO_DIR, merge_shards, shard_task
-    from sim.export.scenario_record import make_scenario_record, save_scenario_record
+    from sim.export.scenario_record import make_scenario_record
     from sim.export.scenarios import default_max_draws, iter_distinct, layout_id
 
     lo, hi = (float(x) for x in args.rail_inset.split(","))
@@ -73,12 +84,12 @@ def main() -> None:
     # 1. per-draw cost in one process: the distinct draws in order until --count are accepted
     stages = {"layout planning": [], "cell + programs": [], "matrices": [],
               "solve + record": []}
-    draws_s, records, cells = [], [], []
+    draws_s, draws_cpu, records, cells = [], [], [], []
     layouts: dict = {}  # layout id -> (cell_model, programs), as a group task reuses them
     baseline_s = []
     for index, scenario in iter_distinct(distribution, args.seed,
                                          default_max_draws(args.count)):
-        if len(records) == args.count:
+        if len(records) == args.count or args.no_split:
             break
         if args.baseline:  # the same draw planned on its own (what K = 1 costs)
             t0 = time.perf_counter()
@@ -87,7 +98,7 @@ def main() -> None:
             except FibreSimError:
                 pass
             baseline_s.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), cpu_seconds()
         timings: dict = {}
         try:
             planned = None
@@ -110,10 +121,12 @@ def main() -> None:
             records.append(record)
             cells.append(sum(m.size for m in record.matrices))
         draws_s.append(time.perf_counter() - t0)
+        draws_cpu.append(cpu_seconds() - c0)
         for k, values in stages.items():
             values.append(timings.get(k, 0.0))
     n_ok = max(len(records), 1)
     compute = sum(draws_s) / n_ok  # rejected draws charged to the accepted ones
+    compute_cpu = sum(draws_cpu) / n_ok  # with the planner's forked child
     if baseline_s:
         print(f"  same {len(draws_s)} draws, each planned on its own: "
               f"{sum(baseline_s) / n_ok:.2f} s per accepted scenario vs {compute:.2f} s "
@@ -121,91 +134,117 @@ def main() -> None:
               f"({sum(baseline_s) / max(sum(draws_s), 1e-9):.2f}x)")
 
     tmp = Path(tempfile.mkdtemp(prefix="bench_export_"))
+    writing = dict.fromkeys(("parquet", "hdf5", "source40", "egocentric"), 0.0)
+    driver_s = 0.0
     try:
-        # 2. a worker's shard writing and the driver's part, per scenario
-        out = tmp / "write"
-        (out / SCENARIO_DIR).mkdir(parents=True)
-        for r in records:
-            save_scenario_record(r, out / SCENARIO_DIR / f"{r.scenario_id}.npz")
-        ids = [r.scenario_id for r in records]
-        config = ExportConfig(count=n_ok, seed=args.seed, distribution=distribution,
-                              formats=("parquet", "hdf5"), shard_size=2)
-        writing = dict.fromkeys(("parquet", "hdf5", "source40", "egocentric"), 0.0)
-        results = []
-        for s, start in enumerate(range(0, len(ids), 2)):
-            chunk = ids[start:start + 2]
-            for part in writing:
-                fmts = [part] if part in ("parquet", "hdf5") else []
-                minari = [] if fmts else [part]
-                t0 = time.perf_counter()
-                shard_task({"out": str(out), "shard": s, "scenario_ids": chunk,
-                            "formats": fmts, "minari": minari, "seed": args.seed})
-                writing[part] += (time.perf_counter() - t0) / n_ok
-            results.append(shard_task({"out": str(out), "shard": s, "scenario_ids": chunk,
-                                       "formats": ["parquet", "hdf5"],
-                                       "minari": ["source40", "egocentric"],
-                                       "seed": args.seed}))
-        write_s = sum(writing.values())
-        t0 = time.perf_counter()
-        gatherer = MinariGatherer(out / "minari", out / MINARI_EPISODES, config.minari)
-        for s in range(len(results)):
-            gatherer.append(s)
-        merge_shards(out, results, ids, config, 0, 0, gatherer.finish())
-        driver_s = (time.perf_counter() - t0) / n_ok
-
-        # 3. whole exports (fresh folders)
+        if records:
+            driver_s = shard_writing(records, distribution, args.seed, tmp / "write", writing)
+        # 3. whole exports (fresh folders); CPU seconds of this process and its workers (the
+        # local pool's workers are waited for when it closes; Ray's are not our children)
         runs = []
         for item in args.runs.split(","):
             kind, workers = item.split(":")
             run_config = ExportConfig(count=args.count, seed=args.seed,
                                       distribution=distribution, formats=("parquet",),
                                       executor=kind, workers=int(workers))
+            c0 = cpu_seconds()
             r = export_dataset(run_config, tmp / item.replace(":", "-"), progress=False)
-            runs.append((kind, int(workers), r, r.manifest["shards"][0]["sha256"]))
+            cpu = cpu_seconds() - c0 if kind != "ray" else float("nan")
+            runs.append((kind, int(workers), r, r.manifest["shards"][0]["sha256"], cpu))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
     load = os.getloadavg()[0]
-    print(f"\nsim export benchmark: {len(records)} of {len(draws_s)} draws accepted, parts "
-          f"{args.parts}, {args.robots} robots, {args.courses_per_robot} course(s) per robot, "
-          f"start {args.starts}, end {args.ends}, step stride {args.step_stride}; "
-          f"machine load average {load:.1f} on {os.cpu_count()} cores")
-    if cells:
-        print(f"  matrix cells per scenario: median {statistics.median(cells):.0f}, "
-              f"max {max(cells)}")
-    print("  draws in order, s: " + ", ".join(f"{g:.1f}" for g in draws_s)
-          + " (the first of a process also builds the link trees)")
-    print(f"\n{'per accepted scenario, one process':<52}{'s':>9}{'share':>8}")
-    per_stage = {k: sum(v) / n_ok for k, v in stages.items()}
-    rows = [*per_stage.items(),
-            *((f"worker writes its shard: {k}", v) for k, v in writing.items())]
-    worker_s = compute + write_s
-    for name, sec in rows:
-        print(f"  {name:<50}{sec:>9.3f}{sec / worker_s:>8.1%}")
-    print(f"  {'= a worker per scenario':<50}{worker_s:>9.3f}")
-    print(f"  {'driver per scenario (Minari append, manifest)':<50}{driver_s:>9.3f}"
-          "   (overlaps the workers)")
+    print(f"\nsim export benchmark: parts {args.parts}, {args.robots} robots, "
+          f"{args.courses_per_robot} course(s) per robot, start {args.starts}, end {args.ends}, "
+          f"rail inset {args.rail_inset} m, step stride {args.step_stride}, "
+          f"{args.clearances_per_layout} clearance(s) per layout; machine load average "
+          f"{load:.1f} on {os.cpu_count()} cores")
+    worker_s = compute + sum(writing.values())
+    if records:
+        print(f"  one process: {len(records)} of {len(draws_s)} draws accepted; matrix cells "
+              f"per scenario: median {statistics.median(cells):.0f}, max {max(cells)}")
+        print("  draws in order, s: " + ", ".join(f"{g:.1f}" for g in draws_s)
+              + " (the first of a process also builds the link trees)")
+        print(f"\n{'per accepted scenario, one process':<52}{'s':>9}{'share':>8}")
+        per_stage = {k: sum(v) / n_ok for k, v in stages.items()}
+        rows = [*per_stage.items(),
+                *((f"worker writes its shard: {k}", v) for k, v in writing.items())]
+        for name, sec in rows:
+            print(f"  {name:<50}{sec:>9.3f}{sec / worker_s:>8.1%}")
+        print(f"  {'= a worker per scenario (wall)':<50}{worker_s:>9.3f}")
+        print(f"  {'  compute CPU s (with the planner child)':<50}{compute_cpu:>9.3f}")
+        print(f"  {'driver per scenario (Minari append, manifest)':<50}{driver_s:>9.3f}"
+              "   (overlaps the workers)")
 
     print(f"\nwhole export of {args.count} scenarios (parquet + Minari), fresh folder")
-    print(f"{'executor':<10}{'workers':>8}{'s':>10}{'per min':>10}{'vs 1 worker':>13}"
-          f"{'vs 7.2/min':>12}  first shard sha256")
+    print(f"{'executor':<10}{'workers':>8}{'s':>9}{'per min':>9}{'vs 1 worker':>12}"
+          f"{'vs 7.2/min':>11}{'CPU s/scen':>11}{'rejected':>9}  first shard sha256")
     one: dict = {}
-    for kind, workers, r, sha in runs:
+    cpu_rates = []
+    for kind, workers, r, sha, cpu in runs:
         rate = 60.0 * r.computed / r.seconds
         if workers == 1:
             one[kind] = rate
         base1 = one.get(kind)
-        print(f"{kind:<10}{workers:>8}{r.seconds:>10.1f}{rate:>10.2f}"
-              f"{(rate / base1 if base1 else float('nan')):>13.2f}{rate / 7.2:>12.2f}  {sha[:12]}")
-    print(f"  same first shard in every run: {len({sha for *_, sha in runs}) == 1}")
+        per = cpu / max(r.computed, 1)
+        if kind != "ray":
+            cpu_rates.append(per)
+        print(f"{kind:<10}{workers:>8}{r.seconds:>9.1f}{rate:>9.2f}"
+              f"{(rate / base1 if base1 else float('nan')):>12.2f}{rate / 7.2:>11.2f}"
+              f"{per:>11.2f}{r.rejected:>9}  {sha[:12]}")
+    print(f"  same first shard in every run: {len({run[3] for run in runs}) == 1}")
 
-    print(f"\nprojected wall time for {args.target} scenarios on k cores: a worker per "
-          f"scenario {worker_s:.1f} s, the driver {driver_s:.2f} s per scenario alongside")
+    # projection: a core per worker; the measured CPU seconds per scenario of the local runs
+    # (everything: planning, its child, matrices, solve, shards, Minari, the driver), else the
+    # one-process split
+    per_scenario = statistics.median(cpu_rates) if cpu_rates else worker_s
+    print(f"\nprojected wall time for {args.target} scenarios on k cores: "
+          f"{per_scenario:.2f} CPU s per scenario ("
+          f"{'local runs' if cpu_rates else 'one-process split'}), the driver "
+          f"{driver_s:.2f} s per scenario alongside")
     print(f"{'cores k':>10}{'scen/min':>10}{'hours':>8}  bound")
     for k in sorted({1, 2, 8, 32, args.cluster, 128}):
-        rate = min(k / worker_s, 1.0 / driver_s)  # scenarios per second
-        bound = "workers" if k / worker_s <= 1.0 / driver_s else "driver"
+        workers_rate = k / per_scenario
+        rate = min(workers_rate, 1.0 / driver_s) if driver_s else workers_rate
+        bound = "workers" if rate == workers_rate else "driver"
         print(f"{k:>10}{60 * rate:>10.1f}{args.target / rate / 3600:>8.2f}  {bound}")
+
+
+def shard_writing(records, distribution, seed: int, out: Path, writing: dict) -> float:
+    """A worker's shard writing per scenario (by format and Minari kind, into ``writing``)
+    and the driver's part per scenario (Minari gathering, stats, manifest), in seconds."""
+    from sim.export import ExportConfig
+    from sim.export.minari_export import MinariGatherer
+    from sim.export.runner import MINARI_EPISODES, SCENARIO_DIR, merge_shards, shard_task
+    from sim.export.scenario_record import save_scenario_record
+
+    n_ok = len(records)
+    (out / SCENARIO_DIR).mkdir(parents=True)
+    for r in records:
+        save_scenario_record(r, out / SCENARIO_DIR / f"{r.scenario_id}.npz")
+    ids = [r.scenario_id for r in records]
+    config = ExportConfig(count=n_ok, seed=seed, distribution=distribution,
+                          formats=("parquet", "hdf5"), shard_size=2)
+    results = []
+    for s, start in enumerate(range(0, len(ids), 2)):
+        chunk = ids[start:start + 2]
+        for part in writing:
+            fmts = [part] if part in ("parquet", "hdf5") else []
+            minari = [] if fmts else [part]
+            t0 = time.perf_counter()
+            shard_task({"out": str(out), "shard": s, "scenario_ids": chunk,
+                        "formats": fmts, "minari": minari, "seed": seed})
+            writing[part] += (time.perf_counter() - t0) / n_ok
+        results.append(shard_task({"out": str(out), "shard": s, "scenario_ids": chunk,
+                                   "formats": ["parquet", "hdf5"],
+                                   "minari": ["source40", "egocentric"], "seed": seed}))
+    t0 = time.perf_counter()
+    gatherer = MinariGatherer(out / "minari", out / MINARI_EPISODES, config.minari)
+    for s in range(len(results)):
+        gatherer.append(s)
+    merge_shards(out, results, ids, config, 0, 0, gatherer.finish())
+    return (time.perf_counter() - t0) / n_ok
 
 
 if __name__ == "__main__":

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 
 from sim.export import ExportConfig, ScenarioDistribution, export_dataset
 from sim.export.runner import SCENARIO_DIR, compute_task
@@ -53,3 +54,55 @@ def test_grouped_export_equals_planning_every_scenario(tmp_path):
             (tmp_path / "grouped" / SCENARIO_DIR / name).read_bytes()
         done += 1
     assert done == 2
+
+
+def _grouped_export(tmp_path, name: str, executor: str = "serial", workers: int = 1):
+    grouped = dataclasses.replace(SMALL, clearances_per_layout=2)
+    config = ExportConfig(count=2, seed=5, distribution=grouped, minari=("source40",),
+                          executor=executor, workers=workers, shard_size=2)
+    return export_dataset(config, tmp_path / name, progress=False)
+
+
+def test_layout_is_planned_once_and_resumes_after_an_interruption(tmp_path):
+    """A grouped export writes its layout's geometry, link trees and marker once; after an
+    interruption (a scenario file lost, the layout file damaged, no shards yet) the local pool
+    reuses the finished scenario, plans the layout again and writes byte-identical files."""
+    from sim.export.runner import LAYOUT_DIR, layout_state
+
+    first = _grouped_export(tmp_path, "a")
+    out = first.out_dir
+    ids = first.manifest["scenario_ids"]
+    grouped = dataclasses.replace(SMALL, clearances_per_layout=2)
+    by_id = {s.scenario_id: s for _, s in iter_distinct(grouped, 5, 50)}
+    lid = layout_id(by_id[ids[1]])
+    assert layout_state(out, lid) == ("ok", "")
+    assert (out / LAYOUT_DIR / f"{lid}.npz").is_file()
+    marker = json.loads((out / LAYOUT_DIR / f"{lid}.json").read_text())
+    assert all((out / LAYOUT_DIR / "links" / f"{sha}.npz").is_file()
+               for sha in marker["links_sha256"])
+    manifest = (out / "manifest.json").read_bytes()
+    shard = out / first.manifest["shards"][0]["path"]
+    shard_bytes = shard.read_bytes()
+    # the interruption: the second scenario and every dataset file gone, a program damaged
+    (out / SCENARIO_DIR / f"{ids[1]}.npz").unlink()
+    (out / "manifest.json").unlink()
+    shard.unlink()
+    damaged = out / LAYOUT_DIR / f"{lid}.npz"
+    damaged.write_bytes(damaged.read_bytes()[:100])
+    again = _grouped_export(tmp_path, "a", executor="local", workers=2)
+    assert (again.computed, again.reused) == (1, 1)
+    assert (out / "manifest.json").read_bytes() == manifest
+    assert shard.read_bytes() == shard_bytes
+
+
+def test_layout_tasks_on_ray_give_the_same_dataset(tmp_path):
+    """Layout and scenario tasks on a real local Ray instance (2 workers) write the serial
+    export's manifest and shards byte for byte."""
+    serial = _grouped_export(tmp_path, "serial")
+    ray = _grouped_export(tmp_path, "ray", executor="ray", workers=2)
+    assert ray.computed == 2
+    assert (ray.out_dir / "manifest.json").read_bytes() == \
+        (serial.out_dir / "manifest.json").read_bytes()
+    for entry in serial.manifest["shards"]:
+        assert (ray.out_dir / entry["path"]).read_bytes() == \
+            (serial.out_dir / entry["path"]).read_bytes()

@@ -26,3 +26,8 @@ class ScenarioRejected(ExportConfigError):
 
     The exporter records the draw as rejected and draws the next one; it never reaches the CLI.
     """
+
+
+class EndpointCollision(ScenarioRejected):
+    """The start or goal state of a drawn scenario is in collision at its clearance (so at
+    every larger clearance too)."""

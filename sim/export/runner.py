@@ -58,7 +58,8 @@ from .stats import dataset_stats
 
 EXECUTORS = ("local", "ray", "serial")
 SCENARIO_DIR = "scenarios"
-#: planned layouts (``clearances_per_layout`` > 1): ``<layout_id>/program<k>.npz`` + marker
+#: planned layouts (``clearances_per_layout`` > 1): ``<layout_id>.npz`` (link poses, wait
+#: masks), ``links/<sha256>.npz`` (link trees) and the marker ``<layout_id>.json``
 LAYOUT_DIR = "layouts"
 #: per-shard expert episodes (written by the workers, gathered into ``minari/`` by the driver)
 MINARI_EPISODES = "minari_episodes"
@@ -137,14 +138,16 @@ def _scenario_of(data: dict) -> Scenario:
     return Scenario(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
 
 
-def compute_task(task: dict, planned: tuple | None = None) -> tuple[int, str, str]:
+def compute_task(task: dict, planned: tuple | None = None) -> tuple[int, str, str, bool]:
     """Worker entry for one scenario draw: computes it and writes its own file.
 
     ``task``: ``{"index", "scenario" (JSON), "method", "out"}``, and ``"layout"`` (a layout
-    id) when :func:`layout_task` planned the scenario's programs already: they are then read
-    from ``layouts/`` (or this worker's memory) instead of planned again. Writes
+    id) when :func:`layout_task` planned the scenario's layout already: its geometry is then
+    read from ``layouts/`` (or this worker's memory) instead of planned again. Writes
     ``scenarios/<id>.npz`` (the scenario record) or ``scenarios/<id>.rejected.json`` atomically
-    and returns ``(index, "ok" | "rejected", reason)``; only plain data crosses the process
+    and returns ``(index, "ok" | "rejected", reason, monotone)``, ``monotone`` True when the
+    draw was rejected for a reason that every larger clearance shares (no collision-free
+    schedule, or a start or goal state in collision); only plain data crosses the process
     boundary, so the same function runs in the local pool and on Ray. ``planned``: the
     layout's ``(cell_model, programs)``, given directly.
     """
@@ -154,17 +157,23 @@ def compute_task(task: dict, planned: tuple | None = None) -> tuple[int, str, st
     scenario = _scenario_of(task["scenario"])
     sid = scenario.scenario_id
     try:
+        geometry = None
         if planned is None and "layout" in task:
-            planned = planned_layout(Path(task["out"]), task["layout"], scenario)
-        counts, pair_matrices, can_wait, safe = scenario_arrays(scenario, method=task["method"],
-                                                                planned=planned)
+            geometry = layout_geometry_of(Path(task["out"]), task["layout"], scenario)
+        counts, pair_matrices, can_wait, safe = scenario_arrays(
+            scenario, method=task["method"], planned=planned, geometry=geometry)
         record = make_scenario_record(sid, task["index"], scenario.to_json(),
                                       counts, pair_matrices, can_wait, safe)
     except _rejections() as exc:
-        return _reject(task, sid, f"{type(exc).__name__}: {exc}")
+        from scheduler.errors import NoScheduleError
+
+        from .errors import EndpointCollision
+
+        monotone = isinstance(exc, NoScheduleError | EndpointCollision)
+        return (*_reject(task, sid, f"{type(exc).__name__}: {exc}"), monotone)
     atomic_write_bytes(Path(task["out"]) / SCENARIO_DIR / f"{sid}.npz",
                        scenario_record_to_npz_bytes(record))
-    return task["index"], "ok", ""
+    return task["index"], "ok", "", False
 
 
 def _reject(task: dict, sid: str, reason: str) -> tuple[int, str, str]:
@@ -176,90 +185,130 @@ def _reject(task: dict, sid: str, reason: str) -> tuple[int, str, str]:
 # ---------------------------------------------------------------------------------------------
 # layouts planned once (clearances_per_layout > 1): a layout task, then one task per scenario
 # ---------------------------------------------------------------------------------------------
-#: this worker's planned layouts, ``layout id -> (cell_model, programs)`` (a few, newest last)
-_PLANNED: dict[str, tuple] = {}
-_PLANNED_MAX = 4
+#: this worker's layouts, ``layout id -> LayoutGeometry`` (a few, newest last)
+_GEOMETRY: dict[str, object] = {}
+_GEOMETRY_MAX = 4
+#: this worker's link trees read from ``layouts/links/``, by sha256 of their file
+_LINKS: dict[str, object] = {}
 
 
-def _remember(lid: str, planned: tuple) -> tuple:
-    _PLANNED.pop(lid, None)
-    _PLANNED[lid] = planned
-    while len(_PLANNED) > _PLANNED_MAX:
-        _PLANNED.pop(next(iter(_PLANNED)))
-    return planned
+def _remember(lid: str, geometry):
+    _GEOMETRY.pop(lid, None)
+    _GEOMETRY[lid] = geometry
+    while len(_GEOMETRY) > _GEOMETRY_MAX:
+        _GEOMETRY.pop(next(iter(_GEOMETRY)))
+    return geometry
 
 
 def _layout_marker(out: Path, lid: str) -> Path:
     return out / LAYOUT_DIR / f"{lid}.json"
 
 
+def _read_marker(out: Path, lid: str) -> dict | None:
+    try:
+        marker = json.loads(_layout_marker(out, lid).read_text())
+    except (OSError, ValueError):
+        return None  # missing or damaged: planned again
+    if not isinstance(marker, dict) or marker.get("layout_id") != lid \
+            or marker.get("status") not in ("ok", "rejected"):
+        return None
+    return marker
+
+
 def layout_state(out: Path, lid: str) -> tuple[str, str]:
     """``("ok" | "rejected" | "missing", reason)`` of a layout in ``layouts/`` (the marker is
     written last, so a layout without one is missing, whatever else is there)."""
-    try:
-        marker = json.loads(_layout_marker(out, lid).read_text())
-    except FileNotFoundError:
-        return "missing", ""
-    except (OSError, ValueError):
-        return "missing", ""  # damaged: planned again
-    if marker.get("layout_id") != lid or marker.get("status") not in ("ok", "rejected"):
+    marker = _read_marker(out, lid)
+    if marker is None:
         return "missing", ""
     return marker["status"], str(marker.get("reason", ""))
 
 
 def layout_task(task: dict) -> tuple[str, str, str]:
-    """Worker entry for one layout: plans its cell and programs once and writes them to
-    ``layouts/<layout_id>/program<k>.npz`` (``jobs.save_program``: every array exactly), then
-    the marker ``layouts/<layout_id>.json`` (``status`` ok or rejected, with the planner's
-    reason). ``task``: ``{"layout", "scenario" (JSON of any scenario of the layout), "out"}``;
-    returns ``(layout id, "ok" | "rejected", reason)``. The scenario tasks of the layout
-    (:func:`compute_task` with ``"layout"``) read the programs back, on any worker."""
+    """Worker entry for one layout: plans its cell and programs once and writes what every
+    scenario of the layout shares, whatever its clearance (:class:`~.geometry.LayoutGeometry`:
+    the link poses of the kept steps, the wait masks; the link trees in
+    ``layouts/links/<sha256>.npz``), then the marker ``layouts/<layout_id>.json`` with every
+    file's sha256 (``status`` ok, or rejected with the planner's reason). ``task``:
+    ``{"layout", "scenario" (JSON of any scenario of the layout), "out"}``; returns ``(layout
+    id, "ok" | "rejected", reason)``. The scenario tasks of the layout (:func:`compute_task`
+    with ``"layout"``) read it back, on any worker."""
+    import hashlib
     import tempfile
 
-    from jobs.program import save_program
-
-    from .geometry import scenario_programs
+    from .geometry import (
+        geometry_npz_bytes,
+        layout_geometry,
+        linkset_npz_bytes,
+        scenario_programs,
+    )
 
     out, lid = Path(task["out"]), task["layout"]
     scenario = _scenario_of(task["scenario"])
     try:
         with tempfile.TemporaryDirectory(prefix="fibresim_export_") as work:
             cell_model, programs = scenario_programs(scenario, work)
+        geometry = layout_geometry(scenario, cell_model, programs)
     except _rejections() as exc:
         reason = f"{type(exc).__name__}: {exc}"
         atomic_write_json(_layout_marker(out, lid), {"layout_id": lid, "status": "rejected",
                                                      "reason": reason})
         return lid, "rejected", reason
-    folder = out / LAYOUT_DIR / lid
-    for k, program in enumerate(programs):
-        save_program(program, folder / f"program{k}.npz")
-    _remember(lid, (cell_model, programs))
-    atomic_write_json(_layout_marker(out, lid), {"layout_id": lid, "status": "ok",
-                                                 "programs": len(programs)})
+    links = []
+    for linkset in geometry.links:
+        data = linkset_npz_bytes(linkset)
+        sha = hashlib.sha256(data).hexdigest()
+        path = out / LAYOUT_DIR / "links" / f"{sha}.npz"
+        if not path.is_file():
+            atomic_write_bytes(path, data)
+        _LINKS[sha] = linkset
+        links.append(sha)
+    data = geometry_npz_bytes(geometry)
+    atomic_write_bytes(out / LAYOUT_DIR / f"{lid}.npz", data)
+    _remember(lid, geometry)
+    atomic_write_json(_layout_marker(out, lid), {
+        "layout_id": lid, "status": "ok", "geometry_sha256": hashlib.sha256(data).hexdigest(),
+        "links_sha256": links})
     return lid, "ok", ""
 
 
-def planned_layout(out: Path, lid: str, scenario: Scenario) -> tuple:
-    """``(cell_model, programs)`` of a planned layout: from this worker's memory, else the
-    cell built again (cheap) with the programs read from ``layouts/``; a damaged or missing
-    program file is planned again here (the same programs: planning is deterministic)."""
+def _sha_checked(path: Path, sha: str) -> Path:
+    import hashlib
+
+    if hashlib.sha256(path.read_bytes()).hexdigest() != sha:
+        raise DatasetFileError(f"{path}: sha256 differs from its layout marker")
+    return path
+
+
+def layout_geometry_of(out: Path, lid: str, scenario: Scenario):
+    """The :class:`~.geometry.LayoutGeometry` of a planned layout: from this worker's memory,
+    else from ``layouts/`` (every file checked against the marker's sha256); a missing or
+    damaged file is planned again here (the same arrays: planning is deterministic)."""
     import tempfile
 
-    from jobs.program import load_program
-    from robots import build_cell
     from robots.errors import InputFileError
 
-    from .geometry import scenario_cell, scenario_programs
+    from .geometry import layout_geometry, load_geometry, load_linkset, scenario_programs
 
-    if lid in _PLANNED:
-        return _remember(lid, _PLANNED[lid])
-    with tempfile.TemporaryDirectory(prefix="fibresim_export_") as work:
-        try:
-            programs = tuple(load_program(out / LAYOUT_DIR / lid / f"program{k}.npz")
-                             for k in range(scenario.robots))
-        except (InputFileError, OSError):
-            return _remember(lid, scenario_programs(scenario, work))
-        return _remember(lid, (build_cell(scenario_cell(scenario), work), programs))
+    if lid in _GEOMETRY:
+        return _remember(lid, _GEOMETRY[lid])
+    marker = _read_marker(out, lid)
+    try:
+        if marker is None or marker["status"] != "ok":
+            raise DatasetFileError(f"layout {lid}: no usable marker")
+        links = []
+        for sha in marker["links_sha256"]:
+            if sha not in _LINKS:
+                _LINKS[sha] = load_linkset(_sha_checked(out / LAYOUT_DIR / "links" /
+                                                        f"{sha}.npz", sha))
+            links.append(_LINKS[sha])
+        geometry = load_geometry(_sha_checked(out / LAYOUT_DIR / f"{lid}.npz",
+                                              marker["geometry_sha256"]), tuple(links))
+    except (DatasetFileError, InputFileError, OSError, KeyError, TypeError, ValueError):
+        with tempfile.TemporaryDirectory(prefix="fibresim_export_") as work:
+            cell_model, programs = scenario_programs(scenario, work)
+        geometry = layout_geometry(scenario, cell_model, programs)
+    return _remember(lid, geometry)
 
 
 def _stat_row(record: ScenarioRecord) -> dict:
@@ -411,12 +460,21 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
     undecided = 0  # scenario tasks in flight
     gatherer = MinariGatherer(out / "minari", out / MINARI_EPISODES, config.minari)
     # clearances_per_layout > 1: a layout is planned once by a layout task; its draws wait
-    # for it here, then go as one task each (any worker reads the planned programs back)
+    # for it here, then go as one task each (any worker reads the layout's geometry back),
+    # one at a time per layout in order of clearance: a larger clearance only adds
+    # collisions, so once a draw has no schedule (or collides at its start or goal), every
+    # draw of the layout with a clearance at least as large is rejected without computing it
+    # (the same draws as computing each: what the dataset holds does not change)
     grouped = config.distribution.clearances_per_layout > 1
     layouts: dict[str, tuple[str, str]] = {}  # layout id -> (state, reason), "?" in flight
-    waiting: dict[str, list[dict]] = {}
+    waiting: dict[str, list[dict]] = {}  # draws of a layout not yet submitted
+    busy: set[str] = set()  # layouts with a draw in flight
+    blocked: dict[str, tuple[float, int]] = {}  # layout -> (clearance, draw) without schedule
+    flying: dict[int, tuple[str, float]] = {}  # draw in flight -> (layout, clearance)
 
     def submit_scenario(item: dict) -> None:
+        if "layout" in item:
+            flying[item["index"]] = (item["layout"], item["scenario"]["clearance_m"])
         get_pool().submit((item["index"], item["scenario_id"]),
                           {"index": item["index"], "scenario": item["scenario"],
                            "method": config.method, "out": str(out),
@@ -429,14 +487,29 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
         undecided -= 1
         rejected += 1
 
-    def layout_decided(lid: str) -> None:
-        """Send (or reject) the draws that waited for layout ``lid``."""
+    def pump(lid: str) -> None:
+        """Decide what can be decided of layout ``lid``'s waiting draws; submit the one with
+        the smallest clearance when none of the layout is in flight."""
         state, reason = layouts[lid]
-        for item in waiting.pop(lid, []):
-            if state == "ok":
-                submit_scenario(item)
-            else:
+        if state == "?" or lid in busy:
+            return
+        items = waiting.pop(lid, [])
+        if state != "ok":
+            for item in items:
                 reject_draw(item, reason)
+            return
+        if lid in blocked:
+            limit, index = blocked[lid]
+            for item in [it for it in items if it["scenario"]["clearance_m"] >= limit]:
+                items.remove(item)
+                reject_draw(item, f"NoScheduleError: draw {index} of the same layout has no "
+                            f"schedule at clearance {limit} m, and a larger clearance only "
+                            "adds collisions")
+        if items:
+            items.sort(key=lambda it: (it["scenario"]["clearance_m"], it["index"]))
+            submit_scenario(items.pop(0))
+            busy.add(lid)
+            waiting[lid] = items
 
     def get_pool() -> TaskPool:
         nonlocal pool
@@ -510,8 +583,7 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
                                                                 "scenario": item["scenario"],
                                                                 "out": str(out)})
                     waiting.setdefault(lid, []).append(item)
-                    if layouts[lid][0] != "?":
-                        layout_decided(lid)
+                    pump(lid)
             submit_ready_shards()
             if pool is None or len(pool) == 0:
                 if len(accepted) < config.count and exhausted:
@@ -528,10 +600,17 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
                 continue
             if key[1] == "layout":
                 layouts[key[0]] = (result[1], result[2])
-                layout_decided(key[0])
+                pump(key[0])
                 continue
-            index, outcome, _ = result
+            index, outcome, _, monotone = result
             undecided -= 1
+            if index in flying:
+                lid, clearance = flying.pop(index)
+                busy.discard(lid)
+                if monotone:
+                    if lid not in blocked or clearance < blocked[lid][0]:
+                        blocked[lid] = (clearance, index)
+                pump(lid)
             if outcome == "ok":
                 accepted[index] = sid_of[index]
                 status[index] = "ok"
