@@ -10,6 +10,8 @@ Layout of an export folder::
     minari_episodes/       shard-NNNNN-<kind>.npz: each shard's expert episodes (by its worker)
     scenarios/<id>.npz     finished scenarios (the resume cache); <id>.rejected.json for
                            draws without a schedule or with an unreachable pose
+    layouts/               clearances_per_layout > 1: each layout's shared geometry
+                           (<layout_id>.npz, links/<sha256>.npz, marker <layout_id>.json)
 
 Work runs on the one executor layer (:mod:`sim.executors`: serial, spawned process pool, Ray).
 A worker computes a scenario and writes its file itself. As soon as a shard's scenarios are
@@ -24,6 +26,12 @@ Scenario ``i`` is a pure function of ``(distribution, seed, i)``; the dataset ho
 workers or the order in which they finish, so the local pool and Ray write the same bits.
 A re-run reuses every finished scenario file (keyed by the scenario hash) and only computes the
 missing ones.
+
+With ``clearances_per_layout`` K > 1 the unit of work stays one scenario: a layout task plans
+a layout once and writes what its scenarios share to ``layouts/``; each scenario is then a
+task of its own that reads it back on any worker, so K scenarios of one layout spread over
+the workers. A layout's draws go in order of clearance; a draw without a schedule rejects the
+layout's larger clearances unseen (a larger clearance only adds collisions).
 """
 
 from __future__ import annotations
@@ -461,14 +469,14 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
     gatherer = MinariGatherer(out / "minari", out / MINARI_EPISODES, config.minari)
     # clearances_per_layout > 1: a layout is planned once by a layout task; its draws wait
     # for it here, then go as one task each (any worker reads the layout's geometry back),
-    # one at a time per layout in order of clearance: a larger clearance only adds
-    # collisions, so once a draw has no schedule (or collides at its start or goal), every
-    # draw of the layout with a clearance at least as large is rejected without computing it
-    # (the same draws as computing each: what the dataset holds does not change)
+    # in order of clearance, one at a time per layout unless a worker would idle: a larger
+    # clearance only adds collisions, so once a draw has no schedule (or collides at its start
+    # or goal), every draw of the layout with a clearance at least as large is rejected without
+    # computing it (the same draws as computing each: what the dataset holds does not change)
     grouped = config.distribution.clearances_per_layout > 1
     layouts: dict[str, tuple[str, str]] = {}  # layout id -> (state, reason), "?" in flight
     waiting: dict[str, list[dict]] = {}  # draws of a layout not yet submitted
-    busy: set[str] = set()  # layouts with a draw in flight
+    busy: dict[str, int] = {}  # layout -> its draws in flight
     blocked: dict[str, tuple[float, int]] = {}  # layout -> (clearance, draw) without schedule
     flying: dict[int, tuple[str, float]] = {}  # draw in flight -> (layout, clearance)
 
@@ -489,9 +497,10 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
 
     def pump(lid: str) -> None:
         """Decide what can be decided of layout ``lid``'s waiting draws; submit the one with
-        the smallest clearance when none of the layout is in flight."""
+        the smallest clearance when none of the layout is in flight, and more while a worker
+        would otherwise idle."""
         state, reason = layouts[lid]
-        if state == "?" or lid in busy:
+        if state == "?":
             return
         items = waiting.pop(lid, [])
         if state != "ok":
@@ -505,10 +514,11 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
                 reject_draw(item, f"NoScheduleError: draw {index} of the same layout has no "
                             f"schedule at clearance {limit} m, and a larger clearance only "
                             "adds collisions")
-        if items:
-            items.sort(key=lambda it: (it["scenario"]["clearance_m"], it["index"]))
+        items.sort(key=lambda it: (it["scenario"]["clearance_m"], it["index"]))
+        while items and (not busy.get(lid) or len(get_pool()) < get_pool().workers):
             submit_scenario(items.pop(0))
-            busy.add(lid)
+            busy[lid] = busy.get(lid, 0) + 1
+        if items:
             waiting[lid] = items
 
     def get_pool() -> TaskPool:
@@ -606,11 +616,12 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
             undecided -= 1
             if index in flying:
                 lid, clearance = flying.pop(index)
-                busy.discard(lid)
-                if monotone:
-                    if lid not in blocked or clearance < blocked[lid][0]:
-                        blocked[lid] = (clearance, index)
+                busy[lid] -= 1
+                if monotone and (lid not in blocked or clearance < blocked[lid][0]):
+                    blocked[lid] = (clearance, index)
                 pump(lid)
+                for other in list(waiting):  # a worker is free: keep it busy
+                    pump(other)
             if outcome == "ok":
                 accepted[index] = sid_of[index]
                 status[index] = "ok"
