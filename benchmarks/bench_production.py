@@ -5,7 +5,10 @@ Usage: python benchmarks/bench_production.py [--only NAME ...] [--fresh-numba]
        [--job FIELD=VALUE ...] [--keep DIR]
 
 Cases: ``ply0-2r`` (whole ply 0 of the wing cover, 2 units), ``part-2r`` (all 4 plies),
-``wing-4r`` and ``fuselage-4r`` (the default jobs on 4 units), ``demo-2r`` (the quick demo,
+``wing-4r`` and ``fuselage-4r`` (the default jobs on 4 units), ``shell-4r`` (the
+fuselage half-shell's default job, 4 units) and ``shell-ply0-4r`` (its whole ply 0: 116
+band pieces, six pairs of ~1.8 G cells, three of them certified apart by their swept
+boxes, i.e. not computed), ``demo-2r`` (the quick demo,
 2 courses per unit: the baseline every row is compared with, run in the same session).
 ``--fresh-numba`` also runs the demo with an empty numba cache (NUMBA_CACHE_DIR in a new
 temporary folder), i.e. compiling every kernel, against the warm cache. ``--job`` is passed
@@ -36,6 +39,8 @@ CASES = {
     "part-2r": ["--robots", "2", "--part", "wingcover", "--full-ply", "--plies", "all"],
     "wing-4r": ["--robots", "4", "--part", "wingcover", "--courses", "2"],
     "fuselage-4r": ["--robots", "4", "--part", "fuselage", "--courses", "2"],
+    "shell-4r": ["--robots", "4", "--part", "fuselage_half", "--courses", "2"],
+    "shell-ply0-4r": ["--robots", "4", "--part", "fuselage_half", "--full-ply"],
 }
 
 # run the CLI in a child and report its peak RSS and its workers' (ru_maxrss, KiB on Linux)
@@ -71,8 +76,11 @@ def run_case(name: str, args: list[str], env: dict | None = None,
                        sequential=m["makespans"]["sequential_steps"],
                        saving=m["makespans"]["saving_vs_sequential"],
                        cells=sum(p["shape"][0] * p["shape"][1] for p in m["pairs"].values()),
-                       computed=sum(p.get("computed_cells", p["shape"][0] * p["shape"][1])
+                       computed=sum(0 if p.get("swept_apart") else
+                                    p.get("computed_cells", p["shape"][0] * p["shape"][1])
                                     for p in m["pairs"].values()),
+                       groups=json.loads((out / "schedule.json").read_text()).get("groups"),
+                       gap=json.loads((out / "schedule.json").read_text()).get("gap"),
                        laid=m["layup"]["total"]["courses_laid"],
                        planned=m["layup"]["total"]["courses_planned"])
         if proc.returncode:
@@ -125,6 +133,8 @@ def main() -> None:
     for r in rows:
         t = r.get("timings", {})
         cut = "-" if r.get("saving") is None else f"{100 * r['saving']:.1f} %"
+        if r.get("gap") is not None:  # the n-unit A* ran out of its budget
+            cut += f", gap <= {100 * r['gap']:.1f} %"
         cols = [ratio(r, k) for k in ("wall_s", *stages)]
         cols[-1] += f" ({t.get('solve_s', 0):.1f})" if t else ""
         print(f"| {r['case']} | {r['exit']} | {r['load'][0]} / {r['load'][1]} | "

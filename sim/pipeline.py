@@ -43,6 +43,10 @@ BITS_PACKAGES = ("numpy", "numba", "pybullet", "python-fcl", "yourdfpy", "trimes
 # longest estimated collision stage a run starts without --force (FIBRESIM_MAX_WORK_S).
 CELLS_PER_S = {"fast": 5e6, "brute": 471.0}  # fast: a third of the whole ply's 15 M/s
 MAX_SECONDS_WITHOUT_FORCE = 3600.0
+# 3 or more units: a pair matrix above this many cells is computed and kept as bit-packed
+# tiles (scheduler.TiledMatrix, 1 bit per cell), not as a dense bool array (1 byte per
+# cell): the 4-unit half-shell's whole ply has six pairs of ~1.8 G cells (11 GB dense).
+N_UNIT_TILED_CELLS = 1 << 27
 
 
 def max_work_s() -> float:
@@ -235,12 +239,63 @@ def _pair_digest(config: GenerateConfig, links_a, T_a, links_b, T_b,
 def skipped_tiles(steps, barriers, a: int, b: int) -> np.ndarray | None:
     """The tiles of pair ``(a, b)`` that the collision stage leaves out: those every cell of
     which a ply barrier blocks (``scheduler.barrier_tiles``); None when there is none (the
-    pair is then computed and stored whole, as a single-ply job's)."""
+    pair is then computed and stored whole, as a single-ply job's). With 3 or more units, a
+    pair above :data:`N_UNIT_TILED_CELLS` cells gets an all-False mask: every tile is
+    computed, and the pair is kept as tiles (1 bit per cell)."""
     from scheduler import barrier_tiles
     from sim.collision.matrix import DEFAULT_TILE
 
     skip = barrier_tiles((steps[a], steps[b]), barriers, a, b, DEFAULT_TILE)
-    return skip if skip.any() else None
+    if skip.any() or (len(steps) > 2 and steps[a] * steps[b] > N_UNIT_TILED_CELLS):
+        return skip
+    return None
+
+
+SWEPT_APART_MARGIN_M = 1e-6  # beyond the clearance: far wider than the boxes' rounding
+
+
+def swept_boxes(links, T_world_link: np.ndarray) -> np.ndarray:
+    """``(L, 2, 3)`` per link the world axis-aligned box [m] (min, max corner) around its
+    oriented box (which contains its vertices) posed at every step of ``T_world_link
+    (T, L, 4, 4)``: it contains every triangle of the link at every step. A posed box with
+    axes ``M = R A`` and half sizes ``h`` spans ``centre +- |M| h`` along the world axes
+    (its extreme corners); one (3T, 3) x (3, 3) product per link."""
+    n = len(T_world_link)
+    out = np.empty((links.n_links, 2, 3))
+    for link in range(links.n_links):
+        T = T_world_link[:, link]
+        R = np.ascontiguousarray(T[:, :3, :3]).reshape(3 * n, 3)
+        centre = (R @ links.obb_centre[link]).reshape(n, 3) + T[:, :3, 3]
+        extent = np.abs(R @ links.obb_axes[link]) @ links.obb_half[link]
+        extent = extent.reshape(n, 3)
+        out[link, 0] = (centre - extent).min(axis=0)
+        out[link, 1] = (centre + extent).max(axis=0)
+    return out
+
+
+def swept_apart(box_a: np.ndarray, box_b: np.ndarray, clearance_m: float) -> bool:
+    """True when no link of robot a at any of its steps comes within ``clearance_m`` of any
+    link of robot b at any of its steps, certified by their swept boxes ``(L, 2, 3)``
+    (:func:`swept_boxes`): for every link pair some axis separates the boxes by more than
+    the clearance (plus :data:`SWEPT_APART_MARGIN_M`). The pair matrix is then all False,
+    bit for bit what the tile computation gives, at the cost of one pass over each robot's
+    poses (the half-shell's side unit against the far units: ~1 s per unit instead of ~35 s
+    of tiles per pair). False says nothing: the matrix is then computed."""
+    gap = np.maximum(box_b[None, :, 0] - box_a[:, None, 1],
+                     box_a[:, None, 0] - box_b[None, :, 1]).max(axis=-1)  # (L_a, L_b)
+    return bool((gap > clearance_m + SWEPT_APART_MARGIN_M).all())
+
+
+def _free_matrix(shape: tuple[int, int], skip: np.ndarray | None):
+    """The all-False pair matrix of ``shape``: as tiles (1 bit per cell, the barrier's
+    tiles not stored) where ``skip`` is given, else dense."""
+    if skip is None:
+        return np.zeros(shape, dtype=bool)
+    from scheduler.tiled import TiledMatrix, stored_offsets
+    from sim.collision.matrix import DEFAULT_TILE
+
+    offsets, nbytes = stored_offsets(shape, DEFAULT_TILE, ~skip)
+    return TiledMatrix(shape, DEFAULT_TILE, offsets, np.zeros(nbytes, dtype=np.uint8))
 
 
 class _FileDigests:
@@ -288,6 +343,14 @@ def _collision_stage(run_dir: Path, config: GenerateConfig, cell_model, programs
     links = [prepare_links(unit.collision_links, unit.name) for unit in cell_model.units]
     steps = [len(p.t) for p in programs]
     matrices, digests, todo, skips = {}, {}, [], {}
+    apart: set[tuple[int, int]] = set()
+    boxes: dict[int, np.ndarray] = {}
+
+    def box(k: int) -> np.ndarray:
+        if k not in boxes:
+            boxes[k] = swept_boxes(links[k], poses[k])
+        return boxes[k]
+
     for a in range(n):
         for b in range(a + 1, n):
             skips[(a, b)] = None if known and (a, b) in known else \
@@ -303,7 +366,18 @@ def _collision_stage(run_dir: Path, config: GenerateConfig, cell_model, programs
                 continue
             m = rundir.reusable_pair_matrix(run_dir, a, b, digests[(a, b)],
                                             (steps[a], steps[b]))
+            # never within the clearance: all False without a tile (n units only, so that
+            # a 2-unit run's files stay as they were)
+            if n > 2 and swept_apart(box(a), box(b), config.clearance_m):
+                apart.add((a, b))
             if m is not None:
+                matrices[(a, b)] = m
+            elif (a, b) in apart:
+                m = _free_matrix((steps[a], steps[b]), skips[(a, b)])
+                out = rundir.write_pair_matrix(run_dir, a, b, m)
+                hashes.add(rundir.stored_pair_file(run_dir, a, b), out,
+                           then=lambda sha, a=a, b=b: rundir.write_resume_record(
+                               run_dir, a, b, digests[(a, b)], sha))
                 matrices[(a, b)] = m
             else:
                 todo.append((a, b))
@@ -333,7 +407,7 @@ def _collision_stage(run_dir: Path, config: GenerateConfig, cell_model, programs
                        run_dir, a, b, digests[(a, b)], sha))
         matrices[(a, b)] = m
     bounds = [step_motion(links[k], poses[k]) for k in range(n)]
-    return matrices, bounds, digests
+    return matrices, bounds, digests, apart
 
 
 def _write_courses(run_dir: Path, programs) -> int:
@@ -423,17 +497,19 @@ def _generate_locked(config: GenerateConfig, run_dir: Path, progress: bool) -> R
     # plies in order across units (jobs.barriers): the tiles wholly inside the cells they
     # block are not computed, and their cells are added to the pair matrices to schedule
     barriers = jobs.ply_barriers(programs, job_config.plies)
-    matrices, bounds, digests = _collision_stage(run_dir, config, cell_model, programs,
+    matrices, bounds, digests, apart = _collision_stage(run_dir, config, cell_model, programs,
                                                  progress, hashes, known, barriers)
     timings["collision_s"] = time.perf_counter() - t0
 
     if config.dense:
-        space_dense = scheduler.CoordinationSpace(steps, _dense_if_small(matrices)).dense()
+        space_dense = scheduler.CoordinationSpace(
+            steps, _dense_if_small(matrices, len(steps))).dense()
         rundir.write_dense(run_dir, space_dense)
 
     t0 = _stage(progress, "schedule")
     # tiled pairs are scheduled dense when small (as `sim schedule` reads them), else tiled
-    sched_matrices = scheduler.with_barriers(steps, _dense_if_small(matrices), barriers)
+    sched_matrices = scheduler.with_barriers(
+        steps, _dense_if_small(matrices, len(steps)), barriers)
     tiled = [k for k, m in sched_matrices.items() if isinstance(m, scheduler.TiledMatrix)]
     space = scheduler.CoordinationSpace(steps, sched_matrices,
                                         tuple(p.can_wait for p in programs))
@@ -464,7 +540,7 @@ def _generate_locked(config: GenerateConfig, run_dir: Path, progress: bool) -> R
     layup = _layup_report(cell, cell_model, part, plybook, job_config, programs, sched_json,
                           unreachable, conflicts, barriers)
     manifest = _manifest(run_dir, config, key, digests, job_config, cell, steps, matrices,
-                         bounds, sched_json, static_names, layup, hashes.known())
+                         bounds, sched_json, static_names, layup, hashes.known(), apart)
     rundir.write_json(run_dir, MANIFEST, manifest)
     rundir.write_json(run_dir, TIMINGS, _rounded(timings))
 
@@ -478,7 +554,8 @@ def _generate_locked(config: GenerateConfig, run_dir: Path, progress: bool) -> R
         record_run(run_dir, rundir.recording_file(run_dir, mode), mode=mode)
         timings["record_s"] = time.perf_counter() - t0
         manifest = _manifest(run_dir, config, key, digests, job_config, cell, steps,
-                             matrices, bounds, sched_json, static_names, layup, hashes.known())
+                             matrices, bounds, sched_json, static_names, layup, hashes.known(),
+                             apart)
         rundir.write_json(run_dir, MANIFEST, manifest)
         rundir.write_json(run_dir, TIMINGS, _rounded(timings))
     if not sched_json["feasible"]:
@@ -494,15 +571,16 @@ def _generate_locked(config: GenerateConfig, run_dir: Path, progress: bool) -> R
     return RunResult(run_dir, manifest, sched_json, _rounded(timings))
 
 
-def _dense_if_small(matrices: dict) -> dict:
-    """Tiled pair matrices of at most ``rundir.DENSE_READ_CELLS`` cells as dense bool arrays
-    (tiles not computed read True), the rest as they are."""
+def _dense_if_small(matrices: dict, n_robots: int = 2) -> dict:
+    """Tiled pair matrices of at most ``rundir.DENSE_READ_CELLS`` cells (3 or more units: of
+    at most :data:`N_UNIT_TILED_CELLS`, so that six pairs stay bit-packed) as dense bool
+    arrays (tiles not computed read True), the rest as they are."""
     from scheduler import TiledMatrix
 
+    limit = rundir.DENSE_READ_CELLS if n_robots <= 2 else N_UNIT_TILED_CELLS
     out = {}
     for key, m in matrices.items():
-        small = isinstance(m, TiledMatrix) and m.shape[0] * m.shape[1] <= \
-            rundir.DENSE_READ_CELLS
+        small = isinstance(m, TiledMatrix) and m.shape[0] * m.shape[1] <= limit
         out[key] = m.dense(rundir.DENSE_READ_CELLS) if small else m
     return out
 
@@ -616,7 +694,7 @@ def _rounded(timings: dict[str, float]) -> dict[str, float]:
 
 def _manifest(run_dir: Path, config: GenerateConfig, key: dict, digests: dict, job_config,
               cell, steps, matrices, bounds, sched: dict, static_names, layup: dict,
-              known_sha256: dict[str, str]) -> dict:
+              known_sha256: dict[str, str], apart=frozenset()) -> dict:
     pairs = {}
     for (a, b), m in sorted(matrices.items()):
         ma = float(bounds[a].max()) if len(bounds[a]) else 0.0
@@ -628,6 +706,8 @@ def _manifest(run_dir: Path, config: GenerateConfig, key: dict, digests: dict, j
             "between_step_safe": bool(config.clearance_m >= combined),
             "inputs_sha256": digests[(a, b)],
         }
+        if (a, b) in apart:  # all False by the swept-box certificate, no tile computed
+            pairs[pair_key(a, b)]["swept_apart"] = True
     files = {rel: known_sha256.get(rel) or sha256_file(path)
              for rel, path in rundir.output_files(run_dir)}
     return {
@@ -669,7 +749,10 @@ def summary_lines(result: RunResult) -> list[str]:
     for name, p in m["pairs"].items():
         lines.append(f"{name}: {p['shape'][0]} x {p['shape'][1]}, "
                      f"{100 * p['collision_fraction']:.1f} % collision cells")
-        if p.get("storage") == "tiles":
+        if p.get("swept_apart"):
+            lines.append("  swept apart: no link of one unit at any step comes within the "
+                         "clearance of the other's at any step (no tile computed)")
+        elif p.get("storage") == "tiles":
             total = p["computed_cells"] + p["skipped_cells"]
             lines.append(f"  tiled: {p['computed_cells'] / 1e9:.2f} G of {total / 1e9:.2f} G "
                          "cells computed (the rest lies inside the ply barriers)")
