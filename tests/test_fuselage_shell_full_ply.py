@@ -5,20 +5,15 @@ bit-packed tiles, and the linked 4-unit chain solved end to end at small scale."
 from __future__ import annotations
 
 import itertools
-import json
 
 import numpy as np
 import pytest
-from conftest import TEST_SCALE
 
 import robots
 from jobs import JobConfig, default_plybook, make_part, plan_programs
 from robots import fk_links
-from scheduler import check_path
 from sim import pipeline
-from sim.cli import main
 from sim.collision import collision_matrix, prepare_links
-from sim.rundir import load_run_space
 
 
 @pytest.fixture(scope="module")
