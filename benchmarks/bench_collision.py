@@ -10,6 +10,7 @@ checked against brute force on the sampled cells. Then the 15000 x 15000 case is
     nice -n 10 python benchmarks/bench_collision.py [--n 2500] [--brute-samples 400]
     nice -n 10 python benchmarks/bench_collision.py --real   # the `sim generate` default cell
     nice -n 10 python benchmarks/bench_collision.py --setup 40000   # worker set-up rows
+    nice -n 10 python benchmarks/bench_collision.py --stage RUN_DIR [--rows R]  # stage rows
 
 ``--real`` times the project's default scenario instead (``robots.preset_cell(2)``, the
 ``wingcover`` part, ``jobs.plan_programs`` with seed 0: about 3277 x 3067 steps of two
@@ -137,6 +138,80 @@ def setup_rows(steps: int) -> None:
         print(f"{name:<48} {sec:7.2f} s  {base / sec:6.1f}x")
 
 
+def stage_rows(run: Path, rows: int | None, workers: int) -> None:
+    """The collision stage of a run directory's pair 0-1 (its programs, cell and ply
+    barriers; ``rows``: only the first ``rows`` tile rows of robot 0), on the local pool,
+    checkpointed, in one process: as of main fca8a2d (one task per tile in grid order, one
+    checkpoint file per tile), then now (shuffled guided chunks, batched checkpoints). Wall,
+    CPU of this process and of the workers, and whether the bits agree."""
+    import json
+    import os
+    import resource
+    import shutil
+    import tempfile
+    from unittest import mock
+
+    import jobs
+    import robots
+    from robots import fk_links
+    from sim import rundir
+    from sim.collision import checkpoint, collision_matrix, executors, prepare_links
+    from sim.pipeline import skipped_tiles
+
+    cm = robots.build_cell(robots.load_cell_toml(run / "cell.toml"),
+                           tempfile.mkdtemp(prefix="bench_cell_"))
+    progs = [rundir.load_run_program(run, k) for k in (0, 1)]
+    plies = json.loads((run / "manifest.json").read_text())["job_config"].get("plies")
+    poses = [np.ascontiguousarray(fk_links(u, p.q)) for u, p in zip(cm.units, progs,
+                                                                     strict=True)]
+    links = [prepare_links(u.collision_links, u.name) for u in cm.units]
+    steps = [len(p.t) for p in progs]
+    skip = skipped_tiles(steps, jobs.ply_barriers(progs, plies), 0, 1)
+    if rows:
+        steps[0] = min(steps[0], rows * 512)
+        poses[0] = np.ascontiguousarray(poses[0][:steps[0]])
+        skip = None if skip is None else np.ascontiguousarray(skip[:rows])
+    before = (mock.patch.object(executors, "MAX_CHUNK_TILES", 1),
+              mock.patch.object(executors, "dispatch_order", list),
+              mock.patch.object(checkpoint, "FLUSH_TILES", 1))
+    results = []
+    for name, patches in (("one task + one file per tile (fca8a2d)", before), ("now", ())):
+        ckpt = Path(tempfile.mkdtemp(prefix="bench_ckpt_"))
+        for patch in patches:
+            patch.start()
+        try:
+            r0, c0 = (resource.getrusage(w) for w in (resource.RUSAGE_SELF,
+                                                       resource.RUSAGE_CHILDREN))
+            load0, t0 = os.getloadavg()[0], time.perf_counter()
+            m = collision_matrix(links[0], poses[0], links[1], poses[1], 0.01,
+                                 executor="local", workers=workers, checkpoint_dir=ckpt,
+                                 progress=False, skip_tiles=skip)
+            wall = time.perf_counter() - t0
+            r1, c1 = (resource.getrusage(w) for w in (resource.RUSAGE_SELF,
+                                                       resource.RUSAGE_CHILDREN))
+        finally:
+            for patch in patches:
+                patch.stop()
+            shutil.rmtree(ckpt)
+        bits = m.bits if hasattr(m, "bits") else np.packbits(m, axis=1)
+        results.append((name, wall, r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime,
+                        c1.ru_utime + c1.ru_stime - c0.ru_utime - c0.ru_stime,
+                        (load0 + os.getloadavg()[0]) / 2, bits))
+    n_tiles = int((~skip).sum()) if skip is not None else -(-steps[0] // 512) * -(-steps[1] // 512)
+    print(f"\n== collision stage of {run} pair 0-1: {steps[0]} x {steps[1]} steps, {n_tiles} "
+          f"tiles, {workers} workers (s; CPU = user + sys)")
+    print(f"{'':<40}{'wall':>8}{'parent CPU':>12}{'worker CPU':>12}{'load':>7}")
+    for name, wall, parent, child, load, _ in results:
+        print(f"{name:<40}{wall:>8.1f}{parent:>12.1f}{child:>12.1f}{load:>7.1f}")
+    same = np.array_equal(results[0][5], results[1][5])
+    if not rows:  # and the bits of the run directory's own matrix file
+        ref = rundir.load_pair_matrix(run, 0, 1, tuple(steps))
+        ref_bits = ref.bits if hasattr(ref, "bits") else np.packbits(ref, axis=1)
+        same = same and np.array_equal(results[1][5], ref_bits)
+    print(f"parent CPU ratio {results[0][2] / results[1][2]:.2f}x, same bits"
+          f"{'' if rows else ' (both runs and the run directory)'}: {same}")
+
+
 def main() -> None:
     from sim.collision import BetweenStepsWarning, collision_matrix, prepare_links
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
@@ -158,8 +233,16 @@ def main() -> None:
     parser.add_argument("--setup", type=int, default=0, metavar="STEPS",
                         help="only the per-worker set-up rows at STEPS steps per robot "
                              "(40000: a whole ply)")
+    parser.add_argument("--stage", type=Path, metavar="RUN_DIR",
+                        help="only the collision-stage rows on a run directory's pair 0-1")
+    parser.add_argument("--rows", type=int, default=None,
+                        help="with --stage: only the first ROWS tile rows of robot 0")
+    parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
     warnings.simplefilter("ignore", BetweenStepsWarning)
+    if args.stage:
+        stage_rows(args.stage, args.rows, args.workers)
+        return
     if args.setup:
         setup_rows(args.setup)
         return

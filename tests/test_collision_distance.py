@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from sim.collision.distance import (
     BAND_M,
@@ -160,3 +162,34 @@ def test_hull_gap_never_exceeds_the_true_distance():
             assert g <= max(d, 0.0) + 1e-9
         if d > 1e-3:
             assert g == pytest.approx(d, abs=1e-6)
+
+
+def _features_min(P: np.ndarray, Q: np.ndarray) -> float:
+    """The smallest of the 6 vertex-face and 9 edge-edge distances, each by its own primitive."""
+    d = [point_tri_dist(*P[k], *Q.ravel()) for k in range(3)]
+    d += [point_tri_dist(*Q[k], *P.ravel()) for k in range(3)]
+    d += [seg_seg_dist(*P[k], *P[(k + 1) % 3], *Q[m], *Q[(m + 1) % 3])
+          for k in range(3) for m in range(3)]
+    return min(d)
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(st.lists(st.floats(-0.05, 0.05, allow_nan=False), min_size=18, max_size=18),
+       st.sampled_from([0.0, 0.004, 0.012, 0.03]), st.booleans())
+def test_tri_tri_distance_is_the_smallest_feature_distance(xs, shift, flat):
+    """tri_tri_dist (squared distances, one root) equals bit for bit the smallest of the 15
+    feature distances; tri_tri's reported distance of a non-piercing pair is that value, and
+    its class follows the clearance band."""
+    P = np.array(xs[:9]).reshape(3, 3)
+    Q = np.array(xs[9:]).reshape(3, 3) + shift
+    if flat:  # coplanar triangles, the case the pierce tests leave to the distances
+        P[:, 2] = Q[:, 2] = 0.0
+    d = _features_min(P, Q)
+    assert tri_tri_dist(P, Q) == d
+    dout = np.empty(1)
+    res = tri_tri(P, Q, 0.01, dout)
+    pierced = any(pierce(P, k, (k + 1) % 3, Q, PIERCE_M) or pierce(Q, k, (k + 1) % 3, P, PIERCE_M)
+                  for k in range(3))
+    if not pierced:
+        assert dout[0] == d
+        assert res == (HIT if d < 0.01 - BAND_M else UNSURE if d <= 0.01 + BAND_M else FREE)
