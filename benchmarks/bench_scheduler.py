@@ -4,6 +4,7 @@
     python benchmarks/bench_scheduler.py --quick    # 10 matrices per table, no networkx
     python benchmarks/bench_scheduler.py --detours-only       # dp before/after, long detours
     python benchmarks/bench_scheduler.py --whole-ply [RUN_DIR]  # whole-ply solve stage (6)
+    python benchmarks/bench_scheduler.py --tiled [RUN_DIR]      # whole-part tiled solve (7)
 
 (1) 100 source matrices 37 x 40: Dijkstra on an adjacency matrix vs adjacency lists vs dp
     (source Table 5.1); (2) 100 source matrices 500 x 480: four algorithms x four graph
@@ -11,7 +12,8 @@
     collisions, c = 100, plus dp and networkx's A* as the external peer (Table 5.3);
     (4) n robots: implicit A* on 3 x 1000 and 4 x 300; (5) floors: dp <= 2 ms on 1761 x 1649
     (#11: long detours too), 15 000 x 15 000 under 2 s and 1.5 GB peak RSS (measured in a
-    fresh child process).
+    fresh child process); (6) the whole-ply solve stage; (7) the whole part's solve stage on
+    a tiled pair with ply barriers (a run directory's, or a synthetic 4-ply one).
 Times include building the graph, as in the source. The source's figures come from its
 Python implementation on its own machine; ratios are printed as source / ours.
 """
@@ -522,6 +524,88 @@ def whole_ply_rows(run_dir=None, repeat=3):
     print(f"  peak RSS of this process {peak_mb:.0f} MB (the matrix, the before-rows' tables)")
 
 
+def _synthetic_plies(seed=7):
+    """A 4-ply tiled pair: each ply a real-like block (25 % collisions, its own schedule)
+    along the staircase of the ply barriers, tile 512 as the collision stage stores it;
+    ``(tiled matrix with the barriers, can_wait, barriers)``."""
+    from scheduler import TiledMatrix, barrier_tiles, with_barriers
+
+    rng = np.random.default_rng(seed)
+    plies0, plies1 = (6000, 5000, 6500, 6000), (5000, 5600, 5600, 5100)
+    a, b = np.cumsum((0, *plies0)), np.cumsum((0, *plies1))
+    m = np.zeros((int(a[-1]), int(b[-1])), bool)
+    for k in range(4):
+        m[a[k]:a[k + 1], b[k]:b[k + 1]] = reallike_matrix(rng, plies0[k], plies1[k], 0.25,
+                                                          detour=0.02)
+    bars = []
+    for k in range(1, 4):
+        bars += [(0, int(a[k]) - 1, 1, int(b[k]) - 1), (1, int(b[k]) - 1, 0, int(a[k]) - 1)]
+    skip = barrier_tiles(m.shape, bars, 0, 1, 512)
+    tiled = with_barriers(m.shape, {(0, 1): TiledMatrix.from_dense(m, 512, ~skip)}, bars)
+    can_wait = (rng.random(m.shape[0]) < 0.95, rng.random(m.shape[1]) < 0.95)
+    for w in can_wait:
+        w[-1] = True
+    return tiled[(0, 1)], can_wait, bars
+
+
+def _cpu_timed(fn):
+    """``(result, wall s, CPU s of this process)``."""
+    t, c = time.perf_counter(), time.process_time()
+    out = fn()
+    return out, time.perf_counter() - t, time.process_time() - c
+
+
+def tiled_rows(run_dir=None):
+    """The whole part's solve stage on a tiled pair (ply barriers): before (main fca8a2d:
+    one unbounded back-pointer pass over every stored cell, ``dp_tiled(..., bounds=[])``)
+    vs now (``dp_tiled``: windowed passes bounded by the stored tiles' lower bound plus
+    64, 256, ... until one reaches the goal), one run each in this process, wall and CPU
+    (the machine is shared: CPU is the steadier figure), the same makespan and path
+    asserted; then each bounded pass alone. ``run_dir``: a whole-part run directory (e.g.
+    ``--full-ply --plies all``, wing cover, 2 units); None: :func:`_synthetic_plies`."""
+    import os
+    import resource
+
+    from scheduler.tiled import dp_tiled, tiled_lower_bound
+
+    if run_dir is not None:
+        from sim import rundir
+
+        arrays = rundir.load_run_arrays(run_dir)
+        m, can_wait = arrays.pair_matrices[(0, 1)], arrays.can_wait
+        if not isinstance(m, scheduler.TiledMatrix):
+            raise SystemExit(f"{run_dir}: pair_0_1 is not tiled (a multi-ply run's is)")
+        name = str(run_dir)
+    else:
+        m, can_wait, _ = _synthetic_plies()
+        name = "synthetic, 4 plies"
+    w0, w1 = (np.ascontiguousarray(w, dtype=bool) for w in can_wait)
+    small = scheduler.TiledMatrix.from_dense(np.zeros((40, 30), bool), 8)
+    dp_tiled(small, np.ones(40, bool), np.ones(30, bool))  # compile outside the timings
+    dp_tiled(small, np.ones(40, bool), np.ones(30, bool), bounds=[])
+    n1, n2 = m.shape
+    low = tiled_lower_bound(m)
+    print(f"\n(7) whole-part solve stage, tiled: {name}, {n1} x {n2} "
+          f"({n1 * n2 / 1e9:.2f} G cells, {m.stored_cells() / 1e9:.2f} G stored), load "
+          f"{os.getloadavg()[0]:.1f}")
+    before, wb, cb = _cpu_timed(lambda: dp_tiled(m, w0, w1, bounds=[]))
+    passes = []
+    now, wn, cn = _cpu_timed(lambda: dp_tiled(m, w0, w1, passes=passes))
+    assert now[1] == before[1] and np.array_equal(now[0], before[0]), "not the same path"
+    print(f"  {'':<34}{'wall':>9}{'CPU':>9}{'makespan':>10}")
+    print(f"  {'before: one unbounded pass':<34}{wb:>8.2f}s{cb:>8.2f}s{before[1]:>10}")
+    print(f"  {'now: bounded passes':<34}{wn:>8.2f}s{cn:>8.2f}s{now[1]:>10}"
+          f"   before/now {wb / wn:.1f}x wall, {cb / cn:.1f}x CPU; same path")
+    print(f"  lower bound {low} (max(n1, n2) - 1 = {max(n1, n2) - 1}), optimum {now[1]}; "
+          f"the passes:")
+    for bound, cells, cost, rows in passes:
+        print(f"    bound {bound:>7} (+{bound - low:>5}): {cells / 1e9:6.3f} G window cells, "
+              f"{'goal ' + str(cost) if cost >= 0 else f'stops at row {rows}'}")
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"  peak RSS of this process {peak_mb:.0f} MB (the before-pass's 2 bits per stored "
+          f"cell), load {os.getloadavg()[0]:.1f}")
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="10 matrices per table, no networkx")
@@ -533,7 +617,13 @@ def main(argv=None):
     p.add_argument("--whole-ply", nargs="?", const="synthetic", default=None, metavar="RUN_DIR",
                    help="only the whole-ply solve-stage rows: a run directory's matrix, or a "
                         "synthetic one of that size")
+    p.add_argument("--tiled", nargs="?", const="synthetic", default=None, metavar="RUN_DIR",
+                   help="only the whole-part tiled solve-stage rows: a multi-ply run "
+                        "directory's tiled pair, or a synthetic 4-ply one")
     args = p.parse_args(argv)
+    if args.tiled:
+        tiled_rows(None if args.tiled == "synthetic" else args.tiled)
+        return
     if args.detours_only or args.whole_ply:
         warm_up()
         if args.detours_only:

@@ -91,7 +91,12 @@ def interlock_requirements(collision: np.ndarray, first_b: np.ndarray, first_a: 
 
     Only the rows holding a collision cell are read cell by cell; numpy's vectorised
     ``any`` and row maxima find them first at memory speed (a pair that never collides, as
-    units on other rails: one pass; a whole ply: 1 row in 10)."""
+    units on other rails: one pass; a whole ply: 1 row in 10). A
+    :class:`~scheduler.tiled.TiledMatrix` is read tile by tile (never dense)."""
+    from .tiled import TiledMatrix, tiled_interlock_requirements
+
+    if isinstance(collision, TiledMatrix):
+        return tiled_interlock_requirements(collision, first_b, first_a)
     m = np.ascontiguousarray(collision, dtype=np.bool_)
     n_a, n_b = m.shape
     if not m.any():
@@ -149,7 +154,7 @@ def compile_interlocks(path: np.ndarray, pair_matrices: Mapping[tuple[int, int],
     out: list[Interlock] = []
     partners: dict[int, set[int]] = {}
     for (a, b), given in sorted(pair_matrices.items()):
-        m = np.asarray(given, dtype=bool)
+        m = _as_matrix(given)
         n_a, n_b = m.shape
         fb = first_steps(p, a, b, n_a)
         fa = first_steps(p, b, a, n_b)
@@ -187,11 +192,18 @@ def compile_interlocks(path: np.ndarray, pair_matrices: Mapping[tuple[int, int],
     return out
 
 
+def _as_matrix(m):
+    """A pair matrix as bool ndarray, or as it is when tiled (too large to hold dense)."""
+    from .tiled import TiledMatrix
+
+    return m if isinstance(m, TiledMatrix) else np.asarray(m, dtype=bool)
+
+
 def _linked(pair_matrices: Mapping[tuple[int, int], np.ndarray]) -> dict[int, set[int]]:
     """Per robot, the robots it shares a collision cell with."""
     partners: dict[int, set[int]] = {}
     for (a, b), m in pair_matrices.items():
-        if np.asarray(m, dtype=bool).any():
+        if _as_matrix(m).any():
             partners.setdefault(a, set()).add(b)
             partners.setdefault(b, set()).add(a)
     return partners

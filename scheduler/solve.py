@@ -125,7 +125,7 @@ def solve(
             f"pair {tiled[0]} is a tiled matrix (only its tiles outside the ply barriers are "
             f"stored): on 2 robots only dp solves it, not {algo}")
     if moving is not None:
-        if tiled:  # the tie-break's tables are one byte per cell of the whole matrix
+        if tiled and k > 2:  # the n-D tie-break's tables: one byte per cell of the space
             raise SpaceTooLargeError(
                 f"the tie-break needs {space.n_cells / 2**30:.1f} GiB of tables for the tiled "
                 f"{'x'.join(map(str, space.step_counts))} space; solve without moving masks")
@@ -282,7 +282,14 @@ def _solve_tie(space: CoordinationSpace, algo: str, moving, allow_infeasible: bo
                max_bytes: int, time_budget_s: float | None = None,
                max_expansions: int | None = None) -> Schedule:
     """``dp`` / ``astar`` with the tie-break among shortest schedules (``scheduler.tiebreak``)."""
-    from .tiebreak import astar_tie, dp_2d_tie, dp_nd_tie, dp_nd_tie_bytes, moving_masks
+    from .tiebreak import (
+        astar_tie,
+        dp_2d_tie,
+        dp_nd_tie,
+        dp_nd_tie_bytes,
+        dp_tiled_tie,
+        moving_masks,
+    )
 
     if algo not in ("dp", "astar"):
         raise UnsupportedOptionError(
@@ -308,7 +315,11 @@ def _solve_tie(space: CoordinationSpace, algo: str, moving, allow_infeasible: bo
                        None, False, max_bytes)
     t0 = time.perf_counter()
     bound = plain.makespan_steps
-    if algo == "dp" and space.n_robots == 2:
+    if algo == "dp" and space.n_robots == 2 and not isinstance(space.matrix, np.ndarray):
+        # a tiled pair (a whole part): 1 byte per cell within the bound, never dense
+        path, cost = dp_tiled_tie(space.matrix, *space.can_wait, *masks, bound)
+        visited = plain.visited
+    elif algo == "dp" and space.n_robots == 2:
         path, cost = dp_2d_tie(space.matrix, *space.can_wait, *masks, bound)
         visited = space.n_cells
     elif algo == "dp" and dp_nd_tie_bytes(space.step_counts) <= max_bytes:

@@ -37,6 +37,7 @@ from .dp import collides as collides_
 from .dp import flat_index, next_in_slab, row_major_strides
 from .errors import ScheduleInputError
 from .search import heap_pop, heap_push
+from .tiled import _bit_spread, _cell, _fill_row, _remaining_lower_bound
 
 T_UNIT = np.int64(1) << np.int64(42)
 W_UNIT = np.int64(1) << np.int64(21)
@@ -602,3 +603,191 @@ def astar_tie(step_counts, pair_matrices, waits, moving, max_bytes: int = 3 << 3
     if path.shape[0] == 0:
         return None, int(expanded), (-1, -1, -1)
     return path, int(expanded), unpack_cost(best)
+
+
+# --------------------------------------------------------------------------------------------
+# 2-D over a tiled matrix (a whole part): the same pass over the windows of the bound
+# --------------------------------------------------------------------------------------------
+@numba.njit(cache=True, nogil=True)
+def _dp_tiled_tie_kernel(offsets, bits, tile, n1, n2, wait0, wait1, mv0, mv1, s0, s1, bound,
+                         back):  # pragma: no cover - compiled
+    """:func:`_dp_2d_tie_kernel` on a :class:`scheduler.TiledMatrix` (its cells unpacked a
+    row window at a time, tiles not stored blocked) with the tiled pass's admissible lower
+    bound (``scheduler.tiled._remaining_lower_bound``: every state of every schedule of
+    makespan <= ``bound`` is kept, so the result is exact), one byte of back-pointers per
+    cell of each row's swept window ``[ws, we)`` from ``base[i]`` of ``back`` (grown by
+    doubling). Returns ``(labels int64 (4,), ws, we, base, back)``."""
+    p1 = np.full(n2 + 1, _BIG, dtype=np.int64)
+    p2 = np.full(n2 + 1, _BIG, dtype=np.int64)
+    p3 = np.full(n2 + 1, _BIG, dtype=np.int64)
+    c1 = np.full(n2 + 1, _BIG, dtype=np.int64)
+    c2 = np.full(n2 + 1, _BIG, dtype=np.int64)
+    c3 = np.full(n2 + 1, _BIG, dtype=np.int64)
+    best = np.full(4, _BIG, dtype=np.int64)
+    ws = np.zeros(n1, dtype=np.int64)
+    we = np.zeros(n1, dtype=np.int64)
+    base = np.zeros(n1, dtype=np.int64)
+    row = np.ones(n2 + 16, dtype=np.uint8)
+    row64 = row[:(n2 + 16) >> 3 << 3].view(np.uint64)
+    spread = _bit_spread()
+    pos = 0
+    plo = 0
+    phi = -1
+    for i in range(n1):
+        a0 = 1 if i < n1 - 1 else 0
+        wt0 = W_UNIT if (a0 and mv0[i]) else np.int64(0)
+        can0 = wait0[i]
+        start = plo if i > 0 else 0
+        stop = phi + 2 if i > 0 else 1
+        stop = min(stop, n2)
+        if pos + n2 - start > back.shape[0]:  # room for the row's whole chain
+            grown = np.empty(max(pos + n2 - start, 2 * back.shape[0]), dtype=np.uint8)
+            grown[:pos] = back[:pos]
+            back = grown
+        r = i // tile
+        _fill_row(offsets, bits, tile, n2, r, i - r * tile, start, stop, row, row64, spread)
+        if start > 0:
+            c1[start - 1] = _BIG
+            c2[start - 1] = _BIG
+            c3[start - 1] = _BIG
+        lo = -1
+        hi = -1
+        j = start
+        while j < n2:
+            if j >= stop and hi != j - 1:
+                break
+            l1 = _BIG
+            l2 = _BIG
+            l3 = _BIG
+            code = 0
+            blocked = row[j] != 0 if j < stop else _cell(offsets, bits, tile, n1, n2, i, j)
+            if not blocked:
+                if i == 0 and j == 0:
+                    l1 = 0
+                    l2 = 0
+                    l3 = 0
+                else:
+                    lb = _remaining_lower_bound(s0, s1, n1, n2, i, j)
+                    if i > 0 and plo <= j - 1 <= phi:
+                        x1 = p1[j - 1] + 1
+                        x2 = p2[j - 1] + 1
+                        x3 = p3[j - 1]
+                        v = x3
+                        b = 3
+                        if x2 < v:
+                            v = x2
+                            b = 2
+                        if x1 < v:
+                            v = x1
+                            b = 1
+                        if v < _BIG:
+                            v += T_UNIT
+                            if (v >> 42) + lb <= bound:
+                                l3 = v
+                                code |= b << 4
+                    if i > 0 and wait1[j] and plo <= j <= phi:
+                        a1 = 1 if j < n2 - 1 else 0
+                        x1 = p1[j]
+                        x2 = p2[j] + 1 + a1
+                        x3 = p3[j] + a1
+                        v = x1
+                        b = 1
+                        if x3 < v:
+                            v = x3
+                            b = 3
+                        if x2 < v:
+                            v = x2
+                            b = 2
+                        if v < _BIG:
+                            v += T_UNIT
+                            if a1 and mv1[j]:
+                                v += W_UNIT
+                            if (v >> 42) + lb <= bound:
+                                l1 = v
+                                code |= b
+                    if j > 0 and can0:
+                        x1 = c1[j - 1] + 1 + a0
+                        x2 = c2[j - 1]
+                        x3 = c3[j - 1] + a0
+                        v = x2
+                        b = 2
+                        if x3 < v:
+                            v = x3
+                            b = 3
+                        if x1 < v:
+                            v = x1
+                            b = 1
+                        if v < _BIG:
+                            v += T_UNIT + wt0
+                            if (v >> 42) + lb <= bound:
+                                l2 = v
+                                code |= b << 2
+            c1[j] = l1
+            c2[j] = l2
+            c3[j] = l3
+            back[pos + j - start] = code
+            if l1 < _BIG or l2 < _BIG or l3 < _BIG:
+                if lo < 0:
+                    lo = j
+                hi = j
+            j += 1
+        c1[j] = _BIG
+        c2[j] = _BIG
+        c3[j] = _BIG
+        ws[i] = start
+        we[i] = j
+        base[i] = pos
+        pos += j - start
+        if hi < 0:
+            return best, ws, we, base, back
+        p1, c1 = c1, p1
+        p2, c2 = c2, p2
+        p3, c3 = c3, p3
+        plo = lo
+        phi = hi
+    best[1] = p1[n2 - 1]
+    best[2] = p2[n2 - 1]
+    best[3] = p3[n2 - 1]
+    return best, ws, we, base, back
+
+
+@numba.njit(cache=True, nogil=True)
+def _trace_tiled_tie(ws, base, back, n1, n2, m, length):  # pragma: no cover - compiled
+    path = np.empty((length, 2), dtype=np.int64)
+    i = n1 - 1
+    j = n2 - 1
+    for s in range(length - 1, -1, -1):
+        path[s, 0] = i
+        path[s, 1] = j
+        if s == 0:
+            break
+        p = (back[base[i] + j - ws[i]] >> (2 * (m - 1))) & 3
+        i -= m & 1
+        j -= (m >> 1) & 1
+        m = p
+    return path
+
+
+def dp_tiled_tie(matrix, wait0: np.ndarray, wait1: np.ndarray, moving0: np.ndarray,
+                 moving1: np.ndarray, bound: int):
+    """:func:`dp_2d_tie` on a :class:`scheduler.TiledMatrix` (never dense): the same labels,
+    order and result over the cells within ``bound`` by the tiled pass's lower bound (1 byte
+    per such cell: about 1 G for a whole part). ``bound``: the plain optimum."""
+    from .tiled import _tile_lower_bound_terms
+
+    n1, n2 = matrix.shape
+    s0, s1 = _tile_lower_bound_terms(matrix.stored, matrix.tile, n1, n2)
+    back = np.empty(max(1024, 64 * n1), dtype=np.uint8)
+    labels, ws, _, base, back = _dp_tiled_tie_kernel(
+        matrix.offsets, matrix.bits, matrix.tile, n1, n2,
+        np.ascontiguousarray(wait0, np.bool_), np.ascontiguousarray(wait1, np.bool_),
+        np.ascontiguousarray(moving0, np.bool_), np.ascontiguousarray(moving1, np.bool_),
+        s0, s1, int(bound), back)
+    if n1 == 1 and n2 == 1:
+        return (np.zeros((1, 2), dtype=np.int64), (0, 0, 0)) if not matrix[0, 0] else (
+            None, (-1, -1, -1))
+    m = int(np.argmin(labels[1:])) + 1
+    if labels[m] >= _BIG:
+        return None, (-1, -1, -1)
+    cost = unpack_cost(labels[m])
+    return _trace_tiled_tie(ws, base, back, n1, n2, m, cost[0] + 1), cost

@@ -10,8 +10,12 @@ by geometry). Memory is one bit per stored cell.
 
 :func:`dp_tiled` is ``scheduler.dp``'s exact 2-D pass over such a matrix (same moves, same
 tie order: the diagonal, then robot 0 alone, then robot 1 alone; so the same path as
-``dp_2d`` on the dense matrix), with its back-pointers (2 bits per cell) also stored per
-stored tile only. Plain arrays only: the scheduler knows nothing of where tiles come from.
+``dp_2d`` on the dense matrix): first windowed passes bounded by an admissible lower bound
+read off the stored tiles (which sees the ply barriers) plus a growing slack, 2 bits of
+back-pointers per window cell; then, if none reaches the goal, the unbounded pass with
+back-pointers per stored tile. :func:`tiled_interlock_requirements` reads the interlocks'
+requirements tile by tile. Plain arrays only: the scheduler knows nothing of where tiles
+come from.
 """
 
 from __future__ import annotations
@@ -444,39 +448,36 @@ def back_offsets(matrix: TiledMatrix) -> tuple[np.ndarray, int]:
     return _offsets_of((tile_cells(matrix.shape, matrix.tile) + 3) // 4, matrix.stored)
 
 
-FIRST_SLACK = 64  # the bounded passes: slack 64, 256, 1024, ... over the lower bound
-SLACK_GROWTH = 4
+FIRST_SLACK = 64  # the bounded passes: slack 64, 128, 256, ... over the lower bound
+SLACK_GROWTH = 2
 _G_LIMIT = 0xFFFE  # g = moves - i of a kept cell stays below 0xFFFF: bound - (n1 - 1) < this
 
 
-def tiled_bounds(matrix: TiledMatrix) -> tuple[int, list[int]]:
-    """``(lower bound, bounds)``: the admissible lower bound on the makespan from the
-    stored tiles (:func:`_remaining_lower_bound` at the start) and the bounds of the
-    windowed passes of :func:`dp_tiled`, tightest first: the lower bound plus 64, 256, ...
-    while g fits uint16 (``bound - (n1 - 1) < 0xFFFE``); the unbounded back-pointer pass
-    follows them."""
+def tiled_lower_bound(matrix: TiledMatrix) -> int:
+    """An admissible lower bound on the optimal makespan from the stored tiles alone
+    (:func:`_remaining_lower_bound` at the start): with ply barriers, what each robot's
+    longer plies cost the other."""
     n1, n2 = matrix.shape
     s0, s1 = _tile_lower_bound_terms(matrix.stored, matrix.tile, n1, n2)
-    low = int(max(n1 - 1, n2 - 1, n1 - 1 + s0[0], n2 - 1 + s1[0]))
-    out = []
-    slack = FIRST_SLACK
-    while low + slack - (n1 - 1) < _G_LIMIT and slack < n1 + n2:
-        out.append(low + slack)
-        slack *= SLACK_GROWTH
-    return low, out
+    return int(max(n1 - 1, n2 - 1, n1 - 1 + s0[0], n2 - 1 + s1[0]))
 
 
 def dp_tiled(matrix: TiledMatrix, wait0: np.ndarray, wait1: np.ndarray,
-             bounds: list[int] | None = None):
+             bounds: list[int] | None = None, passes: list | None = None):
     """Optimal 2-D schedule on a tiled matrix: ``(path int64 (S, 2) or None, makespan or -1,
     farthest (i, j) or None)``, as :func:`scheduler.dp.dp_2d` gives on ``matrix.dense()``
     (the same path: the same tie order).
 
-    First windowed passes bounded by ``bounds`` (default :func:`tiled_bounds`), each exact
-    when it reaches the goal (2 bits per cell of its windows); then, when none did, one
-    unbounded back-pointer pass over every stored cell (2 bits per stored cell), which also
-    proves infeasibility and finds the farthest state. Passing ``bounds`` is for tests and
-    benchmarks (``[]``: the unbounded pass alone); a bound below the optimum only costs time.
+    First windowed passes, each exact when it reaches the goal (2 bits per cell of its
+    windows), bounded by :func:`tiled_lower_bound` plus a slack of 64, 128, 256, ... (a
+    pass that fails mostly stops early, at the ply barrier whose crossing costs more than
+    its slack; the one that succeeds costs in proportion to its slack) while g fits uint16,
+    up to the longest possible schedule. Then, when none reached the goal, one unbounded
+    back-pointer pass over every stored cell (2 bits per stored cell), which also proves
+    infeasibility and finds the farthest state. ``bounds``: these bounds instead (tests
+    and benchmarks; ``[]``: the unbounded pass alone; a bound below the optimum only costs
+    time). ``passes``: a list that gets ``(bound, window cells, makespan or -1, rows
+    swept)`` per windowed pass.
     """
     n1, n2 = matrix.shape
     w0 = np.ascontiguousarray(wait0, dtype=np.bool_)
@@ -484,22 +485,30 @@ def dp_tiled(matrix: TiledMatrix, wait0: np.ndarray, wait1: np.ndarray,
     if w0.shape != (n1,) or w1.shape != (n2,):
         raise ScheduleInputError(f"dp_tiled: wait masks {w0.shape}, {w1.shape} do not match "
                                  f"the matrix {matrix.shape}")
+    s0, s1 = _tile_lower_bound_terms(matrix.stored, matrix.tile, n1, n2)
     if bounds is None:
-        bounds = tiled_bounds(matrix)[1]
-    if bounds:
-        s0, s1 = _tile_lower_bound_terms(matrix.stored, matrix.tile, n1, n2)
-        back = np.empty(max(1024, 16 * n1), dtype=np.uint8)
-        for bound in bounds:
-            if int(bound) - (n1 - 1) >= _G_LIMIT:
-                raise ScheduleInputError(f"dp_tiled: bound {bound} is {_G_LIMIT} or more above "
-                                         f"robot 0's {n1 - 1} steps (g would overflow)")
-            cost, _, lo, hi, base, back = _dp_tiled_windows_kernel(
-                matrix.offsets, matrix.bits, matrix.tile, n1, n2, w0, w1, s0, s1, int(bound),
-                back)
-            if 0 <= cost <= bound:
-                path = _trace_windows_tiled(lo, hi, base, back, n1, n2, int(cost) + 1)
-                return path, int(cost), (n1 - 1, n2 - 1)
-        del back
+        low = int(max(n1 - 1, n2 - 1, n1 - 1 + s0[0], n2 - 1 + s1[0]))
+        bounds, slack = [], FIRST_SLACK
+        while not bounds or bounds[-1] < n1 + n2 - 2:  # no schedule is longer
+            bound = min(low + slack, n1 + n2 - 2)
+            if bound - (n1 - 1) >= _G_LIMIT:
+                break
+            bounds.append(bound)
+            slack *= SLACK_GROWTH
+    elif any(int(b) - (n1 - 1) >= _G_LIMIT for b in bounds):
+        raise ScheduleInputError(f"dp_tiled: a bound of {list(bounds)} is {_G_LIMIT} or more "
+                                 f"above robot 0's {n1 - 1} steps (g would overflow)")
+    back = np.empty(max(1024, 16 * n1), dtype=np.uint8)
+    for bound in bounds:
+        cost, rows, lo, hi, base, back = _dp_tiled_windows_kernel(
+            matrix.offsets, matrix.bits, matrix.tile, n1, n2, w0, w1, s0, s1, int(bound), back)
+        if passes is not None:
+            passes.append((int(bound), int(np.clip(hi[:rows] - lo[:rows] + 1, 0, None).sum()),
+                           int(cost), int(rows)))
+        if 0 <= cost <= bound:
+            path = _trace_windows_tiled(lo, hi, base, back, n1, n2, int(cost) + 1)
+            return path, int(cost), (n1 - 1, n2 - 1)
+    del back
     return _dp_tiled_backpointers(matrix, w0, w1)
 
 
@@ -650,8 +659,8 @@ def _dp_tiled_windows_kernel(offsets, bits, tile, n1, n2, wait0, wait1, s0, s1, 
     the traced path are those of the unbounded pass. Each row's window ``[lo, hi]`` keeps
     2-bit back-pointers (:func:`_pack_codes`) from byte ``base[i]`` of ``back`` (grown by
     doubling). Returns ``(cost or -1, rows, lo, hi, base, back)``: ``rows < n1`` when row
-    ``rows`` has no cell within the bound. Needs ``bound - (n1 - 1) < 0xFFFF`` (then g <
-    0xFFFF in every kept cell)."""
+    ``rows`` has no cell within the bound. Needs ``bound - (n1 - 1) < 0xFFFE`` (then g <
+    0xFFFE in every kept cell)."""
     inf = G_INF
     m1 = np.empty(n2, dtype=np.uint16)
     for j in range(n2):
@@ -755,3 +764,62 @@ def _trace_windows_tiled(lo, hi, base, back, n1, n2, length):  # pragma: no cove
         if code & 2:
             j -= 1
     return path
+
+
+# --------------------------------------------------------------------------------------------
+# Interlock requirements (scheduler.interlocks) over the stored tiles
+# --------------------------------------------------------------------------------------------
+@numba.njit(cache=True, nogil=True)
+def _requirements_tiled(offsets, bits, tile, n1, n2, first_b, first_a):  # pragma: no cover
+    """``scheduler.interlocks.interlock_requirements`` on a tiled matrix: the True cells of
+    each stored tile (its bits a byte at a time, zero bytes skipped), and each tile not
+    stored (every cell True by rule: a ply barrier) in closed form, per row and column."""
+    req_a = np.full(n1, -1, dtype=np.int64)
+    req_b = np.full(n2, -1, dtype=np.int64)
+    R, C = offsets.shape
+    for r in range(R):
+        r0 = r * tile
+        r1 = min(n1, r0 + tile)
+        for c in range(C):
+            c0 = c * tile
+            c1 = min(n2, c0 + tile)
+            off = offsets[r, c]
+            if off < 0:
+                for i in range(r0, r1):
+                    top = min(c1, first_b[i]) - 1  # the largest column j < first_b(i)
+                    if top >= c0 and top > req_a[i]:
+                        req_a[i] = top
+                for j in range(c0, c1):
+                    top = min(r1, first_a[j]) - 1
+                    if top >= r0 and top > req_b[j]:
+                        req_b[j] = top
+                continue
+            w = c1 - c0
+            for k in range(((r1 - r0) * w + 7) >> 3):
+                byte = bits[off + k]
+                if byte == 0:
+                    continue
+                for t in range(8):
+                    if (byte >> (7 - t)) & 1:
+                        idx = 8 * k + t
+                        i = r0 + idx // w
+                        j = c0 + idx % w
+                        if j < first_b[i] and j > req_a[i]:
+                            req_a[i] = j
+                        if i < first_a[j] and i > req_b[j]:
+                            req_b[j] = i
+    return req_a, req_b
+
+
+def tiled_interlock_requirements(matrix: TiledMatrix, first_b: np.ndarray,
+                                 first_a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`scheduler.interlocks.interlock_requirements` of a tiled matrix, read tile by
+    tile (never dense): ``req_a int64 (n1,)``, ``req_b int64 (n2,)``. The cells of tiles
+    not stored count as collisions, so the ply barriers become interlocks too."""
+    n1, n2 = matrix.shape
+    fb = np.ascontiguousarray(first_b, dtype=np.int64)
+    fa = np.ascontiguousarray(first_a, dtype=np.int64)
+    if fb.shape != (n1,) or fa.shape != (n2,):
+        raise ScheduleInputError(f"interlock requirements: first steps {fb.shape}, {fa.shape} "
+                                 f"do not match the matrix {matrix.shape}")
+    return _requirements_tiled(matrix.offsets, matrix.bits, matrix.tile, n1, n2, fb, fa)

@@ -514,21 +514,29 @@ def _generate_locked(config: GenerateConfig, run_dir: Path, progress: bool) -> R
     space = scheduler.CoordinationSpace(steps, sched_matrices,
                                         tuple(p.can_wait for p in programs))
     algo = "dp" if len(steps) == 2 else "astar"
-    from sim.execution.run import executable_stage, limits_of, solve_tie_broken
+    from sim.execution.run import (
+        TILED_TIE_BREAK_NOTE,
+        executable_stage,
+        limits_of,
+        solve_tie_broken,
+    )
 
     limits = limits_of(cell_model.units, job_config.jerk_per_acc)
-    schedule = solve_tie_broken(space, programs, limits, algo)
+    if tiled and len(steps) == 2:
+        # a whole part: the plain optimum (dp_tiled, ~4 s CPU); the tie-break's pass over
+        # the same band costs about 10x (`sim schedule RUN --executable` runs it)
+        schedule = scheduler.solve(space, algo, allow_infeasible=True)
+    else:
+        schedule = solve_tie_broken(space, programs, limits, algo)
     sched_json = schedule.to_json()
     timings["solve_s"] = sched_json["solve_seconds"]
     # Wall-clock figures live in timings.json, so that the same config gives the same bytes.
     sched_json["solve_seconds"] = None
     if tiled:
         sched_json["tiled_pairs"] = [pair_key(a, b) for a, b in tiled]
-        sched_json["executable_skipped"] = (
-            "the pair matrices are tiled (too large to hold dense): the schedule is dp's "
-            "exact optimum without the tie-break, and the executable stage (interlocks, "
-            "timed trajectories, controller files) is not run")
-    elif schedule.feasible:  # timed trajectories, interlocks, controller CSVs (sim.execution)
+        if schedule.waits_in_motion is None:  # the tie-break did not run
+            sched_json["tie_break_skipped"] = TILED_TIE_BREAK_NOTE
+    if schedule.feasible:  # timed trajectories, interlocks, controller CSVs (sim.execution)
         fields, seconds = executable_stage(
             run_dir, programs, cell_model.units, limits, sched_matrices, schedule.path,
             schedule.makespan_steps)
@@ -774,8 +782,9 @@ def summary_lines(result: RunResult) -> list[str]:
     else:
         lines.append(f"no collision-free schedule; farthest state "
                      f"{result.schedule['farthest_state']}")
-    if result.schedule.get("executable_skipped"):
-        lines.append(f"note: {result.schedule['executable_skipped']}")
+    for note in ("tie_break_skipped", "executable_skipped"):  # (the latter: older runs)
+        if result.schedule.get(note):
+            lines.append(f"note: {result.schedule[note]}")
     layup = m.get("layup", {})
     for ply in layup.get("plies", []):
         span = "-" if ply["makespan_s"] is None else f"{ply['makespan_s']:.1f} s"

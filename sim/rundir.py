@@ -63,7 +63,8 @@ _PAIR = re.compile(r"^pair_(\d+)_(\d+)(\.npy|\.tiles\.npz)$")
 TILES_FORMAT = "fibresim-pair-tiles/1"
 # Tiled pairs up to this many cells are read as dense bool matrices (1 byte per cell), so
 # every reader (schedule, record, audit, review) works on them unchanged; larger ones stay
-# tiled (scheduler.TiledMatrix: dp solves them, the tie-break and executable stage do not).
+# tiled (scheduler.TiledMatrix: dp solves them and the executable stage reads them tile by
+# tile; the tie-break does not run on them).
 DENSE_READ_CELLS = 1 << 30
 _PROGRAM = re.compile(r"^robot(\d+)\.npz$")
 
@@ -359,10 +360,12 @@ def load_pair_computed(run_dir: str | Path, a: int, b: int) -> np.ndarray | None
 
 def load_pair_matrix(run_dir: str | Path, a: int, b: int,
                      shape: tuple[int, int] | None = None,
-                     dense_max_cells: int = DENSE_READ_CELLS):
+                     dense_max_cells: int | None = None):
     """The bool ``(T_a, T_b)`` matrix of robots ``a < b``, checked against ``shape``. A tiled
-    pair comes dense (tiles not computed read True) up to ``dense_max_cells`` cells, as a
-    :class:`scheduler.TiledMatrix` above."""
+    pair comes dense (tiles not computed read True) up to ``dense_max_cells`` cells (default
+    :data:`DENSE_READ_CELLS`), as a :class:`scheduler.TiledMatrix` above."""
+    if dense_max_cells is None:
+        dense_max_cells = DENSE_READ_CELLS
     if stored_pair_file(run_dir, a, b) != pair_file(a, b):
         tiled = load_pair_tiles(run_dir, a, b)
         where = run_file(run_dir, pair_tiles_file(a, b))

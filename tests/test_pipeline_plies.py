@@ -136,3 +136,45 @@ def test_tiles_file_round_trip_and_checksum(tmp_path):
     # a dense matrix written for the pair replaces the tiled file
     rundir.write_pair_matrix(tmp_path, 0, 1, m)
     assert not path.exists() and rundir.load_pair_computed(tmp_path, 0, 1) is None
+
+
+def test_executable_stage_runs_on_a_tiled_pair(plies_run, tmp_path, monkeypatch):
+    """`sim schedule --executable` with the pair read tiled (as a whole part's is) writes
+    the executable files from the tie-broken schedule (the tiled tie-break: the dense one's
+    path); its interlocks and executed steps equal those computed on the dense matrix, and
+    the execution is collision-free."""
+    import shutil
+
+    from sim.execution.run import limits_of, make_executable
+
+    run = tmp_path / "run"
+    shutil.copytree(plies_run, run)
+    monkeypatch.setattr(rundir, "DENSE_READ_CELLS", 0)  # every tiled pair stays tiled
+    arrays = rundir.load_run_arrays(run)
+    assert isinstance(arrays.pair_matrices[(0, 1)], TiledMatrix)
+    assert main(["schedule", str(run), "--executable"]) == 0
+    sched = json.loads((run / "schedule.json").read_text())
+    assert sched["feasible"] and sched["tiled_pairs"] == ["pair_0_1"]
+    assert "tie_break_skipped" not in sched and sched["executed_collisions"] == 0
+    interlocks = json.loads((run / "interlocks.json").read_text())["interlocks"]
+    assert interlocks and (run / "executed" / "robot1.npz").is_file()
+    # the same executable from the dense matrix (barriers ORed in) and the same path
+    import robots
+
+    programs = _programs(run)
+    cell = robots.build_cell(robots.load_cell_toml(run / "cell.toml"), tmp_path / "robots")
+    limits = limits_of(cell.units, json.loads((run / "manifest.json").read_text())
+                       ["job_config"]["jerk_per_acc"])
+    dense = {(0, 1): arrays.pair_matrices[(0, 1)].dense()}
+    path = np.asarray(sched["path"], dtype=np.int64)
+    from sim.execution.run import moving_masks
+
+    tie = scheduler.solve(scheduler.CoordinationSpace(arrays.step_counts, dense,
+                                                      arrays.can_wait),
+                          moving=moving_masks(programs, limits))
+    assert np.array_equal(tie.path, path) and tie.waits_in_motion == sched["waits_in_motion"]
+    want = make_executable(programs, limits, dense, path)
+    got = make_executable(programs, limits, arrays.pair_matrices, path)
+    assert [il.to_json() for il in want.interlocks] == interlocks
+    assert got.interlocks == want.interlocks and np.array_equal(got.sigma, want.sigma)
+    assert not got.collisions

@@ -14,7 +14,7 @@ from scheduler.tiled import (
     _tile_lower_bound_terms,
     _trace_windows_tiled,
     dp_tiled,
-    tiled_bounds,
+    tiled_lower_bound,
 )
 
 
@@ -121,7 +121,7 @@ def test_bounded_tiled_passes_equal_unbounded_and_dense(seed, n1, n2, plies, den
     want = dp_2d(dense, w0, w1)
     unbounded = dp_tiled(tiled, w0, w1, bounds=[])
     assert unbounded[1] == want[1] and unbounded[2] == want[2]
-    low, bounds = tiled_bounds(tiled)
+    low = tiled_lower_bound(tiled)
     assert want[1] < 0 or low <= want[1]  # admissible
     if want[0] is None:
         assert dp_tiled(tiled, w0, w1)[0] is None
@@ -131,7 +131,10 @@ def test_bounded_tiled_passes_equal_unbounded_and_dense(seed, n1, n2, plies, den
     for bound in ([want[1]], [want[1] + 7], [low, want[1] + 1], None):
         got = dp_tiled(tiled, w0, w1, bounds=bound)
         assert got[1] == want[1] and np.array_equal(got[0], want[0])
-    # a bound below the optimum finds nothing; the unbounded pass after it the optimum
+    # the passes that fail stay below the optimum; one below it finds nothing
+    passes = []
+    assert dp_tiled(tiled, w0, w1, passes=passes)[1] == want[1]
+    assert passes[-1][2] == want[1] and all(p[2] == -1 and p[0] < want[1] for p in passes[:-1])
     n1_, n2_ = tiled.shape
     s0, s1 = _tile_lower_bound_terms(tiled.stored, tiled.tile, n1_, n2_)
     cost = _dp_tiled_windows_kernel(tiled.offsets, tiled.bits, tiled.tile, n1_, n2_, w0, w1,
@@ -178,5 +181,49 @@ def test_lower_bound_sees_the_ply_barriers():
                           bars)[(0, 1)]
     dense = with_barriers((n1, n2), {(0, 1): m}, bars)[(0, 1)]
     _, opt, _ = dp_2d(dense, np.ones(n1, bool), np.ones(n2, bool))
-    low, _ = tiled_bounds(tiled)
-    assert n1 - 1 < low <= opt
+    assert n1 - 1 < tiled_lower_bound(tiled) <= opt
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 10_000), st.integers(2, 90), st.integers(2, 90), st.integers(1, 4),
+       st.floats(0.0, 0.3), st.sampled_from([8, 12]))
+def test_interlocks_of_a_tiled_pair_equal_the_dense_ones(seed, n1, n2, plies, density, tile):
+    """Interlock requirements and interlocks read tile by tile equal the dense matrix's."""
+    from scheduler.interlocks import compile_interlocks, first_steps, interlock_requirements
+
+    rng, dense, tiled = _barred_tiled(seed, n1, n2, plies, density, tile)
+    path = dp_2d(dense, np.ones(n1, bool), np.ones(n2, bool))[0]
+    if path is None:  # any monotone path: the requirements do not need a free one
+        path = np.stack([np.r_[np.arange(n1), np.full(n2 - 1, n1 - 1)],
+                         np.r_[np.zeros(n1 - 1, np.int64), np.arange(n2)]], axis=1)
+    fb, fa = first_steps(path, 0, 1, n1), first_steps(path, 1, 0, n2)
+    want = interlock_requirements(dense, fb, fa)
+    got = interlock_requirements(tiled, fb, fa)
+    assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+    if dp_2d(dense, np.ones(n1, bool), np.ones(n2, bool))[0] is not None:
+        still = [rng.random(n1) < 0.5, rng.random(n2) < 0.5]
+        assert compile_interlocks(path, {(0, 1): tiled}, still) == \
+            compile_interlocks(path, {(0, 1): dense}, still)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.integers(0, 10_000), st.integers(2, 90), st.integers(2, 90), st.integers(1, 4),
+       st.floats(0.0, 0.35), st.sampled_from([8, 12]))
+def test_tiled_tie_break_equals_the_dense_one(seed, n1, n2, plies, density, tile):
+    """The tie-break on a tiled pair gives dp_2d_tie's path and (T, W, S), and solve() with
+    moving masks runs it on tiled pairs (never dense)."""
+    from scheduler.tiebreak import dp_2d_tie, dp_tiled_tie
+
+    rng, dense, tiled = _barred_tiled(seed, n1, n2, plies, density, tile)
+    w0, w1 = rng.random(n1) < 0.8, rng.random(n2) < 0.8
+    w0[-1] = w1[-1] = True
+    mv = (rng.random(n1) < 0.6, rng.random(n2) < 0.6)
+    plain = dp_2d(dense, w0, w1)
+    if plain[0] is None:
+        return
+    want = dp_2d_tie(dense, w0, w1, *mv, plain[1])
+    got = dp_tiled_tie(tiled, w0, w1, *mv, plain[1])
+    assert got[1] == want[1] and np.array_equal(got[0], want[0])
+    sched = scheduler.solve(CoordinationSpace((n1, n2), {(0, 1): tiled}, (w0, w1)), moving=mv)
+    assert (sched.makespan_steps, sched.waits_in_motion, sched.switches) == want[1]
+    assert np.array_equal(sched.path, want[0])

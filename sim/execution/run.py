@@ -179,6 +179,12 @@ def executable_stage(run_dir: str | Path, programs, units, limits, pair_matrices
                     "executable_timing_s": result.seconds}
 
 
+# schedule.json's ``tie_break_skipped`` for tiled pairs (a whole part: 19 G cells)
+TILED_TIE_BREAK_NOTE = (
+    "the pair matrices are tiled (a whole part): the schedule is dp's exact optimum without "
+    "the tie-break, whose pass costs about 10x the plain one there (waits may fall in "
+    "motion: the executable stage plans those stops within the limits or reports them); "
+    "`sim schedule RUN --executable` re-solves with the tie-break")
 TIE_BREAK_MAX_CELLS_ND = 2e7  # the n-robot tie-break (lexicographic A*) is exact but slow
 
 
@@ -353,6 +359,12 @@ def _run_executable_locked(run_dir: Path, algo: str | None) -> dict:
         schedule = solve_tie_broken(space, programs, limits, algo)
         sched_json = schedule.to_json()
         sched_json["solve_seconds"] = None
+        tiled = [key for key, m in arrays.pair_matrices.items()
+                 if isinstance(m, scheduler.TiledMatrix)]
+        if tiled:
+            sched_json["tiled_pairs"] = [rundir.pair_key(a, b) for a, b in tiled]
+            if schedule.waits_in_motion is None:  # the tie-break did not run
+                sched_json["tie_break_skipped"] = TILED_TIE_BREAK_NOTE
         if schedule.feasible:
             fields, _ = executable_stage(run_dir, programs, units, limits,
                                          arrays.pair_matrices, schedule.path,
