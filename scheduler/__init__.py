@@ -17,6 +17,7 @@ from .generate import source_random_matrix as source_random_matrix
 from .graph import REPRESENTATIONS as REPRESENTATIONS
 from .io import load_space as load_space
 from .io import save_space as save_space
+from .prioritized import prioritized as prioritized
 from .schedule import DT_S as DT_S
 from .schedule import Schedule as Schedule
 from .schedule import check_path as check_path
