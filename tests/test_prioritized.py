@@ -3,6 +3,7 @@
 import itertools
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -166,3 +167,28 @@ def test_long_chain_with_stacked_delays():
     if not sched.optimal:
         assert sched.lower_bound_steps < sched.makespan_steps and sched.fallback
         assert sched.to_json()["fallback"] == sched.fallback
+
+
+@pytest.mark.slow
+def test_linked_chain_of_four_sparse_tiled_units(scale):
+    """The benchmark's linked 4-unit chain (bit-packed pairs, ~0.3 % collision cells in
+    rectangles; 4 x 2000 by default, 4 x 40 000 with SIM_TEST_SCALE=full): prioritized
+    planning within 5 % of the pairwise bound, and the budgeted solve feasible with a gap
+    of at most 5 % (or exact)."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from bench_scheduler_nd import linked_space
+
+    from scheduler.ctg import PairTables
+
+    space = linked_space("episodes", scale(2000, 40_000), 0)
+    res = prioritized(space.step_counts, space.pair_matrices, space.can_wait)
+    assert path_problem(space, res.path) is None
+    tables = PairTables(space.step_counts, space.pair_matrices, space.can_wait)
+    bound = max(tables.value(p, 0, 0) for p in range(tables.n_pairs))
+    assert bound <= res.makespan <= 1.05 * bound
+    sched = scheduler.solve(space, "astar", time_budget_s=None)
+    assert path_problem(space, sched.path) is None and sched.makespan_steps <= res.makespan
+    assert sched.optimal or (sched.gap <= 0.05 and sched.fallback)
