@@ -64,6 +64,25 @@ class WorkTooLargeError(FibreSimError):
 
 
 
+# The default job is the whole ply on 2-unit cells; elsewhere it is still the quick demo
+# (2 courses per unit): with 3-4 units on the upright mould each rail lays the whole ply on
+# its face (twice the 2-unit work plus the cross-rail pairs: minutes over the 3-min floor on
+# 2 cores), and the fuselage parts and the one_rail / fuselage layouts chain 3-4 units into
+# one group. `--full-ply` lays the whole ply there too.
+DEMO_DEFAULT_PARTS = ("fuselage", "fuselage_half")
+DEMO_DEFAULT_LAYOUTS = ("one_rail", "fuselage")
+
+
+def default_full_ply(robots: int, part: str, layout: str, job_options: dict) -> bool:
+    """The default job of `sim generate`: every course of the selected plies (ply 0 unless
+    ``--plies``) with 2 units, unless a course count is given (``--courses N`` or ``--job
+    courses_per_unit=N``: the quick demo) or the part or layout is one of
+    :data:`DEMO_DEFAULT_PARTS` / :data:`DEMO_DEFAULT_LAYOUTS`; 2 courses per unit otherwise."""
+    if "courses_per_unit" in job_options:
+        return False
+    return robots == 2 and part not in DEMO_DEFAULT_PARTS and layout not in DEMO_DEFAULT_LAYOUTS
+
+
 @dataclass(frozen=True)
 class GenerateConfig:
     """Everything that determines a run's bits (saved as ``manifest.json["config"]``)."""
@@ -78,7 +97,8 @@ class GenerateConfig:
     address: str | None = None
     workers: int | None = None
     cell_toml: str | None = None
-    full_ply: bool = False
+    # every course of the selected plies; None: the default job (:func:`default_full_ply`)
+    full_ply: bool | None = None
     dense: bool = False
     record: bool = True
     # JobConfig overrides as (field, value) pairs, e.g. (("speed_mps", 0.5),).
@@ -88,6 +108,9 @@ class GenerateConfig:
     def __post_init__(self) -> None:
         object.__setattr__(self, "job_options",
                            tuple((str(k), v) for k, v in dict(self.job_options).items()))
+        if self.full_ply is None:
+            object.__setattr__(self, "full_ply", default_full_ply(
+                self.robots, self.part, self.layout, dict(self.job_options)))
         if not 2 <= self.robots <= 4 and self.cell_toml is None:
             raise ConfigError(f"--robots {self.robots}: presets exist for 2, 3 and 4 units")
         from robots.config import LAYOUTS

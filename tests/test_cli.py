@@ -71,7 +71,8 @@ def test_ctrl_c_exits_130_and_keeps_work(tmp_path):
     try:
         proc = subprocess.Popen(
             [sys.executable, "-m", "sim.cli", "generate", "--robots", "2", "--no-record",
-             "--executor", "serial", "--out", str(out), "--job", "speed_mps=1.5"],
+             "--courses", "2", "--executor", "serial", "--out", str(out),
+             "--job", "speed_mps=1.5"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     finally:
         signal.signal(signal.SIGINT, before)

@@ -200,6 +200,29 @@ def test_infeasible_run_keeps_its_work_and_exits_3(tmp_path, capsys):
     assert (out / "manifest.json").is_file()
 
 
+def test_default_job_is_the_whole_ply_and_courses_keeps_the_demo(tmp_path, capsys):
+    """`sim generate` lays every course of ply 0 by default with 2 units; a course count
+    (--courses N or --job courses_per_unit=N) selects the quick demo; 3-4 units, the
+    fuselage parts and the one-rail layout keep the demo by default; --courses with
+    --full-ply is refused."""
+    from sim.pipeline import GenerateConfig
+
+    assert GenerateConfig().full_ply is True
+    assert GenerateConfig(part="coupon").full_ply is True
+    assert GenerateConfig(robots=4).full_ply is False
+    assert GenerateConfig(robots=4, full_ply=True).full_ply is True
+    assert GenerateConfig(job_options=(("courses_per_unit", 2),)).full_ply is False
+    assert GenerateConfig(part="fuselage").full_ply is False
+    assert GenerateConfig(robots=4, part="fuselage_half", layout="fuselage").full_ply is False
+    assert GenerateConfig(robots=3, layout="one_rail").full_ply is False
+    assert GenerateConfig(robots=3, layout="one_rail", full_ply=True).full_ply is True
+    code = main(["generate", "--courses", "2", "--full-ply", "--out", str(tmp_path / "x"),
+                 "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and "choose one" in err and "Traceback" not in err, err
+    assert not (tmp_path / "x").exists()
+
+
 def test_bad_inputs_give_clear_errors(tmp_path, capsys):
     """Unknown parts, job fields and robot counts are reported by name, without a traceback."""
     cases = [(["--part", "no_such_part"], "no_such_part"),

@@ -35,13 +35,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", type=int, default=None,
                         help="worker processes (default: all cores)")
     parser.add_argument("--cell", default=None, help="TOML cell description instead of the preset")
-    parser.add_argument("--full-ply", action="store_true",
-                        help="lay every course of the selected plies (long programs)")
+    parser.add_argument("--full-ply", action="store_true", default=None,
+                        help="lay every course of the selected plies: the default with 2 "
+                        "units (not with --courses, nor on the fuselage parts and the one_rail "
+                        "/ fuselage layouts); 3-4 units default to 2 courses per unit")
     parser.add_argument("--plies", default=None, metavar="all|I,J,...",
                         help="plies of the ply book to lay, in order: 'all' (the whole part) "
                         "or indices such as 0,1 (default 0)")
     parser.add_argument("--courses", type=int, default=None, metavar="N",
-                        help="quick demo: N courses per unit instead of whole plies")
+                        help="quick demo: N courses per unit instead of the whole ply "
+                        "(e.g. --courses 2: about 4000 steps per unit, seconds to plan)")
     parser.add_argument("--dense", action="store_true",
                         help="also write the dense n-D collision tensor (refused when too large)")
     parser.add_argument("--no-record", action="store_true", help="skip the Rerun recording")
@@ -91,9 +94,13 @@ def parse_plies(text: str) -> tuple[int, ...]:
 
 def run(args: argparse.Namespace) -> int:
     """Run the pipeline and print a short summary."""
+    from robots.errors import ConfigError
     from sim.pipeline import GenerateConfig, generate_run, summary_lines
 
     options = parse_job_options(args.job)
+    if args.courses is not None and args.full_ply:
+        raise ConfigError(f"--courses {args.courses} and --full-ply: choose one (the whole "
+                          "ply is the default; --courses N lays N courses per unit)")
     if args.plies is not None:
         options += (("plies", parse_plies(args.plies)),)
     if args.courses is not None:
