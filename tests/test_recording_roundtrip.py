@@ -113,6 +113,43 @@ def test_min_clearance_equals_fcl_at_every_frame(run_dir, recordings):
     np.testing.assert_allclose(values, brute[frames], atol=1e-9)
 
 
+def test_clearance_bounds_are_certified_and_the_first_crossing_exact(run_dir):
+    """pair_clearance against FCL at every frame: its box bound and per-frame lower bound
+    never exceed the true distance, the minimum is exact to its tolerance, and with a
+    clearance that the motion crosses the first frame below it is queried and every frame
+    before it is certified above it."""
+    from robots import fk_chain_links, read_chain_model
+    from robots.collision import PosedBodies
+    from sim.recording.clearance import box_bound, pair_clearance
+
+    path = np.array(_schedule(run_dir)["path"])
+    models = [read_chain_model(run_dir / "robots" / f"robot{k}.urdf", tcp_link=None)
+              for k in range(2)]
+    poses = [fk_chain_links(m.chain, np.load(run_dir / "programs" / f"robot{k}.npz")["q"]
+                            [path[:, k]]) for k, m in enumerate(models)]
+    bodies = [PosedBodies(m.collision_links) for m in models]
+    brute = []
+    for f in range(len(path)):
+        bodies[0].place(poses[0][f])
+        bodies[1].place(poses[1][f])
+        brute.append(bodies[0].min_distance(bodies[1]))
+    brute = np.array(brute)
+    assert np.all(box_bound(bodies[0], poses[0], bodies[1], poses[1], chunk=7)
+                  <= brute + 1e-9)
+    clearance = float(np.median(brute))
+    assert brute.min() < clearance < brute[0]
+    result = pair_clearance(models[0].collision_links, poses[0], models[1].collision_links,
+                            poses[1], clearance)
+    assert np.all(result.lower_bound_m <= brute + 1e-9)
+    assert result.min_distance_m == pytest.approx(brute.min(),
+                                                  abs=max(1e-3, 0.02 * brute.min()))
+    first = int(np.argmax(brute < clearance))
+    assert first in set(result.frames.tolist())
+    certified = (result.lower_bound_m[:first] >= clearance) | np.isin(np.arange(first),
+                                                                      result.frames)
+    assert certified.all()
+
+
 def test_same_run_gives_the_same_content(run_dir, recordings, tmp_path):
     """Recording the same run twice gives the same content digest and recording id."""
     again = record_run(run_dir, tmp_path / "again.rrd")

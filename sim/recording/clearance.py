@@ -9,12 +9,18 @@ every frame of a 3000-frame schedule for every pair would take tens of seconds. 
    changes by at most the sum of both robots' bounds, so ``d`` is 1-Lipschitz in the
    cumulative motion ``C(f)``.
 2. A walk that queries FCL where the robots have moved by a fraction of their distance since
-   the last query (dense near contact, sparse when far apart): the plotted time series.
-3. Branch and bound: between two queried frames a and b every frame satisfies
-   ``d >= max(0, (d_a + d_b - (C_b - C_a)) / 2)``. Gaps whose bound could beat the smallest
-   distance found, or that could hide a crossing of the clearance, are bisected until none
-   can. The clearance verdict is exact to the frame and the minimum exact to a small
-   tolerance (1 mm or 2 %), not sampled.
+   the last query (dense near contact, sparse when far apart), passing frames whose box
+   bound (3.) alone keeps the distance above that fraction: the plotted time series.
+3. A per-frame *box bound*: the smallest gap between the world boxes of any shape of one
+   robot and any shape of the other (vectorised over all frames; the boxes hold the meshes,
+   so it is a lower bound of the distance). It is tight where the nearest shapes are boxes
+   that move little, e.g. two carriages held 0.1 m apart at their zone boundary while the
+   arms move, where the motion bound alone is not.
+4. Branch and bound: a frame f between two queried frames a and b satisfies
+   ``d_f >= max(d_a - (C_f - C_a), d_b - (C_b - C_f), box bound_f, 0)``. Gaps in which that
+   bound could beat the smallest distance found, or could hide a crossing of the clearance,
+   are bisected until none can. The clearance verdict is exact to the frame and the minimum
+   exact to a small tolerance (1 mm or 2 %), not sampled.
 """
 
 from __future__ import annotations
@@ -57,6 +63,40 @@ def motion_bound(T_world_shape: np.ndarray, radius_m: np.ndarray) -> np.ndarray:
     return (translation + rotation * np.asarray(radius_m)[None, :]).max(axis=1)
 
 
+def box_bound(bodies_a: PosedBodies, T_world_shape_a: np.ndarray, bodies_b: PosedBodies,
+              T_world_shape_b: np.ndarray, chunk: int = 2048) -> np.ndarray:
+    """``float64 (F,)``: at every frame the smallest gap between the world boxes (of the
+    local boxes' corners) of a shape of robot a and a shape of robot b [m], a lower bound of
+    their distance. ``T_world_shape_* (F, S, 4, 4)``; ``chunk`` frames at a time."""
+    from robots.collision import box_gaps
+
+    n_frames = T_world_shape_a.shape[0]
+    out = np.empty(n_frames)
+    for start in range(0, n_frames, chunk):
+        stop = min(start + chunk, n_frames)
+        boxes_a = bodies_a.corner_boxes(T_world_shape_a[start:stop])  # (c, Sa, 2, 3)
+        boxes_b = bodies_b.corner_boxes(T_world_shape_b[start:stop])  # (c, Sb, 2, 3)
+        gaps = box_gaps(boxes_a[:, :, None], boxes_b[:, None, :])  # (c, Sa, Sb)
+        out[start:stop] = gaps.reshape(stop - start, -1).min(axis=1)
+    return out
+
+
+def _frame_bound(frames: np.ndarray, values: np.ndarray, cumulative: np.ndarray,
+                 boxes: np.ndarray) -> np.ndarray:
+    """Certified lower bound of the distance at every frame from the queried ``frames``
+    (sorted, with the first and the last frame) and their exact ``values``: the motion
+    bound from the nearest queried frame on either side and the box bound; exact at the
+    queried frames."""
+    all_frames = np.arange(cumulative.size)
+    right = np.clip(np.searchsorted(frames, all_frames, side="left"), 0, frames.size - 1)
+    left = np.clip(right - 1, 0, frames.size - 1)
+    right_is_exact = frames[right] == all_frames
+    lower = np.maximum(values[left] - np.abs(cumulative - cumulative[frames[left]]),
+                       values[right] - np.abs(cumulative[frames[right]] - cumulative))
+    lower = np.maximum(np.maximum(lower, boxes), 0.0)
+    return np.where(right_is_exact, values[right], lower)
+
+
 def body_radii(bodies) -> np.ndarray:
     """``(S,)``: how far any vertex of each mesh lies from its frame's origin [m]."""
     return np.array([float(np.linalg.norm(b.vertices, axis=1).max()) for b in bodies])
@@ -93,24 +133,35 @@ def pair_clearance(shapes_a: tuple[MeshBody, ...], T_world_shape_a: np.ndarray,
             distances[frame] = bodies_a.min_distance(bodies_b)
         return distances[frame]
 
-    # The walk: dense where the robots are close, sparse where they are far apart.
+    # The walk: dense where the robots are close, sparse where they are far apart; it
+    # passes frames whose box bound alone keeps them within the step of the last distance.
+    boxes = box_bound(bodies_a, T_world_shape_a, bodies_b, T_world_shape_b)
     frame = 0
     while frame < n_frames - 1:
         d = query(frame)
-        reach = cumulative[frame] + max(rel_step * d, min_step_m)
+        margin = max(rel_step * d, min_step_m)
+        reach = cumulative[frame] + margin
         frame = int(min(max(np.searchsorted(cumulative, reach, side="right") - 1, frame + 1),
                         n_frames - 1))
+        below = np.flatnonzero(boxes[frame:] < d - margin)
+        frame = n_frames - 1 if below.size == 0 else frame + int(below[0])
     query(n_frames - 1)
 
-    # Branch and bound on the gaps between queried frames.
+    # Branch and bound on the gaps between queried frames, on the per-frame bound.
     while True:
         frames = np.array(sorted(distances), dtype=np.int64)
         values = np.array([distances[f] for f in frames])
         best = float(values.min())
+        lower = _frame_bound(frames, values, cumulative, boxes)
         a, b = frames[:-1], frames[1:]
+        if a.size == 0:
+            break
         da, db = values[:-1], values[1:]
-        bound = np.maximum((da + db - (cumulative[b] - cumulative[a])) / 2.0, 0.0)
         open_gap = b - a > 1
+        # the least bound over each gap's inner frames (inf for a gap without any)
+        inner = lower.copy()
+        inner[frames] = np.inf
+        bound = np.minimum.reduceat(inner, a)
         beats_best = bound < best - max(tol_m, rel_tol * best)
         hides_crossing = (bound < clearance_m) & ((da >= clearance_m) | (db >= clearance_m))
         refine = np.flatnonzero(open_gap & (beats_best | hides_crossing))
@@ -119,13 +170,6 @@ def pair_clearance(shapes_a: tuple[MeshBody, ...], T_world_shape_a: np.ndarray,
         for i in refine:
             query(int((a[i] + b[i]) // 2))
 
-    # Certified lower bound at every frame from the nearest queried frames on either side.
-    all_frames = np.arange(n_frames)
-    right = np.clip(np.searchsorted(frames, all_frames, side="left"), 0, frames.size - 1)
-    left = np.clip(right - 1, 0, frames.size - 1)
-    right_is_exact = frames[right] == all_frames
-    lower = np.maximum(values[left] - np.abs(cumulative - cumulative[frames[left]]),
-                       values[right] - np.abs(cumulative[frames[right]] - cumulative))
-    lower = np.where(right_is_exact, values[right], np.maximum(lower, 0.0))
+    lower = _frame_bound(frames, values, cumulative, boxes)
     i_min = int(np.argmin(values))
     return PairClearance(frames, values, float(values[i_min]), int(frames[i_min]), lower)

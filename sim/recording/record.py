@@ -53,6 +53,7 @@ FORMAT = "fibresim-recording/1"
 MODES = ("scheduled", "unscheduled")
 MAX_IMAGE_PX = 1024
 _MAX_FIBRE_POINTS = 64
+FIBRE_FRAME_STRIDE = 25  # the fibre laid so far is logged every 25 frames (0.1 s at 4 ms)
 # status codes beyond the phases
 WAITING, FINISHED = len(PHASES), len(PHASES) + 1
 STATUS_NAMES = (*PHASES, "waiting", "finished")
@@ -103,10 +104,11 @@ def _downsample_any(matrix: np.ndarray, max_px: int) -> tuple[np.ndarray, tuple[
     fb = max(1, -(-matrix.shape[1] // max_px))
     if fa == 1 and fb == 1:
         return matrix, (1, 1)
-    ha, hb = -(-matrix.shape[0] // fa), -(-matrix.shape[1] // fb)
-    padded = np.zeros((ha * fa, hb * fb), dtype=bool)
-    padded[:matrix.shape[0], :matrix.shape[1]] = matrix
-    return padded.reshape(ha, fa, hb, fb).any(axis=(1, 3)), (fa, fb)
+    # OR over row blocks, then over column blocks (a last block is the rest of the rows or
+    # columns, as zero padding would give): one pass over the matrix, no padded copy
+    rows = np.logical_or.reduceat(np.asarray(matrix, dtype=bool),
+                                  np.arange(0, matrix.shape[0], fa), axis=0)
+    return np.logical_or.reduceat(rows, np.arange(0, matrix.shape[1], fb), axis=1), (fa, fb)
 
 
 def _layup_runs(phase: np.ndarray) -> list[tuple[int, int]]:
@@ -186,6 +188,9 @@ def _log_fibre(rec, rr, run: RunInputs, k: int, steps: np.ndarray) -> None:
         frames = np.flatnonzero(in_course & first)
         if frames.size == 0:
             continue
+        # one update every FIBRE_FRAME_STRIDE of them and the last (the whole course): the
+        # viewer shows the same growing fibre, a 40 000-step run logs 25x fewer strips
+        frames = np.unique(np.append(frames[::FIBRE_FRAME_STRIDE], frames[-1]))
         stride = max(1, -(-(stop - start) // _MAX_FIBRE_POINTS))
         strips = []
         for f in frames:
