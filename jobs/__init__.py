@@ -22,6 +22,9 @@ Pipeline (each step a pure function on frozen dataclasses and plain arrays):
   :func:`job_piece`, :func:`start_piece`, :func:`transit_piece`, :func:`park_piece`,
   :func:`compose_program`).
 
+- :func:`compile_kernels`: the programs stage's numba kernels compiled (or loaded from
+  numba's cache) once per process, in two processes at once, before planning forks.
+
 Light to import (numpy only); scipy, trimesh, ruckig, numba IK and FCL load on first use.
 """
 
@@ -48,6 +51,7 @@ from .errors import ProgramError as ProgramError
 from .errors import StaticCollisionError as StaticCollisionError
 from .errors import UnreachableCourseError as UnreachableCourseError
 from .frames import tcp_frames as tcp_frames
+from .kernels import compile_kernels as compile_kernels
 from .parts import PART_NAMES as PART_NAMES
 from .parts import Part as Part
 from .parts import load_part_mesh as load_part_mesh
