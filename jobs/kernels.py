@@ -11,6 +11,7 @@ warm cache every step is a cache load (tenths of a second).
 
 from __future__ import annotations
 
+HELPER_TIMEOUT_S = 300.0  # a compile takes well under a minute even on a loaded machine
 _COMPILED: set[str] = set()  # "done" once per process (a forked child inherits it)
 
 
@@ -54,6 +55,9 @@ def compile_kernels(unit, parallel: bool = True) -> None:
         helper.start()
     compile_ik_kernels(unit)
     if helper is not None:
-        helper.join()
+        helper.join(timeout=HELPER_TIMEOUT_S)
+        if helper.is_alive():  # stuck (e.g. a lock held at the fork): compile here instead
+            helper.terminate()
+            helper.join()
     _fk_and_collide(unit)  # loads what the helper cached, or compiles what it did not
     _COMPILED.add("done")
