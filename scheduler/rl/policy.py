@@ -29,10 +29,15 @@ POLICY_DIR = Path(__file__).resolve().parent.parent / "policies"
 #: on the whole matrix of any size (:mod:`scheduler.rl.scan_walk`, no solver information);
 #: ``dqn-local-marks``: the egocentric CNN whose view carries exact whole-matrix reach marks
 #: (solver information: each cell's feasibility from a backward pass over the matrix)
-DEFAULT_POLICIES = {"dqn": "dqn-40.pt", "dqn-local": "dqn-40.pt",
-                    "dqn-local-marks": "dqn-local.pt"}
+#: ``dqn-scan``: another name of ``dqn-local`` (the whole-matrix scan); ``dqn-window``: the
+#: same weights read on a receding window (:mod:`scheduler.rl.window_walk`, no solver
+#: information, never the whole matrix)
+DEFAULT_POLICIES = {"dqn": "dqn-40.pt", "dqn-local": "dqn-40.pt", "dqn-scan": "dqn-40.pt",
+                    "dqn-window": "dqn-40.pt", "dqn-local-marks": "dqn-local.pt"}
 #: shipped names whose scan policy is read on matrices of any size
-ANY_SIZE_ALGOS = frozenset({"dqn-local"})
+ANY_SIZE_ALGOS = frozenset({"dqn-local", "dqn-scan", "dqn-window"})
+#: shipped names whose scan policy is read through a window (:class:`WindowSpec` defaults)
+WINDOW_ALGOS = frozenset({"dqn-window"})
 
 
 class Policy:
@@ -40,7 +45,7 @@ class Policy:
 
     def __init__(self, config: DDQNConfig, network: torch.nn.Module,
                  metrics: dict[str, Any] | None = None, path: str | None = None,
-                 any_size: bool = False) -> None:
+                 any_size: bool = False, window: Any = None) -> None:
         if any_size and config.network != "scan":
             raise RLConfigError(f"{path}: only a scan network reads matrices of any size "
                                 f"(this one is {config.network!r})")
@@ -49,7 +54,10 @@ class Policy:
         self.metrics = metrics or {}
         self.path = path
         #: a scan network read on the whole matrix of any size (``scan_walk``), not padded
-        self.any_size = any_size
+        self.any_size = any_size or window is not None
+        #: a :class:`~scheduler.rl.window_walk.WindowSpec`: the scan read on a receding
+        #: window instead of the whole matrix (``window_walk``); None: not windowed
+        self.window = window
 
     @property
     def is_local(self) -> bool:
@@ -106,9 +114,10 @@ def torch_load_untrusted(path: str | Path, what: str) -> dict[str, Any]:
     return data
 
 
-def load_policy(path: str | Path, any_size: bool = False) -> Policy:
+def load_policy(path: str | Path, any_size: bool = False, window: Any = None) -> Policy:
     """Load a policy file (or the best policy inside a training run directory);
-    ``any_size``: a scan network read on whole matrices of any size (``dqn-local``)."""
+    ``any_size``: a scan network read on whole matrices of any size (``dqn-local``);
+    ``window``: a ``WindowSpec``, the scan read on a receding window (``dqn-window``)."""
     path = Path(path)
     if path.is_dir():
         path = path / "policy_best.pt"
@@ -127,12 +136,26 @@ def load_policy(path: str | Path, any_size: bool = False) -> Policy:
         metrics = json.loads(data.get("metrics", "{}"))
     except (KeyError, ValueError, RuntimeError, RLConfigError) as exc:
         raise PolicyFileError(f"{path}: policy file inconsistent ({exc})") from None
-    return Policy(config, net, metrics, str(path), any_size=any_size)
+    if window is not None and config.network != "scan":
+        raise RLConfigError(f"{path}: only a scan network reads a window (this one is "
+                            f"{config.network!r})")
+    return Policy(config, net, metrics, str(path), any_size=any_size, window=window)
+
+
+def shipped_window(algo: str) -> Any:
+    """The ``WindowSpec`` a shipped name reads through (None: not windowed)."""
+    if algo not in WINDOW_ALGOS:
+        return None
+    from .window_walk import WindowSpec
+
+    return WindowSpec()
 
 
 def load_shipped_policy(algo: str) -> Policy:
-    """The shipped policy of ``algo`` (``dqn``, ``dqn-local``, ``dqn-local-marks``)."""
-    return load_policy(default_policy_path(algo), any_size=algo in ANY_SIZE_ALGOS)
+    """The shipped policy of ``algo`` (``dqn``, ``dqn-local``/``dqn-scan``, ``dqn-window``,
+    ``dqn-local-marks``)."""
+    return load_policy(default_policy_path(algo), any_size=algo in ANY_SIZE_ALGOS,
+                       window=shipped_window(algo))
 
 
 def default_policy_path(algo: str = "dqn") -> Path:
@@ -158,10 +181,10 @@ class single_thread:
         torch.set_num_threads(self._saved)
 
 
-def _cached_policy(path: Path, any_size: bool = False) -> Policy:
-    key = f"{path.resolve()}|{any_size}"
+def _cached_policy(path: Path, any_size: bool = False, window: Any = None) -> Policy:
+    key = f"{path.resolve()}|{any_size}|{window}"
     if key not in _CACHE:
-        _CACHE[key] = load_policy(path, any_size=any_size)
+        _CACHE[key] = load_policy(path, any_size=any_size, window=window)
     return _CACHE[key]
 
 
@@ -170,8 +193,10 @@ def policy_solve(matrix: np.ndarray, algo: str = "dqn", shield: bool = False,
     """A schedule ``int64 (S, 2)`` from (0, 0) played greedily by a trained policy.
 
     ``algo="dqn"`` uses the 40 x 40 policy (matrices up to its ``n_max`` per axis),
-    ``"dqn-local"`` reads any size: the shipped scan network on the whole matrix (no solver
-    information), or, given a ``policy_path`` to an egocentric policy, that one (the shipped
+    ``"dqn-window"`` reads any size through a receding window (no solver information, never
+    the whole matrix), ``"dqn-local"`` (also ``"dqn-scan"``) reads any size: the shipped
+    scan network on the whole matrix (no solver information), or, given a ``policy_path``
+    to an egocentric policy, that one (the shipped
     ``dqn-local-marks`` file's view holds exact reach marks: solver information).
     ``shield=True`` masks actions into a collision or a dead end (exactly, from
     ``scheduler.cost_to_go_2d``). ``info``: ``success`` (goal reached without collision),
@@ -190,7 +215,14 @@ def policy_solve(matrix: np.ndarray, algo: str = "dqn", shield: bool = False,
     m = as_collision_matrix(matrix)
     path = Path(policy_path) if policy_path is not None else default_policy_path(algo)
     policy = _cached_policy(path)
-    if algo == "dqn-local" and not policy.is_local:
+    if algo == "dqn-window":
+        if policy.config.network != "scan":
+            raise RLConfigError(f"{path}: algo 'dqn-window' needs a scan policy (this one is "
+                                f"{policy.config.network!r})")
+        from .window_walk import WindowSpec
+
+        policy = _cached_policy(path, any_size=True, window=WindowSpec())
+    elif algo in ("dqn-local", "dqn-scan") and not policy.is_local:
         if policy.config.network != "scan":
             raise RLConfigError(f"{path}: algo 'dqn-local' needs an egocentric or a scan "
                                 f"policy (this one is {policy.config.network!r})")
@@ -204,7 +236,11 @@ def policy_solve(matrix: np.ndarray, algo: str = "dqn", shield: bool = False,
             )
     with single_thread():
         t0 = time.perf_counter()
-        if policy.any_size:
+        if policy.window is not None:
+            from .window_walk import run_window_episodes
+
+            (ep,) = run_window_episodes(policy, [m], shield=shield)
+        elif policy.any_size:
             (ep,) = run_scan_episodes(policy, [m], shield=shield)
         elif policy.is_local:
             (ep,) = run_local_episodes(policy, [m], shield=shield)

@@ -123,6 +123,10 @@ def scan_aux_loss(aux: torch.Tensor, batch: GridBatch, n_max: int) -> torch.Tens
 
 
 def play(policy: Policy, matrices: list[np.ndarray], shield: bool = False):
+    if getattr(policy, "window", None) is not None:
+        from .window_walk import run_window_episodes
+
+        return run_window_episodes(policy, matrices, shield=shield)
     if getattr(policy, "any_size", False):
         from .scan_walk import run_scan_episodes
 

@@ -10,8 +10,10 @@ HELP = "Score a trained policy against the exact optimum (success, step gap, tim
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("policy", metavar="POLICY",
                         help="policy file, training run directory, or 'dqn' / 'dqn-local' / "
-                        "'dqn-local-marks' for the shipped policies (dqn-local: the scan "
-                        "network read on the whole matrix; dqn-local-marks: the egocentric "
+                        "'dqn-scan' / 'dqn-window' / 'dqn-local-marks' for the shipped "
+                        "policies (dqn-local = dqn-scan: the scan network read on the whole "
+                        "matrix; dqn-window: the same network read on a receding 1024-cell "
+                        "window with coarse levels; dqn-local-marks: the egocentric "
                         "CNN whose view holds exact reach marks, i.e. solver information)")
     parser.add_argument("--episodes", type=int, default=None,
                         help="held-out matrices (default 1000 for dqn, 30 for dqn-local)")
@@ -50,6 +52,7 @@ def run(args: argparse.Namespace) -> int:
         DEFAULT_POLICIES,
         default_policy_path,
         load_policy,
+        shipped_window,
     )
 
     shipped = args.policy in DEFAULT_POLICIES
@@ -58,7 +61,8 @@ def run(args: argparse.Namespace) -> int:
 
     torch.set_num_threads(max(1, args.threads))
     policy = load_policy(path, any_size=args.any_size or (shipped and
-                                                          args.policy in ANY_SIZE_ALGOS))
+                                                          args.policy in ANY_SIZE_ALGOS),
+                         window=shipped_window(args.policy) if shipped else None)
     if args.geometry:
         from scheduler.rl.evaluation import format_family_report, score_matrices
         from scheduler.rl.families import geometry_large_matrices

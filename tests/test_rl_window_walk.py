@@ -1,0 +1,141 @@
+"""`dqn-window`: the scan network read on a receding window. It never reads outside its view
+(cells outside poisoned: the same actions), equals the whole-matrix scan when the view holds
+the whole matrix, and an untrained network read the same way fails (the score is real)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from scheduler import cost_to_go_2d, reallike_matrix
+from scheduler.rl.errors import RLConfigError
+from scheduler.rl.families import geometry_large_matrices
+from scheduler.rl.networks import ScanQNet
+from scheduler.rl.policy import load_shipped_policy, policy_solve
+from scheduler.rl.scan_walk import scan_walk
+from scheduler.rl.window_walk import (
+    WindowScanner,
+    WindowSpec,
+    plan_segment,
+    run_window_episodes,
+    view_marks,
+    view_reach,
+    window_observation,
+    window_walk,
+)
+
+SMALL = WindowSpec(window=64, coarse=16, factor=8, levels=1, act=16)
+
+
+def _scanner() -> WindowScanner:
+    return WindowScanner(load_shipped_policy("dqn").net)
+
+
+def _valid(path: np.ndarray, m: np.ndarray) -> bool:
+    steps = np.diff(path, axis=0)
+    monotone = ((steps >= 0) & (steps <= 1)).all() and (steps.sum(axis=1) > 0).all()
+    ends = path[0].tolist() == [0, 0] and path[-1].tolist() == [m.shape[0] - 1, m.shape[1] - 1]
+    return bool(monotone and ends and not m[path[:, 0], path[:, 1]].any())
+
+
+def test_observation_reads_only_its_extent():
+    """The view at (i, j) is a function of the cells in [i, i + extent) x [j, j + extent)."""
+    m = reallike_matrix(np.random.default_rng(1), 400, 380)
+    e = SMALL.extent()
+    assert e == 128
+    rng = np.random.default_rng(2)
+    poisoned = rng.random(m.shape) < 0.5
+    o = (100, 90)
+    poisoned[o[0]:o[0] + e, o[1]:o[1] + e] = m[o[0]:o[0] + e, o[1]:o[1] + e]
+    a, b = window_observation(m, o, SMALL), window_observation(poisoned, o, SMALL)
+    for ga, gb in zip(a.grids, b.grids, strict=True):
+        np.testing.assert_array_equal(ga, gb)
+    assert a.grids[0].shape == (64, 64) and a.grids[1].shape == (16, 16)
+
+
+def test_actions_unchanged_when_cells_outside_every_view_are_poisoned():
+    """At every replanning point of an episode, the planned moves are the same on a matrix
+    whose cells outside that point's view are random: the walker reads nothing else."""
+    scanner = _scanner()
+    rng = np.random.default_rng(5)
+    e = SMALL.extent()
+    for k in range(2):
+        m = reallike_matrix(np.random.default_rng([11, k]), 360, 330, collision_fraction=0.25)
+        ep = window_walk(scanner, m, SMALL)
+        origins = ep.path[:-1:SMALL.act]
+        assert len(origins) >= 10
+        for o in origins[::3]:
+            i, j = (int(v) for v in o)
+            plan, _ = plan_segment(scanner, m, (i, j), SMALL)
+            poisoned = rng.random(m.shape) < 0.5
+            poisoned[i:i + e, j:j + e] = m[i:i + e, j:j + e]
+            assert (poisoned != m).any()
+            again, _ = plan_segment(scanner, poisoned, (i, j), SMALL)
+            assert again == plan
+
+
+def test_window_holding_the_whole_matrix_equals_the_scan():
+    """With the view as large as the matrix (no coarse level), the windowed walk plays the
+    whole-matrix scan's episode move for move."""
+    net = load_shipped_policy("dqn").net
+    scanner = WindowScanner(net)
+    for k in range(3):
+        m = reallike_matrix(np.random.default_rng([4, k]), 300, 280)
+        a = scan_walk(net, m)
+        b = window_walk(scanner, m, WindowSpec(window=512, levels=0, act=100, marks=False))
+        assert np.array_equal(a.path, b.path) and a.success == b.success
+        assert b.episode_return == pytest.approx(a.episode_return, abs=1e-9)
+
+
+def test_view_reach_is_exact_when_the_view_holds_the_matrix():
+    """The view's own marks equal the exact reach of the matrix when the view covers it."""
+    for k in range(4):
+        m = reallike_matrix(np.random.default_rng([6, k]), 120, 100, collision_fraction=0.3)
+        obs = window_observation(m, (0, 0), WindowSpec(window=128, levels=0, act=16))
+        exact = cost_to_go_2d(m) >= 0
+        np.testing.assert_array_equal(view_marks(obs, 0.5), exact)
+    blocked = np.zeros((3, 3), dtype=bool)
+    blocked[1, :] = True
+    alive = view_reach(blocked, np.ones(4, bool), np.zeros(4, bool), -1, -1)
+    assert not alive[0].any() and alive[2].all()
+
+
+def test_dqn_window_small_sample_of_true_geometry():
+    """`dqn-window` (no solver information, no shield) on 3 held-out true geometry matrices of
+    1000-1300 steps, larger than its 1024-cell window: every one solved, mean gap within the
+    5 % floor; and `policy_solve` reads a 600 x 560 real-like matrix the same way."""
+    policy = load_shipped_policy("dqn-window")
+    assert policy.window == WindowSpec() and policy.any_size
+    mats = geometry_large_matrices(3, sizes=(1000, 1300))
+    assert all(max(m.shape) > policy.window.window for m in mats)
+    gaps = []
+    for m, ep in zip(mats, run_window_episodes(policy, mats), strict=True):
+        assert ep.success and _valid(ep.path, m) and ep.interventions == 0
+        gaps.append(ep.steps / cost_to_go_2d(m)[0, 0] - 1)
+    assert np.mean(gaps) <= 0.05
+    m = reallike_matrix(np.random.default_rng(7), 600, 560)
+    path, info = policy_solve(m, algo="dqn-window")
+    assert info["success"] and _valid(path, m) and info["shield_interventions"] == 0
+    assert info["steps"] <= 1.05 * cost_to_go_2d(m)[0, 0]
+
+
+def test_untrained_scan_through_the_window_fails():
+    """A scan network with random weights, read through the same window (marks off), fails
+    most real-like matrices; with the exact shield it reaches the goal on all of them."""
+    torch.manual_seed(0)
+    scanner = WindowScanner(ScanQNet(40).eval())
+    spec = WindowSpec(window=64, coarse=16, factor=8, levels=1, act=16, marks=False)
+    mats = [reallike_matrix(np.random.default_rng([3, k]), 200, 190, collision_fraction=0.4)
+            for k in range(6)]
+    assert sum(window_walk(scanner, m, spec).success for m in mats) <= 1
+    assert all(window_walk(scanner, m, spec, ctg=cost_to_go_2d(m)).success for m in mats)
+
+
+def test_window_spec_checks():
+    """A view whose act exceeds half the window, or whose window is not a multiple of the
+    block factor, is refused with a message."""
+    with pytest.raises(RLConfigError, match="act"):
+        WindowSpec(window=64, act=40)
+    with pytest.raises(RLConfigError, match="multiple"):
+        WindowSpec(window=60, factor=8, act=16)
