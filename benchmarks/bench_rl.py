@@ -162,10 +162,12 @@ def local_times(repeats: int) -> list[tuple[str, float, int]]:
     return rows
 
 
-def local_geometry(episodes: int, matrix: str | None) -> None:
+def local_geometry(episodes: int, matrix: str | None, only: str | None = None) -> None:
     """``dqn-local`` on held-out true geometry matrices of 1000-5000 steps: the scan network
-    read on the whole matrix (no solver information) beside the egocentric CNN's two views
-    (window-only reach marks; whole-matrix exact reach marks = solver information)."""
+    read on a receding window (``dqn-window``) and on the whole matrix (``dqn-scan``, no
+    solver information either) beside the egocentric CNN's two views (window-only reach
+    marks; whole-matrix exact reach marks = solver information). ``only``: comma-separated
+    variant names to run (``window``, ``scan``, ``marks-window``, ``marks``)."""
     import dataclasses
 
     from scheduler import cost_to_go_2d
@@ -180,12 +182,18 @@ def local_geometry(episodes: int, matrix: str | None) -> None:
         source = np.load(matrix, mmap_mode="r")
         sets.append((f"windows of {matrix} {source.shape}",
                      matrix_windows(source, episodes)))
-    scan = load_shipped_policy("dqn-local")
+    scan = load_shipped_policy("dqn-scan")
+    window = load_shipped_policy("dqn-window")
     marks = load_shipped_policy("dqn-local-marks")
     window_only = Policy(dataclasses.replace(marks.config, exact_reach=0.0), marks.net)
-    variants = [("dqn-local: scan of the matrix", "no", scan),
-                ("dqn-local-marks, window-only marks", "no", window_only),
-                ("dqn-local-marks, whole-matrix marks", "YES", marks)]
+    variants = [("window", f"dqn-window: scan on a {window.window.window} window", "no",
+                 window),
+                ("scan", "dqn-scan (= dqn-local): whole matrix", "no", scan),
+                ("marks-window", "dqn-local-marks, window-only marks", "no", window_only),
+                ("marks", "dqn-local-marks, whole-matrix marks", "YES", marks)]
+    if only:
+        keep = set(only.split(","))
+        variants = [v for v in variants if v[0] in keep]
     print(f"machine load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; "
           "unshielded; floors 95 % success, 5 % mean gap")
     for name, mats in sets:
@@ -196,7 +204,7 @@ def local_geometry(episodes: int, matrix: str | None) -> None:
               f"cells {100 * min(fr):.1f}-{100 * max(fr):.1f} %, dp "
               f"{1e3 * dp_seconds(mats[:5]):.1f} ms per matrix")
         print(f"  {'variant':40s} solver info  success   mean gap   max gap   CPU s/episode")
-        for label, info, policy in variants:
+        for _, label, info, policy in variants:
             t0 = time.process_time()
             eps = play(policy, mats)
             cpu = (time.process_time() - t0) / len(mats)
@@ -237,6 +245,9 @@ def main() -> None:
     ap.add_argument("--matrix", default=None, metavar="PATH.npy",
                     help="with --local-geometry: also N windows of this large collision "
                     "matrix (e.g. a whole ply run's collision/pair_0_1.npy)")
+    ap.add_argument("--variants", default=None, metavar="A,B",
+                    help="with --local-geometry: only these of window, scan, marks-window, "
+                    "marks (default all)")
     ap.add_argument("--scan-split-only", action="store_true",
                     help="only the scan network's iteration split (autograd vs hand-written "
                     "backward)")
@@ -244,7 +255,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     print(f"torch {torch.__version__}, {args.threads} thread(s)\n")
     if args.local_geometry:
-        local_geometry(args.local_geometry, args.matrix)
+        local_geometry(args.local_geometry, args.matrix, args.variants)
         return
     scan = [("scan, 32 per grid, autograd backward", qmap_iteration_split(10, 32, "scan", False)),
             ("scan, 32 per grid, hand-written backward", qmap_iteration_split(10, 32, "scan"))]
