@@ -350,7 +350,7 @@ def _words(mask: np.ndarray) -> np.ndarray:
 _HOME = np.zeros(1, dtype=np.int64)
 
 
-class _Planner:
+class UnitPlanner:
     """The bit-packed pairs and blocked rows of one group, shared by every order."""
 
     def __init__(self, step_counts, pair_matrices, waits, checkpoint: int = CHECKPOINT):
@@ -454,7 +454,7 @@ def prioritized(step_counts, pair_matrices, waits, orders=None, traces=TRACES,
     t0 = time.perf_counter()
     counts = [int(n) for n in step_counts]
     k = len(counts)
-    planner = _Planner(counts, pair_matrices, waits, checkpoint)
+    planner = UnitPlanner(counts, pair_matrices, waits, checkpoint)
     orders = list(itertools.permutations(range(k))) if orders is None else [
         tuple(int(r) for r in o) for o in orders]
     best: tuple[int, np.ndarray, tuple[int, ...], str] | None = None

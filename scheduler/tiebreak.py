@@ -773,10 +773,10 @@ def dp_tiled_tie(matrix, wait0: np.ndarray, wait1: np.ndarray, moving0: np.ndarr
     """:func:`dp_2d_tie` on a :class:`scheduler.TiledMatrix` (never dense): the same labels,
     order and result over the cells within ``bound`` by the tiled pass's lower bound (1 byte
     per such cell: about 1 G for a whole part). ``bound``: the plain optimum."""
-    from .tiled import _tile_lower_bound_terms
+    from .tiled import tile_lower_bound_terms
 
     n1, n2 = matrix.shape
-    s0, s1 = _tile_lower_bound_terms(matrix.stored, matrix.tile, n1, n2)
+    s0, s1 = tile_lower_bound_terms(matrix.stored, matrix.tile, n1, n2)
     back = np.empty(max(1024, 64 * n1), dtype=np.uint8)
     labels, ws, _, base, back = _dp_tiled_tie_kernel(
         matrix.offsets, matrix.bits, matrix.tile, n1, n2,

@@ -458,7 +458,7 @@ def tiled_lower_bound(matrix: TiledMatrix) -> int:
     (:func:`_remaining_lower_bound` at the start): with ply barriers, what each robot's
     longer plies cost the other."""
     n1, n2 = matrix.shape
-    s0, s1 = _tile_lower_bound_terms(matrix.stored, matrix.tile, n1, n2)
+    s0, s1 = tile_lower_bound_terms(matrix.stored, matrix.tile, n1, n2)
     return int(max(n1 - 1, n2 - 1, n1 - 1 + s0[0], n2 - 1 + s1[0]))
 
 
@@ -485,7 +485,7 @@ def dp_tiled(matrix: TiledMatrix, wait0: np.ndarray, wait1: np.ndarray,
     if w0.shape != (n1,) or w1.shape != (n2,):
         raise ScheduleInputError(f"dp_tiled: wait masks {w0.shape}, {w1.shape} do not match "
                                  f"the matrix {matrix.shape}")
-    s0, s1 = _tile_lower_bound_terms(matrix.stored, matrix.tile, n1, n2)
+    s0, s1 = tile_lower_bound_terms(matrix.stored, matrix.tile, n1, n2)
     if bounds is None:
         low = int(max(n1 - 1, n2 - 1, n1 - 1 + s0[0], n2 - 1 + s1[0]))
         bounds, slack = [], FIRST_SLACK
@@ -500,13 +500,13 @@ def dp_tiled(matrix: TiledMatrix, wait0: np.ndarray, wait1: np.ndarray,
                                  f"above robot 0's {n1 - 1} steps (g would overflow)")
     back = np.empty(max(1024, 16 * n1), dtype=np.uint8)
     for bound in bounds:
-        cost, rows, lo, hi, base, back = _dp_tiled_windows_kernel(
+        cost, rows, lo, hi, base, back = dp_tiled_windows_kernel(
             matrix.offsets, matrix.bits, matrix.tile, n1, n2, w0, w1, s0, s1, int(bound), back)
         if passes is not None:
             passes.append((int(bound), int(np.clip(hi[:rows] - lo[:rows] + 1, 0, None).sum()),
                            int(cost), int(rows)))
         if 0 <= cost <= bound:
-            path = _trace_windows_tiled(lo, hi, base, back, n1, n2, int(cost) + 1)
+            path = trace_windows_tiled(lo, hi, base, back, n1, n2, int(cost) + 1)
             return path, int(cost), (n1 - 1, n2 - 1)
     del back
     return _dp_tiled_backpointers(matrix, w0, w1)
@@ -531,7 +531,7 @@ def _dp_tiled_backpointers(matrix: TiledMatrix, w0: np.ndarray, w1: np.ndarray):
 # The bounded windowed pass (dp_2d's uint16 rows over the stored tiles)
 # --------------------------------------------------------------------------------------------
 @numba.njit(cache=True, nogil=True)
-def _tile_lower_bound_terms(stored, tile, n1, n2):  # pragma: no cover - compiled
+def tile_lower_bound_terms(stored, tile, n1, n2):  # pragma: no cover - compiled
     """``(s0 int64 (n1,), s1 int64 (n2,))`` of :func:`_remaining_lower_bound` from the stored
     tiles alone. ``lo[i]``: the first column of a stored tile in row i (robot 1 must have
     reached it whenever robot 0 is at step i: every cell left of it is blocked by rule);
@@ -563,7 +563,7 @@ def _tile_lower_bound_terms(stored, tile, n1, n2):  # pragma: no cover - compile
 def _remaining_lower_bound(s0, s1, n1, n2, i, j):  # pragma: no cover - compiled
     """An admissible lower bound on the makespan left from cell (i, j): each robot's steps
     left, and for every later row i' robot 1 must first reach ``lo[i']`` (then robot 0 still
-    has ``n1 - 1 - i'`` steps), and the same for the columns (:func:`_tile_lower_bound_terms`).
+    has ``n1 - 1 - i'`` steps), and the same for the columns (:func:`tile_lower_bound_terms`).
     With ply barriers this is what a lagging robot costs at the next ply's barrier."""
     return max(n1 - 1 - i, n2 - 1 - j, n1 - 1 - j + s0[i], n2 - 1 - i + s1[j])
 
@@ -649,7 +649,7 @@ def _pack_codes(rows, po, co, m1, codes, words, back, at, a, b):  # pragma: no c
 
 
 @numba.njit(cache=True, nogil=True)
-def _dp_tiled_windows_kernel(offsets, bits, tile, n1, n2, wait0, wait1, s0, s1, bound,
+def dp_tiled_windows_kernel(offsets, bits, tile, n1, n2, wait0, wait1, s0, s1, bound,
                              back):  # pragma: no cover - compiled
     """``scheduler.dp.dp_2d_windows_kernel`` on a tiled matrix: the same uint16 rows of
     ``g = moves - i`` over each row's window (each row's cells unpacked from its tiles as
@@ -747,7 +747,7 @@ def _dp_tiled_windows_kernel(offsets, bits, tile, n1, n2, wait0, wait1, s0, s1, 
 
 
 @numba.njit(cache=True, nogil=True)
-def _trace_windows_tiled(lo, hi, base, back, n1, n2, length):  # pragma: no cover - compiled
+def trace_windows_tiled(lo, hi, base, back, n1, n2, length):  # pragma: no cover - compiled
     """The path (int64 (length, 2)) back from the goal along the windows' back-pointers."""
     path = np.empty((length, 2), dtype=np.int64)
     i = n1 - 1

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 import scheduler
 from scheduler import TiledMatrix
-from scheduler.prioritized import _Planner, joint_path, prioritized
+from scheduler.prioritized import UnitPlanner, joint_path, prioritized
 from scheduler.schedule import diagonal_free, diagonal_path, path_problem, sequential_free
 from scheduler.space import CoordinationSpace
 
@@ -93,7 +93,7 @@ def test_every_collision_check_counts():
     m12[:25], m12[31:] = False, False  # unit 1 and unit 2 around step 28
     space = CoordinationSpace((n, n, n), {(0, 2): m02, (1, 2): m12})
     straight = np.arange(n)
-    planner = _Planner(space.step_counts, space.pair_matrices, space.can_wait)
+    planner = UnitPlanner(space.step_counts, space.pair_matrices, space.can_wait)
     both = planner.plan(2, {0: straight, 1: straight}, late=True)
     assert path_problem(space, joint_path(space.step_counts, {0: straight, 1: straight,
                                                               2: both})) is None

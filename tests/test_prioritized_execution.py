@@ -4,7 +4,7 @@ import numpy as np
 from test_execution import LIM, _program
 
 from scheduler import CoordinationSpace, path_problem, solve
-from sim.execution.run import _executable_ticks, make_executable, solve_tie_broken
+from sim.execution.run import executable_ticks, make_executable, solve_tie_broken
 
 
 def _chain(seed: int):
@@ -36,8 +36,8 @@ def test_budgeted_standstill_schedule_against_the_braked_plain_one():
     assert s.lower_bound_steps <= plain.makespan_steps < s.makespan_steps
     assert s.algo.startswith("astar waits at standstill") and s.waits_in_motion == 0
     assert s.fallback.startswith("prioritized planning")
-    assert _executable_ticks(progs, lims, space.pair_matrices, plain.path) is None
-    assert _executable_ticks(progs, lims, space.pair_matrices, s.path) == s.makespan_steps
+    assert executable_ticks(progs, lims, space.pair_matrices, plain.path) is None
+    assert executable_ticks(progs, lims, space.pair_matrices, s.path) == s.makespan_steps
     res = make_executable(progs, lims, space.pair_matrices, s.path)
     assert res.collisions == () and res.held_in_motion == 0
     assert all(fr[k]["fraction"] <= 1.0 + 1e-6 for fr in res.fractions

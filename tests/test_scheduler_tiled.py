@@ -10,11 +10,11 @@ from scheduler import CoordinationSpace, TiledMatrix, barrier_tiles, with_barrie
 from scheduler.barriers import barrier_rows
 from scheduler.dp import dp_2d
 from scheduler.tiled import (
-    _dp_tiled_windows_kernel,
-    _tile_lower_bound_terms,
-    _trace_windows_tiled,
     dp_tiled,
+    dp_tiled_windows_kernel,
+    tile_lower_bound_terms,
     tiled_lower_bound,
+    trace_windows_tiled,
 )
 
 
@@ -136,8 +136,8 @@ def test_bounded_tiled_passes_equal_unbounded_and_dense(seed, n1, n2, plies, den
     assert dp_tiled(tiled, w0, w1, passes=passes)[1] == want[1]
     assert passes[-1][2] == want[1] and all(p[2] == -1 and p[0] < want[1] for p in passes[:-1])
     n1_, n2_ = tiled.shape
-    s0, s1 = _tile_lower_bound_terms(tiled.stored, tiled.tile, n1_, n2_)
-    cost = _dp_tiled_windows_kernel(tiled.offsets, tiled.bits, tiled.tile, n1_, n2_, w0, w1,
+    s0, s1 = tile_lower_bound_terms(tiled.stored, tiled.tile, n1_, n2_)
+    cost = dp_tiled_windows_kernel(tiled.offsets, tiled.bits, tiled.tile, n1_, n2_, w0, w1,
                                     s0, s1, want[1] - 1, np.empty(8, np.uint8))[0]
     assert cost == -1
 
@@ -150,15 +150,15 @@ def _lower_bound_holds(seed, n1, n2, plies, density, tile, inflate):
     path, makespan, _ = dp_2d(dense, w0, w1)
     if path is None:
         return True
-    s0, s1 = _tile_lower_bound_terms(tiled.stored, tiled.tile, n1, n2)
+    s0, s1 = tile_lower_bound_terms(tiled.stored, tiled.tile, n1, n2)
     # a wrong bound: every cell's remaining makespan claimed `inflate` steps longer
     s0 = np.maximum(s0, n2 - n1 + inflate) if inflate else s0
-    cost, _, lo, hi, base, back = _dp_tiled_windows_kernel(
+    cost, _, lo, hi, base, back = dp_tiled_windows_kernel(
         tiled.offsets, tiled.bits, tiled.tile, n1, n2, w0, w1, s0, s1, makespan,
         np.empty(8, np.uint8))
     if cost != makespan:
         return False
-    got = _trace_windows_tiled(lo, hi, base, back, n1, n2, cost + 1)
+    got = trace_windows_tiled(lo, hi, base, back, n1, n2, cost + 1)
     return bool(np.array_equal(got, path))
 
 

@@ -264,8 +264,8 @@ def _solve_waits_at_standstill(space, programs, limits, algo: str,
     if sched.optimal or not plain.feasible or plain.makespan_steps >= sched.makespan_steps:
         return out
     t0 = time.perf_counter()
-    ticks_still = _executable_ticks(programs, limits, space.pair_matrices, sched.path)
-    ticks_plain = _executable_ticks(programs, limits, space.pair_matrices, plain.path)
+    ticks_still = executable_ticks(programs, limits, space.pair_matrices, sched.path)
+    ticks_plain = executable_ticks(programs, limits, space.pair_matrices, plain.path)
     seconds = out.solve_seconds + time.perf_counter() - t0
     if ticks_plain is None or (ticks_still is not None and ticks_still <= ticks_plain):
         return dataclasses.replace(out, solve_seconds=seconds)
@@ -277,7 +277,7 @@ def _solve_waits_at_standstill(space, programs, limits, algo: str,
         solve_seconds=seconds)
 
 
-def _executable_ticks(programs, limits, pair_matrices, path) -> int | None:
+def executable_ticks(programs, limits, pair_matrices, path) -> int | None:
     """The executable makespan [ticks] of ``path``, or None where its execution collides
     or exceeds a limit that the programs themselves keep."""
     result = make_executable(programs, limits, pair_matrices, path)
