@@ -186,9 +186,9 @@ def local_geometry(episodes: int, matrix: str | None, only: str | None = None) -
     window = load_shipped_policy("dqn-window")
     marks = load_shipped_policy("dqn-local-marks")
     window_only = Policy(dataclasses.replace(marks.config, exact_reach=0.0), marks.net)
-    variants = [("window", f"dqn-window: scan on a {window.window.window} window", "no",
+    variants = [("window", f"dqn-window: {window.window.window} window", "no",
                  window),
-                ("scan", "dqn-scan (= dqn-local): whole matrix", "no", scan),
+                ("scan", "dqn-local (dqn-scan): whole matrix", "no", scan),
                 ("marks-window", "dqn-local-marks, window-only marks", "no", window_only),
                 ("marks", "dqn-local-marks, whole-matrix marks", "YES", marks)]
     if only:

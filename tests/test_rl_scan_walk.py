@@ -1,5 +1,6 @@
-"""`dqn-local` as the scan network read on whole matrices: equality with the padded pass,
-the issue's floors on a small sample of true geometry matrices, and a harness that can fail."""
+"""`dqn-scan` (the whole-matrix `dqn-local` of before): the scan network read on whole
+matrices: equality with the padded pass, the issue's floors on a small sample of true
+geometry matrices, and a harness that can fail."""
 
 from __future__ import annotations
 
@@ -39,7 +40,7 @@ def test_dqn_local_meets_the_floors_on_geometry_matrices_small_sample():
     """`dqn-local` (no solver information, no shield) on 3 held-out true geometry matrices of
     1000-1300 steps: every one solved, mean gap within the 5 % floor (40 of 40 and 0.10 % on
     `sim evaluate dqn-local --geometry`)."""
-    policy = load_shipped_policy("dqn-local")
+    policy = load_shipped_policy("dqn-scan")
     assert policy.any_size and policy.is_local
     mats = geometry_large_matrices(3, sizes=(1000, 1300))
     eps = run_scan_episodes(policy, mats)
@@ -53,7 +54,7 @@ def test_dqn_local_meets_the_floors_on_geometry_matrices_small_sample():
 def test_dqn_local_through_policy_solve():
     """`policy_solve(m, "dqn-local")` reads a 600 x 560 real-like matrix unshielded."""
     m = reallike_matrix(np.random.default_rng(7), 600, 560)
-    path, info = policy_solve(m, algo="dqn-local")
+    path, info = policy_solve(m, algo="dqn-scan")
     assert info["success"] and _valid(path, m) and info["shield_interventions"] == 0
     assert info["steps"] <= 1.05 * cost_to_go_2d(m)[0, 0]
 
