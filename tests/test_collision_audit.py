@@ -85,3 +85,40 @@ def test_audit_refuses_mismatched_joint_count(run_dir):
     with pytest.raises(CollisionInputError, match="robot 1"):
         audit_pair(root / "robots/robot0.urdf", q_a, arm_a.joint_names,
                    root / "robots/robot1.urdf", q_b[:, :5], arm_b.joint_names, matrix, 0.01)
+
+
+def test_audit_samples_a_tiled_pair_tile_by_tile(run_dir, tmp_path, monkeypatch, capsys):
+    """A pair kept as tiles (too large to read dense) is sampled from its stored tiles only,
+    without a dense read: PyBullet agrees, flipped tiles fail, and `sim audit` passes."""
+    import shutil
+
+    from scheduler import TiledMatrix
+    from sim import rundir
+    from sim.collision.audit import sample_tiled_cells
+
+    root, matrix, (arm_a, q_a, arm_b, q_b) = run_dir
+    stored = np.ones((4, 4), bool)
+    stored[0, 3] = stored[3, 0] = False  # tiles left to a ply barrier's rule (read True)
+    tiled = TiledMatrix.from_dense(matrix, 16, stored)
+    cells = sample_tiled_cells(tiled, 40, seed=3, max_tiles=6)
+    assert len(cells) == 40 and len({tuple(c) for c in cells}) == 40
+    assert stored[cells[:, 0] // 16, cells[:, 1] // 16].all()
+    values = matrix[cells[:, 0], cells[:, 1]]
+    assert values.any() and not values.all()
+    monkeypatch.setattr(TiledMatrix, "__array__", None)  # any dense read would now fail
+    report = audit_pair(root / "robots/robot0.urdf", q_a, arm_a.joint_names,
+                        root / "robots/robot1.urdf", q_b, arm_b.joint_names, tiled, 0.01,
+                        samples=30, seed=4)
+    assert report.n_checked == 30 and report.ok, report.as_dict()["disagreements"]
+    flipped = TiledMatrix.from_dense(~matrix, 16, stored)
+    report = audit_pair(root / "robots/robot0.urdf", q_a, arm_a.joint_names,
+                        root / "robots/robot1.urdf", q_b, arm_b.joint_names, flipped, 0.01,
+                        samples=12, seed=5)
+    assert not report.ok and report.n_beyond_tolerance >= 10
+    copy = tmp_path / "run"
+    shutil.copytree(root, copy)
+    rundir.write_pair_matrix(copy, 0, 1, tiled)
+    monkeypatch.setattr(rundir, "DENSE_READ_CELLS", 0)  # the pair must be read as tiles
+    assert main(["audit", str(copy), "--samples", "9", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["ok"] and out["pairs"][0]["checked"] == 9

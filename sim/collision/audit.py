@@ -94,6 +94,31 @@ def sample_cells(matrix: np.ndarray, samples: int, seed: int,
     return np.stack(np.unravel_index(np.sort(np.asarray(chosen, dtype=np.int64)), m.shape), 1)
 
 
+def sample_tiled_cells(matrix, samples: int, seed: int, max_tiles: int = 64) -> np.ndarray:
+    """``(N, 2)`` cells of a tiled pair (:class:`scheduler.TiledMatrix`) too large to read
+    dense: :func:`sample_cells` within up to ``max_tiles`` stored tiles, drawn at random with
+    the tiles that hold both colliding and free cells first (region boundaries are inside
+    them). Only stored tiles are sampled: they are the computed cells. No cell twice."""
+    rng = np.random.default_rng(seed)
+    stored = np.argwhere(matrix.stored)
+    if len(stored) == 0 or samples <= 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    candidates = stored[rng.permutation(len(stored))[:4 * max_tiles]]
+    mixed, plain = [], []
+    for r, c in candidates:
+        block = matrix.tile_bool(int(r), int(c))
+        (mixed if block.any() and not block.all() else plain).append((int(r), int(c), block))
+    chosen = (mixed + plain)[:max_tiles]
+    per_tile = -(-samples // len(chosen))
+    cells = []
+    for k, (r, c, block) in enumerate(chosen):
+        local = sample_cells(block, min(per_tile, block.size), seed + 1 + k)
+        cells.append(local + np.array([r * matrix.tile, c * matrix.tile], dtype=np.int64))
+    cells = np.concatenate(cells)
+    cells = cells[np.sort(rng.permutation(len(cells))[:samples])]
+    return cells[np.lexsort((cells[:, 1], cells[:, 0]))]
+
+
 def _sample_computed(rng, m: np.ndarray, samples: int, computed: np.ndarray) -> np.ndarray:
     """:func:`sample_cells` among the ``computed`` cells only (boundaries within them)."""
     boundary = np.zeros_like(m)
@@ -225,10 +250,14 @@ def audit_pair(urdf_a: str | Path, q_a: np.ndarray, joint_names_a, urdf_b: str |
                ) -> AuditReport:
     """Re-check ``samples`` cells of ``matrix (Ta, Tb)`` with PyBullet. ``q_a (Ta, dof)`` in the
     order of ``joint_names_a`` (joint names of ``urdf_a``), likewise for b. ``computed``:
-    the cells that were computed (see :func:`sample_cells`), default all."""
+    the cells that were computed (see :func:`sample_cells`), default all. A
+    :class:`scheduler.TiledMatrix` ``matrix`` is sampled tile by tile
+    (:func:`sample_tiled_cells`), never read dense."""
     import pybullet as p
 
-    q_a, q_b, m = np.asarray(q_a, float), np.asarray(q_b, float), np.asarray(matrix, bool)
+    q_a, q_b = np.asarray(q_a, float), np.asarray(q_b, float)
+    tiled = hasattr(matrix, "tile_bool")  # a scheduler.TiledMatrix too large to read dense
+    m = matrix if tiled else np.asarray(matrix, bool)
     if m.shape != (len(q_a), len(q_b)):
         raise CollisionInputError(f"pair {pair}: matrix shape {m.shape} does not match the "
                                   f"programs' step counts ({len(q_a)}, {len(q_b)})")
@@ -244,7 +273,9 @@ def audit_pair(urdf_a: str | Path, q_a: np.ndarray, joint_names_a, urdf_b: str |
         reach = clearance_m + _SEARCH_M
         cells = []
         last_i = -1
-        for i, j in sample_cells(m, samples, seed, computed):
+        picked = (sample_tiled_cells(m, samples, seed) if tiled
+                  else sample_cells(m, samples, seed, computed))
+        for i, j in picked:
             if i != last_i:
                 unit_a.place(q_a[i])
                 last_i = i
@@ -253,7 +284,8 @@ def audit_pair(urdf_a: str | Path, q_a: np.ndarray, joint_names_a, urdf_b: str |
             for (_, _, ba), (_, _, bb) in itertools.product(unit_a.proxies, unit_b.proxies):
                 for contact in p.getClosestPoints(ba, bb, reach, physicsClientId=client):
                     d = min(d, contact[8] + 2.0 * margin)
-            cells.append((int(i), int(j), bool(m[i, j]), bool(d < clearance_m), float(d)))
+            ours = bool(m.cells(i, j)) if tiled else bool(m[i, j])
+            cells.append((int(i), int(j), ours, bool(d < clearance_m), float(d)))
     finally:
         p.disconnect(client)
     return AuditReport(pair, float(clearance_m), float(tolerance_m), tuple(cells))
@@ -280,7 +312,8 @@ def audit_run(run_dir: str | Path, samples: int = 100, seed: int = 0,
             prog = rundir.load_run_program(run, k)
             programs.append((rundir.urdf_path(run, k), prog.q, list(prog.joint_names)))
         matrix = rundir.load_pair_matrix(run, a, b)
+        computed = None if hasattr(matrix, "tile_bool") else rundir.load_pair_computed(run, a, b)
         (ua, qa, na), (ub, qb, nbn) = programs
         reports.append(audit_pair(ua, qa, na, ub, qb, nbn, matrix, clearance_m, samples, seed,
-                                  tolerance_m, (a, b), rundir.load_pair_computed(run, a, b)))
+                                  tolerance_m, (a, b), computed))
     return reports
