@@ -1,5 +1,6 @@
 """`dqn-window`: the scan network read on a receding window. It never reads outside its view
-(cells outside poisoned: the same actions), equals the whole-matrix scan when the view holds
+(the window, its coarse levels and the goal-edge strips; cells outside poisoned: the same
+actions), equals the whole-matrix scan when the view holds
 the whole matrix, and an untrained network read the same way fails (the score is real)."""
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from scheduler.rl.window_walk import (
     window_walk,
 )
 
-SMALL = WindowSpec(window=64, coarse=16, factor=8, levels=1, act=16)
+SMALL = WindowSpec(window=64, coarse=16, factor=8, levels=1, act=16, edge_strip=True)
 
 
 def _scanner() -> WindowScanner:
@@ -39,19 +40,50 @@ def _valid(path: np.ndarray, m: np.ndarray) -> bool:
     return bool(monotone and ends and not m[path[:, 0], path[:, 1]].any())
 
 
+def _keep_view(poisoned: np.ndarray, m: np.ndarray, i: int, j: int, e: int) -> None:
+    """Copy the view of ``m`` at (i, j) (extent ``e``: the square and the two goal-edge
+    strips) into ``poisoned``."""
+    poisoned[i:i + e, j:j + e] = m[i:i + e, j:j + e]
+    poisoned[-1, j:j + e] = m[-1, j:j + e]
+    poisoned[i:i + e, -1] = m[i:i + e, -1]
+
+
 def test_observation_reads_only_its_extent():
-    """The view at (i, j) is a function of the cells in [i, i + extent) x [j, j + extent)."""
+    """The view at (i, j) is a function of the cells in [i, i + extent) x [j, j + extent)
+    and of the last row / last column strips over the same extent."""
     m = reallike_matrix(np.random.default_rng(1), 400, 380)
     e = SMALL.extent()
     assert e == 128
     rng = np.random.default_rng(2)
     poisoned = rng.random(m.shape) < 0.5
     o = (100, 90)
-    poisoned[o[0]:o[0] + e, o[1]:o[1] + e] = m[o[0]:o[0] + e, o[1]:o[1] + e]
+    _keep_view(poisoned, m, o[0], o[1], e)
     a, b = window_observation(m, o, SMALL), window_observation(poisoned, o, SMALL)
     for ga, gb in zip(a.grids, b.grids, strict=True):
         np.testing.assert_array_equal(ga, gb)
+    np.testing.assert_array_equal(a.last_row, b.last_row)
+    np.testing.assert_array_equal(a.last_col, b.last_col)
     assert a.grids[0].shape == (64, 64) and a.grids[1].shape == (16, 16)
+    assert a.last_row.shape == (e,) and a.last_col.shape == (e,)
+
+
+def test_goal_edge_strip_marks_a_last_row_dead_end_beyond_the_window():
+    """A collision on the last row beyond the 64-cell window (a 1/64 fraction of its coarse
+    block, which every tau reads as free) makes the window's last-row cells dead with the
+    strip, as the exact reach says; without the strip the view shows them live."""
+    m = np.zeros((200, 300), dtype=bool)
+    m[199, 100] = True
+    o = (152, 0)
+    exact = cost_to_go_2d(m) >= 0
+    with_strip = view_marks(window_observation(m, o, SMALL), 0.5)
+    no_strip = view_marks(window_observation(m, o, WindowSpec(
+        window=64, coarse=16, factor=8, levels=1, act=16, edge_strip=False)), 0.5)
+    assert with_strip.shape == (48, 64)
+    assert not with_strip[47].any() and no_strip[47].all()
+    np.testing.assert_array_equal(with_strip, exact[152:200, 0:64])
+    m2 = m.T.copy()  # the same along the last column
+    col = view_marks(window_observation(m2, (0, 152), SMALL), 0.5)
+    assert not col[:, 47].any() and col[:, :47].all()
 
 
 def test_actions_unchanged_when_cells_outside_every_view_are_poisoned():
@@ -69,7 +101,7 @@ def test_actions_unchanged_when_cells_outside_every_view_are_poisoned():
             i, j = (int(v) for v in o)
             plan, _ = plan_segment(scanner, m, (i, j), SMALL)
             poisoned = rng.random(m.shape) < 0.5
-            poisoned[i:i + e, j:j + e] = m[i:i + e, j:j + e]
+            _keep_view(poisoned, m, i, j, e)
             assert (poisoned != m).any()
             again, _ = plan_segment(scanner, poisoned, (i, j), SMALL)
             assert again == plan

@@ -45,8 +45,11 @@ class WindowSpec:
     ``window``: side of the full-resolution level in cells; ``coarse``: side of each coarser
     level in blocks; ``factor``: block side ratio between consecutive levels; ``levels``:
     number of coarser levels; ``act``: greedy moves between two views (at most ``window //
-    2``); ``threshold``: a block's collision fraction at or above which the coarse scan reads
-    it as a collision (``None``: the fraction itself is the network's collision input).
+    2``); ``edge_strip``: the view also reads the matrix's last row and last column over its
+    extent at full resolution (1-D strips), and the dead-end marks use them (off by default:
+    it fixed 1 of the 10 whole-ply failures, scheduler/rl/README.md); ``threshold``: a
+    block's collision fraction at or above which the coarse scan reads it as a collision
+    (``None``: the fraction itself is the network's collision input).
     """
 
     window: int = 1024
@@ -59,6 +62,7 @@ class WindowSpec:
     ladder: tuple[float, ...] = (0.05, 0.25, 0.5, 0.75, 0.9, 0.99, 2.0)
     mask: bool = False
     dead_input: bool = True
+    edge_strip: bool = False
 
     def __post_init__(self) -> None:
         if self.window < 2 or self.coarse < 2 or self.factor < 2 or self.levels < 0:
@@ -85,22 +89,51 @@ class WindowObservation:
     grids: tuple[np.ndarray, ...]
     block: tuple[int, ...]
     remaining: tuple[int, int]
+    last_row: np.ndarray | None = None
+    last_col: np.ndarray | None = None
+
+    def edge_live(self) -> tuple[np.ndarray, np.ndarray]:
+        """``bool (len(last_row),), bool (len(last_col),)``: the cells of the two goal-edge
+        strips from which the strip shows a free run along the edge to its end (the only
+        moves left once a robot has finished); beyond the strip: optimistic (free)."""
+        out = []
+        for strip in (self.last_row, self.last_col):
+            s = np.zeros(0, dtype=bool) if strip is None else np.asarray(strip, dtype=bool)
+            out.append(~np.maximum.accumulate(s[::-1])[::-1] if len(s) else s)
+        return out[0], out[1]
 
 
 def window_observation(collision: np.ndarray, origin: tuple[int, int],
                        spec: WindowSpec) -> WindowObservation:
     """The view of ``collision bool (n1, n2)`` from ``origin``: reads only cells in
-    ``[i, i + spec.extent()) x [j, j + spec.extent())``."""
+    ``[i, i + spec.extent()) x [j, j + spec.extent())`` and, with ``spec.edge_strip``, the two
+    1-D goal-edge strips ``collision[n1 - 1, j:j + extent]`` (the last row: robot 1
+    finished) and ``collision[i:i + extent, n2 - 1]`` (the last column) at full resolution:
+    a look along the edges the walker is heading for. A strip cell from which the edge is
+    blocked further on (a dead stretch: the only moves left there run into the collision)
+    counts as a collision in the coarse levels' block fractions."""
     n1, n2 = collision.shape
     i, j = origin
     fine = np.asarray(collision[i:i + spec.window, j:j + spec.window], dtype=np.float32)
     grids = [fine]
     blocks = [1]
+    last_row = last_col = None
+    if spec.edge_strip:
+        e = spec.extent()
+        last_row = np.array(collision[n1 - 1, j:j + e], dtype=bool)
+        last_col = np.array(collision[i:i + e, n2 - 1], dtype=bool)
+        row_live = ~np.maximum.accumulate(last_row[::-1])[::-1]
+        col_live = ~np.maximum.accumulate(last_col[::-1])[::-1]
     for k in range(1, spec.levels + 1):
         f = spec.factor ** k
         ext = spec.coarse * f
-        region = np.asarray(collision[i:i + ext, j:j + ext], dtype=np.float32)
+        region = np.array(collision[i:i + ext, j:j + ext], dtype=np.float32)
         h, w = region.shape
+        if spec.edge_strip:  # the strips' dead stretches count as collisions in the blocks
+            if h == n1 - i:
+                region[-1] = np.maximum(region[-1], ~row_live[:w])
+            if w == n2 - j:
+                region[:, -1] = np.maximum(region[:, -1], ~col_live[:h])
         hb, wb = -(-h // f), -(-w // f)
         pad = np.zeros((hb * f, wb * f), dtype=np.float32)
         cnt = np.zeros_like(pad)
@@ -110,7 +143,8 @@ def window_observation(collision: np.ndarray, origin: tuple[int, int],
         c = cnt.reshape(hb, f, wb, f).sum(axis=(1, 3))
         grids.append((s / c).astype(np.float32))
         blocks.append(f)
-    return WindowObservation((i, j), tuple(grids), tuple(blocks), (n1 - 1 - i, n2 - 1 - j))
+    return WindowObservation((i, j), tuple(grids), tuple(blocks), (n1 - 1 - i, n2 - 1 - j),
+                             last_row, last_col)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -139,8 +173,12 @@ def view_marks(obs: WindowObservation, threshold: float) -> np.ndarray:
     to the goal or to an exit that the next coarser level shows as live (coarse blocks whose
     collision fraction is at least ``threshold`` count as walls; the coarsest level's exits
     into the rest of the matrix count as open, the matrix's own end does not). Computed from
-    the observation alone: an approximation of the dead ends, not the matrix's exact reach."""
+    the observation alone: an approximation of the dead ends, not the matrix's exact reach.
+    With the goal-edge strips, the finest level's exit beside the last row (column ``w`` of
+    row ``rem1``) and below the last column is live only when the strip shows a free run
+    from there along the edge."""
     rem1, rem2 = obs.remaining
+    row_live, col_live = obs.edge_live()
     coarse_alive = None
     for k in range(len(obs.grids) - 1, -1, -1):
         g = obs.grids[k]
@@ -166,6 +204,13 @@ def view_marks(obs: WindowObservation, threshold: float) -> np.ndarray:
             right = np.zeros(h + 1, dtype=np.bool_)
         if h * f > rem1 and w * f > rem2:
             gi, gj = rem1 // f, rem2 // f
+        if k == 0:  # the goal-edge strips: exact along the last row / column
+            if rem1 < h and w < len(row_live):
+                right[rem1] = row_live[w]
+                right[rem1 + 1:] = False  # the exit corner past the matrix's end
+            if rem2 < w and h < len(col_live):
+                bottom[rem2] = col_live[h]
+                bottom[rem2 + 1:] = False
         coarse_alive = view_reach(np.ascontiguousarray(blocked), np.ascontiguousarray(bottom),
                                   np.ascontiguousarray(right), gi, gj)
     return coarse_alive
