@@ -256,7 +256,9 @@ def audit_pair(urdf_a: str | Path, q_a: np.ndarray, joint_names_a, urdf_b: str |
     import pybullet as p
 
     q_a, q_b = np.asarray(q_a, float), np.asarray(q_b, float)
-    tiled = hasattr(matrix, "tile_bool")  # a scheduler.TiledMatrix too large to read dense
+    from scheduler import TiledMatrix
+
+    tiled = isinstance(matrix, TiledMatrix)  # too large to read dense
     m = matrix if tiled else np.asarray(matrix, bool)
     if m.shape != (len(q_a), len(q_b)):
         raise CollisionInputError(f"pair {pair}: matrix shape {m.shape} does not match the "
@@ -297,6 +299,7 @@ def audit_run(run_dir: str | Path, samples: int = 100, seed: int = 0,
     """Audit every ``collision/pair_{a}_{b}.npy`` (or ``.tiles.npz``: computed cells only) of
     a run directory (:mod:`sim.rundir`); the clearance comes from ``manifest.json`` unless
     given."""
+    from scheduler import TiledMatrix
     from sim import rundir
 
     run = Path(run_dir)
@@ -312,7 +315,8 @@ def audit_run(run_dir: str | Path, samples: int = 100, seed: int = 0,
             prog = rundir.load_run_program(run, k)
             programs.append((rundir.urdf_path(run, k), prog.q, list(prog.joint_names)))
         matrix = rundir.load_pair_matrix(run, a, b)
-        computed = None if hasattr(matrix, "tile_bool") else rundir.load_pair_computed(run, a, b)
+        computed = (None if isinstance(matrix, TiledMatrix)
+                    else rundir.load_pair_computed(run, a, b))
         (ua, qa, na), (ub, qb, nbn) = programs
         reports.append(audit_pair(ua, qa, na, ub, qb, nbn, matrix, clearance_m, samples, seed,
                                   tolerance_m, (a, b), computed))
