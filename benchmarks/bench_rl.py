@@ -162,12 +162,16 @@ def local_times(repeats: int) -> list[tuple[str, float, int]]:
     return rows
 
 
-def local_geometry(episodes: int, matrix: str | None, only: str | None = None) -> None:
+def local_geometry(episodes: int, matrix: str | None, only: str | None = None,
+                   runs: tuple[str, ...] = (), shipped: bool = True) -> None:
     """``dqn-local`` on held-out true geometry matrices of 1000-5000 steps: the scan network
     read on a receding window (``dqn-window``) and on the whole matrix (``dqn-scan``, no
     solver information either) beside the egocentric CNN's two views (window-only reach
     marks; whole-matrix exact reach marks = solver information). ``only``: comma-separated
-    variant names to run (``window``, ``scan``, ``marks-window``, ``marks``)."""
+    variant names to run (``window``, ``scan``, ``marks-window``, ``marks``); ``runs``: run
+    directories whose held-out windows are scored too (``sim.commands.evaluate.run_windows``:
+    a whole ply's dense pair, or a whole part's tiled pair beyond its first ply);
+    ``shipped``: score the shipped geometry set."""
     import dataclasses
 
     from scheduler import cost_to_go_2d
@@ -175,9 +179,12 @@ def local_geometry(episodes: int, matrix: str | None, only: str | None = None) -
     from scheduler.rl.families import geometry_large_matrices, matrix_windows
     from scheduler.rl.policy import load_shipped_policy
     from scheduler.rl.training import episode_metrics, play
+    from sim.commands.evaluate import run_windows
 
     sets = [("shipped geometry (families.geometry_large_matrices)",
-             geometry_large_matrices(episodes))]
+             geometry_large_matrices(episodes))] if shipped else []
+    for run in runs:
+        sets.append((f"windows of the run {run}", run_windows(run, episodes)))
     if matrix:
         source = np.load(matrix, mmap_mode="r")
         sets.append((f"windows of {matrix} {source.shape}",
@@ -245,6 +252,11 @@ def main() -> None:
     ap.add_argument("--matrix", default=None, metavar="PATH.npy",
                     help="with --local-geometry: also N windows of this large collision "
                     "matrix (e.g. a whole ply run's collision/pair_0_1.npy)")
+    ap.add_argument("--run", action="append", default=[], metavar="RUN",
+                    help="with --local-geometry: also N held-out windows of this run "
+                    "directory (repeatable; a whole ply or a whole part)")
+    ap.add_argument("--no-shipped", action="store_true",
+                    help="with --local-geometry: skip the shipped geometry set")
     ap.add_argument("--variants", default=None, metavar="A,B",
                     help="with --local-geometry: only these of window, scan, marks-window, "
                     "marks (default all)")
@@ -255,7 +267,8 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     print(f"torch {torch.__version__}, {args.threads} thread(s)\n")
     if args.local_geometry:
-        local_geometry(args.local_geometry, args.matrix, args.variants)
+        local_geometry(args.local_geometry, args.matrix, args.variants, tuple(args.run),
+                       not args.no_shipped)
         return
     scan = [("scan, 32 per grid, autograd backward", qmap_iteration_split(10, 32, "scan", False)),
             ("scan, 32 per grid, hand-written backward", qmap_iteration_split(10, 32, "scan"))]

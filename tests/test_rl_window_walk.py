@@ -9,9 +9,15 @@ import numpy as np
 import pytest
 import torch
 
-from scheduler import cost_to_go_2d, reallike_matrix
+from scheduler import TiledMatrix, cost_to_go_2d, reallike_matrix
 from scheduler.rl.errors import RLConfigError
-from scheduler.rl.families import geometry_large_matrices
+from scheduler.rl.families import (
+    diagonal_blocked,
+    geometry_large_matrices,
+    load_geometry_matrices,
+    production_windows,
+    tiled_block,
+)
 from scheduler.rl.networks import ScanQNet
 from scheduler.rl.policy import load_shipped_policy, policy_solve
 from scheduler.rl.scan_walk import scan_walk
@@ -171,3 +177,31 @@ def test_window_spec_checks():
         WindowSpec(window=64, act=40)
     with pytest.raises(RLConfigError, match="multiple"):
         WindowSpec(window=60, factor=8, act=16)
+
+
+def test_production_windows_have_the_stated_properties():
+    """The held-out production windows (a tiled matrix with a staircase of stored tiles, as a
+    whole part's pair): each lies beyond ``start`` and wholly inside stored tiles, equals the
+    dense matrix there, has >= 2 % collisions, free corners, a blocked diagonal and a schedule;
+    the same seed gives the same windows."""
+    g = load_geometry_matrices()["wingcover-2r-s0_0_1"]  # 3277 x 3067, true FCL
+    stored = np.zeros((13, 12), dtype=bool)  # 256-cell tiles: a two-block staircase
+    stored[:6, :6] = True
+    stored[4:, 4:] = True
+    tiled = TiledMatrix.from_dense(g, 256, stored)
+    dense = tiled.dense()
+    start = (1100, 1000)
+    mats, boxes = production_windows(tiled, 4, start, sizes=(300, 700), return_boxes=True)
+    again = production_windows(tiled, 4, start, sizes=(300, 700))
+    assert len(mats) == 4
+    for m, m2, (i0, j0, s1, s2) in zip(mats, again, boxes, strict=True):
+        np.testing.assert_array_equal(m, m2)
+        assert m.shape == (s1, s2) and 300 <= min(m.shape) and max(m.shape) <= 700
+        assert i0 >= start[0] and j0 >= start[1]
+        assert stored[i0 // 256:(i0 + s1 - 1) // 256 + 1, j0 // 256:(j0 + s2 - 1) // 256 + 1].all()
+        np.testing.assert_array_equal(m, dense[i0:i0 + s1, j0:j0 + s2])
+        np.testing.assert_array_equal(m, g[i0:i0 + s1, j0:j0 + s2])
+        assert m.mean() >= 0.02 and not m[0, 0] and not m[-1, -1] and diagonal_blocked(m)
+        assert cost_to_go_2d(m)[0, 0] >= 0
+    block = tiled_block(tiled, 1800, 2000, 100, 300)  # a tile not stored reads True
+    assert block.all() and not stored[1800 // 256, 100 // 256]

@@ -439,3 +439,96 @@ def matrix_windows(source: np.ndarray, count: int, seed: int = HELDOUT_SEED,
                                  f">= {min_fraction:.0%} collisions and a schedule in "
                                  f"{max_tries} tries")
     return out
+
+
+def tiled_block(matrix, i0: int, i1: int, j0: int, j1: int) -> np.ndarray:
+    """``bool (i1 - i0, j1 - j0)``: the cells ``[i0, i1) x [j0, j1)`` of a
+    :class:`scheduler.TiledMatrix`, assembled tile by tile (cells of tiles not stored read
+    True, the tiled matrix's rule); never densifies the whole matrix."""
+    t = matrix.tile
+    out = np.ones((i1 - i0, j1 - j0), dtype=bool)
+    for r in range(i0 // t, (i1 - 1) // t + 1):
+        for c in range(j0 // t, (j1 - 1) // t + 1):
+            cells = matrix.tile_bool(r, c)
+            if cells is None:
+                continue
+            a0, a1 = max(i0, r * t), min(i1, r * t + cells.shape[0])
+            b0, b1 = max(j0, c * t), min(j1, c * t + cells.shape[1])
+            out[a0 - i0:a1 - i0, b0 - j0:b1 - j0] = cells[a0 - r * t:a1 - r * t,
+                                                          b0 - c * t:b1 - c * t]
+    return out
+
+
+def tile_true_counts(matrix) -> np.ndarray:
+    """``int64 (R, C)``: the True cells of each stored tile of a tiled matrix (0 where not
+    stored)."""
+    t = matrix.tile
+    counts = np.zeros(matrix.offsets.shape, dtype=np.int64)
+    for r, c in np.argwhere(matrix.stored):
+        h = min(t, matrix.shape[0] - r * t)
+        w = min(t, matrix.shape[1] - c * t)
+        off = int(matrix.offsets[r, c])
+        counts[r, c] = int(np.bitwise_count(matrix.bits[off:off + (h * w + 7) // 8]).sum())
+    return counts
+
+
+def production_windows(matrix, count: int, start: tuple[int, int], seed: int = HELDOUT_SEED,
+                       sizes: tuple[int, int] = (1000, 5000), min_fraction: float = 0.02,
+                       max_tries: int = 4000, counts: np.ndarray | None = None,
+                       return_boxes: bool = False):
+    """Held-out windows of a production run's tiled pair matrix (a whole part, its pair stored
+    as a :class:`scheduler.TiledMatrix`), beyond ``start = (row, column)`` (e.g. where each
+    unit's second ply begins, so the windows are geometry a first-ply set never showed).
+
+    Sides uniform in ``sizes``; the corner ``(i0, j0)`` uniform over the rows
+    ``[start[0], n1 - side1]`` and, for that band, the columns ``>= start[1]`` where the whole
+    window lies in stored tiles (geometry only: no cell True by the tiled matrix's rule). Kept
+    with :func:`matrix_windows`' rules (at least ``min_fraction`` of the cells collide, free
+    corners, a schedule of its own) plus a blocked diagonal (the pure parallel schedule
+    collides: no window is solved by running both robots at once). Fixed stream
+    ``[seed, 11]``; ``counts`` (:func:`tile_true_counts`) only skips windows that cannot reach
+    ``min_fraction``, it does not change the result. ``return_boxes``: also the windows'
+    ``(i0, j0, rows, columns)`` in the matrix.
+    """
+    from scheduler import cost_to_go_2d
+
+    rng = np.random.default_rng([seed, 11])
+    n1, n2 = matrix.shape
+    t = matrix.tile
+    stored = matrix.stored
+    if counts is None:
+        counts = tile_true_counts(matrix)
+    out: list[np.ndarray] = []
+    boxes: list[tuple[int, int, int, int]] = []
+    for _ in range(max_tries):
+        if len(out) == count:
+            break
+        s1, s2 = (int(v) for v in rng.integers(sizes[0], sizes[1] + 1, size=2))
+        s1, s2 = min(s1, n1 - start[0]), min(s2, n2 - start[1])
+        if s1 < sizes[0] or s2 < sizes[0]:
+            raise MatrixDatasetError(f"production_windows: no {sizes[0]}-step window fits "
+                                     f"beyond {start} in a {n1} x {n2} matrix")
+        i0 = int(rng.integers(start[0], n1 - s1 + 1))
+        band = stored[i0 // t:(i0 + s1 - 1) // t + 1].all(axis=0)  # tile columns stored
+        # corners j0 >= start[1] whose window's tile columns are all stored in the band
+        cand = np.arange(start[1], n2 - s2 + 1)
+        first, last = cand // t, (cand + s2 - 1) // t
+        prefix = np.concatenate([[0], np.cumsum(band)])
+        cand = cand[prefix[last + 1] - prefix[first] == last - first + 1]
+        if not len(cand):
+            continue
+        j0 = int(cand[int(rng.integers(len(cand)))])
+        r0, r1, c0, c1 = i0 // t, (i0 + s1 - 1) // t + 1, j0 // t, (j0 + s2 - 1) // t + 1
+        if counts[r0:r1, c0:c1].sum() < min_fraction * s1 * s2:
+            continue  # even every True cell of the tiles it touches is too few
+        w = tiled_block(matrix, i0, i0 + s1, j0, j0 + s2)
+        if w.mean() < min_fraction or w[0, 0] or w[-1, -1] or not diagonal_blocked(w) \
+                or cost_to_go_2d(w)[0, 0] < 0:
+            continue
+        out.append(w)
+        boxes.append((i0, j0, s1, s2))
+    if len(out) < count:
+        raise MatrixDatasetError(f"production_windows: only {len(out)} of {count} windows with "
+                                 f">= {min_fraction:.0%} collisions, a blocked diagonal and a "
+                                 f"schedule in {max_tries} tries")
+    return (out, boxes) if return_boxes else out

@@ -33,6 +33,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="any-size policies: score on the held-out true geometry matrices "
                         "of 1000-5000 steps (scheduler.rl.families.geometry_large_matrices; "
                         "--episodes of them, default 40)")
+    parser.add_argument("--windows", default=None, metavar="RUN",
+                        help="any-size policies: score on --episodes (default 40) held-out "
+                        "windows of 1000-5000 steps cut from a production run directory's "
+                        "pair matrix (a whole ply's dense matrix: families.matrix_windows; a "
+                        "multi-ply part's tiled matrix: families.production_windows beyond "
+                        "its first ply)")
     parser.add_argument("--families", action="store_true",
                         help="40 x 40 policies: score on every held-out family instead "
                         "(scheduler.rl.families, fixed seeds; --episodes per family, default 200)")
@@ -63,17 +69,18 @@ def run(args: argparse.Namespace) -> int:
     policy = load_policy(path, any_size=args.any_size or (shipped and
                                                           args.policy in ANY_SIZE_ALGOS),
                          window=shipped_window(args.policy) if shipped else None)
-    if args.geometry:
+    if args.geometry or args.windows:
         from scheduler.rl.evaluation import format_family_report, score_matrices
         from scheduler.rl.families import geometry_large_matrices
 
         if not policy.is_local:
-            raise RLConfigError("--geometry scores policies that read any size (dqn-local, "
-                                "dqn-local-marks, or a scan policy with --any-size)")
+            raise RLConfigError("--geometry / --windows score policies that read any size "
+                                "(dqn-local, dqn-local-marks, or a scan policy with --any-size)")
         episodes = args.episodes or 40
         if episodes < 1:
             raise RLConfigError(f"--episodes must be >= 1, got {episodes}")
-        mats = geometry_large_matrices(episodes)
+        mats = run_windows(args.windows, episodes) if args.windows else \
+            geometry_large_matrices(episodes)
         row = score_matrices(policy, mats, shield=args.shield,
                              latency_episodes=min(args.latency_episodes, 5))
         from scheduler.rl.evaluation import LOCAL_FLOORS, dp_seconds
@@ -81,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
         row["dp_ms"] = 1e3 * dp_seconds(mats[:5])
         row["meets_floors"] = bool(row["success_rate"] >= LOCAL_FLOORS["success_rate"] and
                                    row["mean_gap"] <= LOCAL_FLOORS["mean_gap"])
-        result = {"geometry-1000-5000": row}
+        result = {("windows-1000-5000" if args.windows else "geometry-1000-5000"): row}
         if args.json:
             print(json.dumps(result, indent=2, sort_keys=True, default=float))
         else:
@@ -115,3 +122,35 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(format_report(result))
     return 0
+
+
+def run_windows(run_dir, count: int, seed: int | None = None) -> list:
+    """Held-out windows of 1000-5000 steps of a production run's pair (0, 1) matrix.
+
+    A run whose pair is stored dense (e.g. a whole ply, ``/work/runs/fp_now``):
+    :func:`scheduler.rl.families.matrix_windows` over its collision zone. A multi-ply run
+    whose pair is stored as tiles (a whole part): :func:`scheduler.rl.families.
+    production_windows` beyond the first step of each unit's second ply (from the manifest's
+    ply barriers), inside computed tiles only: geometry a first-ply set never showed.
+    """
+    from robots.errors import InputFileError
+    from scheduler.rl.families import HELDOUT_SEED, matrix_windows, production_windows
+    from sim.rundir import (
+        load_pair_matrix,
+        load_pair_tiles,
+        pair_file,
+        read_json,
+        stored_pair_file,
+    )
+
+    seed = HELDOUT_SEED if seed is None else seed
+    if stored_pair_file(run_dir, 0, 1) == pair_file(0, 1):
+        return matrix_windows(load_pair_matrix(run_dir, 0, 1), count, seed)
+    barriers = read_json(run_dir, "manifest.json").get("layup", {}).get("barriers") or []
+    starts = [min((int(b[1]) for b in barriers if int(b[0]) == unit), default=None)
+              for unit in (0, 1)]
+    if None in starts:
+        raise InputFileError(f"{run_dir}/manifest.json: no ply barrier of both units (layup."
+                             "barriers): held-out windows beyond the first ply need a "
+                             "multi-ply run (`sim generate --full-ply --plies all`)")
+    return production_windows(load_pair_tiles(run_dir, 0, 1), count, tuple(starts), seed)
