@@ -135,6 +135,34 @@ def inference_times(repeats: int) -> list[tuple[str, float, int]]:
     return rows
 
 
+def dqn_inference(episodes: int, rounds: int = 2) -> list[tuple[str, str, float, float]]:
+    """CPU and wall ms per greedy episode of the shipped ``dqn`` played alone, on 40 x 40
+    episodes (``episodes`` Table 5.1 matrices 37 x 40 and the first ``episodes`` of
+    random-walk-7): the TorchScript scan (before) and the compiled loop
+    (:mod:`scheduler.rl.scan_fast`), alternating ``rounds`` times in this process."""
+    from scheduler.rl.families import heldout_family
+
+    sets = {"37 x 40 (Table 5.1)": [source_random_matrix(np.random.default_rng(s), 37, 40)
+                                    for s in range(episodes)],
+            "random-walk-7": heldout_family("random-walk-7").matrices(episodes)}
+    policy = load_policy(default_policy_path("dqn"))
+    rows = []
+    for r in range(rounds):
+        for fast in (False, True):
+            policy.fast_scan = fast
+            for name, mats in sets.items():
+                run_grid_episodes(policy, mats[:2])  # compile / warm up
+                c0, t0 = time.process_time(), time.perf_counter()
+                for m in mats:
+                    run_grid_episodes(policy, [m])
+                cpu = (time.process_time() - c0) / len(mats)
+                wall = (time.perf_counter() - t0) / len(mats)
+                label = ("compiled loop" if fast else "TorchScript scan") + (
+                    " (again)" if r else "")
+                rows.append((label, name, cpu, wall))
+    return rows
+
+
 def _episode_time(policy: Policy, mats: list[np.ndarray]) -> float:
     run_grid_episodes(policy, mats[:1])
     return float(np.median([_timed(lambda m=m: run_grid_episodes(policy, [m])) for m in mats]))
@@ -263,9 +291,22 @@ def main() -> None:
     ap.add_argument("--scan-split-only", action="store_true",
                     help="only the scan network's iteration split (autograd vs hand-written "
                     "backward)")
+    ap.add_argument("--dqn-inference", type=int, default=0, metavar="N",
+                    help="only the shipped dqn's CPU per episode on N matrices of each 40 x 40 "
+                    "set: TorchScript scan vs the compiled loop")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     print(f"torch {torch.__version__}, {args.threads} thread(s)\n")
+    if args.dqn_inference:
+        rows = dqn_inference(args.dqn_inference)
+        print(f"machine load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+        print("shipped dqn, one episode alone           matrices              CPU ms   wall ms"
+              "   CPU vs TorchScript")
+        base = {name: cpu for label, name, cpu, _ in rows if label == "TorchScript scan"}
+        for label, name, cpu, wall in rows:
+            print(f"  {label:38s} {name:20s} {1e3 * cpu:7.2f}  {1e3 * wall:8.2f}   "
+                  f"{cpu / base[name]:6.3f}x")
+        return
     if args.local_geometry:
         local_geometry(args.local_geometry, args.matrix, args.variants, tuple(args.run),
                        not args.no_shipped)

@@ -148,3 +148,26 @@ def test_cli_evaluate_families_json(capsys):
     rows = json.loads(capsys.readouterr().out)
     assert set(rows) == {f.name for f in HELDOUT_FAMILIES}
     assert all(r["episodes"] == 3 and 0.0 <= r["success_rate"] <= 1.0 for r in rows.values())
+
+
+def test_validation_set_is_open_training_families_and_the_source_generator():
+    """`--eval-set validation`: the first half open training-family matrices (density at most
+    twice the source's), the rest the source's generator; fixed by the seed; never a held-out
+    family's matrices; bad option values are refused."""
+    from scheduler.rl.config import DDQNConfig
+    from scheduler.rl.errors import RLConfigError
+    from scheduler.rl.training import eval_matrices
+
+    cfg = DDQNConfig(network="scan", matrix_family="families", eval_set="validation", seed=3)
+    mats = eval_matrices(cfg, 12)
+    again = eval_matrices(cfg, 12)
+    assert len(mats) == 12 and all(np.array_equal(a, b) for a, b in zip(mats, again, strict=True))
+    for m in mats[:6]:
+        assert m.mean() <= 2 * source_density(*m.shape) + 0.02 and cost_to_go_2d(m)[0, 0] > 0
+    for m in mats[6:]:  # the source's generator: ceil((n1+n2)/5) clusters of 7 cells
+        assert 30 <= min(m.shape) and max(m.shape) <= 40 and m.sum() <= 7 * -(-sum(m.shape) // 5)
+    held = [x for f in HELDOUT_FAMILIES for x in f.matrices(6)]
+    assert not any(a.shape == b.shape and np.array_equal(a, b) for a in mats for b in held)
+    for bad in ({"select_by": "luck"}, {"eval_set": "heldout"}, {"sparse_share": 1.5}):
+        with pytest.raises(RLConfigError):
+            DDQNConfig(network="scan", **bad)

@@ -135,3 +135,53 @@ def test_scan_hand_written_backward_is_the_gradient():
         grads.append([prm.grad.clone() for prm in net.parameters()])
     for g_manual, g_auto in zip(*grads, strict=True):
         torch.testing.assert_close(g_manual, g_auto, rtol=1e-4, atol=1e-5)
+
+
+def test_scan_fast_inference_equals_the_torch_forward():
+    """The compiled inference loop (scheduler.rl.scan_fast) gives the torch scan's Q-maps to
+    float32 rounding and the same greedy action in every cell, for random and shipped weights."""
+    from scheduler.rl.families import heldout_family
+    from scheduler.rl.rewards import pad_matrix
+    from scheduler.rl.scan_fast import scan_q_maps_fast
+
+    torch.manual_seed(5)
+    nets = [ScanQNet(n_max=40), load_policy("scheduler/policies/dqn-40.pt").net]
+    mats = heldout_family("random-walk-7").matrices(3) + heldout_family("detour-walls").matrices(3)
+    grids = np.stack([pad_matrix(m, 40) for m in mats])
+    for net in nets:
+        with torch.no_grad():
+            ref = net.q_map(torch.from_numpy(grids)).numpy()
+        fast = scan_q_maps_fast(net, grids)
+        assert fast.shape == ref.shape and fast.dtype == np.float32
+        np.testing.assert_allclose(fast, ref, rtol=0, atol=2e-5)
+        top2 = np.sort(ref, axis=1)
+        clear = top2[:, 2] - top2[:, 1] > 1e-4  # cells without a float32 near-tie
+        assert (fast.argmax(1) == ref.argmax(1))[clear].all()
+
+
+def test_scan_fast_value_map_any_size_equals_the_torch_scan():
+    """On a rectangle larger than n_max, the compiled value map equals scan_walk's TorchScript
+    one (remaining steps normalised by the longer side)."""
+    from scheduler.rl.scan_fast import scan_value_map_fast
+    from scheduler.rl.scan_walk import scan_value_map
+
+    torch.manual_seed(6)
+    net = ScanQNet(n_max=40)
+    m = np.random.default_rng(0).random((53, 71)) < 0.2
+    np.testing.assert_allclose(scan_value_map_fast(net, m), scan_value_map(net, m),
+                               rtol=0, atol=2e-5)
+
+
+def test_policy_q_maps_use_the_fast_scan_and_can_switch_it_off():
+    """Policy.q_maps of a scan network: the compiled loop by default, the torch forward with
+    fast_scan off; both play the same episodes."""
+    from scheduler.rl.families import heldout_family
+    from scheduler.rl.rollout import run_grid_episodes
+
+    policy = load_policy("scheduler/policies/dqn-40.pt")
+    mats = heldout_family("random-walk-7").matrices(5)
+    fast = run_grid_episodes(policy, mats)
+    policy.fast_scan = False
+    slow = run_grid_episodes(policy, mats)
+    for a, b in zip(fast, slow, strict=True):
+        assert a.success == b.success and np.array_equal(a.path, b.path)

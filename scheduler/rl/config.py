@@ -24,6 +24,15 @@ The config is saved beside every checkpoint and policy (``to_dict``) and read ba
   ``1 + dagger_weight`` times (DAgger: the states it reaches; 0 = every live cell alike).
 * ``pretrain_pool``: pre-training keeps this many labelled matrices and replaces
   ``pretrain_batch / 8`` per step (0 = fresh matrices every step).
+* ``pretrain_lr_end``: pre-training's Adam rate falls linearly from ``pretrain_lr`` to this
+  over ``pretrain_steps`` (negative: constant ``pretrain_lr``; a fine-tune's last steps settle).
+* ``sparse_share``: the training families' share of open matrices (density between the
+  source's level and twice it; :class:`scheduler.rl.families.TrainingFamilies`).
+* ``eval_set``: the run's evaluation (model selection) matrices: ``train`` (drawn like the
+  training matrices) or ``validation`` (half open training-family matrices, half the source's
+  generator; never a held-out family), on seed stream ``[seed, 1]``.
+* ``select_by``: which evaluation keeps ``policy_best.pt``: ``return`` (accuracy, then average
+  return) or ``gap`` (accuracy, then the smallest mean step gap to the optimum).
 """
 
 from __future__ import annotations
@@ -37,6 +46,8 @@ from .errors import RLConfigError
 NETWORKS = ("source", "lean", "qmap", "scan", "local")
 MATRIX_FAMILIES = ("source", "families")
 ENVS = ("source", "local")
+EVAL_SETS = ("train", "validation")
+SELECT_BY = ("return", "gap")
 
 
 @dataclass(frozen=True)
@@ -78,6 +89,7 @@ class DDQNConfig:
     pretrain_steps: int = 0
     pretrain_batch: int = 32
     pretrain_lr: float = 1e-3
+    pretrain_lr_end: float = -1.0
     margin: float = 0.1
     margin_weight: float = 0.0
     dagger_interval: int = 0
@@ -86,6 +98,9 @@ class DDQNConfig:
     aux_weight: float = 0.0
     dagger_weight: float = 0.0
     init_policy: str = ""
+    sparse_share: float = 0.25
+    eval_set: str = "train"
+    select_by: str = "return"
     checkpoint_interval: int = 5000
     seed: int = 0
     torch_threads: int = 1
@@ -104,6 +119,13 @@ class DDQNConfig:
         if self.matrix_family not in MATRIX_FAMILIES:
             raise RLConfigError(f"DDQNConfig.matrix_family: {self.matrix_family!r} not in "
                                 f"{MATRIX_FAMILIES}")
+        if self.eval_set not in EVAL_SETS:
+            raise RLConfigError(f"DDQNConfig.eval_set: {self.eval_set!r} not in {EVAL_SETS}")
+        if self.select_by not in SELECT_BY:
+            raise RLConfigError(f"DDQNConfig.select_by: {self.select_by!r} not in {SELECT_BY}")
+        if not 0.0 <= self.sparse_share <= 1.0:
+            raise RLConfigError(f"DDQNConfig.sparse_share must be in [0, 1], got "
+                                f"{self.sparse_share}")
         for name in ("iterations", "initial_collect_steps", "pretrain_steps", "pretrain_pool"):
             if getattr(self, name) < 0:
                 raise RLConfigError(f"DDQNConfig.{name} must be >= 0, got {getattr(self, name)}")

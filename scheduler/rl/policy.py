@@ -20,7 +20,7 @@ from robots.files import atomic_write_bytes
 from .config import DDQNConfig
 from .errors import PolicyFileError, RLConfigError
 from .local_view import ViewSpec
-from .networks import GridQMap, build_network, obs_to_torch
+from .networks import GridQMap, ScanQNet, build_network, obs_to_torch
 
 POLICY_FORMAT = "fibresim-rl-policy"
 POLICY_VERSION = 1
@@ -58,6 +58,8 @@ class Policy:
         #: a :class:`~scheduler.rl.window_walk.WindowSpec`: the scan read on a receding
         #: window instead of the whole matrix (``window_walk``); None: not windowed
         self.window = window
+        #: the scan network's Q-maps from the compiled loop (False: the torch forward)
+        self.fast_scan = True
 
     @property
     def is_local(self) -> bool:
@@ -75,9 +77,15 @@ class Policy:
 
     @torch.no_grad()
     def q_maps(self, grids: np.ndarray) -> np.ndarray | None:
-        """``float32 (B, 3, P, P)`` for a Q-map network, else None."""
+        """``float32 (B, 3, P, P)`` for a Q-map network, else None. A scan network runs its
+        compiled inference loop (:mod:`scheduler.rl.scan_fast`, the same recurrence and
+        weights, about 3x less CPU than the TorchScript scan) unless ``fast_scan`` is off."""
         if not isinstance(self.net, GridQMap):
             return None
+        if self.fast_scan and isinstance(self.net, ScanQNet):
+            from .scan_fast import scan_q_maps_fast
+
+            return scan_q_maps_fast(self.net, grids)
         return self.net.q_map(torch.from_numpy(np.ascontiguousarray(grids))).numpy()
 
 

@@ -60,13 +60,21 @@ def _matrix_source(config: DDQNConfig):
     if config.env == "local":
         return RealLikeMatrices(config.local_n_min, config.local_n_max)
     if config.matrix_family == "families":
-        return TrainingFamilies(config.n_min, config.n_max)
+        return TrainingFamilies(config.n_min, config.n_max, sparse_share=config.sparse_share)
     return SourceRandomMatrices(config.n_min, config.n_max)
 
 
 def eval_matrices(config: DDQNConfig, count: int, stream: int = 1) -> list[np.ndarray]:
-    """Fixed evaluation matrices of a run (seed stream ``stream``, disjoint from training)."""
+    """Fixed evaluation matrices of a run (seed stream ``stream``, disjoint from training):
+    drawn like the training matrices, or (``eval_set="validation"``, 40 x 40 only) the first
+    half open training-family matrices (``sparse_share`` 1), the rest the source's generator."""
     rng = np.random.default_rng([config.seed, stream])
+    if config.eval_set == "validation" and config.env == "source":
+        sparse = TrainingFamilies(config.n_min, config.n_max, sparse_share=1.0)
+        source = SourceRandomMatrices(config.n_min, config.n_max)
+        half = count // 2
+        return [np.asarray(sparse.draw(rng)) for _ in range(half)] + [
+            np.asarray(source.draw(rng)) for _ in range(count - half)]
     src = _matrix_source(config)
     return [np.asarray(src.draw(rng)) for _ in range(count)]
 
@@ -283,8 +291,13 @@ class _Run:
             "loss": round(float(loss), 8), "wall_s": round(self.wall_s, 1),
         }
         self.rows.append(row)
-        key = (m["accuracy"], m["avg_return"])
-        if self.best is None or key > (self.best["accuracy"], self.best["avg_return"]):
+        if self.config.select_by == "gap":
+            def key_of(r):
+                return (r["accuracy"], -r["mean_gap"])
+        else:
+            def key_of(r):
+                return (r["accuracy"], r["avg_return"])
+        if self.best is None or key_of(row) > key_of(self.best):
             self.best = dict(row)
             # no wall time inside the policy: the same seed gives the same bytes
             save_policy(self.out / "policy_best.pt", self.config, self.agent.online,
@@ -337,6 +350,10 @@ class _Run:
                 obs, optimal = states_from_grids(batch, self.rng, per)
                 q = net(obs_to_torch(obs))
                 loss = margin_loss(q, torch.from_numpy(optimal), cfg.margin).mean()
+        if cfg.pretrain_lr_end >= 0:
+            frac = self.pretrain_done / max(cfg.pretrain_steps, 1)
+            for group in self.pre_opt.param_groups:
+                group["lr"] = cfg.pretrain_lr + (cfg.pretrain_lr_end - cfg.pretrain_lr) * frac
         self.pre_opt.zero_grad(set_to_none=True)
         loss.backward()
         self.pre_opt.step()

@@ -74,6 +74,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="warm start from this policy file (same network)")
     parser.add_argument("--checkpoint-interval", type=int, default=5000,
                         help="training steps between checkpoints (default 5000)")
+    parser.add_argument("--pretrain-lr-end", type=float, default=-1.0,
+                        help="pre-training's rate falls linearly from --pretrain-lr to this "
+                        "(default -1: constant)")
+    parser.add_argument("--sparse-share", type=float, default=0.25,
+                        help="families: share of open training matrices (density between the "
+                        "source's level and twice it; default 0.25)")
+    parser.add_argument("--eval-set", choices=("train", "validation"), default="train",
+                        help="model-selection matrices: drawn like the training ones, or "
+                        "half open training-family matrices and half the source's generator")
+    parser.add_argument("--select-by", choices=("return", "gap"), default="return",
+                        help="policy_best.pt: best accuracy, then average return or the "
+                        "smallest mean step gap (default return)")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
 
 
@@ -101,8 +113,10 @@ def run(args: argparse.Namespace) -> int:
         local_n_max=args.local_n_max, init_policy=args.init_policy,
         matrix_family=args.matrix_family, pretrain_pool=args.pretrain_pool,
         transitions_per_grid=args.transitions_per_grid,
-        pretrain_lr=args.pretrain_lr, aux_weight=args.aux_weight,
-        dagger_weight=args.dagger_weight,
+        pretrain_lr=args.pretrain_lr, pretrain_lr_end=args.pretrain_lr_end,
+        aux_weight=args.aux_weight,
+        dagger_weight=args.dagger_weight, sparse_share=args.sparse_share,
+        eval_set=args.eval_set, select_by=args.select_by,
         torch_threads=args.threads,
     )
     if args.iterations is not None:
