@@ -209,3 +209,34 @@ def test_batched_expert_episodes_equal_stepped_ones():
         assert buf.truncations == [s[3] for s in stepped[1:]]
         np.testing.assert_array_equal(buf.infos["position"],
                                       np.array([s[4]["position"] for s in stepped]))
+
+
+def test_shard_episodes_from_scenario_files_equal_computing_them(tmp_path):
+    """A shard's episode files are byte-identical whether its scenarios' episodes come from
+    the files their tasks wrote or are computed in the shard task; a damaged file and one of
+    another seed are computed again, not trusted."""
+    from sim.export.minari_export import (
+        MINARI_KINDS,
+        scenario_episodes_path,
+        shard_episodes_path,
+        write_scenario_episodes,
+        write_shard_episodes,
+    )
+
+    records = _records(3, seed=2)
+    alone = write_shard_episodes(records, tmp_path / "alone", 0, MINARI_KINDS, seed=4)
+    cache = tmp_path / "cache"
+    for r in records:
+        write_scenario_episodes(r, cache, MINARI_KINDS, seed=4)
+    damaged = scenario_episodes_path(cache, records[0].scenario_id, "egocentric")
+    damaged.write_bytes(damaged.read_bytes()[:200])
+    write_scenario_episodes(records[1], cache, ("source40",), seed=5)  # other crops
+    cached = write_shard_episodes(records, tmp_path / "cached", 0, MINARI_KINDS, seed=4,
+                                  scenario_folder=cache)
+    assert cached == alone and all(v["episodes"] >= 3 for v in alone.values())
+    for kind in MINARI_KINDS:
+        assert shard_episodes_path(tmp_path / "cached", 0, kind).read_bytes() == \
+            shard_episodes_path(tmp_path / "alone", 0, kind).read_bytes()
+    write_shard_episodes(records, tmp_path / "other", 0, ("source40",), seed=5)
+    assert shard_episodes_path(tmp_path / "other", 0, "source40").read_bytes() != \
+        shard_episodes_path(tmp_path / "alone", 0, "source40").read_bytes()

@@ -350,25 +350,95 @@ def shard_episodes_path(folder: str | os.PathLike, shard: int, kind: str) -> Pat
     return Path(folder) / f"shard-{int(shard):05d}-{kind}.npz"
 
 
+def scenario_episodes_path(folder: str | os.PathLike, scenario_id: str, kind: str) -> Path:
+    """Where :func:`write_scenario_episodes` keeps one scenario's episodes of ``kind``."""
+    return Path(folder) / f"{scenario_id}.episodes-{kind}.npz"
+
+
+def _scenario_episode_arrays(record: ScenarioRecord, kind: str, seed: int) -> dict:
+    """One scenario's expert episodes of ``kind`` as plain arrays: ``count`` and the
+    ``e<n>__*`` arrays of :func:`_buffer_arrays` (episode ids are given when a shard's are
+    gathered, so these arrays do not depend on where the scenario lies in its shard)."""
+    _, buffers = _episodes(kind, [record], seed)
+    arrays = {"count": np.array([len(buffers)], dtype=np.int64)}
+    for n, buf in enumerate(buffers):
+        arrays.update(_buffer_arrays(buf, n))
+    return arrays
+
+
+def _episodes_key(record: ScenarioRecord, kind: str, seed: int) -> np.ndarray:
+    import json
+
+    return np.frombuffer(json.dumps({"scenario_id": record.scenario_id, "index": record.index,
+                                     "kind": kind, "seed": int(seed)},
+                                    sort_keys=True).encode(), dtype=np.uint8)
+
+
+def write_scenario_episodes(record: ScenarioRecord, folder: str | os.PathLike,
+                            kinds: Sequence[str] = MINARI_KINDS, seed: int = 0) -> None:
+    """One scenario's expert episodes, one ``.npz`` per kind in ``folder`` (the scenario task
+    writes them beside its record, so the episodes of a shard are computed in parallel over
+    all workers; :func:`write_shard_episodes` then only concatenates them)."""
+    from robots.files import atomic_save_npz
+
+    for kind in kinds:
+        arrays = {"key": _episodes_key(record, kind, seed),
+                  **_scenario_episode_arrays(record, kind, seed)}
+        atomic_save_npz(scenario_episodes_path(folder, record.scenario_id, kind), arrays)
+
+
+def _cached_episode_arrays(record: ScenarioRecord, folder: Path | None, kind: str,
+                           seed: int) -> dict:
+    """The arrays of :func:`_scenario_episode_arrays`, read from ``folder`` when a file of
+    :func:`write_scenario_episodes` for this scenario, kind and seed is there and readable,
+    else computed here."""
+    from robots.errors import InputFileError
+    from robots.files import load_npz
+
+    if folder is not None:
+        path = scenario_episodes_path(folder, record.scenario_id, kind)
+        if path.is_file():
+            try:
+                arrays = load_npz(path, required=("key", "count"))
+                if np.array_equal(arrays.pop("key"), _episodes_key(record, kind, seed)):
+                    return arrays
+            except InputFileError:
+                pass  # damaged: computed again (the same arrays)
+    return _scenario_episode_arrays(record, kind, seed)
+
+
 def write_shard_episodes(records: Sequence[ScenarioRecord], folder: str | os.PathLike,
-                         shard: int, kinds: Sequence[str] = MINARI_KINDS, seed: int = 0) -> dict:
+                         shard: int, kinds: Sequence[str] = MINARI_KINDS, seed: int = 0,
+                         scenario_folder: str | os.PathLike | None = None) -> dict:
     """The expert episodes of one shard's scenario records, one ``.npz`` per kind (runs in a
     worker: the dp solves and environment steps are the costly part of the Minari datasets).
 
+    ``scenario_folder``: where the scenario tasks left each scenario's episodes
+    (:func:`write_scenario_episodes`); they are concatenated in record order, and only missing
+    or damaged ones are computed here (the same file either way).
     Returns ``{kind: {"file", "episodes"}}``; :func:`gather_minari` assembles the datasets.
     """
     from robots.files import atomic_save_npz
 
+    cache = None if scenario_folder is None else Path(scenario_folder)
     info = {}
     for kind in kinds:
-        _, buffers = _episodes(kind, records, seed)
-        arrays = {"count": np.array([len(buffers)], dtype=np.int64)}
-        for n, buf in enumerate(buffers):
-            arrays.update(_buffer_arrays(buf, n))
+        total = 0
+        episodes: dict[str, np.ndarray] = {}
+        for record in records:
+            arrays = _cached_episode_arrays(record, cache, kind, seed)
+            count = int(arrays.pop("count")[0])
+            for n in range(count):
+                p = f"e{n}__"
+                for name, value in arrays.items():
+                    if name.startswith(p):
+                        episodes[f"e{total + n}__{name[len(p):]}"] = value
+            total += count
+        arrays = {"count": np.array([total], dtype=np.int64), **episodes}
         path = shard_episodes_path(folder, shard, kind)
         path.parent.mkdir(parents=True, exist_ok=True)
         atomic_save_npz(path, arrays)
-        info[kind] = {"file": path.name, "episodes": len(buffers)}
+        info[kind] = {"file": path.name, "episodes": total}
     return info
 
 
@@ -419,18 +489,27 @@ class MinariGatherer:
         if shard != self.shards:
             raise DatasetFileError(f"Minari gather: shard {shard} given, {self.shards} expected")
         self.shards += 1
+        self.append_files({kind: shard_episodes_path(self.folder, shard, kind)
+                           for kind in self.kinds})
+
+    def append_files(self, paths: dict) -> None:
+        """Add the episodes of one episode file per kind (``{kind: path}``: a shard's, or one
+        scenario's of :func:`write_scenario_episodes`), after those added before. Every file
+        is read before anything is added, so an unreadable one
+        (``robots.errors.InputFileError``) leaves the datasets as they were."""
         if not self.kinds:
             return
         import minari
 
         from scheduler.rl import ENV_ID, LOCAL_ENV_ID, CollisionControlEnv, EgocentricCollisionEnv
 
+        loaded = {kind: _load_shard_buffers(Path(paths[kind]), self._episodes[kind])
+                  for kind in self.kinds}
         if self._staging is None:
             self.root.mkdir(parents=True, exist_ok=True)
             self._staging = Path(tempfile.mkdtemp(prefix=".minari-staging-", dir=self.root))
         for kind in self.kinds:
-            buffers = _load_shard_buffers(shard_episodes_path(self.folder, shard, kind),
-                                          self._episodes[kind])
+            buffers = loaded[kind]
             if not buffers:
                 continue
             self._episodes[kind] += len(buffers)

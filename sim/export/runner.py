@@ -149,14 +149,16 @@ def _scenario_of(data: dict) -> Scenario:
 def compute_task(task: dict, planned: tuple | None = None) -> tuple[int, str, str, bool]:
     """Worker entry for one scenario draw: computes it and writes its own file.
 
-    ``task``: ``{"index", "scenario" (JSON), "method", "out"}``, and ``"layout"`` (a layout
-    id) when :func:`layout_task` planned the scenario's layout already: its geometry is then
-    read from ``layouts/`` (or this worker's memory) instead of planned again. Writes
-    ``scenarios/<id>.npz`` (the scenario record) or ``scenarios/<id>.rejected.json`` atomically
-    and returns ``(index, "ok" | "rejected", reason, monotone)``, ``monotone`` True when the
-    draw was rejected for a reason that every larger clearance shares (no collision-free
-    schedule, or a start or goal state in collision); only plain data crosses the process
-    boundary, so the same function runs in the local pool and on Ray. ``planned``: the
+    ``task``: ``{"index", "scenario" (JSON), "method", "out"}``, optionally ``"minari"`` (the
+    Minari kinds) and ``"seed"``, and ``"layout"`` (a layout id) when :func:`layout_task`
+    planned the scenario's layout already: its geometry is then read from ``layouts/`` (or
+    this worker's memory) instead of planned again. Writes ``scenarios/<id>.npz`` (the
+    scenario record) and its expert episodes ``scenarios/<id>.episodes-<kind>.npz``, or
+    ``scenarios/<id>.rejected.json``, atomically, and returns ``(index, "ok" | "rejected",
+    reason, monotone)``, ``monotone`` True when the draw was rejected for a reason that every
+    larger clearance shares (no collision-free schedule, or a start or goal state in
+    collision); only plain data crosses the process boundary, so the same function runs in
+    the local pool and on Ray. ``planned``: the
     layout's ``(cell_model, programs)``, given directly.
     """
     from .geometry import scenario_arrays
@@ -181,6 +183,13 @@ def compute_task(task: dict, planned: tuple | None = None) -> tuple[int, str, st
         return (*_reject(task, sid, f"{type(exc).__name__}: {exc}"), monotone)
     atomic_write_bytes(Path(task["out"]) / SCENARIO_DIR / f"{sid}.npz",
                        scenario_record_to_npz_bytes(record))
+    if task.get("minari"):
+        # the scenario's expert episodes too, here (in parallel over the workers) rather than
+        # in its shard's task, which then only concatenates them
+        from .minari_export import write_scenario_episodes
+
+        write_scenario_episodes(record, Path(task["out"]) / SCENARIO_DIR, task["minari"],
+                                task.get("seed", 0))
     return task["index"], "ok", "", False
 
 
@@ -372,16 +381,33 @@ def shard_task(task: dict) -> dict:
     shards = [formats.write_shard(records, out, task["shard"], fmt).to_json()
               for fmt in task["formats"]]
     minari = write_shard_episodes(records, out / MINARI_EPISODES, task["shard"],
-                                  task["minari"], task["seed"])
+                                  task["minari"], task["seed"], out / SCENARIO_DIR)
     return {"shard": task["shard"], "shards": shards,
             "stats_rows": [_stat_row(r) for r in records], "minari": minari}
 
 
+def episodes_task(task: dict) -> str:
+    """Worker entry for the expert episodes of a finished scenario whose episode files are
+    missing (a scenario reused from an earlier run, or other Minari kinds): ``task``:
+    ``{"out", "scenario_id", "minari", "seed"}``; writes them as :func:`compute_task` does and
+    returns the scenario id."""
+    from .minari_export import write_scenario_episodes
+
+    out = Path(task["out"])
+    record = load_scenario_record(out / SCENARIO_DIR / f"{task['scenario_id']}.npz")
+    write_scenario_episodes(record, out / SCENARIO_DIR, task["minari"], task["seed"])
+    return task["scenario_id"]
+
+
 def _run_task(task: dict):
-    """The pool's one function: a scenario task, a layout task, or a shard task."""
+    """The pool's one function: a scenario, layout, episodes or shard task."""
     if "shard" in task:
         return shard_task(task)
-    return layout_task(task) if task.get("kind") == "layout" else compute_task(task)
+    if task.get("kind") == "layout":
+        return layout_task(task)
+    if task.get("kind") == "episodes":
+        return episodes_task(task)
+    return compute_task(task)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -467,6 +493,11 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
     submitted_shards = 0
     undecided = 0  # scenario tasks in flight
     gatherer = MinariGatherer(out / "minari", out / MINARI_EPISODES, config.minari)
+    # each scenario task writes its scenario's expert episodes; the driver appends them to the
+    # Minari datasets scenario by scenario in dataset order, as soon as a scenario is final
+    # (so little is left after the last scenario, whatever the shard size)
+    episodes_ready: set[str] = set()
+    gathered = 0
     # clearances_per_layout > 1: a layout is planned once by a layout task; its draws wait
     # for it here, then go as one task each (any worker reads the layout's geometry back),
     # in order of clearance, one at a time per layout unless a worker would idle: a larger
@@ -486,6 +517,7 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
         get_pool().submit((item["index"], item["scenario_id"]),
                           {"index": item["index"], "scenario": item["scenario"],
                            "method": config.method, "out": str(out),
+                           "minari": list(config.minari), "seed": config.seed,
                            **({"layout": item["layout"]} if "layout" in item else {})})
 
     def reject_draw(item: dict, reason: str) -> None:
@@ -541,22 +573,53 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
                 return
             get_pool().submit((s, "shard"), {"out": str(out), "shard": s, "scenario_ids": chunk,
                                              "formats": list(config.formats),
-                                             "minari": list(config.minari),
-                                             "seed": config.seed})
+                                             "minari": [], "seed": config.seed})
             submitted_shards += 1
 
+    def gather_ready() -> None:
+        """Append the episodes of every final scenario, in order, up to the first one whose
+        episode files are not written yet."""
+        nonlocal gathered
+        from robots.errors import InputFileError
+
+        from .minari_export import scenario_episodes_path
+
+        while config.minari and gathered < min(len(final), config.count) \
+                and final[gathered] in episodes_ready:
+            sid = final[gathered]
+            paths = {kind: scenario_episodes_path(out / SCENARIO_DIR, sid, kind)
+                     for kind in config.minari}
+            try:
+                gatherer.append_files(paths)
+            except (InputFileError, DatasetFileError):  # damaged since: written again here
+                episodes_task({"out": str(out), "scenario_id": sid,
+                               "minari": list(config.minari), "seed": config.seed})
+                gatherer.append_files(paths)
+            gathered += 1
+
+    def episodes_of_reused(sid: str) -> None:
+        """A reused scenario's episodes: ready when every kind's file is there, else a task."""
+        from .minari_export import scenario_episodes_path
+
+        if all(scenario_episodes_path(out / SCENARIO_DIR, sid, kind).is_file()
+               for kind in config.minari):
+            episodes_ready.add(sid)
+        else:
+            get_pool().submit((sid, "episodes"), {"kind": "episodes", "out": str(out),
+                                                  "scenario_id": sid,
+                                                  "minari": list(config.minari),
+                                                  "seed": config.seed})
+
     def take_shard(s: int, result: dict) -> None:
-        """Keep a shard's manifest entries; gather the Minari episodes of every shard up to
-        the first one still missing."""
+        """Keep a shard's manifest entries."""
         shard_results[s] = result
-        while gatherer.shards in shard_results and gatherer.shards < n_shards:
-            gatherer.append(gatherer.shards)  # in shard order, while the workers compute
 
     bar = tqdm(total=config.count, unit="scenario", desc="sim export", disable=not progress,
                dynamic_ncols=True, smoothing=0.1)
     interrupted = True
     try:
-        while len(accepted) < config.count or len(shard_results) < n_shards:
+        while len(accepted) < config.count or len(shard_results) < n_shards \
+                or (config.minari and gathered < config.count):
             # keep the pool busy with the next draws, but never ask for more than needed
             while not exhausted and len(accepted) + undecided < config.count \
                     and (pool is None or len(pool) < pool.capacity):
@@ -572,6 +635,8 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
                     accepted[index] = scenario.scenario_id
                     status[index] = "ok"
                     reused += 1
+                    if config.minari:
+                        episodes_of_reused(scenario.scenario_id)
                     bar.update(1)
                 elif state == "rejected":
                     status[index] = "rejected"
@@ -595,6 +660,7 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
                     waiting.setdefault(lid, []).append(item)
                     pump(lid)
             submit_ready_shards()
+            gather_ready()
             if pool is None or len(pool) == 0:
                 if len(accepted) < config.count and exhausted:
                     raise ExportConfigError(
@@ -607,6 +673,9 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
             key, result = pool.next_result()
             if key[1] == "shard":
                 take_shard(key[0], result)
+                continue
+            if key[1] == "episodes":
+                episodes_ready.add(key[0])
                 continue
             if key[1] == "layout":
                 layouts[key[0]] = (result[1], result[2])
@@ -625,6 +694,7 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
             if outcome == "ok":
                 accepted[index] = sid_of[index]
                 status[index] = "ok"
+                episodes_ready.add(sid_of[index])
                 computed += 1
                 bar.update(1)
             else:
