@@ -21,6 +21,7 @@ the rate is bounded by k / (compute + writing) and by 1 / (driver part).
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
 import statistics
@@ -36,6 +37,14 @@ def cpu_seconds() -> float:
     own = resource.getrusage(resource.RUSAGE_SELF)
     kids = resource.getrusage(resource.RUSAGE_CHILDREN)
     return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def own_cpu_seconds() -> float:
+    """User + system CPU seconds of this process alone (the export's driver)."""
+    import resource
+
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    return own.ru_utime + own.ru_stime
 
 
 def main() -> None:
@@ -147,10 +156,14 @@ def main() -> None:
             run_config = ExportConfig(count=args.count, seed=args.seed,
                                       distribution=distribution, formats=("parquet",),
                                       executor=kind, workers=int(workers))
-            c0 = cpu_seconds()
+            c0, own0 = cpu_seconds(), own_cpu_seconds()
             r = export_dataset(run_config, tmp / item.replace(":", "-"), progress=False)
-            cpu = cpu_seconds() - c0 if kind != "ray" else float("nan")
-            runs.append((kind, int(workers), r, r.manifest["shards"][0]["sha256"], cpu))
+            cpu = cpu_seconds() - c0  # the driver (and, on the local pool, its workers)
+            timing = json.loads((r.out_dir / "timing.json").read_text())
+            if kind == "ray":  # Ray's workers are not our children: their CPU inside tasks
+                cpu += timing["worker_cpu_s"]
+            runs.append((kind, int(workers), r, r.manifest["shards"][0]["sha256"], cpu,
+                         own_cpu_seconds() - own0, timing["worker_busy_share"]))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
@@ -179,10 +192,11 @@ def main() -> None:
 
     print(f"\nwhole export of {args.count} scenarios (parquet + Minari), fresh folder")
     print(f"{'executor':<10}{'workers':>8}{'s':>9}{'per min':>9}{'vs 1 worker':>12}"
-          f"{'vs 7.2/min':>11}{'CPU s/scen':>11}{'rejected':>9}  first shard sha256")
+          f"{'per worker':>11}{'busy':>6}{'vs 7.2/min':>11}{'CPU s/scen':>11}{'driver':>8}"
+          f"{'rejected':>9}  first shard sha256")
     one: dict = {}
-    cpu_rates = []
-    for kind, workers, r, sha, cpu in runs:
+    cpu_rates, driver_rates = [], []
+    for kind, workers, r, sha, cpu, own, busy in runs:
         rate = 60.0 * r.computed / r.seconds
         if workers == 1:
             one[kind] = rate
@@ -190,10 +204,18 @@ def main() -> None:
         per = cpu / max(r.computed, 1)
         if kind != "ray":
             cpu_rates.append(per)
+        eff = rate / (workers * base1) if base1 else float("nan")
+        driver_rates.append(own / max(r.computed, 1))
         print(f"{kind:<10}{workers:>8}{r.seconds:>9.1f}{rate:>9.2f}"
-              f"{(rate / base1 if base1 else float('nan')):>12.2f}{rate / 7.2:>11.2f}"
-              f"{per:>11.2f}{r.rejected:>9}  {sha[:12]}")
+              f"{(rate / base1 if base1 else float('nan')):>12.2f}{eff:>11.2f}{busy:>6.0%}"
+              f"{rate / 7.2:>11.2f}{per:>11.2f}{driver_rates[-1]:>8.3f}{r.rejected:>9}"
+              f"  {sha[:12]}")
     print(f"  same first shard in every run: {len({run[3] for run in runs}) == 1}")
+    print("  CPU s/scen: driver + workers (+ the planner's forked children) per scenario (Ray:"
+          " the workers' CPU inside tasks, without their start-up, raylet or GCS); driver: the "
+          "driver process alone; busy: the workers' share of workers x wall time inside tasks")
+    if not driver_s and driver_rates:
+        driver_s = max(driver_rates)  # the whole runs' driver CPU per scenario: the limit check
 
     # projection: a core per worker; the measured CPU seconds per scenario of the local runs
     # (everything: planning, its child, matrices, solve, shards, Minari, the driver), else the

@@ -14,8 +14,10 @@ from sim.export import iter_dataset, load_minari, verify_dataset
 from sim.export.scenario_record import path_collides
 
 # the coupon, one course per robot from and back to home, on a 32 ms grid (every 8th step):
-# real geometry, about 200 x 200 cells per matrix
+# real geometry, about 200 x 200 cells per matrix; UR10 arms only (the UR5's short reach
+# makes the planner search, up to ten times longer; nothing here depends on the arm model)
 ARGS = ["export", "--count", "5", "--parts", "coupon", "--robots", "2", "--seed", "5",
+        "--arms", "ur10",
         "--courses-per-robot", "1", "--starts", "home", "--ends", "home",
         "--rail-inset", "0.9,1.3", "--step-stride", "8", "--format", "both", "--shard-size", "2",
         "--workers", "2", "--quiet"]
@@ -37,6 +39,9 @@ def test_export_writes_manifest_stats_and_loadable_shards(exported):
     assert {s["format"] for s in manifest["shards"]} == {"parquet", "hdf5"}
     stats = json.loads((exported / "stats.json").read_text())
     assert stats["scenarios"] == 5 and 0.0 <= stats["diagonal_free_share"] <= 1.0
+    timing = json.loads((exported / "timing.json").read_text())
+    assert timing["workers"] == 2 and 0.0 < timing["worker_busy_share"] <= 1.0
+    assert timing["worker_cpu_s"] > 0.0
     got = read_without_fibresim(exported)
     records = list(iter_dataset(exported, "parquet"))
     assert [r.scenario_id for r in records] == manifest["scenario_ids"]

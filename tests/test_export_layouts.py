@@ -13,8 +13,11 @@ from sim.export import ExportConfig, ScenarioDistribution, export_dataset
 from sim.export.runner import SCENARIO_DIR, compute_task
 from sim.export.scenarios import draw_scenario, iter_distinct, layout_id
 
-# the coupon, one course per robot from and back to home, every 8th step (about 200 x 200)
+# the coupon, one course per robot from and back to home, every 8th step (about 200 x 200);
+# UR10 arms only (the UR5's short reach makes the planner search, up to ten times longer;
+# what these tests prove does not depend on the arm model)
 SMALL = ScenarioDistribution(parts=("coupon",), robots=2, courses_per_robot=1,
+                             arm_models=("ur10",),
                              starts=("home",), ends=("home",), rail_inset_m=(0.9, 1.3),
                              step_stride=8)
 
@@ -35,11 +38,14 @@ def test_layout_draws_share_everything_but_the_clearance():
     assert grouped.to_json()["clearances_per_layout"] == 3
 
 
-GROUPED = dataclasses.replace(SMALL, clearances_per_layout=2)
+# clearances up to 0.3 m so that some draws have no schedule: with seed 1 one draw is rejected
+# (no collision-free schedule) before the export's two scenarios
+GROUPED = dataclasses.replace(SMALL, clearances_per_layout=2, clearance_m=(0.005, 0.3))
+SEED = 1
 
 
 def _export(out, executor: str = "serial", workers: int = 1):
-    config = ExportConfig(count=2, seed=5, distribution=GROUPED, minari=("source40",),
+    config = ExportConfig(count=2, seed=SEED, distribution=GROUPED, minari=("source40",),
                           executor=executor, workers=workers, shard_size=2)
     return export_dataset(config, out, progress=False)
 
@@ -54,11 +60,11 @@ def test_grouped_export_equals_planning_every_scenario(grouped, tmp_path):
     """Every draw up to the last exported one has the same outcome, and every exported
     scenario the same file, as planning each draw on its own (K = 1's path)."""
     ids = grouped.manifest["scenario_ids"]
-    assert grouped.computed == 2 and len(ids) == 2
+    assert grouped.computed == 2 and len(ids) == 2 and grouped.rejected >= 1
     alone = tmp_path / "alone"
     (alone / SCENARIO_DIR).mkdir(parents=True)
     done = 0
-    for index, scenario in iter_distinct(GROUPED, 5, 200):  # repeats are skipped, as exported
+    for index, scenario in iter_distinct(GROUPED, SEED, 200):  # repeats are skipped, as exported
         sid = scenario.scenario_id
         status = compute_task({"index": index, "scenario": scenario.to_json(),
                                "method": "fast", "out": str(alone)})
@@ -81,7 +87,7 @@ def test_a_larger_clearance_only_adds_collisions(grouped):
     from sim.collision import collision_matrix
     from sim.export.runner import layout_geometry_of
 
-    scenario = next(s for _, s in iter_distinct(GROUPED, 5, 50)
+    scenario = next(s for _, s in iter_distinct(GROUPED, SEED, 50)
                     if s.scenario_id == grouped.manifest["scenario_ids"][0])
     g = layout_geometry_of(grouped.out_dir, layout_id(scenario), scenario)
     with warnings.catch_warnings():  # stride 8: the between-step bound is not the point here
@@ -103,7 +109,7 @@ def test_layout_is_planned_once_and_resumes_after_an_interruption(grouped, tmp_p
     out = tmp_path / "copy"
     shutil.copytree(grouped.out_dir, out)
     ids = grouped.manifest["scenario_ids"]
-    by_id = {s.scenario_id: s for _, s in iter_distinct(GROUPED, 5, 50)}
+    by_id = {s.scenario_id: s for _, s in iter_distinct(GROUPED, SEED, 50)}
     lid = layout_id(by_id[ids[1]])
     assert layout_state(out, lid) == ("ok", "")
     assert (out / LAYOUT_DIR / f"{lid}.npz").is_file()

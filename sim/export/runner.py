@@ -399,8 +399,7 @@ def episodes_task(task: dict) -> str:
     return task["scenario_id"]
 
 
-def _run_task(task: dict):
-    """The pool's one function: a scenario, layout, episodes or shard task."""
+def _task_result(task: dict):
     if "shard" in task:
         return shard_task(task)
     if task.get("kind") == "layout":
@@ -408,6 +407,23 @@ def _run_task(task: dict):
     if task.get("kind") == "episodes":
         return episodes_task(task)
     return compute_task(task)
+
+
+def _cpu_s() -> float:
+    """CPU seconds of this process and its waited children (the planner's forked child)."""
+    import resource
+
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def _run_task(task: dict) -> tuple:
+    """The pool's one function: a scenario, layout, episodes or shard task; returns ``(result,
+    wall s, CPU s)`` (the CPU with the task's forked children, on any executor)."""
+    t0, c0 = time.perf_counter(), _cpu_s()
+    result = _task_result(task)
+    return result, time.perf_counter() - t0, _cpu_s() - c0
 
 
 # ---------------------------------------------------------------------------------------------
@@ -498,6 +514,7 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
     # (so little is left after the last scenario, whatever the shard size)
     episodes_ready: set[str] = set()
     gathered = 0
+    busy_s = busy_cpu = 0.0  # the workers' seconds in tasks (wall, CPU with their children)
     # clearances_per_layout > 1: a layout is planned once by a layout task; its draws wait
     # for it here, then go as one task each (any worker reads the layout's geometry back),
     # in order of clearance, one at a time per layout unless a worker would idle: a larger
@@ -670,7 +687,9 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
                         f"{rejected} rejected); widen the distribution"
                     )
                 continue
-            key, result = pool.next_result()
+            key, (result, task_s, task_cpu) = pool.next_result()
+            busy_s += task_s
+            busy_cpu += task_cpu
             if key[1] == "shard":
                 take_shard(key[0], result)
                 continue
@@ -715,10 +734,15 @@ def export_dataset(config: ExportConfig, out_dir: str | os.PathLike,
     manifest, stats = merge_shards(out, [shard_results[s] for s in range(n_shards)], ids,
                                    config, counter["duplicates"], rejected, gatherer.finish())
     seconds = time.perf_counter() - t0
+    n_workers = pool.workers if pool is not None else 0
     atomic_write_json(out / "timing.json", {
         "computed": computed, "reused": reused, "seconds": round(seconds, 3),
         "scenarios_per_minute": round(60 * computed / seconds, 3) if computed else None,
-        "executor": config.executor, "workers": pool.workers if pool else 0,
+        "executor": config.executor, "workers": n_workers,
+        # the workers' time inside tasks: busy share of workers x seconds, and their CPU
+        # seconds (with the planner's forked children), on every executor
+        "worker_busy_share": round(busy_s / (n_workers * seconds), 3) if n_workers else None,
+        "worker_cpu_s": round(busy_cpu, 3),
     })
     return ExportResult(out, manifest, stats, computed, reused, counter["duplicates"],
                         rejected, seconds)
