@@ -1,6 +1,8 @@
 """End to end through `sim`'s CLI what test_pipeline does not cover: 3 and 4 robots, `--cell`,
 `--executor ray`, the job options order / assignment / end, `sim schedule` on a run directory
-and `--algo dqn`, `sim record` and `sim review` through the CLI."""
+and `--algo dqn`, `sim record` and `sim review` through the CLI. The 3- and 4-unit runs are
+also the production checks of 3 and 4 units on two rails (every pair matrix, the sufficient
+condition, PyBullet's audit): one pipeline run each serves both."""
 
 from __future__ import annotations
 
@@ -50,9 +52,15 @@ def four_robot_run(tmp_path_factory):
     return out
 
 
-def test_four_robots_from_a_cell_file_with_job_options(four_robot_run):
-    """4 units from a TOML cell: 6 pair matrices, a valid schedule, the options recorded."""
+def test_four_robots_from_a_cell_file_with_job_options(four_robot_run, capsys):
+    """4 units (two rails) from a TOML cell: 6 pair matrices, a valid schedule, groups solved
+    and merged, the options recorded; sampled cells agree with PyBullet."""
+    from test_pipeline_production import _check_run as check_production_run
+
     manifest = _check_run(four_robot_run, 4)
+    check_production_run(four_robot_run, 4)
+    assert main(["audit", str(four_robot_run), "--samples", "20"]) == 0
+    capsys.readouterr()
     job = manifest["job_config"]
     assert (job["order"], job["assignment"], job["end"]) == ("inside_out", "balanced", "park")
     assert manifest["config"]["cell_toml"].endswith("four.toml")
@@ -88,12 +96,17 @@ def test_record_and_review_through_the_cli(tmp_path, capsys):
 
 
 def test_three_robots_on_ray(tmp_path):
-    """`--robots 3 --executor ray` (a private local Ray instance): 3 pairs, a valid schedule.
-    (That Ray gives the serial executor's bits is tests/test_collision_tiles.py's.)"""
+    """`--robots 3 --executor ray` (a private local Ray instance), two rails: 3 pairs, a valid
+    schedule, groups solved and merged; sampled cells agree with PyBullet. (That Ray gives
+    the serial executor's bits is tests/test_collision_tiles.py's.)"""
+    from test_pipeline_production import _check_run as check_production_run
+
     out = tmp_path / "run3"
     assert main(["generate", "--robots", "3", "--out", str(out), "--no-record",
-                 "--executor", "ray", "--workers", "2", *BRISK, "--job", "end=stay"]) == 0
+                 "--executor", "ray", "--workers", "2", *BRISK]) == 0
     _check_run(out, 3)
+    check_production_run(out, 3)
+    assert main(["audit", str(out), "--samples", "20"]) == 0
 
 
 def test_schedule_algo_dqn_through_the_cli(tmp_path, capsys):

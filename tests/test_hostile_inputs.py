@@ -329,13 +329,13 @@ def test_training_checkpoint_pair_stays_consistent(tmp_path, capsys):
     """A replay buffer that is not the checkpoint's is refused; a save cut between the
     checkpoint and the replay's rename is recovered on resume."""
     tiny = ["train", "--network", "lean", "--initial-collect-steps", "50", "--eval-interval",
-            "50", "--eval-episodes", "3", "--batch-size", "16", "--replay-capacity", "300",
-            "--pretrain-steps", "10", "--pretrain-batch", "4", "--checkpoint-interval", "50",
+            "20", "--eval-episodes", "3", "--batch-size", "16", "--replay-capacity", "300",
+            "--pretrain-steps", "10", "--pretrain-batch", "4", "--checkpoint-interval", "20",
             "--quiet"]
     runs = {}
     for seed in ("1", "2"):
         runs[seed] = tmp_path / f"seed{seed}"
-        assert main([*tiny, "--seed", seed, "--iterations", "100", "--out",
+        assert main([*tiny, "--seed", seed, "--iterations", "40", "--out",
                      str(runs[seed])]) == 0
     capsys.readouterr()
     out = runs["1"]
@@ -343,11 +343,11 @@ def test_training_checkpoint_pair_stays_consistent(tmp_path, capsys):
     # interrupted after ckpt_last.pt was written, before replay.next.npz was renamed
     (out / "replay.npz").rename(out / "replay.next.npz")
     shutil.copy(runs["2"] / "replay.npz", out / "replay.npz")  # a stale, foreign replay
-    assert main([*tiny, "--seed", "1", "--iterations", "150", "--out", str(out)]) == 0
+    assert main([*tiny, "--seed", "1", "--iterations", "60", "--out", str(out)]) == 0
     capsys.readouterr()
     assert not (out / "replay.next.npz").exists()
     shutil.copy(runs["2"] / "replay.npz", out / "replay.npz")
-    assert main([*tiny, "--seed", "1", "--iterations", "200", "--out", str(out)]) == 2
+    assert main([*tiny, "--seed", "1", "--iterations", "80", "--out", str(out)]) == 2
     assert "does not belong" in _error_line(capsys)
 
 

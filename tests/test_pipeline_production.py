@@ -91,16 +91,9 @@ def test_whole_ply_programs_park_out_of_the_way(tmp_path):
     assert clearance_conflicts(cell, programs) == ()
 
 
-@pytest.mark.parametrize("n_robots", [3, 4])
-def test_three_and_four_units(tmp_path, n_robots):
-    """3 and 4 units (two rails) on the wing cover: feasible, groups solved and merged,
-    sampled cells agree with PyBullet."""
-    out = tmp_path / f"wingcover-{n_robots}r"
-    assert main(["generate", "--robots", str(n_robots), "--part", "wingcover", "--courses",
-                 "1", "--job", "boundary_margin_m=0.3", "--no-record", "--out", str(out),
-                 *BRISK]) == 0
-    _check_run(out, n_robots)
-    assert main(["audit", str(out), "--samples", "20"]) == 0
+# 3 and 4 units on two rails on the wing cover (feasible, groups solved and merged, every
+# pair checked, sampled cells agree with PyBullet): tests/test_cli_e2e.py's 3-unit (Ray) and
+# 4-unit (`--cell`) runs, checked there with this file's _check_run and `sim audit`.
 
 
 def test_three_units_on_one_rail(tmp_path):
