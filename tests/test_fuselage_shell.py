@@ -1,6 +1,5 @@
 """The fuselage half-shell cell (``--layout fuselage``): the gantry mounting, the bands the
-four rails share the half-shell in, every course laid (the run end to end is
-tests/test_fuselage_shell_full_ply.py's)."""
+four rails share the half-shell in, every course laid, and the run end to end."""
 
 from __future__ import annotations
 
@@ -11,6 +10,7 @@ from conftest import TEST_SCALE
 import robots
 from jobs import JobConfig, default_plybook, make_part, plan_ply_courses, plan_programs
 from jobs.assignment import cut_courses, rail_axis, rail_groups
+from sim.cli import main
 
 
 @pytest.fixture(scope="module")
@@ -101,6 +101,18 @@ def test_half_shell_whole_ply_is_reached(shell_cell, ply):
                                             course_step_m=0.02, keepout_fallback=False))
 
 
-# The run end to end (``--robots 4 --part fuselage_half``: feasible, every pair checked, start
-# and goal free, nothing left out, the preset recorded, sampled cells agree with PyBullet) is
-# tests/test_fuselage_shell_full_ply.py's linked-chain run: one pipeline run for both.
+def test_four_units_lay_the_half_shell(tmp_path):
+    """``--robots 4 --part fuselage_half --courses 1`` (the fuselage layout): feasible, no pair
+    matrix all True or colliding all along its diagonal, start and goal free, nothing left
+    out; sampled cells agree with PyBullet."""
+    from test_pipeline_production import BRISK, _check_run
+
+    out = tmp_path / "shell-4r"
+    assert main(["generate", "--robots", "4", "--part", "fuselage_half", "--courses", "1",
+                 "--no-record", "--out", str(out), *BRISK]) == 0
+    manifest = _check_run(out, 4, clear_sequence=False)
+    assert manifest["layup"]["unreachable_courses"] == []
+    assert manifest["cell_preset"] == "fuselage_4"
+    (ply,) = manifest["layup"]["plies"]
+    assert ply["courses_laid"] >= 1
+    assert main(["audit", str(out), "--samples", "20"]) == 0
