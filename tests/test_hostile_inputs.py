@@ -340,12 +340,17 @@ def test_training_checkpoint_pair_stays_consistent(tmp_path, capsys):
     capsys.readouterr()
     out = runs["1"]
     assert not (out / "replay.next.npz").exists()
+    own = sha256_file(out / "replay.npz")
+    assert own != sha256_file(runs["2"] / "replay.npz")
     # interrupted after ckpt_last.pt was written, before replay.next.npz was renamed
     (out / "replay.npz").rename(out / "replay.next.npz")
     shutil.copy(runs["2"] / "replay.npz", out / "replay.npz")  # a stale, foreign replay
+    # resuming (no iteration left) puts the checkpoint's own replay back in place
+    assert main([*tiny, "--seed", "1", "--iterations", "40", "--out", str(out)]) == 0
+    assert not (out / "replay.next.npz").exists()
+    assert sha256_file(out / "replay.npz") == own
     assert main([*tiny, "--seed", "1", "--iterations", "60", "--out", str(out)]) == 0
     capsys.readouterr()
-    assert not (out / "replay.next.npz").exists()
     shutil.copy(runs["2"] / "replay.npz", out / "replay.npz")
     assert main([*tiny, "--seed", "1", "--iterations", "80", "--out", str(out)]) == 2
     assert "does not belong" in _error_line(capsys)
