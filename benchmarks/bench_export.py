@@ -195,15 +195,14 @@ def main() -> None:
           f"{'per worker':>11}{'busy':>6}{'vs 7.2/min':>11}{'CPU s/scen':>11}{'driver':>8}"
           f"{'rejected':>9}  first shard sha256")
     one: dict = {}
-    cpu_rates, driver_rates = [], []
+    cpu_rates, ray_rates, driver_rates = [], [], []
     for kind, workers, r, sha, cpu, own, busy in runs:
         rate = 60.0 * r.computed / r.seconds
         if workers == 1:
             one[kind] = rate
         base1 = one.get(kind)
         per = cpu / max(r.computed, 1)
-        if kind != "ray":
-            cpu_rates.append(per)
+        (cpu_rates if kind != "ray" else ray_rates).append(per)
         eff = rate / (workers * base1) if base1 else float("nan")
         driver_rates.append(own / max(r.computed, 1))
         print(f"{kind:<10}{workers:>8}{r.seconds:>9.1f}{rate:>9.2f}"
@@ -215,15 +214,16 @@ def main() -> None:
           " the workers' CPU inside tasks, without their start-up, raylet or GCS); driver: the "
           "driver process alone; busy: the workers' share of workers x wall time inside tasks")
     if not driver_s and driver_rates:
-        driver_s = max(driver_rates)  # the whole runs' driver CPU per scenario: the limit check
+        driver_s = statistics.median(driver_rates)  # the runs' driver CPU per scenario (median)
 
     # projection: a core per worker; the measured CPU seconds per scenario of the local runs
     # (everything: planning, its child, matrices, solve, shards, Minari, the driver), else the
     # one-process split
-    per_scenario = statistics.median(cpu_rates) if cpu_rates else worker_s
+    source = "local runs" if cpu_rates else "Ray runs" if ray_rates else "one-process split"
+    per_scenario = statistics.median(cpu_rates or ray_rates) if cpu_rates or ray_rates \
+        else worker_s
     print(f"\nprojected wall time for {args.target} scenarios on k cores: "
-          f"{per_scenario:.2f} CPU s per scenario ("
-          f"{'local runs' if cpu_rates else 'one-process split'}), the driver "
+          f"{per_scenario:.2f} CPU s per scenario ({source}), the driver "
           f"{driver_s:.2f} s per scenario alongside")
     print(f"{'cores k':>10}{'scen/min':>10}{'hours':>8}  bound")
     for k in sorted({1, 2, 8, 32, args.cluster, 128}):

@@ -7,19 +7,20 @@ Layout of an export folder::
     timing.json            how long it took (kept out of the manifest: not bit-stable)
     shards/shard-NNNNN.parquet | .h5
     minari/                MINARI_DATASETS_PATH for the offline-RL datasets
-    minari_episodes/       shard-NNNNN-<kind>.npz: each shard's expert episodes (by its worker)
     scenarios/<id>.npz     finished scenarios (the resume cache); <id>.rejected.json for
-                           draws without a schedule or with an unreachable pose
+                           draws without a schedule or with an unreachable pose;
+                           <id>.episodes-<kind>.npz the scenario's expert episodes (by the
+                           worker that computed it; gathered into minari/ by the driver)
     layouts/               clearances_per_layout > 1: each layout's shared geometry
                            (<layout_id>.npz, links/<sha256>.npz, marker <layout_id>.json)
 
 Work runs on the one executor layer (:mod:`sim.executors`: serial, spawned process pool, Ray).
-A worker computes a scenario and writes its file itself. As soon as a shard's scenarios are
-known (every lower draw decided), a worker writes that whole shard (every format, from the
-scenario files) and the shard's expert episodes, and returns the manifest entries, while the
+A worker computes a scenario and writes its file and the scenario's expert episodes itself.
+As soon as a shard's scenarios are known (every lower draw decided), a worker writes that whole
+shard (every format, from the scenario files) and returns the manifest entries, while the
 other workers go on computing scenarios; the driver only merges the entries and appends each
-shard's episodes, in shard order, to the Minari datasets it builds aside (so its work overlaps
-the workers' instead of following it).
+final scenario's episodes, in dataset order, to the Minari datasets it builds aside (so its
+work overlaps the workers' instead of following it, whatever the shard size).
 
 Scenario ``i`` is a pure function of ``(distribution, seed, i)``; the dataset holds the first
 ``count`` distinct, feasible scenarios in index order, whatever the executor, the number of
