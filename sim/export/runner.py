@@ -70,7 +70,8 @@ SCENARIO_DIR = "scenarios"
 #: planned layouts (``clearances_per_layout`` > 1): ``<layout_id>.npz`` (link poses, wait
 #: masks), ``links/<sha256>.npz`` (link trees) and the marker ``<layout_id>.json``
 LAYOUT_DIR = "layouts"
-#: per-shard expert episodes (written by the workers, gathered into ``minari/`` by the driver)
+#: per-shard expert episode files of :func:`shard_task` when it is given Minari kinds (the
+#: export itself gathers ``minari/`` from the per-scenario episode files in ``scenarios/``)
 MINARI_EPISODES = "minari_episodes"
 
 
@@ -369,7 +370,8 @@ class _StatRecord(NamedTuple):
 
 def shard_task(task: dict) -> dict:
     """Worker entry for one shard: reads its scenario files, writes the shard in every format
-    and the shard's expert episodes for Minari, returns its manifest entries.
+    and, for the Minari kinds given (none in :func:`export_dataset`, whose scenario tasks write
+    each scenario's episodes), the shard's expert episodes; returns its manifest entries.
 
     ``task``: ``{"out", "shard", "scenario_ids", "formats", "minari", "seed"}``. Returns
     ``{"shard", "shards": [entry per format], "stats_rows": [...], "minari": {kind: info}}``.
