@@ -185,3 +185,23 @@ def test_policy_q_maps_use_the_fast_scan_and_can_switch_it_off():
     slow = run_grid_episodes(policy, mats)
     for a, b in zip(fast, slow, strict=True):
         assert a.success == b.success and np.array_equal(a.path, b.path)
+
+
+def test_widen_scan_keeps_the_outputs_and_the_new_units_learn():
+    """widen_scan: a wider scan network with the same Q-maps and aux read-outs; the new units'
+    output weights get a gradient (they start silent, not dead)."""
+    from scheduler.rl.networks import widen_scan
+
+    torch.manual_seed(7)
+    src = ScanQNet(n_max=12, channels=5, hidden=6)
+    wide = widen_scan(src, 10)
+    g = torch.from_numpy(np.random.default_rng(1).random((2, 12, 12)) < 0.2)
+    q0, a0 = src.q_and_aux(g)
+    q1, a1 = wide.q_and_aux(g)
+    assert wide.hidden == 10
+    torch.testing.assert_close(q1, q0, rtol=0, atol=1e-6)
+    torch.testing.assert_close(a1, a0, rtol=0, atol=1e-6)
+    q1.sum().backward()
+    assert wide.out.weight.grad[:, 6:].abs().sum() > 0
+    with pytest.raises(ValueError):
+        widen_scan(wide, 8)

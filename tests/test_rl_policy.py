@@ -59,7 +59,7 @@ def test_dqn_local_policy_solves_a_large_matrix():
         path, info = policy_solve(m, algo="dqn-local", shield=True, policy_path=where)
         assert info["success"] and _valid(path, m)
         assert info["steps"] <= 1.2 * cost_to_go_2d(m)[0, 0]
-        assert info["policy"].endswith("dqn-local.pt" if marks else "dqn-40.pt")
+        assert info["policy"].endswith("dqn-local.pt" if marks else "dqn-scan.pt")
 
 
 def test_shipped_policies_load_with_weights_only():
@@ -74,7 +74,8 @@ def test_shipped_policies_load_with_weights_only():
 def test_dqn_on_heldout_families_small_sample():
     """`dqn` on 40 matrices of every held-out family, unshielded: the issue's success floor
     (>= 99 %, i.e. all 40) and its 1 % mean-gap floor (random-walk-7: 2 % on this small
-    sample, 1.00 % on the 200 of `sim evaluate dqn --families`); with the shield as well."""
+    sample, 0.994 % on the 1000 of `sim evaluate dqn --families --episodes 1000`); with the
+    shield as well."""
     from scheduler.rl.evaluation import FAMILY_FLOORS, evaluate_families
 
     policy = load_policy(default_policy_path("dqn"))

@@ -26,6 +26,9 @@ The config is saved beside every checkpoint and policy (``to_dict``) and read ba
   ``pretrain_batch / 8`` per step (0 = fresh matrices every step).
 * ``pretrain_lr_end``: pre-training's Adam rate falls linearly from ``pretrain_lr`` to this
   over ``pretrain_steps`` (negative: constant ``pretrain_lr``; a fine-tune's last steps settle).
+* ``scan_hidden``: the scan network's hidden width (W1's outputs; 32 as first shipped); a warm
+  start from a narrower scan policy widens it without changing its outputs
+  (:func:`scheduler.rl.networks.widen_scan`).
 * ``sparse_share``: the training families' share of open matrices (density between the
   source's level and twice it; :class:`scheduler.rl.families.TrainingFamilies`).
 * ``eval_set``: the run's evaluation (model selection) matrices: ``train`` (drawn like the
@@ -98,6 +101,7 @@ class DDQNConfig:
     aux_weight: float = 0.0
     dagger_weight: float = 0.0
     init_policy: str = ""
+    scan_hidden: int = 32
     sparse_share: float = 0.25
     eval_set: str = "train"
     select_by: str = "return"
@@ -131,7 +135,7 @@ class DDQNConfig:
                 raise RLConfigError(f"DDQNConfig.{name} must be >= 0, got {getattr(self, name)}")
         for name in ("replay_capacity", "batch_size", "target_update_period", "eval_interval",
                      "eval_episodes", "epsilon_decay_steps", "checkpoint_interval",
-                     "pretrain_batch", "torch_threads", "transitions_per_grid"):
+                     "pretrain_batch", "torch_threads", "transitions_per_grid", "scan_hidden"):
             if getattr(self, name) < 1:
                 raise RLConfigError(f"DDQNConfig.{name} must be >= 1, got {getattr(self, name)}")
         if not 0.0 <= self.gamma <= 1.0:

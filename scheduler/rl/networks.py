@@ -355,6 +355,29 @@ class LocalQNet(nn.Module):
         return self.head(torch.cat([self.features(x), obs["goal"].to(torch.float32)], dim=1))
 
 
+@torch.no_grad()
+def widen_scan(src: ScanQNet, hidden: int) -> ScanQNet:
+    """A scan network with ``hidden`` hidden units whose outputs equal ``src``'s (narrower):
+    the old units keep their weights, the new ones get fresh input and recurrent weights
+    (the caller seeds torch) and zero output weights, so they start silent and learn."""
+    h0 = src.hidden
+    if hidden < h0:
+        raise ValueError(f"widen_scan: {hidden} hidden units < the source's {h0}")
+    net = ScanQNet(src.n_max, src.channels, hidden)
+    net.inp.weight[:h0] = src.inp.weight
+    net.inp.bias[:h0] = src.inp.bias
+    for b in range(3):  # [down | right | both] blocks of W1's successor columns
+        net.rec.weight[b * hidden:b * hidden + h0] = src.rec.weight[b * h0:(b + 1) * h0]
+    net.out.weight.zero_()
+    net.out.weight[:, :h0] = src.out.weight
+    net.out.bias.copy_(src.out.bias)
+    for name in ("outside", "move_bias"):
+        getattr(net, name).copy_(getattr(src, name))
+    net.value.load_state_dict(src.value.state_dict())
+    net.aux_head.load_state_dict(src.aux_head.state_dict())
+    return net
+
+
 def build_network(config: DDQNConfig) -> nn.Module:
     """The Q-network named by ``config.network`` (weights seeded by the caller)."""
     if config.network == "source":
@@ -364,7 +387,7 @@ def build_network(config: DDQNConfig) -> nn.Module:
     if config.network == "qmap":
         return QMapNet(config.n_max)
     if config.network == "scan":
-        return ScanQNet(config.n_max)
+        return ScanQNet(config.n_max, hidden=config.scan_hidden)
     return LocalQNet(len(config.scales) + len(config.relative_scales), config.window)
 
 

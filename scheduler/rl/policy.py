@@ -32,8 +32,10 @@ POLICY_DIR = Path(__file__).resolve().parent.parent / "policies"
 #: ``dqn-scan``: another name of ``dqn-local`` (the whole-matrix scan); ``dqn-window``: the
 #: same weights read on a receding window (:mod:`scheduler.rl.window_walk`, no solver
 #: information, never the whole matrix)
-DEFAULT_POLICIES = {"dqn": "dqn-40.pt", "dqn-local": "dqn-40.pt", "dqn-scan": "dqn-40.pt",
-                    "dqn-window": "dqn-40.pt", "dqn-local-marks": "dqn-local.pt"}
+#: ``dqn-40.pt`` holds the fine-tuned 40 x 40 weights; ``dqn-scan.pt`` the same network's
+#: previous weights, which the any-size readers keep (the fine-tune is for 30-40 matrices)
+DEFAULT_POLICIES = {"dqn": "dqn-40.pt", "dqn-local": "dqn-scan.pt", "dqn-scan": "dqn-scan.pt",
+                    "dqn-window": "dqn-scan.pt", "dqn-local-marks": "dqn-local.pt"}
 #: shipped names whose scan policy is read on matrices of any size
 ANY_SIZE_ALGOS = frozenset({"dqn-local", "dqn-scan", "dqn-window"})
 #: shipped names whose scan policy is read through a window (:class:`WindowSpec` defaults)

@@ -155,8 +155,14 @@ class _Run:
         if config.init_policy:  # warm start from another run's policy (same network)
             from .policy import load_policy
 
+            init = load_policy(config.init_policy).net
+            if isinstance(init, ScanQNet) and isinstance(network, ScanQNet) and \
+                    init.hidden < network.hidden:
+                from .networks import widen_scan
+
+                init = widen_scan(init, network.hidden)
             try:
-                network.load_state_dict(load_policy(config.init_policy).net.state_dict())
+                network.load_state_dict(init.state_dict())
             except RuntimeError as exc:
                 raise RLConfigError(f"init_policy {config.init_policy}: other network "
                                     f"({str(exc)[:160]})") from None

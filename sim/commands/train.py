@@ -77,6 +77,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--pretrain-lr-end", type=float, default=-1.0,
                         help="pre-training's rate falls linearly from --pretrain-lr to this "
                         "(default -1: constant)")
+    parser.add_argument("--scan-hidden", type=int, default=32,
+                        help="scan network: hidden width (default 32); a warm start from a "
+                        "narrower scan policy is widened with the same outputs")
     parser.add_argument("--sparse-share", type=float, default=0.25,
                         help="families: share of open training matrices (density between the "
                         "source's level and twice it; default 0.25)")
@@ -116,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
         pretrain_lr=args.pretrain_lr, pretrain_lr_end=args.pretrain_lr_end,
         aux_weight=args.aux_weight,
         dagger_weight=args.dagger_weight, sparse_share=args.sparse_share,
-        eval_set=args.eval_set, select_by=args.select_by,
+        eval_set=args.eval_set, select_by=args.select_by, scan_hidden=args.scan_hidden,
         torch_threads=args.threads,
     )
     if args.iterations is not None:
