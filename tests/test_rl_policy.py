@@ -74,7 +74,7 @@ def test_shipped_policies_load_with_weights_only():
 def test_dqn_on_heldout_families_small_sample():
     """`dqn` on 40 matrices of every held-out family, unshielded: the issue's success floor
     (>= 99 %, i.e. all 40) and its 1 % mean-gap floor (random-walk-7: 2 % on this small
-    sample, 0.994 % on the 1000 of `sim evaluate dqn --families --episodes 1000`); with the
+    sample, 0.860 % on the 1000 of `sim evaluate dqn --families --episodes 1000`); with the
     shield as well."""
     from scheduler.rl.evaluation import FAMILY_FLOORS, evaluate_families
 
@@ -86,3 +86,33 @@ def test_dqn_on_heldout_families_small_sample():
         assert row["success_rate"] >= FAMILY_FLOORS["success_rate"], name
         assert row["mean_gap"] <= gap_floor.get(name, FAMILY_FLOORS["mean_gap"]), name
         assert shielded[name]["success_rate"] >= FAMILY_FLOORS["success_rate"], name
+
+
+def test_dqn_q_maps_are_equivariant_under_swapping_the_robots():
+    """The shipped `dqn` reads a grid and its transpose and averages them: the Q-maps of the
+    transposed grids are exactly the transposed maps with down and right swapped, and the
+    schedules of a matrix and of its transpose mirror each other; one pass alone is not
+    equivariant (the network is not symmetric by itself), so the test can fail."""
+    from scheduler.rl.policy import TRANSPOSED_ACTIONS
+    from scheduler.rl.rewards import pad_matrix
+
+    policy = load_policy(default_policy_path("dqn"))
+    mats = [source_random_matrix(np.random.default_rng([5, s])) for s in range(6)]
+    grids = np.stack([pad_matrix(m, 40) for m in mats])
+    grids_t = np.ascontiguousarray(np.swapaxes(grids, 1, 2))
+
+    def mirrored(q):
+        return np.swapaxes(q, 2, 3)[:, list(TRANSPOSED_ACTIONS)]
+
+    assert np.array_equal(policy.q_maps(grids_t), mirrored(policy.q_maps(grids)))
+    policy.symmetric = False
+    one_pass, one_pass_t = policy.q_maps(grids), policy.q_maps(grids_t)
+    assert not np.allclose(one_pass_t, mirrored(one_pass), atol=1e-3)
+    policy.symmetric = True
+    avg = 0.5 * (one_pass + mirrored(one_pass_t))
+    np.testing.assert_allclose(policy.q_maps(grids), avg, rtol=0, atol=1e-6)
+    for m in mats:
+        path, info = policy_solve(m, algo="dqn")
+        path_t, info_t = policy_solve(np.ascontiguousarray(m.T), algo="dqn")
+        assert info["success"] == info_t["success"]
+        assert np.array_equal(path_t, path[:, ::-1])

@@ -62,6 +62,8 @@ class Policy:
         self.window = window
         #: the scan network's Q-maps from the compiled loop (False: the torch forward)
         self.fast_scan = True
+        #: a scan network's Q-maps averaged over the grid and its transpose (False: one pass)
+        self.symmetric = True
 
     @property
     def is_local(self) -> bool:
@@ -81,14 +83,40 @@ class Policy:
     def q_maps(self, grids: np.ndarray) -> np.ndarray | None:
         """``float32 (B, 3, P, P)`` for a Q-map network, else None. A scan network runs its
         compiled inference loop (:mod:`scheduler.rl.scan_fast`, the same recurrence and
-        weights, about 3x less CPU than the TorchScript scan) unless ``fast_scan`` is off."""
+        weights, about 3x less CPU than the TorchScript scan) unless ``fast_scan`` is off,
+        on the grid and on its transpose, and averages them (:func:`symmetric_q_maps`)
+        unless ``symmetric`` is off."""
         if not isinstance(self.net, GridQMap):
             return None
+        if self.symmetric and isinstance(self.net, ScanQNet):
+            return symmetric_q_maps(self._one_pass, grids)
+        return self._one_pass(grids)
+
+    def _one_pass(self, grids: np.ndarray) -> np.ndarray:
         if self.fast_scan and isinstance(self.net, ScanQNet):
             from .scan_fast import scan_q_maps_fast
 
             return scan_q_maps_fast(self.net, grids)
         return self.net.q_map(torch.from_numpy(np.ascontiguousarray(grids))).numpy()
+
+
+#: the action a move becomes when the robots swap roles: down <-> right, both stays
+TRANSPOSED_ACTIONS = (1, 0, 2)
+
+
+def symmetric_q_maps(q_maps, grids: np.ndarray) -> np.ndarray:
+    """``float32 (B, 3, P, P)``: the mean of ``q_maps(grids)`` and the Q-maps of the transposed
+    grids mapped back (the task's one symmetry: swapping the two robots transposes the matrix,
+    turns "down" into "right" and keeps the goal corner). The result is equivariant exactly:
+    the maps of ``grids`` transposed are these maps transposed, with down and right swapped.
+
+    ``q_maps``: ``(B, P, P) -> (B, 3, P, P)``; ``grids (B, P, P)``.
+    """
+    grids = np.asarray(grids)
+    q = q_maps(grids)
+    q_t = q_maps(np.ascontiguousarray(np.swapaxes(grids, 1, 2)))
+    return (np.float32(0.5) * (q + np.swapaxes(q_t, 2, 3)[:, list(TRANSPOSED_ACTIONS)])
+            ).astype(np.float32)
 
 
 def save_policy(path: str | Path, config: DDQNConfig, network: torch.nn.Module,
