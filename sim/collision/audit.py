@@ -88,7 +88,9 @@ def sample_cells(matrix: np.ndarray, samples: int, seed: int,
                  np.flatnonzero(boundary)):
         k = min(len(pool), samples // 3)
         chosen.extend(rng.choice(pool, size=k, replace=False).tolist())
-    rest = np.setdiff1d(np.arange(m.size), chosen)
+    taken = np.zeros(m.size, dtype=bool)  # not np.setdiff1d(np.arange(m.size), chosen):
+    taken[chosen] = True  # the same sorted cells, without np.unique of every cell index
+    rest = np.flatnonzero(~taken)
     k = min(len(rest), samples - len(chosen))
     chosen.extend(rng.choice(rest, size=k, replace=False).tolist())
     return np.stack(np.unravel_index(np.sort(np.asarray(chosen, dtype=np.int64)), m.shape), 1)
@@ -133,7 +135,9 @@ def _sample_computed(rng, m: np.ndarray, samples: int, computed: np.ndarray) -> 
                  np.flatnonzero(~m & ~boundary & computed), np.flatnonzero(boundary)):
         k = min(len(pool), samples // 3)
         chosen.extend(rng.choice(pool, size=k, replace=False).tolist())
-    rest = np.setdiff1d(np.flatnonzero(computed), chosen)
+    left = computed.ravel().copy()  # the computed cells not chosen, sorted (as setdiff1d)
+    left[chosen] = False
+    rest = np.flatnonzero(left)
     k = min(len(rest), samples - len(chosen))
     chosen.extend(rng.choice(rest, size=k, replace=False).tolist())
     return np.stack(np.unravel_index(np.sort(np.asarray(chosen, dtype=np.int64)), m.shape), 1)
