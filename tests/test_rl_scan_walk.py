@@ -37,9 +37,9 @@ def test_scan_values_equal_the_padded_q_map():
 
 
 def test_dqn_local_meets_the_floors_on_geometry_matrices_small_sample():
-    """`dqn-local` (no solver information, no shield) on 3 held-out true geometry matrices of
-    1000-1300 steps: every one solved, mean gap within the 5 % floor (40 of 40 and 0.10 % on
-    `sim evaluate dqn-local --geometry`)."""
+    """`dqn-scan` (no solver information, no shield) on 3 held-out true geometry matrices of
+    1000-1300 steps: every one solved, mean gap within the 5 % floor (40 of 40 and 0.19 % on
+    `sim evaluate dqn-scan --geometry`)."""
     policy = load_shipped_policy("dqn-scan")
     assert policy.any_size and policy.is_local
     mats = geometry_large_matrices(3, sizes=(1000, 1300))
@@ -52,7 +52,7 @@ def test_dqn_local_meets_the_floors_on_geometry_matrices_small_sample():
 
 
 def test_dqn_local_through_policy_solve():
-    """`policy_solve(m, "dqn-local")` reads a 600 x 560 real-like matrix unshielded."""
+    """`policy_solve(m, "dqn-scan")` reads a 600 x 560 real-like matrix unshielded."""
     m = reallike_matrix(np.random.default_rng(7), 600, 560)
     path, info = policy_solve(m, algo="dqn-scan")
     assert info["success"] and _valid(path, m) and info["shield_interventions"] == 0

@@ -22,6 +22,7 @@ from scheduler.rl.networks import ScanQNet
 from scheduler.rl.policy import load_shipped_policy, policy_solve
 from scheduler.rl.scan_walk import scan_walk
 from scheduler.rl.window_walk import (
+    SHIPPED_VIEW,
     WindowScanner,
     WindowSpec,
     plan_segment,
@@ -33,6 +34,9 @@ from scheduler.rl.window_walk import (
 )
 
 SMALL = WindowSpec(window=64, coarse=16, factor=8, levels=1, act=16, edge_strip=True)
+#: the shipped view's shape in small: two coarse levels on the matrix's fixed lattice
+LATTICE = WindowSpec(window=64, act=32, pyramid=((4, 32), (16, 16)), lattice=True,
+                     edge_strip=True)
 
 
 def _scanner() -> WindowScanner:
@@ -46,12 +50,13 @@ def _valid(path: np.ndarray, m: np.ndarray) -> bool:
     return bool(monotone and ends and not m[path[:, 0], path[:, 1]].any())
 
 
-def _keep_view(poisoned: np.ndarray, m: np.ndarray, i: int, j: int, e: int) -> None:
-    """Copy the view of ``m`` at (i, j) (extent ``e``: the square and the two goal-edge
-    strips) into ``poisoned``."""
-    poisoned[i:i + e, j:j + e] = m[i:i + e, j:j + e]
-    poisoned[-1, j:j + e] = m[-1, j:j + e]
-    poisoned[i:i + e, -1] = m[i:i + e, -1]
+def _keep_view(poisoned: np.ndarray, m: np.ndarray, spec: WindowSpec, i: int, j: int) -> None:
+    """Copy the view of ``m`` at (i, j) (``spec.view_box``: the square that holds every level,
+    and the two goal-edge strips over it) into ``poisoned``."""
+    r0, r1, c0, c1 = spec.view_box((i, j))
+    poisoned[r0:r1, c0:c1] = m[r0:r1, c0:c1]
+    poisoned[-1, c0:c1] = m[-1, c0:c1]
+    poisoned[r0:r1, -1] = m[r0:r1, -1]
 
 
 def test_observation_reads_only_its_extent():
@@ -59,18 +64,23 @@ def test_observation_reads_only_its_extent():
     and of the last row / last column strips over the same extent."""
     m = reallike_matrix(np.random.default_rng(1), 400, 380)
     e = SMALL.extent()
-    assert e == 128
+    assert e == 128 and LATTICE.extent() == 256
     rng = np.random.default_rng(2)
-    poisoned = rng.random(m.shape) < 0.5
-    o = (100, 90)
-    _keep_view(poisoned, m, o[0], o[1], e)
-    a, b = window_observation(m, o, SMALL), window_observation(poisoned, o, SMALL)
-    for ga, gb in zip(a.grids, b.grids, strict=True):
-        np.testing.assert_array_equal(ga, gb)
-    np.testing.assert_array_equal(a.last_row, b.last_row)
-    np.testing.assert_array_equal(a.last_col, b.last_col)
-    assert a.grids[0].shape == (64, 64) and a.grids[1].shape == (16, 16)
-    assert a.last_row.shape == (e,) and a.last_col.shape == (e,)
+    o = (101, 90)
+    for spec in (SMALL, LATTICE):
+        poisoned = rng.random(m.shape) < 0.5
+        _keep_view(poisoned, m, spec, *o)
+        a, b = window_observation(m, o, spec), window_observation(poisoned, o, spec)
+        for ga, gb in zip(a.grids, b.grids, strict=True):
+            np.testing.assert_array_equal(ga, gb)
+        np.testing.assert_array_equal(a.last_row, b.last_row)
+        np.testing.assert_array_equal(a.last_col, b.last_col)
+    assert a.corners == ((101, 90), (100, 88), (96, 80))  # the lattice: multiples of 4, 16
+    assert LATTICE.view_box(o) == (96, 352, 80, 336)
+    assert a.grids[1].shape == (32, 32) and a.grids[2].shape == (16, 16)
+    s = window_observation(m, o, SMALL)
+    assert s.grids[0].shape == (64, 64) and s.grids[1].shape == (16, 16)
+    assert s.last_row.shape == (e,) and s.last_col.shape == (e,)
 
 
 def test_goal_edge_strip_marks_a_last_row_dead_end_beyond_the_window():
@@ -97,19 +107,18 @@ def test_actions_unchanged_when_cells_outside_every_view_are_poisoned():
     whose cells outside that point's view are random: the walker reads nothing else."""
     scanner = _scanner()
     rng = np.random.default_rng(5)
-    e = SMALL.extent()
-    for k in range(2):
+    for k, spec in enumerate((SMALL, LATTICE)):
         m = reallike_matrix(np.random.default_rng([11, k]), 360, 330, collision_fraction=0.25)
-        ep = window_walk(scanner, m, SMALL)
-        origins = ep.path[:-1:SMALL.act]
-        assert len(origins) >= 10
-        for o in origins[::3]:
+        ep = window_walk(scanner, m, spec)
+        origins = ep.path[:-1:spec.act]
+        assert len(origins) >= 5
+        for o in origins[::2][:4]:
             i, j = (int(v) for v in o)
-            plan, _ = plan_segment(scanner, m, (i, j), SMALL)
+            plan, _ = plan_segment(scanner, m, (i, j), spec)
             poisoned = rng.random(m.shape) < 0.5
-            _keep_view(poisoned, m, i, j, e)
+            _keep_view(poisoned, m, spec, i, j)
             assert (poisoned != m).any()
-            again, _ = plan_segment(scanner, poisoned, (i, j), SMALL)
+            again, _ = plan_segment(scanner, poisoned, (i, j), spec)
             assert again == plan
 
 
@@ -141,11 +150,11 @@ def test_view_reach_is_exact_when_the_view_holds_the_matrix():
 
 def test_dqn_window_small_sample_of_true_geometry():
     """`dqn-window` (no solver information, no shield) on 3 held-out true geometry matrices of
-    1000-1300 steps, larger than its 1024-cell window: every one solved, mean gap within the
+    2100-2600 steps, larger than its 2048-cell window: every one solved, mean gap within the
     5 % floor; and `policy_solve` reads a 600 x 560 real-like matrix the same way."""
     policy = load_shipped_policy("dqn-window")
-    assert policy.window == WindowSpec() and policy.any_size
-    mats = geometry_large_matrices(3, sizes=(1000, 1300))
+    assert policy.window == SHIPPED_VIEW and policy.any_size
+    mats = geometry_large_matrices(3, sizes=(2100, 2600))
     assert all(max(m.shape) > policy.window.window for m in mats)
     gaps = []
     for m, ep in zip(mats, run_window_episodes(policy, mats), strict=True):

@@ -25,13 +25,13 @@ from .networks import GridQMap, ScanQNet, build_network, obs_to_torch
 POLICY_FORMAT = "fibresim-rl-policy"
 POLICY_VERSION = 1
 POLICY_DIR = Path(__file__).resolve().parent.parent / "policies"
-#: ``dqn``: the scan network on the source's 40 x 40 task; ``dqn-local``: the same network read
-#: on the whole matrix of any size (:mod:`scheduler.rl.scan_walk`, no solver information);
-#: ``dqn-local-marks``: the egocentric CNN whose view carries exact whole-matrix reach marks
-#: (solver information: each cell's feasibility from a backward pass over the matrix)
-#: ``dqn-scan``: another name of ``dqn-local`` (the whole-matrix scan); ``dqn-window``: the
-#: same weights read on a receding window (:mod:`scheduler.rl.window_walk`, no solver
-#: information, never the whole matrix)
+#: ``dqn``: the scan network on the source's 40 x 40 task; ``dqn-local`` (also ``dqn-window``):
+#: the same network read on a receding window of a matrix of any size
+#: (:mod:`scheduler.rl.window_walk`, no solver information, never the whole matrix);
+#: ``dqn-scan``: the same network read on the whole matrix (:mod:`scheduler.rl.scan_walk`, no
+#: solver information); ``dqn-local-marks``: the egocentric CNN whose view carries exact
+#: whole-matrix reach marks (solver information: each cell's feasibility from a backward pass
+#: over the matrix)
 #: ``dqn-40.pt`` holds the fine-tuned 40 x 40 weights; ``dqn-scan.pt`` the same network's
 #: previous weights, which the any-size readers keep (the fine-tune is for 30-40 matrices)
 DEFAULT_POLICIES = {"dqn": "dqn-40.pt", "dqn-local": "dqn-scan.pt", "dqn-scan": "dqn-scan.pt",
@@ -39,7 +39,7 @@ DEFAULT_POLICIES = {"dqn": "dqn-40.pt", "dqn-local": "dqn-scan.pt", "dqn-scan": 
 #: shipped names whose scan policy is read on matrices of any size
 ANY_SIZE_ALGOS = frozenset({"dqn-local", "dqn-scan", "dqn-window"})
 #: shipped names whose scan policy is read through a window (:class:`WindowSpec` defaults)
-WINDOW_ALGOS = frozenset({"dqn-window"})
+WINDOW_ALGOS = frozenset({"dqn-local", "dqn-window"})
 
 
 class Policy:
@@ -184,13 +184,13 @@ def shipped_window(algo: str) -> Any:
     """The ``WindowSpec`` a shipped name reads through (None: not windowed)."""
     if algo not in WINDOW_ALGOS:
         return None
-    from .window_walk import WindowSpec
+    from .window_walk import SHIPPED_VIEW
 
-    return WindowSpec()
+    return SHIPPED_VIEW
 
 
 def load_shipped_policy(algo: str) -> Policy:
-    """The shipped policy of ``algo`` (``dqn``, ``dqn-local``/``dqn-scan``, ``dqn-window``,
+    """The shipped policy of ``algo`` (``dqn``, ``dqn-local``/``dqn-window``, ``dqn-scan``,
     ``dqn-local-marks``)."""
     return load_policy(default_policy_path(algo), any_size=algo in ANY_SIZE_ALGOS,
                        window=shipped_window(algo))
@@ -231,10 +231,10 @@ def policy_solve(matrix: np.ndarray, algo: str = "dqn", shield: bool = False,
     """A schedule ``int64 (S, 2)`` from (0, 0) played greedily by a trained policy.
 
     ``algo="dqn"`` uses the 40 x 40 policy (matrices up to its ``n_max`` per axis),
-    ``"dqn-window"`` reads any size through a receding window (no solver information, never
-    the whole matrix), ``"dqn-local"`` (also ``"dqn-scan"``) reads any size: the shipped
-    scan network on the whole matrix (no solver information), or, given a ``policy_path``
-    to an egocentric policy, that one (the shipped
+    ``"dqn-local"`` (also ``"dqn-window"``) reads any size through a receding window (no
+    solver information, never the whole matrix), ``"dqn-scan"`` reads any size: the shipped
+    scan network on the whole matrix (no solver information); ``"dqn-local"`` given a
+    ``policy_path`` to an egocentric policy plays that one (the shipped
     ``dqn-local-marks`` file's view holds exact reach marks: solver information).
     ``shield=True`` masks actions into a collision or a dead end (exactly, from
     ``scheduler.cost_to_go_2d``). ``info``: ``success`` (goal reached without collision),
@@ -253,17 +253,17 @@ def policy_solve(matrix: np.ndarray, algo: str = "dqn", shield: bool = False,
     m = as_collision_matrix(matrix)
     path = Path(policy_path) if policy_path is not None else default_policy_path(algo)
     policy = _cached_policy(path)
-    if algo == "dqn-window":
+    if algo == "dqn-window" or (algo == "dqn-local" and not policy.is_local):
         if policy.config.network != "scan":
-            raise RLConfigError(f"{path}: algo 'dqn-window' needs a scan policy (this one is "
-                                f"{policy.config.network!r})")
-        from .window_walk import WindowSpec
+            raise RLConfigError(f"{path}: algo {algo!r} needs an egocentric or a scan policy "
+                                f"(this one is {policy.config.network!r})")
+        from .window_walk import SHIPPED_VIEW
 
-        policy = _cached_policy(path, any_size=True, window=WindowSpec())
-    elif algo in ("dqn-local", "dqn-scan") and not policy.is_local:
+        policy = _cached_policy(path, any_size=True, window=SHIPPED_VIEW)
+    elif algo == "dqn-scan" and not policy.is_local:
         if policy.config.network != "scan":
-            raise RLConfigError(f"{path}: algo 'dqn-local' needs an egocentric or a scan "
-                                f"policy (this one is {policy.config.network!r})")
+            raise RLConfigError(f"{path}: algo 'dqn-scan' needs a scan policy (this one is "
+                                f"{policy.config.network!r})")
         policy = _cached_policy(path, any_size=True)
     if not policy.is_local:
         p = policy.config.n_max

@@ -5,10 +5,15 @@ foveated pyramid, :class:`WindowSpec`):
 
 * level 0: the ``window x window`` cells ``[i, i + window) x [j, j + window)`` at full
   resolution (collision bits);
-* level ``k >= 1``: the ``coarse x coarse`` blocks of ``factor**k`` cells each from the same
-  corner, i.e. the region ``[i, i + coarse factor**k)``, as the **collision fraction** of each
-  block (a block that is partly free stays partly free: a start hugging a blob still has a
-  way), cut to the matrix.
+* level ``k >= 1`` (:meth:`WindowSpec.coarse_levels`): ``n x n`` blocks of ``f x f`` cells,
+  as the **collision fraction** of each block (a block that is partly free stays partly
+  free: a start hugging a blob still has a way), cut to the matrix; the blocks start at the
+  walker's cell, or (``lattice``, the shipped view :data:`SHIPPED_VIEW`) at
+  ``(i // f * f, j // f * f)`` on the matrix's fixed lattice, so that they do not shift from
+  one view to the next.
+
+:meth:`WindowSpec.view_box` is the square that holds every level: the walker reads no cell
+outside it (and, with ``edge_strip``, the last row and column over it).
 
 Every cell of every level also carries the cheap features the network was trained with: its
 remaining steps to the goal per robot (normalised by the longer side of the matrix). Nothing
@@ -49,7 +54,14 @@ class WindowSpec:
     extent at full resolution (1-D strips), and the dead-end marks use them (off by default:
     it fixed 1 of the 10 whole-ply failures, scheduler/rl/README.md); ``threshold``: a
     block's collision fraction at or above which the coarse scan reads it as a collision
-    (``None``: the fraction itself is the network's collision input).
+    (``None``: the fraction itself is the network's collision input); ``pyramid``: the
+    coarse levels as ``(block side in cells, blocks per side)`` pairs, finest first, each
+    block side a multiple of the previous one (``None``: ``levels`` levels of ``factor**k``
+    cells and ``coarse`` blocks); ``lattice``: each coarse level's blocks lie on the matrix's
+    fixed lattice (rows and columns at multiples of the block side, so a level starts at
+    ``(i // f * f, j // f * f)``, up to ``f - 1`` cells behind the walker) instead of at the
+    walker's cell: the blocks do not shift between views, so a wall's edge read inside one
+    block by one view is read inside the same block by the next.
     """
 
     window: int = 1024
@@ -63,19 +75,57 @@ class WindowSpec:
     mask: bool = False
     dead_input: bool = True
     edge_strip: bool = False
+    pyramid: tuple[tuple[int, int], ...] | None = None
+    lattice: bool = False
 
     def __post_init__(self) -> None:
         if self.window < 2 or self.coarse < 2 or self.factor < 2 or self.levels < 0:
             raise RLConfigError(f"WindowSpec {self}: window, coarse, factor >= 2, levels >= 0")
         if not 1 <= self.act <= self.window // 2:
             raise RLConfigError(f"WindowSpec {self}: act must be in [1, window // 2]")
-        if self.levels and self.window % self.factor:
-            raise RLConfigError(f"WindowSpec {self}: window must be a multiple of factor")
+        if self.pyramid is not None:
+            object.__setattr__(self, "pyramid", tuple((int(b), int(n)) for b, n in self.pyramid))
+        lv = self.coarse_levels()
+        if lv and self.window % lv[0][0]:
+            raise RLConfigError(f"WindowSpec {self}: window must be a multiple of factor (the "
+                                "first coarse level's block side)")
+        for (b0, _), (b1, n1) in zip(lv, lv[1:], strict=False):
+            if b1 % b0 or b1 <= b0 or n1 < 2:
+                raise RLConfigError(f"WindowSpec {self}: each coarse level's block side must be "
+                                    "a larger multiple of the previous one")
+
+    def coarse_levels(self) -> tuple[tuple[int, int], ...]:
+        """``((block side in cells, blocks per side), ...)`` of the coarse levels, finest
+        first."""
+        if self.pyramid is not None:
+            return self.pyramid
+        return tuple((self.factor ** k, self.coarse) for k in range(1, self.levels + 1))
 
     def extent(self) -> int:
         """Side in cells of the region the view covers (its coarsest level)."""
-        return max([self.window] + [self.coarse * self.factor ** k
-                                    for k in range(1, self.levels + 1)])
+        return max([self.window] + [b * n for b, n in self.coarse_levels()])
+
+    def corners(self, origin: tuple[int, int]) -> tuple[tuple[int, int], ...]:
+        """The top-left cell of each level of the view from ``origin`` (level 0 first)."""
+        i, j = origin
+        return ((i, j),) + tuple((i // f * f, j // f * f) if self.lattice else (i, j)
+                                 for f, _ in self.coarse_levels())
+
+    def view_box(self, origin: tuple[int, int]) -> tuple[int, int, int, int]:
+        """``(r0, r1, c0, c1)``: the square region ``[r0, r1) x [c0, c1)`` that holds every
+        level of the view from ``origin`` (before cutting to the matrix); with
+        ``edge_strip`` the view also reads the last row over ``[c0, c1)`` and the last
+        column over ``[r0, r1)``."""
+        sides = [self.window] + [f * n for f, n in self.coarse_levels()]
+        cs = self.corners(origin)
+        return (min(a for a, _ in cs), max(a + e for (a, _), e in zip(cs, sides, strict=True)),
+                min(b for _, b in cs), max(b + e for (_, b), e in zip(cs, sides, strict=True)))
+
+
+#: the shipped ``dqn-window`` (and ``dqn-local``) view: a 2048-cell window, 8 x 8 blocks over
+#: 4096 cells and 64 x 64 blocks over 16 384, both on the matrix's fixed lattice, 1024 moves
+#: per view (``WindowSpec()``'s defaults are the first window view, kept for comparison)
+SHIPPED_VIEW = WindowSpec(window=2048, act=1024, pyramid=((8, 512), (64, 256)), lattice=True)
 
 
 @dataclass(frozen=True)
@@ -91,6 +141,13 @@ class WindowObservation:
     remaining: tuple[int, int]
     last_row: np.ndarray | None = None
     last_col: np.ndarray | None = None
+    corners: tuple[tuple[int, int], ...] = ()
+    strip_corner: tuple[int, int] = (0, 0)
+
+    def level_remaining(self, k: int) -> tuple[int, int]:
+        """The steps each robot has left from level ``k``'s top-left cell."""
+        (i, j), (a, b) = self.origin, self.corners[k]
+        return self.remaining[0] + i - a, self.remaining[1] + j - b
 
     def edge_live(self) -> tuple[np.ndarray, np.ndarray]:
         """``bool (len(last_row),), bool (len(last_col),)``: the cells of the two goal-edge
@@ -114,26 +171,26 @@ def window_observation(collision: np.ndarray, origin: tuple[int, int],
     counts as a collision in the coarse levels' block fractions."""
     n1, n2 = collision.shape
     i, j = origin
+    corners = spec.corners(origin)
+    r0, r1, c0, c1 = spec.view_box(origin)
     fine = np.asarray(collision[i:i + spec.window, j:j + spec.window], dtype=np.float32)
     grids = [fine]
     blocks = [1]
     last_row = last_col = None
     if spec.edge_strip:
-        e = spec.extent()
-        last_row = np.array(collision[n1 - 1, j:j + e], dtype=bool)
-        last_col = np.array(collision[i:i + e, n2 - 1], dtype=bool)
+        last_row = np.array(collision[n1 - 1, c0:c1], dtype=bool)
+        last_col = np.array(collision[r0:r1, n2 - 1], dtype=bool)
         row_live = ~np.maximum.accumulate(last_row[::-1])[::-1]
         col_live = ~np.maximum.accumulate(last_col[::-1])[::-1]
-    for k in range(1, spec.levels + 1):
-        f = spec.factor ** k
-        ext = spec.coarse * f
-        region = np.array(collision[i:i + ext, j:j + ext], dtype=np.float32)
+    for (f, side), (a, b) in zip(spec.coarse_levels(), corners[1:], strict=True):
+        ext = side * f
+        region = np.array(collision[a:a + ext, b:b + ext], dtype=np.float32)
         h, w = region.shape
         if spec.edge_strip:  # the strips' dead stretches count as collisions in the blocks
-            if h == n1 - i:
-                region[-1] = np.maximum(region[-1], ~row_live[:w])
-            if w == n2 - j:
-                region[:, -1] = np.maximum(region[:, -1], ~col_live[:h])
+            if h == n1 - a:
+                region[-1] = np.maximum(region[-1], ~row_live[b - c0:b - c0 + w])
+            if w == n2 - b:
+                region[:, -1] = np.maximum(region[:, -1], ~col_live[a - r0:a - r0 + h])
         hb, wb = -(-h // f), -(-w // f)
         pad = np.zeros((hb * f, wb * f), dtype=np.float32)
         cnt = np.zeros_like(pad)
@@ -144,7 +201,7 @@ def window_observation(collision: np.ndarray, origin: tuple[int, int],
         grids.append((s / c).astype(np.float32))
         blocks.append(f)
     return WindowObservation((i, j), tuple(grids), tuple(blocks), (n1 - 1 - i, n2 - 1 - j),
-                             last_row, last_col)
+                             last_row, last_col, corners, (r0, c0))
 
 
 @numba.njit(cache=True, nogil=True)
@@ -177,39 +234,47 @@ def view_marks(obs: WindowObservation, threshold: float) -> np.ndarray:
     With the goal-edge strips, the finest level's exit beside the last row (column ``w`` of
     row ``rem1``) and below the last column is live only when the strip shows a free run
     from there along the edge."""
-    rem1, rem2 = obs.remaining
     row_live, col_live = obs.edge_live()
     coarse_alive = None
     for k in range(len(obs.grids) - 1, -1, -1):
         g = obs.grids[k]
         f = obs.block[k]
+        a, b = obs.corners[k]
+        rem1, rem2 = obs.level_remaining(k)
         h, w = g.shape
         blocked = g > 0.5 if k == 0 else g >= threshold
         if coarse_alive is None:
             bottom = np.ones(w + 1, dtype=np.bool_)
             right = np.ones(h + 1, dtype=np.bool_)
-        else:
+        else:  # this level's exits read the coarser level's block that holds them
             fc = obs.block[k + 1]
+            ac, bc = obs.corners[k + 1]
             hc, wc = coarse_alive.shape
             pc = np.zeros((hc + 1, wc + 1), dtype=np.bool_)
             pc[:hc, :wc] = coarse_alive
             pc[hc, :] = True
             pc[:, wc] = True
-            bottom = pc[min((h * f) // fc, hc), np.minimum(np.arange(w + 1) * f // fc, wc)]
-            right = pc[np.minimum(np.arange(h + 1) * f // fc, hc), min((w * f) // fc, wc)]
+            bottom = pc[min((a - ac + h * f) // fc, hc),
+                        np.minimum((b - bc + np.arange(w + 1) * f) // fc, wc)]
+            right = pc[np.minimum((a - ac + np.arange(h + 1) * f) // fc, hc),
+                       min((b - bc + w * f) // fc, wc)]
         gi = gj = -1
-        if h * f > rem1:  # the matrix's last row is in this level: no exit below it
-            bottom = np.zeros(w + 1, dtype=np.bool_)
+        bottom, right = np.array(bottom, dtype=np.bool_), np.array(right, dtype=np.bool_)
+        if h * f > rem1:  # the matrix's last row is in this level: no exit below it, and
+            bottom[:] = False  # the corner exit past the matrix's end is closed too
+            right[h] = False
         if w * f > rem2:
-            right = np.zeros(h + 1, dtype=np.bool_)
+            right[:] = False
+            bottom[w] = False
         if h * f > rem1 and w * f > rem2:
             gi, gj = rem1 // f, rem2 // f
         if k == 0:  # the goal-edge strips: exact along the last row / column
-            if rem1 < h and w < len(row_live):
-                right[rem1] = row_live[w]
+            si, sj = obs.origin[0] - obs.strip_corner[0], obs.origin[1] - obs.strip_corner[1]
+            if rem1 < h and sj + w < len(row_live):
+                right[rem1] = row_live[sj + w]
                 right[rem1 + 1:] = False  # the exit corner past the matrix's end
-            if rem2 < w and h < len(col_live):
-                bottom[rem2] = col_live[h]
+            if rem2 < w and si + h < len(col_live):
+                bottom[rem2] = col_live[si + h]
                 bottom[rem2 + 1:] = False
         coarse_alive = view_reach(np.ascontiguousarray(blocked), np.ascontiguousarray(bottom),
                                   np.ascontiguousarray(right), gi, gj)
@@ -302,12 +367,13 @@ class WindowScanner:
         """``float64 (h + 1, w + 1)``: ``v(h)`` of the finest level's cells and exits;
         ``dead bool (h, w)``: finest cells the scan reads as collisions (the view's dead
         ends)."""
-        rem1, rem2 = obs.remaining
         c = self.outside.shape[0]
         states = None
         for k in range(len(obs.grids) - 1, -1, -1):
             g = obs.grids[k]
             f = obs.block[k]
+            a, b = obs.corners[k]
+            rem1, rem2 = obs.level_remaining(k)
             if spec.threshold is not None and k > 0:
                 g = (g >= spec.threshold).astype(np.float32)
             if k == 0 and dead is not None:
@@ -324,17 +390,22 @@ class WindowScanner:
                 # exits of this level: row h (cells f h) and column w, in the blocks of the
                 # coarser level (block side fc) that hold them; past the matrix: outside
                 fc = obs.block[k + 1]
+                ac, bc = obs.corners[k + 1]
                 hc, wc = states.shape[0] - 1, states.shape[1] - 1
-                ci = min((h * f) // fc, hc)
-                cj = min((w * f) // fc, wc)
-                cols = np.minimum((np.arange(w + 1) * f) // fc, wc)
-                rows = np.minimum((np.arange(h + 1) * f) // fc, hc)
+                ci = min((a - ac + h * f) // fc, hc)
+                cj = min((b - bc + w * f) // fc, wc)
+                cols = np.minimum((b - bc + np.arange(w + 1) * f) // fc, wc)
+                rows = np.minimum((a - ac + np.arange(h + 1) * f) // fc, hc)
                 bottom = states[ci][torch.from_numpy(cols)]
                 right = states[:, cj][torch.from_numpy(rows)]
-            if h * f > rem1:  # this level reaches robot 1's end: its exit row is outside
-                bottom = self.outside.expand(w + 1, c)
+            if h * f > rem1:  # this level reaches robot 1's end: its exit row is outside,
+                bottom = self.outside.expand(w + 1, c)  # and so is the corner past the end
+                right = right.clone()
+                right[h] = self.outside
             if w * f > rem2:
                 right = self.outside.expand(h + 1, c)
+                bottom = bottom.clone()
+                bottom[w] = self.outside
             coll = torch.from_numpy(np.ascontiguousarray(g))
             states = _window_states(coll, float(rem1), float(rem2), float(f), norm,
                                     self.w_in, self.b_in, self.w_rec_s, self.w_out_t,
@@ -397,7 +468,7 @@ def plan_segment(scanner: WindowScanner, collision: np.ndarray, origin: tuple[in
 _MOVES = ((1, 0), (0, 1), (1, 1))
 
 
-def window_walk(scanner: WindowScanner, collision: np.ndarray, spec: WindowSpec = WindowSpec(),
+def window_walk(scanner: WindowScanner, collision: np.ndarray, spec: WindowSpec = SHIPPED_VIEW,
                 *, ctg: np.ndarray | None = None, table: RewardTable = RewardTable()
                 ) -> Episode:
     """One greedy episode from (0, 0) on ``collision`` (a collision ends it, reaching
@@ -440,7 +511,7 @@ def run_window_episodes(policy, matrices: list[np.ndarray], *, shield: bool = Fa
     from scheduler import cost_to_go_2d
 
     scanner = WindowScanner(policy.net)
-    spec = policy.window if isinstance(policy.window, WindowSpec) else WindowSpec()
+    spec = policy.window if isinstance(policy.window, WindowSpec) else SHIPPED_VIEW
     return [window_walk(scanner, m, spec, ctg=cost_to_go_2d(m) if shield else None, table=table)
             for m in matrices]
 

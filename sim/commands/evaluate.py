@@ -11,10 +11,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("policy", metavar="POLICY",
                         help="policy file, training run directory, or 'dqn' / 'dqn-local' / "
                         "'dqn-scan' / 'dqn-window' / 'dqn-local-marks' for the shipped "
-                        "policies (dqn-local = dqn-scan: the scan network read on the whole "
-                        "matrix; dqn-window: the same network read on a receding 1024-cell "
-                        "window with coarse levels; dqn-local-marks: the egocentric "
-                        "CNN whose view holds exact reach marks, i.e. solver information)")
+                        "policies (dqn-local = dqn-window: the scan network read on a "
+                        "receding 2048-cell window with two coarse levels, never the whole "
+                        "matrix; dqn-scan: the same network read on the whole matrix; "
+                        "dqn-local-marks: the egocentric CNN whose view holds exact reach "
+                        "marks, i.e. solver information)")
     parser.add_argument("--episodes", type=int, default=None,
                         help="held-out matrices (default 1000 for dqn, 30 for dqn-local)")
     parser.add_argument("--seed", type=int, default=12345, help="held-out seed (default 12345)")
