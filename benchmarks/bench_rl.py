@@ -193,13 +193,13 @@ def local_times(repeats: int) -> list[tuple[str, float, int]]:
 def local_geometry(episodes: int, matrix: str | None, only: str | None = None,
                    runs: tuple[str, ...] = (), shipped: bool = True) -> None:
     """``dqn-local`` on held-out true geometry matrices of 1000-5000 steps: the scan network
-    read on a receding window (``dqn-window``) and on the whole matrix (``dqn-scan``, no
-    solver information either) beside the egocentric CNN's two views (window-only reach
-    marks; whole-matrix exact reach marks = solver information). ``only``: comma-separated
-    variant names to run (``window``, ``scan``, ``marks-window``, ``marks``); ``runs``: run
-    directories whose held-out windows are scored too (``sim.commands.evaluate.run_windows``:
-    a whole ply's dense pair, or a whole part's tiled pair beyond its first ply);
-    ``shipped``: score the shipped geometry set."""
+    read on a receding window (``dqn-local`` = ``dqn-window``) and on the whole matrix
+    (``dqn-scan``, no solver information either) beside the egocentric CNN's two views
+    (window-only reach marks; whole-matrix exact reach marks = solver information).
+    ``only``: comma-separated variant names to run (``window``, ``scan``, ``marks-window``,
+    ``marks``); ``runs``: run directories whose held-out windows are scored too
+    (``sim.commands.evaluate.run_windows``: a whole ply's dense pair, or a whole part's
+    tiled pair beyond its first ply); ``shipped``: score the shipped geometry set."""
     import dataclasses
 
     from scheduler import cost_to_go_2d
@@ -221,9 +221,9 @@ def local_geometry(episodes: int, matrix: str | None, only: str | None = None,
     window = load_shipped_policy("dqn-window")
     marks = load_shipped_policy("dqn-local-marks")
     window_only = Policy(dataclasses.replace(marks.config, exact_reach=0.0), marks.net)
-    variants = [("window", f"dqn-window: {window.window.window} window", "no",
+    variants = [("window", f"dqn-local (dqn-window): {window.window.window} window", "no",
                  window),
-                ("scan", "dqn-local (dqn-scan): whole matrix", "no", scan),
+                ("scan", "dqn-scan: whole matrix", "no", scan),
                 ("marks-window", "dqn-local-marks, window-only marks", "no", window_only),
                 ("marks", "dqn-local-marks, whole-matrix marks", "YES", marks)]
     if only:
