@@ -98,13 +98,17 @@ def test_record_and_review_through_the_cli(tmp_path, capsys):
 def test_three_robots_on_ray(tmp_path):
     """`--robots 3 --executor ray` (a private local Ray instance), two rails: 3 pairs, a valid
     schedule, groups solved and merged; sampled cells agree with PyBullet. (That Ray gives
-    the serial executor's bits is tests/test_collision_tiles.py's.)"""
+    the serial executor's bits is tests/test_collision_tiles.py's.) The zones meet without a
+    margin, so pair (0, 1) interacts and its tiles are computed on Ray (with BRISK's margin
+    every pair is swept apart and no task would reach Ray)."""
     from test_pipeline_production import _check_run as check_production_run
 
     out = tmp_path / "run3"
     assert main(["generate", "--robots", "3", "--out", str(out), "--no-record",
-                 "--executor", "ray", "--workers", "2", *BRISK]) == 0
-    _check_run(out, 3)
+                 "--executor", "ray", "--workers", "2", *BRISK,
+                 "--job", "boundary_margin_m=0.0"]) == 0
+    pairs = _check_run(out, 3)["pairs"]
+    assert not pairs["pair_0_1"].get("swept_apart") and pairs["pair_0_1"]["collision_fraction"] > 0
     check_production_run(out, 3)
     assert main(["audit", str(out), "--samples", "20"]) == 0
 
