@@ -7,6 +7,8 @@ egocentric one) and return ``float32 (B, 3)`` Q-values.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 import torch
 from torch import nn
@@ -233,6 +235,29 @@ class _Scan(torch.autograd.Function):
         return (*g, None)
 
 
+def successor_weights(w_rec: torch.Tensor, hidden: int) -> torch.Tensor:
+    """``(3C, H)``: the successors' Linear weight ``w_rec (3H, C)`` as the scans read it, the
+    blocks of a cell's successors ``[down | right | both]`` stacked by rows."""
+    return torch.cat([w_rec[:hidden].t(), w_rec[hidden:2 * hidden].t(),
+                      w_rec[2 * hidden:].t()], dim=0)
+
+
+class ScanWeights(NamedTuple):
+    """The scan network's weights laid out for the inference scans (detached, contiguous
+    float32): ``w_in (3, H)``, ``b_in (H,)``, ``w_rec_s (3C, H)``
+    (:func:`successor_weights`), ``w_out_t (H, C)``, ``b_out (C,)``, ``outside (C,)``,
+    ``w_val (C,)``, ``b_val``."""
+
+    w_in: torch.Tensor
+    b_in: torch.Tensor
+    w_rec_s: torch.Tensor
+    w_out_t: torch.Tensor
+    b_out: torch.Tensor
+    outside: torch.Tensor
+    w_val: torch.Tensor
+    b_val: float
+
+
 def scan_states(pre: torch.Tensor, outside: torch.Tensor, w_rec: torch.Tensor,
                 w_out: torch.Tensor, b_out: torch.Tensor, p: int,
                 manual_backward: bool = True) -> torch.Tensor:
@@ -240,8 +265,7 @@ def scan_states(pre: torch.Tensor, outside: torch.Tensor, w_rec: torch.Tensor,
     successors' Linear, ``w_out (C, H)``, ``b_out (C,)``): with a gradient wanted, the
     hand-written backward (``manual_backward``, about half the CPU of a training iteration)
     or autograd through the scripted forward; the same forward ops either way."""
-    hd = pre.shape[2]
-    w_rec_s = torch.cat([w_rec[:hd].t(), w_rec[hd:2 * hd].t(), w_rec[2 * hd:].t()], dim=0)
+    w_rec_s = successor_weights(w_rec, pre.shape[2])
     w_out_t = w_out.t()
     if manual_backward and torch.is_grad_enabled() and any(
             t.requires_grad for t in (pre, outside, w_rec, w_out, b_out)):
@@ -300,6 +324,18 @@ class ScanQNet(GridQMap):
         self.value = nn.Linear(channels, 1)
         self.move_bias = nn.Parameter(torch.zeros(3))
         self.aux_head = nn.Linear(channels, 2)
+
+    @torch.no_grad()
+    def inference_weights(self) -> ScanWeights:
+        """The weights in the layout of the inference scans (``scan_walk``, ``window_walk``,
+        ``scan_fast``)."""
+        def flat(t: torch.Tensor) -> torch.Tensor:
+            return t.detach().contiguous().clone()
+
+        return ScanWeights(flat(self.inp.weight.t()), flat(self.inp.bias),
+                           flat(successor_weights(self.rec.weight, self.hidden)),
+                           flat(self.out.weight.t()), flat(self.out.bias), flat(self.outside),
+                           flat(self.value.weight[0]), float(self.value.bias[0]))
 
     def states(self, collision: torch.Tensor) -> torch.Tensor:
         """``(B, P, P)`` collision grid -> ``float32 (B, P, P, C)`` per-cell scan states."""

@@ -77,20 +77,10 @@ def _scan_value_kernel(coll, w_in, b_in, w_rec, w_out, b_out, outside, w_val, b_
 
 
 def scan_weights(net) -> tuple:
-    """The scan network's weights as contiguous float32 arrays, in the kernel's layout."""
-    import torch
-
-    with torch.no_grad():
-        hd = net.hidden
-        w_rec = net.rec.weight  # (3H, C): [down | right | both]
-        w_rec_s = torch.cat([w_rec[:hd].t(), w_rec[hd:2 * hd].t(), w_rec[2 * hd:].t()], dim=0)
-
-        def arr(t):
-            return np.ascontiguousarray(t.detach().numpy(), dtype=np.float32)
-
-        return (arr(net.inp.weight.t()), arr(net.inp.bias), arr(w_rec_s),
-                arr(net.out.weight.t()), arr(net.out.bias), arr(net.outside),
-                arr(net.value.weight[0]), float(net.value.bias[0]))
+    """The scan network's weights as contiguous float32 arrays, in the kernel's layout
+    (:meth:`~scheduler.rl.networks.ScanQNet.inference_weights`)."""
+    *arrays, b_val = net.inference_weights()
+    return (*(np.ascontiguousarray(t.numpy(), dtype=np.float32) for t in arrays), b_val)
 
 
 def scan_value_map_fast(net, collision: np.ndarray, norm: float | None = None,

@@ -75,14 +75,8 @@ def scan_value_map(net: ScanQNet, collision: np.ndarray) -> np.ndarray:
     size, the outside value on row ``n1`` and column ``n2``. On a matrix up to the network's
     ``n_max`` this equals the padded 40 x 40 pass of :meth:`ScanQNet.q_map`."""
     coll = torch.from_numpy(np.ascontiguousarray(collision, dtype=np.float32))
-    hd = net.hidden
-    w_rec = net.rec.weight  # (3H, C): [down | right | both]
-    w_rec_s = torch.cat([w_rec[:hd].t(), w_rec[hd:2 * hd].t(), w_rec[2 * hd:].t()], dim=0)
     norm = float(max(net.n_max, *collision.shape))
-    vals = _scan_values(coll, net.inp.weight.t().contiguous(), net.inp.bias, w_rec_s,
-                        net.out.weight.t().contiguous(), net.out.bias, net.outside,
-                        net.value.weight[0].contiguous(), float(net.value.bias[0]), norm)
-    return vals.numpy()
+    return _scan_values(coll, *net.inference_weights(), norm).numpy()
 
 
 def scan_walk(net: ScanQNet, collision: np.ndarray, *, ctg: np.ndarray | None = None,

@@ -225,6 +225,22 @@ def view_reach(blocked: np.ndarray, bottom: np.ndarray, right: np.ndarray, goal_
     return alive[:h, :w]
 
 
+def _exit_blocks(obs: WindowObservation, k: int) -> tuple[int, int, np.ndarray, np.ndarray]:
+    """Where level ``k``'s exits (row ``h`` and column ``w`` of its ``(h, w)`` grid) lie in
+    level ``k + 1``: ``(ci, cj, rows (h + 1,), cols (w + 1,))``, the coarser block row of the
+    exit row, the block column of the exit column, and the block of each exit; an index equal
+    to the coarser grid's side is that level's own exit."""
+    h, w = obs.grids[k].shape
+    f, (a, b) = obs.block[k], obs.corners[k]
+    fc, (ac, bc) = obs.block[k + 1], obs.corners[k + 1]
+    hc, wc = obs.grids[k + 1].shape
+    ci = min((a - ac + h * f) // fc, hc)
+    cj = min((b - bc + w * f) // fc, wc)
+    rows = np.minimum((a - ac + np.arange(h + 1) * f) // fc, hc)
+    cols = np.minimum((b - bc + np.arange(w + 1) * f) // fc, wc)
+    return ci, cj, rows, cols
+
+
 def view_marks(obs: WindowObservation, threshold: float) -> np.ndarray:
     """``bool (h, w)``: the finest level's cells the view shows as live: free, with a way
     to the goal or to an exit that the next coarser level shows as live (coarse blocks whose
@@ -247,17 +263,14 @@ def view_marks(obs: WindowObservation, threshold: float) -> np.ndarray:
             bottom = np.ones(w + 1, dtype=np.bool_)
             right = np.ones(h + 1, dtype=np.bool_)
         else:  # this level's exits read the coarser level's block that holds them
-            fc = obs.block[k + 1]
-            ac, bc = obs.corners[k + 1]
             hc, wc = coarse_alive.shape
             pc = np.zeros((hc + 1, wc + 1), dtype=np.bool_)
             pc[:hc, :wc] = coarse_alive
             pc[hc, :] = True
             pc[:, wc] = True
-            bottom = pc[min((a - ac + h * f) // fc, hc),
-                        np.minimum((b - bc + np.arange(w + 1) * f) // fc, wc)]
-            right = pc[np.minimum((a - ac + np.arange(h + 1) * f) // fc, hc),
-                       min((b - bc + w * f) // fc, wc)]
+            ci, cj, rows, cols = _exit_blocks(obs, k)
+            bottom = pc[ci, cols]
+            right = pc[rows, cj]
         gi = gj = -1
         bottom, right = np.array(bottom, dtype=np.bool_), np.array(right, dtype=np.bool_)
         if h * f > rem1:  # the matrix's last row is in this level: no exit below it, and
@@ -331,19 +344,9 @@ class WindowScanner:
     """The shipped scan network's weights, laid out for :func:`_window_states`."""
 
     def __init__(self, net: ScanQNet) -> None:
-        hd = net.hidden
-        with torch.no_grad():
-            w_rec = net.rec.weight
-            self.w_rec_s = torch.cat([w_rec[:hd].t(), w_rec[hd:2 * hd].t(),
-                                      w_rec[2 * hd:].t()], dim=0).contiguous()
-            self.w_in = net.inp.weight.t().contiguous()
-            self.b_in = net.inp.bias.detach().clone()
-            self.w_out_t = net.out.weight.t().contiguous()
-            self.b_out = net.out.bias.detach().clone()
-            self.outside = net.outside.detach().clone()
-            self.w_val = net.value.weight[0].detach().clone()
-            self.b_val = float(net.value.bias[0])
-            self.move_bias = net.move_bias.detach().numpy().astype(np.float64)
+        (self.w_in, self.b_in, self.w_rec_s, self.w_out_t, self.b_out, self.outside,
+         self.w_val, self.b_val) = net.inference_weights()
+        self.move_bias = net.move_bias.detach().numpy().astype(np.float64)
         self.n_max = net.n_max
 
     @torch.no_grad()
@@ -388,14 +391,8 @@ class WindowScanner:
                                          norm)
             else:
                 # exits of this level: row h (cells f h) and column w, in the blocks of the
-                # coarser level (block side fc) that hold them; past the matrix: outside
-                fc = obs.block[k + 1]
-                ac, bc = obs.corners[k + 1]
-                hc, wc = states.shape[0] - 1, states.shape[1] - 1
-                ci = min((a - ac + h * f) // fc, hc)
-                cj = min((b - bc + w * f) // fc, wc)
-                cols = np.minimum((b - bc + np.arange(w + 1) * f) // fc, wc)
-                rows = np.minimum((a - ac + np.arange(h + 1) * f) // fc, hc)
+                # coarser level that hold them; past the matrix: outside
+                ci, cj, rows, cols = _exit_blocks(obs, k)
                 bottom = states[ci][torch.from_numpy(cols)]
                 right = states[:, cj][torch.from_numpy(rows)]
             if h * f > rem1:  # this level reaches robot 1's end: its exit row is outside,
